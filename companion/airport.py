@@ -1,0 +1,376 @@
+"""Airports, runways, the active runway from the wind, and traffic-pattern
+reference paths built by FAA rules (AIM 4-3-3, AC 90-66C).
+
+Nothing here knows any particular airport: runways, elevation, pattern
+altitude and pattern sides come from params/airports/*.toml, and the
+pattern geometry rules from params/pattern.toml.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import units
+from .config import ConfigError, Section, load_toml, params_path
+from .geo import LocalFrame, RunwayFrame, bearing, unit_vector
+from .kinematics import advance_scalar
+from .refpath import ReferencePath
+from .types import AircraftState
+
+DEFAULT_AIRPORT = params_path("airports", "kbtp.toml")
+DEFAULT_PATTERN_RULES = params_path("pattern.toml")
+
+
+# --------------------------------------------------------------------------
+# rules
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LandingGate:
+    """An arrival succeeds when its track crosses the landing threshold
+    aligned with the runway, near the centreline and low enough to land."""
+
+    max_heading_error: float   # rad
+    max_lateral: float         # m from the centreline
+    max_height_agl: float      # m
+
+
+@dataclass(frozen=True)
+class PatternRules:
+    downwind_offset: float      # m abeam the runway
+    entry_leg: float            # m, length of the 45-degree entry leg
+    entry_angle: float          # rad between the entry leg and the downwind
+    base_angle: float           # rad: turn base when the threshold is this far behind
+    min_final: float            # m, shortest final after the turn from base
+    crossover_height: float     # m above pattern altitude when crossing midfield
+    pattern_clearance: float    # m kept from the pattern when routing to the entry
+    threshold_crossing_height: float   # m AGL over the threshold
+    rollout: float              # m of runway the path continues over after the threshold
+    enroute_speed: float        # m/s
+    pattern_speed: float        # m/s
+    final_speed: float          # m/s
+    max_bank: float             # rad, bank the path is flown with
+    max_climb_rate: float       # m/s
+    intercept_distance: float   # m: cross-track error that gives a 45-degree intercept
+    gate: LandingGate
+
+    @staticmethod
+    def load(path: str | Path = DEFAULT_PATTERN_RULES) -> "PatternRules":
+        cfg = load_toml(path)
+        p = cfg.section("pattern")
+        g = cfg.section("landing_gate")
+        rules = PatternRules(
+            downwind_offset=units.nm_to_m(p.number("downwind_offset_nm", required=True, min=0.2, max=2.0)),
+            entry_leg=units.nm_to_m(p.number("entry_leg_nm", required=True, min=0.2)),
+            entry_angle=math.radians(p.number("entry_angle_deg", 45.0, min=10, max=90)),
+            base_angle=math.radians(p.number("base_turn_angle_deg", 45.0, min=10, max=80)),
+            min_final=units.nm_to_m(p.number("min_final_nm", 0.25, min=0.0)),
+            crossover_height=units.ft_to_m(p.number("crossover_height_ft", 500.0, min=0)),
+            pattern_clearance=units.nm_to_m(p.number("pattern_clearance_nm", 0.8, min=0.1)),
+            threshold_crossing_height=units.ft_to_m(p.number("threshold_crossing_height_ft", 50.0, min=0)),
+            rollout=p.number("rollout_m", 300.0, min=0),
+            enroute_speed=units.kt_to_mps(p.number("enroute_speed_kt", required=True, min=30)),
+            pattern_speed=units.kt_to_mps(p.number("pattern_speed_kt", required=True, min=30)),
+            final_speed=units.kt_to_mps(p.number("final_speed_kt", required=True, min=30)),
+            max_bank=math.radians(p.number("max_bank_deg", 25.0, min=5, max=45)),
+            max_climb_rate=units.fpm_to_mps(p.number("max_climb_rate_fpm", 1000.0, min=100)),
+            intercept_distance=p.number("intercept_distance_m", 500.0, min=50),
+            gate=LandingGate(
+                max_heading_error=math.radians(g.number("max_heading_error_deg", required=True, min=1, max=90)),
+                max_lateral=g.number("max_lateral_m", required=True, min=10),
+                max_height_agl=units.ft_to_m(g.number("max_height_ft_agl", required=True, min=50)),
+            ),
+        )
+        for s in (p, g, cfg):
+            s.done()
+        return rules
+
+
+# --------------------------------------------------------------------------
+# airport and runways
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Runway:
+    """One landing direction: its threshold, heading and traffic side."""
+
+    ident: str
+    threshold: np.ndarray     # (2,) east, north (m)
+    heading: float            # rad, landing direction (toward the far threshold)
+    length: float             # m, threshold to far threshold
+    pattern_side: int         # +1 left traffic, -1 right traffic
+
+    @property
+    def along(self) -> np.ndarray:
+        return unit_vector(self.heading)
+
+    @property
+    def toward_pattern(self) -> np.ndarray:
+        """Unit vector from the centreline toward the downwind side."""
+        a = self.along
+        left = np.array([-a[1], a[0]])
+        return left * self.pattern_side
+
+    def to_runway(self, east, north):
+        """Local (east, north) -> (u along the landing direction from the
+        threshold, v toward the pattern side), metres."""
+        de = np.asarray(east, dtype=float) - self.threshold[0]
+        dn = np.asarray(north, dtype=float) - self.threshold[1]
+        a, p = self.along, self.toward_pattern
+        return de * a[0] + dn * a[1], de * p[0] + dn * p[1]
+
+    def from_runway(self, u, v):
+        a, p = self.along, self.toward_pattern
+        u = np.asarray(u, dtype=float)
+        v = np.asarray(v, dtype=float)
+        return (self.threshold[0] + u * a[0] + v * p[0],
+                self.threshold[1] + u * a[1] + v * p[1])
+
+    def headwind(self, wind_en) -> float:
+        """Headwind (m/s) for a landing on this runway; wind_en is the air's
+        velocity (toward), so a headwind blows against `along`."""
+        return -float(np.dot(np.asarray(wind_en, dtype=float), self.along))
+
+    def gate_crossing(self, positions: np.ndarray, gate: LandingGate,
+                      field_elevation: float) -> np.ndarray:
+        """For tracks (..., T+1, 3) return, per track, the index j (1..T) of the
+        sample at the end of the interval in which it crosses the landing gate,
+        or 0 if it never does."""
+        u, v = self.to_runway(positions[..., 0], positions[..., 1])
+        u0, u1 = u[..., :-1], u[..., 1:]
+        crosses = (u0 < 0.0) & (u1 >= 0.0)
+        frac = np.where(crosses, -u0 / np.where(crosses, u1 - u0, 1.0), 0.0)
+        v_at = v[..., :-1] + frac * (v[..., 1:] - v[..., :-1])
+        z = positions[..., 2]
+        h_at = z[..., :-1] + frac * (z[..., 1:] - z[..., :-1]) - field_elevation
+        de = positions[..., 1:, 0] - positions[..., :-1, 0]
+        dn = positions[..., 1:, 1] - positions[..., :-1, 1]
+        track_err = np.abs(np.angle(np.exp(1j * (np.arctan2(de, dn) - self.heading))))
+        ok = (crosses & (np.abs(v_at) <= gate.max_lateral) & (h_at <= gate.max_height_agl)
+              & (h_at >= 0.0) & (track_err <= gate.max_heading_error))
+        first = np.argmax(ok, axis=-1) + 1
+        return np.where(np.any(ok, axis=-1), first, 0)
+
+
+@dataclass(frozen=True)
+class Airport:
+    icao: str
+    name: str
+    frame: LocalFrame
+    field_elevation: float         # m MSL
+    pattern_altitude: float        # m MSL
+    runways: tuple[Runway, ...]
+    calm_wind_runway: str
+    calm_wind_speed: float         # m/s; below it the calm-wind runway is used
+    trajair_frame: RunwayFrame
+    source: str                    # file it came from
+
+    def runway(self, ident: str) -> Runway:
+        for r in self.runways:
+            if r.ident == ident:
+                return r
+        raise KeyError(f"{self.icao} has no runway {ident!r} "
+                       f"(runways: {', '.join(r.ident for r in self.runways)})")
+
+    def runway_index(self, ident: str) -> int:
+        return [r.ident for r in self.runways].index(self.runway(ident).ident)
+
+    def active_runway(self, wind_en) -> Runway:
+        """The runway with the greatest headwind; in calm wind the airport's
+        calm-wind runway."""
+        wind_en = np.asarray(wind_en, dtype=float)
+        if not np.all(np.isfinite(wind_en)):
+            raise ValueError(f"wind must be finite, got {wind_en!r}")
+        if float(np.hypot(*wind_en)) < self.calm_wind_speed:
+            return self.runway(self.calm_wind_runway)
+        return max(self.runways, key=lambda r: r.headwind(wind_en))
+
+    # -- reference paths ------------------------------------------------------
+    def pattern_route(self, runway: Runway, start: np.ndarray,
+                      rules: PatternRules) -> list["Waypoint"]:
+        """Waypoints from `start` (east, north) through a 45-degree entry to the
+        downwind, base and final of `runway`, by the AIM's rules. Arrivals from
+        the non-pattern side cross midfield above pattern altitude and turn
+        back outside the pattern (teardrop) to join the 45."""
+        d = rules.downwind_offset
+        length = runway.length
+        tpa = self.pattern_altitude
+        u_base = -max(d / math.tan(rules.base_angle), rules.min_final)
+        ce, se = math.cos(rules.entry_angle), math.sin(rules.entry_angle)
+        join = np.array([length / 2.0, d])                      # midfield on the downwind
+        entry_start = join + rules.entry_leg * np.array([ce, se])
+        m = rules.pattern_clearance
+        u_min, u_max, v_min, v_max = u_base - m, length + m, -m, d + m
+        su, sv = runway.to_runway(start[0], start[1])
+        cross_alt = tpa + rules.crossover_height
+
+        wps: list[Waypoint] = []
+
+        def add(u, v, alt, leg, speed):
+            e, n = runway.from_runway(u, v)
+            wps.append(Waypoint(float(e), float(n), float(alt), leg, speed))
+
+        enroute, pattern, final = rules.enroute_speed, rules.pattern_speed, rules.final_speed
+        if sv >= v_max:
+            pass                                                # already outside the downwind
+        elif su < u_min or su > u_max:
+            # behind the approach end or beyond the departure end: step around
+            # the pattern to the outside, clear of base, final and upwind
+            add(u_min if su < u_min else u_max, entry_start[1], tpa, "arrival", enroute)
+        else:
+            # abeam the field on the wrong side (or over it): cross midfield
+            # above pattern altitude, then teardrop onto the 45
+            if sv < v_min:
+                add(length / 2.0, v_min, cross_alt, "crossover", enroute)
+            add(length / 2.0, entry_start[1] + m / 2.0, cross_alt, "crossover", pattern)
+        add(entry_start[0], entry_start[1], tpa, "arrival", enroute)
+        add(join[0], join[1], tpa, "entry45", pattern)
+        add(0.0, d, tpa, "downwind", pattern)
+        # descend from abeam the threshold to the threshold crossing height
+        base_run = abs(u_base)
+        total = base_run + d + base_run
+        tch = self.field_elevation + rules.threshold_crossing_height
+
+        def alt_at(s):
+            return tpa + (tch - tpa) * s / total
+        add(u_base, d, alt_at(base_run), "downwind", pattern)
+        add(u_base, 0.0, alt_at(base_run + d), "base", final)
+        add(0.0, 0.0, tch, "final", final)
+        add(min(rules.rollout, length), 0.0, self.field_elevation, "rollout", final)
+        return wps
+
+    def pattern_path(self, runway: Runway | str, start: AircraftState,
+                     rules: PatternRules, dt: float = 1.0) -> ReferencePath:
+        """The path a competent pilot flies from `start` around the pattern to
+        the threshold in empty sky: the route's legs, flown with the
+        coordinated-turn model at the rules' bank and speeds."""
+        if isinstance(runway, str):
+            runway = self.runway(runway)
+        route = self.pattern_route(runway, np.array([start.east, start.north]), rules)
+        return fly_route(route, start, rules, runway.ident, dt)
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    east: float
+    north: float
+    alt: float      # m MSL to be at when reaching it
+    leg: str        # name of the leg that ends here
+    speed: float    # m/s flown on the leg that ends here
+
+
+LEG_NAMES = ("arrival", "crossover", "entry45", "downwind", "base", "final", "rollout")
+
+
+def fly_route(route: list[Waypoint], start: AircraftState, rules: PatternRules,
+              runway: str = "", dt: float = 1.0, max_time: float = 3600.0) -> ReferencePath:
+    """Fly a waypoint route with a cross-track intercept law and the
+    coordinated-turn model; returns the flown track as a reference path.
+
+    Legs join with a turn anticipated by R*tan(dpsi/2) (R: the turn radius at
+    the rules' bank), so corners are flown as real turns, not as kinks."""
+    e, n, z, psi = start.east, start.north, start.alt, start.heading
+    pe, pn, prev_alt = e, n, z
+    pts, spd, legs = [(e, n, z)], [route[0].speed], [LEG_NAMES.index(route[0].leg)]
+    tan_bank = math.tan(rules.max_bank)
+    i, t = 0, 0.0
+    while i < len(route) and t < max_time:
+        wp = route[i]
+        le, ln = wp.east - pe, wp.north - pn
+        leg_len = math.hypot(le, ln)
+        leg_brg = math.atan2(le, ln) if leg_len > 1e-6 else psi
+        ua_e, ua_n = math.sin(leg_brg), math.cos(leg_brg)
+        re, rn = e - pe, n - pn
+        along = re * ua_e + rn * ua_n
+        xte = re * ua_n - rn * ua_e                      # positive right of the leg
+        v = wp.speed
+        lead = 0.0
+        if i + 1 < len(route):
+            nxt = route[i + 1]
+            nb = math.atan2(nxt.east - wp.east, nxt.north - wp.north)
+            dpsi = abs(units.wrap_pi(nb - leg_brg))
+            radius = v * v / (units.G * tan_bank)
+            lead = radius * (math.tan(dpsi / 2.0) if dpsi < math.radians(120) else 1.0)
+        if along >= leg_len - lead:
+            pe, pn, prev_alt = wp.east, wp.north, wp.alt
+            i += 1
+            continue
+        # heading command: intercept the leg, 45 deg at `intercept_distance`
+        psi_cmd = leg_brg - math.atan(xte / rules.intercept_distance)
+        err = units.wrap_pi(psi_cmd - psi)
+        omega_max = units.G * tan_bank / v
+        omega = max(-omega_max, min(omega_max, 0.5 * err))
+        # altitude: the leg's straight-line profile, climb/descent rate limited
+        frac = min(max(along / leg_len, 0.0), 1.0) if leg_len > 1e-6 else 1.0
+        alt_cmd = prev_alt + frac * (wp.alt - prev_alt)
+        w = max(-rules.max_climb_rate, min(rules.max_climb_rate, (alt_cmd - z) / 5.0))
+        vh = math.sqrt(max(v * v - w * w, 1.0))
+        e, n, psi = advance_scalar(e, n, psi, vh, omega, dt)
+        z += w * dt
+        t += dt
+        pts.append((e, n, z))
+        spd.append(v)
+        legs.append(LEG_NAMES.index(wp.leg))
+    return ReferencePath(np.array(pts), np.array(spd), np.array(legs), LEG_NAMES, runway)
+
+
+# --------------------------------------------------------------------------
+# loading
+# --------------------------------------------------------------------------
+def load_airport(path: str | Path = DEFAULT_AIRPORT) -> Airport:
+    cfg = load_toml(path)
+    icao = cfg.string("icao", required=True)
+    name = cfg.string("name", icao)
+    elev = units.ft_to_m(cfg.number("field_elevation_ft", required=True, min=-1500, max=15000))
+    tpa = elev + units.ft_to_m(cfg.number("pattern_altitude_ft_agl", required=True, min=300, max=3000))
+    calm = cfg.string("calm_wind_runway", required=True)
+    calm_speed = units.kt_to_mps(cfg.number("calm_wind_kt", 3.0, min=0.0))
+
+    raw: list[tuple[Section, str, float, float, str, str]] = []
+    for rs in cfg.sections("runways"):
+        ident = rs.string("ident", required=True)
+        lat = rs.number("threshold_lat_deg", required=True, min=-90, max=90)
+        lon = rs.number("threshold_lon_deg", required=True, min=-180, max=180)
+        opposite = rs.string("opposite", required=True)
+        side = rs.string("pattern", "left", choices=("left", "right"))
+        raw.append((rs, ident, lat, lon, opposite, side))
+        rs.done()
+    idents = [r[1] for r in raw]
+    if len(set(idents)) != len(idents):
+        raise ConfigError(f"{path}: key 'runways': duplicate runway idents {idents}")
+    by_ident = {r[1]: r for r in raw}
+
+    if cfg.has("reference_lat_deg") or cfg.has("reference_lon_deg"):
+        ref_lat = cfg.number("reference_lat_deg", required=True, min=-90, max=90)
+        ref_lon = cfg.number("reference_lon_deg", required=True, min=-180, max=180)
+    else:   # default: the centroid of the thresholds
+        ref_lat = float(np.mean([r[2] for r in raw]))
+        ref_lon = float(np.mean([r[3] for r in raw]))
+    frame = LocalFrame(ref_lat, ref_lon, elev)
+
+    runways = []
+    for rs, ident, lat, lon, opposite, side in raw:
+        if opposite not in by_ident or opposite == ident:
+            raise rs.error("opposite", f"must name another runway of this file, got {opposite!r}")
+        e0, n0, _ = frame.to_local(lat, lon, elev)
+        e1, n1, _ = frame.to_local(by_ident[opposite][2], by_ident[opposite][3], elev)
+        length = math.hypot(e1 - e0, n1 - n0)
+        if length < 100.0:
+            raise rs.error("threshold_lat_deg", f"runway {ident} is only {length:.0f} m long")
+        runways.append(Runway(ident, np.array([float(e0), float(n0)]),
+                              float(bearing(e0, n0, e1, n1)), length,
+                              +1 if side == "left" else -1))
+    if calm not in by_ident:
+        raise cfg.error("calm_wind_runway", f"must be one of {idents}, got {calm!r}")
+
+    tj = cfg.section("trajair", required=False)
+    origin = tj.string("origin_runway", runways[0].ident)
+    if origin not in by_ident:
+        raise tj.error("origin_runway", f"must be one of {idents}, got {origin!r}")
+    o = next(r for r in runways if r.ident == origin)
+    trajair = RunwayFrame(float(o.threshold[0]), float(o.threshold[1]), o.heading)
+    tj.done()
+    cfg.done()
+    return Airport(icao, name, frame, elev, tpa, tuple(runways), calm, calm_speed,
+                   trajair, str(path))

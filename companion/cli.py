@@ -1,0 +1,92 @@
+"""The `companion` command."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from .airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
+from .cli_util import run_main, setup_logging
+from .sorts.primitives import DEFAULT_SORTS_PARAMS
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="companion", description="SoRTS autonomy companion")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def common(p):
+        p.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
+        p.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
+        p.add_argument("--params", type=Path, default=DEFAULT_SORTS_PARAMS, help="planner parameters")
+
+    b = sub.add_parser("bench", help="planner decision latency (p50/p99), JSON to stdout")
+    common(b)
+    b.add_argument("--planner", default="sorts", choices=("sorts", "ablation"))
+    b.add_argument("--decisions", type=int, default=300, help="decisions timed per case")
+    b.add_argument("--agents", default="2,5", help="comma-separated agent counts")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--costmap", type=Path)
+
+    c = sub.add_parser("costmap", help="build the cost map and save it to a file")
+    common(c)
+    c.add_argument("--trajair", type=Path, action="append", default=[],
+                   help="a folder of TrajAir .txt files to add (repeatable)")
+    c.add_argument("--out", type=Path, required=True)
+    return ap
+
+
+def _load(args):
+    from .sorts.costmap import CostMap
+    from .sorts.planner import PlannerParams
+    airport = load_airport(args.airport)
+    rules = PatternRules.load(args.pattern_rules)
+    params = PlannerParams.load(args.params)
+    costmap = None
+    if getattr(args, "costmap", None):
+        costmap = CostMap.load(args.costmap, airport, params.costmap)
+    return airport, rules, params, costmap
+
+
+def cmd_bench(args) -> int:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from .bench import bench_report, closed_loop_latency
+    from .sorts.costmap import CostMap
+    airport, rules, params, costmap = _load(args)
+    costmap = costmap or CostMap.build(airport, rules, params.costmap)
+    try:
+        counts = [int(x) for x in args.agents.split(",")]
+    except ValueError:
+        raise ValueError(f"--agents: expected comma-separated integers, got {args.agents!r}") from None
+    if args.decisions < 1 or any(n < 1 for n in counts):
+        raise ValueError("--decisions and --agents must be >= 1")
+    cases = {f"{n}_agents": closed_loop_latency(airport, rules, params, costmap, args.planner, n,
+                                                args.decisions, args.seed) for n in counts}
+    report = bench_report(cases, params)
+    report["planner"] = args.planner
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+def cmd_costmap(args) -> int:
+    from .sorts.costmap import CostMap
+    airport, rules, params, _ = _load(args)
+    cm = CostMap.build(airport, rules, params.costmap, args.trajair)
+    cm.save(args.out)
+    print(f"cost map for {airport.icao}: grid {cm.grid.shape}, "
+          f"{100 * float((cm.grid > 0).mean()):.2f}% of cells visited; sources: "
+          f"{'; '.join(cm.meta['sources'])} -> {args.out}")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose)
+    commands = {"bench": cmd_bench, "costmap": cmd_costmap}
+    return run_main("companion", lambda: commands[args.command](args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""Frames: geodetic <-> local ENU (pymap3d), and the TrajAir runway frame.
+
+The local frame is East/North in metres on the tangent plane at the airport
+reference point, with altitude kept as MSL metres (not ENU 'up'): over a
+12-km terminal area the Earth drops ~11 m below the tangent plane, and an
+altitude that changes with distance would be wrong for separation and for
+the pattern altitude. Heights are treated as ellipsoidal for the horizontal
+conversion; the geoid offset does not move a point horizontally.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymap3d
+
+from .units import KM_M
+
+
+@dataclass(frozen=True)
+class LocalFrame:
+    """East/North metres about (lat0, lon0); z is altitude MSL in metres."""
+
+    lat0_deg: float
+    lon0_deg: float
+    alt0_m: float
+
+    def to_local(self, lat_deg, lon_deg, alt_m):
+        """Geodetic (deg, deg, m MSL) -> (east m, north m, alt m MSL)."""
+        _check_finite("latitude/longitude/altitude", lat_deg, lon_deg, alt_m)
+        e, n, _ = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m,
+                                       self.lat0_deg, self.lon0_deg, self.alt0_m)
+        return e, n, alt_m
+
+    def to_geodetic(self, east_m, north_m, alt_m):
+        """(east m, north m, alt m MSL) -> geodetic (deg, deg, m MSL).
+
+        ENU 'up' of a point at a given altitude depends on its distance from
+        the origin (Earth curvature): solve for it in two fixed-point steps
+        (millimetre-exact inside 50 km)."""
+        _check_finite("east/north/altitude", east_m, north_m, alt_m)
+        east_m = np.asarray(east_m, dtype=float)
+        north_m = np.asarray(north_m, dtype=float)
+        alt_m = np.asarray(alt_m, dtype=float)
+        up = (alt_m - self.alt0_m) - (east_m ** 2 + north_m ** 2) / (2.0 * 6371000.0)
+        for _ in range(3):
+            lat, lon, h = pymap3d.enu2geodetic(east_m, north_m, up,
+                                               self.lat0_deg, self.lon0_deg, self.alt0_m)
+            up = up + (alt_m - h)
+        lat, lon, _ = pymap3d.enu2geodetic(east_m, north_m, up,
+                                           self.lat0_deg, self.lon0_deg, self.alt0_m)
+        if lat.ndim == 0:
+            return float(lat), float(lon), float(alt_m)
+        return lat, lon, alt_m
+
+
+@dataclass(frozen=True)
+class RunwayFrame:
+    """A 2-D frame anchored at a runway threshold, +x along the runway.
+
+    TrajAir's frame is one of these: origin at the runway-08 threshold, +x
+    toward the runway-26 threshold, +y 90 deg counter-clockwise of +x, z up;
+    all in km, z = altitude MSL. Used at the data boundary only.
+    """
+
+    origin_east_m: float
+    origin_north_m: float
+    x_bearing_rad: float  # compass bearing of +x
+
+    def from_local(self, east_m, north_m, alt_m):
+        """Local ENU metres -> runway-frame km (x, y, z)."""
+        de = np.asarray(east_m, dtype=float) - self.origin_east_m
+        dn = np.asarray(north_m, dtype=float) - self.origin_north_m
+        s, c = math.sin(self.x_bearing_rad), math.cos(self.x_bearing_rad)
+        x = de * s + dn * c           # along +x
+        y = -de * c + dn * s          # 90 deg counter-clockwise (left of +x)
+        return x / KM_M, y / KM_M, np.asarray(alt_m, dtype=float) / KM_M
+
+    def to_local(self, x_km, y_km, z_km):
+        """Runway-frame km -> local ENU metres (east, north, alt MSL)."""
+        x = np.asarray(x_km, dtype=float) * KM_M
+        y = np.asarray(y_km, dtype=float) * KM_M
+        s, c = math.sin(self.x_bearing_rad), math.cos(self.x_bearing_rad)
+        east = self.origin_east_m + x * s - y * c
+        north = self.origin_north_m + x * c + y * s
+        return east, north, np.asarray(z_km, dtype=float) * KM_M
+
+
+def bearing(from_e, from_n, to_e, to_n):
+    """Compass bearing (rad, [0, 2pi)) from one local point to another."""
+    return np.arctan2(np.asarray(to_e) - from_e, np.asarray(to_n) - from_n) % (2 * math.pi)
+
+
+def unit_vector(bearing_rad):
+    """(east, north) unit vector of a compass bearing."""
+    return np.array([math.sin(bearing_rad), math.cos(bearing_rad)])
+
+
+def _check_finite(what, *values):
+    for v in values:
+        if not np.all(np.isfinite(np.asarray(v, dtype=float))):
+            raise ValueError(f"{what} must be finite numbers, got {v!r}")
+
+
+def wind_vector(from_bearing_rad: float, speed_mps: float) -> tuple[float, float]:
+    """(east, north) velocity of the air for a wind reported, as pilots and
+    METARs do, by the direction it blows *from*."""
+    return (-speed_mps * math.sin(from_bearing_rad), -speed_mps * math.cos(from_bearing_rad))

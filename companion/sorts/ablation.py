@@ -1,0 +1,31 @@
+"""The paper's ablation (§Ablation): a myopic blend with no search,
+a* = argmax_a lambda*p_r(s, a) + (1 - lambda)*p_s(s, a), lambda = 0.3.
+
+As in the paper (and the reference code) nothing is pruned: the ablation
+shows what the tree search adds.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..types import Scene
+from .planner import Decision, PlanningContext, check_scene, timer
+
+
+class AblationPlanner:
+    name = "ablation"
+
+    def __init__(self, ctx: PlanningContext):
+        self.ctx = ctx
+        self.lam = ctx.params.ablation_lambda
+
+    def decide(self, scene: Scene, budget_s: float | None = None) -> Decision:
+        t0 = timer()
+        check_scene(scene, self.ctx)
+        s = scene.ego.state
+        pos, _ = self.ctx.primitives.rollout(s.east, s.north, s.alt, s.heading, scene.wind_en)
+        p_r = self.ctx.reference.action_distribution(s, self.ctx.reference_path(scene.ego), pos[0])
+        p_s = self.ctx.social.action_distributions(scene, [0])[0]
+        score = self.lam * p_r + (1.0 - self.lam) * p_s
+        a = int(np.argmax(score))
+        return Decision(a, timer() - t0, 0, float(score[a]))

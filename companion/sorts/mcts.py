@@ -1,0 +1,303 @@
+"""SoRTS: Monte Carlo Tree Search biased by the social, reference and cost-map
+modules (paper Eq. 3-7).
+
+Selection maximises U = Q + c1*P_S + c2*P_R with
+    P_S(s,a) = sqrt(N(s)) / (N(s,a) + 1) * p_s(s,a)                (Eq. 7)
+    Q, P_R running means of the backed-up value and reference term (Eq. 5, 6)
+An unexpanded node is a leaf: its value is the cost map (no rollout); the
+goal is +1 and an unavoidable loss of separation -1. Actions that lose
+separation are pruned.
+
+Shared clock (the reference code moves one agent per step and compares
+unsynchronised segments, sorts.md §11): a tree level is one 20-s step of
+the joint state. The ego picks its primitive at an ego node; the partner
+(the other agent with the soonest closest approach) then picks its own at a
+partner node, knowing the ego's; both are flown over the same 20 s and
+checked against each other at equal times. All other agents are advanced by
+the social module's most likely primitive in one joint rollout shared by
+the whole tree. With one agent in the sky, only the ego moves.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..types import Agent, AircraftState, Scene
+from .planner import Decision, PlanningContext, check_scene, end_state, timer
+from .separation import min_horizontal_distance, time_to_closest_approach, violates
+
+EGO, PARTNER = 0, 1
+_NEG = -np.inf
+
+
+class _Node:
+    __slots__ = ("depth", "mover", "states", "tracks", "headings", "partner_active", "pending",
+                 "pending_track", "pending_heading", "terminal", "expanded", "pos", "hdg",
+                 "valid", "p_s", "p_r", "n_s", "n_sa", "q", "pr", "children", "value")
+
+    def __init__(self, depth, mover, states, tracks, headings, partner_active,
+                 pending=None, pending_track=None, pending_heading=None, terminal=None):
+        self.depth = depth
+        self.mover = mover
+        self.states = states              # (ego, partner-or-None) AircraftState at node time
+        self.tracks = tracks              # last track (T+1, 3) per playing agent
+        self.headings = headings          # matching headings (T+1,)
+        self.partner_active = partner_active
+        self.pending = pending            # ego action awaiting the partner (partner nodes)
+        self.pending_track = pending_track
+        self.pending_heading = pending_heading
+        self.terminal = terminal
+        self.expanded = False
+        self.children = {}
+        self.n_s = 0
+
+
+class _Background:
+    """Agents outside the playing pair, advanced by the social module's most
+    likely primitive in one joint rollout (computed lazily, per depth)."""
+
+    def __init__(self, ctx: PlanningContext, scene: Scene, indices: list[int]):
+        self.ctx = ctx
+        self.indices = indices
+        self.scene = scene
+        self._states = [list(scene.agents)]     # agents at each depth
+        self._tracks: list[np.ndarray] = []
+
+    def tracks(self, depth: int) -> np.ndarray | None:
+        if not self.indices:
+            return None
+        prims = self.ctx.primitives
+        while len(self._tracks) <= depth:
+            agents = self._states[-1]
+            scene = Scene(self.scene.time + prims.duration * len(self._tracks), agents[0],
+                          tuple(agents[1:]), self.scene.wind_en)
+            p = self.ctx.social.action_distributions(scene, range(len(agents)))
+            nxt, tr = [], []
+            for i, agent in enumerate(agents):
+                a = int(np.argmax(p[i]))
+                s = agent.state
+                pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, scene.wind_en)
+                nxt.append(Agent(agent.id, end_state(prims, a, s, pos[0, a], hdg[0, a]),
+                                 agent.goal, pos[0, a]))
+                if i in self.indices:
+                    tr.append(pos[0, a])
+            self._states.append(nxt)
+            self._tracks.append(np.stack(tr))
+        return self._tracks[depth]
+
+    def agents_at(self, depth: int) -> list[Agent]:
+        self.tracks(depth)
+        return [self._states[depth][i] for i in self.indices] if self.indices else []
+
+
+class SortsPlanner:
+    name = "sorts"
+
+    def __init__(self, ctx: PlanningContext):
+        self.ctx = ctx
+        self.params = ctx.params.mcts
+
+    # -- public -------------------------------------------------------------------
+    def decide(self, scene: Scene, budget_s: float | None = None) -> Decision:
+        t0 = timer()
+        check_scene(scene, self.ctx)
+        budget = self.params.time_budget if budget_s is None else budget_s
+        self._scene = scene
+        self._ego = scene.ego
+        self._runway = self.ctx.runway(scene.ego)
+        self._runway_index = self.ctx.airport.runway_index(self._runway.ident)
+        partner_idx = self.choose_partner(scene)
+        others = [i for i in range(1, len(scene.agents)) if i != partner_idx]
+        self._partner = scene.agents[partner_idx] if partner_idx is not None else None
+        self._background = _Background(self.ctx, scene, others)
+        self._paths = [self.ctx.reference_path(scene.ego),
+                       self.ctx.reference_path(self._partner) if self._partner else None]
+
+        states = (scene.ego.state, self._partner.state if self._partner else None)
+        tracks = (scene.ego.history, self._partner.history if self._partner else None)
+        root = _Node(0, EGO, states, tracks, (None, None), self._partner is not None)
+        sims, slowest = 0, 0.0
+        self._expand(root)
+        while root.terminal is None and sims < self.params.simulations:
+            now = timer()
+            if budget > 0 and (now - t0) + slowest > budget:
+                break
+            self._simulate(root)
+            slowest = max(slowest, timer() - now)
+            sims += 1
+        action, value = self._choose(root)
+        info = {"partner": self._partner.id if self._partner else None,
+                "background": [scene.agents[i].id for i in others],
+                "valid_actions": int(root.valid.sum()),
+                "visits": int(root.n_sa.max()) if sims else 0}
+        return Decision(action, timer() - t0, sims, value, info)
+
+    def choose_partner(self, scene: Scene) -> int | None:
+        """Index (in scene.agents) of the other agent to plan jointly with: the
+        soonest closest approach among those passing within the conflict
+        distance inside the horizon; failing that, the closest approach."""
+        if len(scene.agents) < 2:
+            return None
+        ego = scene.ego.state
+        ve = ego.ground_velocity(scene.wind_en)
+        best, best_key = None, None
+        for i, agent in enumerate(scene.agents[1:], start=1):
+            t, d = time_to_closest_approach(ego.position, ve, agent.state.position,
+                                            agent.state.ground_velocity(scene.wind_en))
+            conflict = d < self.params.conflict_distance and t <= self.params.tcpa_horizon
+            key = (0, t, d) if conflict else (1, d, t)
+            if best_key is None or key < best_key:
+                best, best_key = i, key
+        return best
+
+    # -- tree ---------------------------------------------------------------------
+    def _simulate(self, root: _Node) -> None:
+        node, path = root, []
+        while True:
+            if node.terminal is not None:
+                value = node.terminal
+                break
+            if not node.expanded:
+                value = self._expand(node)
+                if node.terminal is not None:
+                    value = node.terminal
+                break
+            a = self._select(node)
+            path.append((node, a))
+            child = node.children.get(a)
+            if child is None:
+                child = self._child(node, a)
+                node.children[a] = child
+            node = child
+        # reference term backed up to each edge: mean adherence of the path below it
+        h = np.array([n.p_r[a] for n, a in path])
+        suffix = np.cumsum(h[::-1])[::-1] / np.arange(len(h), 0, -1) if len(h) else h
+        for (n, a), hr in zip(path, suffix):
+            k = n.n_sa[a]
+            n.q[a] = (k * n.q[a] + value) / (k + 1)
+            n.pr[a] = (k * n.pr[a] + hr) / (k + 1)
+            n.n_sa[a] = k + 1
+            n.n_s += 1
+
+    def _select(self, node: _Node) -> int:
+        p = self.params
+        u = node.q + p.c1 * math.sqrt(node.n_s) / (node.n_sa + 1.0) * node.p_s + p.c2 * node.pr
+        return int(np.argmax(np.where(node.valid, u, _NEG)))
+
+    def _expand(self, node: _Node) -> float:
+        ctx, prims = self.ctx, self.ctx.primitives
+        s: AircraftState = node.states[node.mover]
+        pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
+        pos, hdg = pos[0], hdg[0]
+        valid = self._valid(node, pos)
+        node.pos, node.hdg, node.valid = pos, hdg, valid
+        scene = self._node_scene(node)
+        node.p_s = ctx.social.action_distributions(scene, [0])[0]
+        node.p_r = ctx.reference.adherence(ctx.reference.errors(s, self._paths[node.mover], pos))
+        node.n_sa = np.zeros(prims.size)
+        node.q = np.zeros(prims.size)
+        node.pr = node.p_r.copy()
+        node.expanded = True
+        if not valid.any():
+            node.terminal = -1.0
+            return -1.0
+        node.value = self._leaf_value(node)
+        return node.value
+
+    def _valid(self, node: _Node, pos: np.ndarray) -> np.ndarray:
+        """Prune primitives that lose separation, go below the floor before the
+        threshold, or leave the planning area."""
+        ctx = self.ctx
+        gate = self._runway.gate_crossing(pos, ctx.rules.gate, ctx.airport.field_elevation)
+        j = np.arange(pos.shape[1])[None, :]
+        before_gate = (gate[:, None] == 0) | (j < gate[:, None])
+        low = (pos[:, :, 2] < ctx.floor()) & before_gate
+        valid = ~low[:, 1:].any(axis=1)
+        valid &= np.hypot(pos[:, -1, 0], pos[:, -1, 1]) <= ctx.params.offtrack_radius
+        bg = self._background.tracks(node.depth)
+        if bg is not None:
+            valid &= ~violates(pos[:, None], bg[None], ctx.params.separation).any(axis=1)
+        if node.mover == PARTNER:
+            valid &= ~violates(pos, node.pending_track[None], ctx.params.separation)
+        return valid
+
+    def _child(self, node: _Node, a: int) -> _Node:
+        prims = self.ctx.primitives
+        pos, hdg = node.pos[a], node.hdg[a]
+        if node.mover == EGO:
+            if self._runway.gate_crossing(pos[None], self.ctx.rules.gate,
+                                          self.ctx.airport.field_elevation)[0]:
+                return _Node(node.depth, EGO, node.states, node.tracks, node.headings,
+                             node.partner_active, terminal=1.0)
+            if node.partner_active:
+                return _Node(node.depth, PARTNER, node.states, node.tracks, node.headings, True,
+                             pending=a, pending_track=pos, pending_heading=hdg)
+            ego = end_state(prims, a, node.states[EGO], pos, hdg)
+            child = _Node(node.depth + 1, EGO, (ego, None), (pos, None), (hdg, None), False)
+        else:
+            ego_a = node.pending
+            ego = end_state(prims, ego_a, node.states[EGO], node.pending_track, node.pending_heading)
+            partner = end_state(prims, a, node.states[PARTNER], pos, hdg)
+            landed = bool(self._runway.gate_crossing(pos[None], self.ctx.rules.gate,
+                                                     self.ctx.airport.field_elevation)[0])
+            child = _Node(node.depth + 1, EGO, (ego, None if landed else partner),
+                          (node.pending_track, None if landed else pos),
+                          (node.pending_heading, None if landed else hdg), not landed)
+        if child.depth >= self.params.max_depth:
+            child.terminal = self._leaf_value(child)
+        return child
+
+    def _leaf_value(self, node: _Node) -> float:
+        """Cost-map value of the playing agents' latest tracks. At a partner
+        node the ego's pending track stands for the ego. Observed histories
+        (root level) carry no headings and are not scored."""
+        if node.mover == PARTNER:
+            items = [(node.pending_track, node.pending_heading)]
+        else:
+            items = [(node.tracks[EGO], node.headings[EGO])]
+        if node.partner_active:
+            items.append((node.tracks[PARTNER], node.headings[PARTNER]))
+        items = [(t, h) for t, h in items if h is not None]
+        if not items:
+            return 0.0
+        return self.ctx.costmap.leaf_value(np.stack([t for t, _ in items]),
+                                           np.stack([h for _, h in items]), self._runway_index)
+
+    def _node_scene(self, node: _Node) -> Scene:
+        """The joint scene at a node for the social module, the mover first."""
+        ego_s, partner_s = node.states
+        agents = [Agent(self._ego.id, ego_s, self._ego.goal, _history(node.tracks[EGO], ego_s))]
+        if node.partner_active:
+            partner = Agent(self._partner.id, partner_s, self._partner.goal,
+                            _history(node.tracks[PARTNER], partner_s))
+            agents.insert(0 if node.mover == PARTNER else 1, partner)
+        agents.extend(self._background.agents_at(node.depth))
+        return Scene(ego_s.t, agents[0], tuple(agents[1:]), self._scene.wind_en)
+
+    def _choose(self, root: _Node) -> tuple[int, float | None]:
+        if root.terminal is not None or not root.valid.any():
+            # no action keeps separation: take the one that keeps the most
+            return self._least_bad(root), -1.0
+        if root.n_sa.sum() == 0:
+            a = self._select(root)
+            return a, None
+        key = np.where(root.valid, root.n_sa + 1e-6 * (root.q - root.q.min()), _NEG)
+        a = int(np.argmax(key))
+        return a, float(root.q[a])
+
+    def _least_bad(self, root: _Node) -> int:
+        pos = root.pos
+        bg = self._background.tracks(0)
+        worst = np.full(len(pos), np.inf)
+        if bg is not None:
+            worst = np.minimum(worst, min_horizontal_distance(pos[:, None], bg[None]).min(axis=1))
+        if self._partner is not None:
+            p = self._partner.state
+            guess = self.ctx.primitives.rollout_motion(p, self._scene.wind_en)
+            worst = np.minimum(worst, min_horizontal_distance(pos, guess[None]))
+        return int(np.argmax(worst + 1e-3 * root.p_r))
+
+
+def _history(track, state: AircraftState) -> np.ndarray:
+    return track if track is not None else state.position[None, :]

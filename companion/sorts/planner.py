@@ -1,0 +1,180 @@
+"""One planner interface for SoRTS, the ablation and any later baseline.
+
+`PlanningContext` holds what every planner shares: the airport and pattern
+rules, the primitives, the three modules (reference, social, cost map),
+separation rules and each agent's reference path. `make_planner` builds a
+planner by name.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from .. import units
+from ..airport import Airport, PatternRules, Runway
+from ..config import ConfigError, load_toml
+from ..refpath import ReferencePath
+from ..types import Agent, AircraftState, Scene
+from .costmap import CostMap, CostMapParams
+from .primitives import DEFAULT_SORTS_PARAMS, PrimitiveSet
+from .reference import ReferenceModule, ReferenceParams
+from .separation import SeparationVolume
+from .social import ConstantVelocityParams, ConstantVelocitySocial, SocialModule
+
+
+@dataclass(frozen=True)
+class MctsParams:
+    simulations: int
+    c1: float
+    c2: float
+    max_depth: int
+    time_budget: float
+    conflict_distance: float
+    tcpa_horizon: float
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    primitives: PrimitiveSet
+    mcts: MctsParams
+    separation: SeparationVolume
+    min_height: float            # m AGL
+    offtrack_radius: float       # m
+    executor_lead: float         # s
+    reference: ReferenceParams
+    social_model: str
+    social_cv: ConstantVelocityParams
+    ablation_lambda: float
+    costmap: CostMapParams
+    source: str
+
+    @staticmethod
+    def load(path: str | Path = DEFAULT_SORTS_PARAMS) -> "PlannerParams":
+        cfg = load_toml(path)
+        prims = PrimitiveSet.from_section(cfg.section("primitives"))
+        m = cfg.section("mcts")
+        mcts = MctsParams(
+            simulations=m.integer("simulations", required=True, min=1),
+            c1=m.number("c1", required=True, min=0),
+            c2=m.number("c2", required=True, min=0),
+            max_depth=m.integer("max_depth", required=True, min=1, max=200),
+            time_budget=m.number("time_budget_s", 0.0, min=0),
+            conflict_distance=m.number("conflict_distance_m", 3000.0, min=0),
+            tcpa_horizon=m.number("tcpa_horizon_s", 300.0, min=1),
+        )
+        m.done()
+        s = cfg.section("separation")
+        vertical_ft = s.number("vertical_ft", 0.0, min=0)
+        sep = SeparationVolume("planner", s.number("horizontal_m", required=True, min=1),
+                               units.ft_to_m(vertical_ft) if vertical_ft > 0 else math.inf)
+        s.done()
+        p = cfg.section("planner")
+        min_height = units.ft_to_m(p.number("min_height_ft_agl", 100.0, min=0))
+        offtrack = p.number("offtrack_radius_m", 12000.0, min=1000)
+        lead = p.number("executor_lead_s", 5.0, min=0.5)
+        p.done()
+        ref = ReferenceParams.from_section(cfg.section("reference"))
+        so = cfg.section("social")
+        model = so.string("model", "cv", choices=("cv",))
+        cv = ConstantVelocityParams.from_section(so)
+        so.done()
+        ab = cfg.section("ablation")
+        lam = ab.number("lambda", required=True, min=0, max=1)
+        ab.done()
+        cm = CostMapParams.from_section(cfg.section("costmap"))
+        cfg.done()
+        return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, cv,
+                             lam, cm, str(path))
+
+
+@dataclass
+class Decision:
+    action: int
+    elapsed_s: float
+    simulations: int = 0
+    value: float | None = None
+    info: dict = field(default_factory=dict)
+
+
+class Planner(Protocol):
+    name: str
+
+    def decide(self, scene: Scene, budget_s: float | None = None) -> Decision:
+        """Choose the ego's next primitive."""
+
+
+class PlanningContext:
+    """Everything planners share, built once and reused across decisions."""
+
+    def __init__(self, params: PlannerParams, airport: Airport, rules: PatternRules,
+                 costmap: CostMap | None = None, social: SocialModule | None = None):
+        self.params = params
+        self.airport = airport
+        self.rules = rules
+        self.primitives = params.primitives
+        self.reference = ReferenceModule(params.reference, self.primitives)
+        self.social = social or ConstantVelocitySocial(params.social_cv, self.primitives)
+        self.costmap = costmap or CostMap.build(airport, rules, params.costmap)
+        self._paths: dict[str, ReferencePath] = {}
+
+    def runway(self, agent: Agent) -> Runway:
+        try:
+            return self.airport.runway(agent.goal)
+        except KeyError as exc:
+            raise ValueError(f"agent {agent.id}: {exc.args[0]}") from None
+
+    def reference_path(self, agent: Agent) -> ReferencePath:
+        """The agent's reference path: set by the owner of the agent, or the
+        FAA pattern from where the agent was first seen (the planner assumes
+        other pilots fly the published pattern to their runway)."""
+        path = self._paths.get(agent.id)
+        if path is None or path.runway != agent.goal:
+            path = self.airport.pattern_path(self.runway(agent), agent.state, self.rules)
+            self._paths[agent.id] = path
+        return path
+
+    def set_reference_path(self, agent_id: str, path: ReferencePath) -> None:
+        self._paths[agent_id] = path
+
+    def forget(self, agent_id: str) -> None:
+        self._paths.pop(agent_id, None)
+
+    def floor(self) -> float:
+        return self.airport.field_elevation + self.params.min_height
+
+
+def check_scene(scene: Scene, ctx: PlanningContext) -> None:
+    """Refuse scenes the planner cannot plan from, with a clear reason."""
+    if not isinstance(scene, Scene):
+        raise TypeError(f"expected a Scene, got {type(scene).__name__}")
+    for agent in scene.agents:
+        ctx.runway(agent)
+        if agent.state.airspeed <= 0:
+            raise ValueError(f"agent {agent.id}: airspeed must be positive, got {agent.state.airspeed}")
+
+
+def end_state(prims: PrimitiveSet, action: int, start: AircraftState,
+              pos: np.ndarray, hdg: np.ndarray) -> AircraftState:
+    """State at the end of an already rolled-out primitive (pos (T+1,3))."""
+    return AircraftState(start.t + prims.duration, float(pos[-1, 0]), float(pos[-1, 1]),
+                         float(pos[-1, 2]), float(hdg[-1] % (2 * math.pi)),
+                         float(prims.airspeed[action]), float(prims.climb_rate[action]),
+                         float(prims.turn_rate[action]))
+
+
+def make_planner(name: str, ctx: PlanningContext) -> Planner:
+    from .ablation import AblationPlanner
+    from .mcts import SortsPlanner
+    planners = {"sorts": SortsPlanner, "ablation": AblationPlanner}
+    if name not in planners:
+        raise ConfigError(f"unknown planner {name!r}; choose one of {sorted(planners)}")
+    return planners[name](ctx)
+
+
+def timer() -> float:
+    return time.perf_counter()

@@ -1,0 +1,198 @@
+"""The motion-primitive action space (paper: 252 primitives of 20 s).
+
+A primitive holds airspeed V, bank phi and climb rate w for its duration.
+Dynamics are the coordinated turn (companion.kinematics): horizontal speed
+V_h = sqrt(V^2 - w^2) (airspeed is the 3-D speed), turn rate
+omega = g*tan(phi)/V_h. Positive bank turns right. Unlike the reference
+code's stored library (t_k = 20k/19 s, 197 ft/min per m/s) we sample at a
+fixed interval and use the exact 196.85 ft/min per m/s.
+
+Everything is vectorised: `rollout` returns all primitives for a batch of
+start states in one call.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import units
+from ..config import Section, load_toml, params_path
+from ..kinematics import arc_offsets, body_to_local, turn_rate
+from ..types import AircraftState, GuidedTargets
+
+DEFAULT_SORTS_PARAMS = params_path("sorts.toml")
+
+
+@dataclass(frozen=True)
+class PrimitiveSet:
+    airspeed: np.ndarray      # (A,) m/s
+    bank: np.ndarray          # (A,) rad
+    climb_rate: np.ndarray    # (A,) m/s
+    duration: float           # s
+    times: np.ndarray         # (T,) sample times in (0, duration]
+
+    def __post_init__(self):
+        vh = np.sqrt(self.airspeed ** 2 - self.climb_rate ** 2)
+        omega = turn_rate(vh, self.bank)
+        fwd, right = arc_offsets(vh[:, None], omega[:, None], self.times[None, :])
+        for name, value in (("horizontal_speed", vh), ("turn_rate", omega), ("forward", fwd),
+                            ("right", right), ("up", self.climb_rate[:, None] * self.times[None, :]),
+                            ("dheading", omega[:, None] * self.times[None, :])):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    horizontal_speed: np.ndarray = None   # (A,)
+    turn_rate: np.ndarray = None          # (A,) rad/s
+    forward: np.ndarray = None            # (A, T) body-frame displacement (m)
+    right: np.ndarray = None              # (A, T)
+    up: np.ndarray = None                 # (A, T)
+    dheading: np.ndarray = None           # (A, T) rad
+
+    @property
+    def size(self) -> int:
+        return len(self.airspeed)
+
+    @staticmethod
+    def from_section(sec: Section) -> "PrimitiveSet":
+        speeds = sec.numbers("airspeeds_kt", required=True)
+        banks = sec.numbers("banks_deg", required=True)
+        climbs = sec.numbers("climb_rates_fpm", required=True)
+        duration = sec.number("duration_s", required=True, min=1.0)
+        interval = sec.number("sample_interval_s", required=True, min=0.05)
+        if any(s <= 0 for s in speeds):
+            raise sec.error("airspeeds_kt", f"airspeeds must be positive, got {list(speeds)}")
+        if any(abs(b) >= 60 for b in banks):
+            raise sec.error("banks_deg", f"banks must be within +-60 deg, got {list(banks)}")
+        if max(abs(c) for c in climbs) >= min(speeds) * units.KT_MPS / units.FPM_MPS:
+            raise sec.error("climb_rates_fpm", "a climb rate exceeds the slowest airspeed")
+        steps = duration / interval
+        if abs(steps - round(steps)) > 1e-9:
+            raise sec.error("sample_interval_s", f"must divide duration_s ({duration}) evenly")
+        sec.done()
+        v, b, c = np.meshgrid(units.kt_to_mps(np.array(speeds)), np.deg2rad(np.array(banks)),
+                              units.fpm_to_mps(np.array(climbs)), indexing="ij")
+        times = interval * np.arange(1, int(round(steps)) + 1)
+        return PrimitiveSet(v.ravel(), b.ravel(), c.ravel(), duration, times)
+
+    @staticmethod
+    def load(path: str | Path = DEFAULT_SORTS_PARAMS) -> "PrimitiveSet":
+        cfg = load_toml(path)
+        return PrimitiveSet.from_section(cfg.section("primitives"))
+
+    # -- motion ---------------------------------------------------------------
+    def rollout(self, east, north, alt, heading, wind_en=(0.0, 0.0)):
+        """All primitives from a batch of B start states.
+
+        Returns positions (B, A, T+1, 3) with sample 0 the start point, and
+        headings (B, A, T+1). Inputs are scalars or (B,) arrays."""
+        east, north, alt, heading = (np.atleast_1d(np.asarray(x, dtype=float))
+                                     for x in (east, north, alt, heading))
+        h = heading[:, None, None]
+        de, dn = body_to_local(h, self.forward[None], self.right[None])
+        t = self.times[None, None, :]
+        b, a, n = len(east), self.size, len(self.times)
+        pos = np.empty((b, a, n + 1, 3))
+        pos[:, :, 0, 0] = east[:, None]
+        pos[:, :, 0, 1] = north[:, None]
+        pos[:, :, 0, 2] = alt[:, None]
+        pos[:, :, 1:, 0] = east[:, None, None] + de + wind_en[0] * t
+        pos[:, :, 1:, 1] = north[:, None, None] + dn + wind_en[1] * t
+        pos[:, :, 1:, 2] = alt[:, None, None] + self.up[None]
+        hdg = np.empty((b, a, n + 1))
+        hdg[:, :, 0] = heading[:, None]
+        hdg[:, :, 1:] = heading[:, None, None] + self.dheading[None]
+        return pos, hdg
+
+    def rollout_motion(self, state: AircraftState, wind_en=(0.0, 0.0)) -> np.ndarray:
+        """The track (T+1, 3) of holding a state's own speed, turn rate and
+        climb rate for one primitive duration (the constant-velocity /
+        constant-turn prediction)."""
+        vh = state.horizontal_speed
+        fwd, right = arc_offsets(vh, state.turn_rate, self.times)
+        de, dn = body_to_local(state.heading, fwd, right)
+        out = np.empty((len(self.times) + 1, 3))
+        out[0] = state.position
+        out[1:, 0] = state.east + de + wind_en[0] * self.times
+        out[1:, 1] = state.north + dn + wind_en[1] * self.times
+        out[1:, 2] = state.alt + state.climb_rate * self.times
+        return out
+
+    def end_state(self, action: int, start: AircraftState, wind_en=(0.0, 0.0)) -> AircraftState:
+        pos, hdg = self.rollout(start.east, start.north, start.alt, start.heading, wind_en)
+        p = pos[0, action, -1]
+        return AircraftState(start.t + self.duration, float(p[0]), float(p[1]), float(p[2]),
+                             float(hdg[0, action, -1] % (2 * math.pi)),
+                             float(self.airspeed[action]), float(self.climb_rate[action]),
+                             float(self.turn_rate[action]))
+
+    # -- naming -----------------------------------------------------------------
+    def describe(self, action: int) -> dict:
+        return {"index": int(action),
+                "airspeed_kt": round(float(units.mps_to_kt(self.airspeed[action])), 1),
+                "bank_deg": round(math.degrees(float(self.bank[action])), 1),
+                "climb_rate_fpm": round(float(units.mps_to_fpm(self.climb_rate[action])), 0)}
+
+    def nearest(self, airspeed: float, bank: float, climb_rate: float) -> int:
+        """Index of the primitive closest to a (V, phi, w) command."""
+        dv = (self.airspeed - airspeed) / units.kt_to_mps(20.0)
+        db = (self.bank - bank) / math.radians(5.0)
+        dc = (self.climb_rate - climb_rate) / units.fpm_to_mps(250.0)
+        return int(np.argmin(dv * dv + db * db + dc * dc))
+
+
+class PrimitiveExecutor:
+    """Turns the primitive being flown into guided targets for an autopilot.
+
+    The heading target is led along the primitive's heading profile by
+    `lead_s` seconds (so a 30-degree-bank turn of more than 180 degrees is
+    turned the right way), with the lateral-acceleration limit g*tan(phi):
+    an autopilot that turns at that limit flies the primitive exactly."""
+
+    def __init__(self, primitives: PrimitiveSet, lead_s: float = 5.0):
+        self.primitives = primitives
+        self.lead_s = lead_s
+        self.action: int | None = None
+        self._start: AircraftState | None = None
+
+    def start(self, action: int, state: AircraftState) -> None:
+        if not 0 <= action < self.primitives.size:
+            raise ValueError(f"primitive index {action} out of range 0..{self.primitives.size - 1}")
+        self.action = int(action)
+        self._start = state
+
+    @property
+    def active(self) -> bool:
+        return self.action is not None
+
+    def targets(self, t: float) -> GuidedTargets:
+        if self.action is None or self._start is None:
+            raise RuntimeError("no primitive started")
+        p, a, s = self.primitives, self.action, self._start
+        elapsed = min(max(t - s.t + self.lead_s, 0.0), p.duration)
+        omega = float(p.turn_rate[a])
+        climb = float(p.climb_rate[a])
+        return GuidedTargets(
+            airspeed=float(p.airspeed[a]),
+            climb_rate=abs(climb),
+            altitude=s.alt + climb * p.duration,
+            heading=(s.heading + omega * elapsed) % (2 * math.pi),
+            lateral_accel=abs(float(p.horizontal_speed[a]) * omega),
+        )
+
+
+def track_errors(tracks: np.ndarray, target: np.ndarray, vertical_weight: float) -> np.ndarray:
+    """Mean distance (m) of each primitive's track (A, T+1, 3) from a target
+    track (T, 3) sampled at the same times, vertical error weighted."""
+    d = tracks[:, 1:, :] - target[None]
+    dist = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + (vertical_weight * d[..., 2]) ** 2)
+    return dist.mean(axis=1)
+
+
+def error_distribution(errors: np.ndarray, temperature: float) -> np.ndarray:
+    """p ∝ exp(-error / temperature) over primitives."""
+    score = -(errors - errors.min()) / temperature
+    p = np.exp(score)
+    return p / p.sum()

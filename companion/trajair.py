@@ -1,0 +1,95 @@
+"""TrajAir files at the data boundary (research/sorts.md §10).
+
+A TrajAir scene file is space-separated text, no header, one row per
+aircraft per second: `Frame ID x y z Headwind Crosswind`, with x, y, z in km
+in the airport's runway frame (origin at the runway-08 threshold at KBTP)
+and z the altitude MSL, wind in m/s. Reading checks every row and reports
+the file and line of the first bad one; nothing is silently skipped.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .geo import RunwayFrame
+
+COLUMNS = ("frame", "id", "x_km", "y_km", "z_km", "headwind_mps", "crosswind_mps")
+
+
+class TrajAirError(ValueError):
+    """A TrajAir file is missing, truncated or malformed."""
+
+
+@dataclass(frozen=True)
+class TrajAirTable:
+    path: str
+    frame: np.ndarray       # (R,) int seconds
+    aircraft: np.ndarray    # (R,) int id
+    xyz_km: np.ndarray      # (R, 3)
+    wind: np.ndarray        # (R, 2) headwind, crosswind m/s
+
+    def tracks(self) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per aircraft: (frames, xyz_km, wind) sorted by frame."""
+        out = {}
+        for ident in np.unique(self.aircraft):
+            sel = self.aircraft == ident
+            order = np.argsort(self.frame[sel], kind="stable")
+            out[int(ident)] = (self.frame[sel][order], self.xyz_km[sel][order],
+                               self.wind[sel][order])
+        return out
+
+
+def read_trajair_file(path: str | Path) -> TrajAirTable:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise TrajAirError(f"{path}: file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TrajAirError(f"{path}: cannot read: {exc}") from None
+    rows = []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) != len(COLUMNS):
+            raise TrajAirError(f"{path}: line {lineno}: expected {len(COLUMNS)} columns "
+                               f"({' '.join(COLUMNS)}), got {len(parts)}")
+        try:
+            values = [float(p) for p in parts]
+        except ValueError:
+            raise TrajAirError(f"{path}: line {lineno}: not a number in {line.strip()!r}") from None
+        if not all(math.isfinite(v) for v in values):
+            raise TrajAirError(f"{path}: line {lineno}: non-finite value in {line.strip()!r}")
+        if values[0] != int(values[0]) or values[1] != int(values[1]):
+            raise TrajAirError(f"{path}: line {lineno}: Frame and ID must be integers")
+        rows.append(values)
+    if not rows:
+        raise TrajAirError(f"{path}: no data rows")
+    a = np.array(rows)
+    return TrajAirTable(str(path), a[:, 0].astype(np.int64), a[:, 1].astype(np.int64),
+                        a[:, 2:5], a[:, 5:7])
+
+
+def trajair_files(folder: str | Path) -> list[Path]:
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise TrajAirError(f"{folder}: not a directory of TrajAir .txt files")
+    files = sorted(folder.rglob("*.txt"))
+    if not files:
+        raise TrajAirError(f"{folder}: holds no .txt files")
+    return files
+
+
+def to_local_track(frame: RunwayFrame, xyz_km: np.ndarray) -> np.ndarray:
+    """TrajAir km rows (K, 3) -> local (east, north, alt MSL) metres (K, 3)."""
+    e, n, z = frame.to_local(xyz_km[:, 0], xyz_km[:, 1], xyz_km[:, 2])
+    return np.stack([e, n, z], axis=-1)
+
+
+def from_local_track(frame: RunwayFrame, points: np.ndarray) -> np.ndarray:
+    x, y, z = frame.from_local(points[:, 0], points[:, 1], points[:, 2])
+    return np.stack([x, y, z], axis=-1)

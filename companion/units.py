@@ -1,0 +1,82 @@
+"""Unit conversions: the one place aviation units meet SI.
+
+Inside the code everything is SI (m, s, rad, m/s). Aviation units (ft, kt,
+ft/min, nm, deg) appear only at the edges: config files, MAVLink fields,
+TrajAir files and what a person reads. Headings are compass bearings
+(0 = north, clockwise positive) in radians.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+FT_M = 0.3048
+KT_MPS = 1852.0 / 3600.0
+FPM_MPS = FT_M / 60.0
+NM_M = 1852.0
+KM_M = 1000.0
+G = 9.80665
+
+
+def ft_to_m(ft):
+    return ft * FT_M
+
+
+def m_to_ft(m):
+    return m / FT_M
+
+
+def kt_to_mps(kt):
+    return kt * KT_MPS
+
+
+def mps_to_kt(mps):
+    return mps / KT_MPS
+
+
+def fpm_to_mps(fpm):
+    return fpm * FPM_MPS
+
+
+def mps_to_fpm(mps):
+    return mps / FPM_MPS
+
+
+def nm_to_m(nm):
+    return nm * NM_M
+
+
+def m_to_nm(m):
+    return m / NM_M
+
+
+def km_to_m(km):
+    return km * KM_M
+
+
+def m_to_km(m):
+    return m / KM_M
+
+
+def deg_to_rad(deg):
+    return np.deg2rad(deg) if isinstance(deg, np.ndarray) else math.radians(deg)
+
+
+def rad_to_deg(rad):
+    return np.rad2deg(rad) if isinstance(rad, np.ndarray) else math.degrees(rad)
+
+
+def wrap_pi(angle):
+    """Wrap an angle (rad) to [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def wrap_2pi(angle):
+    """Wrap an angle (rad) to [0, 2*pi)."""
+    return angle % (2.0 * math.pi)
+
+
+def heading_deg(rad: float) -> float:
+    """Compass heading in degrees [0, 360) for a person to read."""
+    return math.degrees(wrap_2pi(rad))

@@ -1,0 +1,145 @@
+"""The `sitl` command: the simulator's experiments."""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
+from companion.cli_util import run_main, setup_logging
+from companion.sorts.costmap import CostMap
+from companion.sorts.planner import PlannerParams
+from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
+
+from .experiment import DEFAULT_SELFPLAY, SelfPlayConfig
+from .report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
+from .selfplay import Setup, now, run_episodes, summarise
+
+log = logging.getLogger("sitl")
+PLANNERS = ("sorts", "ablation")
+
+
+def _int_list(text: str) -> list[int]:
+    out = []
+    for part in text.split(","):
+        if "-" in part:
+            lo, hi = part.split("-", 1)
+            out.extend(range(int(lo), int(hi) + 1))
+        else:
+            out.append(int(part))
+    if not out or any(n < 1 for n in out):
+        raise argparse.ArgumentTypeError(f"expected agent counts like 2 or 2-5 or 2,3, got {text!r}")
+    return out
+
+
+def _planner_list(text: str) -> list[str]:
+    names = [p.strip() for p in text.split(",") if p.strip()]
+    bad = [p for p in names if p not in PLANNERS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(f"planner must be one of {', '.join(PLANNERS)} "
+                                         f"(comma-separated for several), got {text!r}")
+    return names
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="sitl", description="SoRTS simulator and experiments")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    sub = ap.add_subparsers(dest="command", required=True)
+    sp = sub.add_parser("selfplay", help="the paper's self-play experiment")
+    sp.add_argument("--planner", type=_planner_list, default=["sorts"],
+                    help="sorts | ablation, or several comma-separated (default sorts)")
+    sp.add_argument("--agents", type=_int_list, default=[2], help="agents per episode: 2, 2-5 or 2,4")
+    sp.add_argument("--episodes", type=int, default=100)
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--world", choices=("kinematic",), default="kinematic",
+                    help="kinematic (the JSBSim world arrives with the SITL issue)")
+    sp.add_argument("--out", type=Path, default=Path("runs/selfplay"))
+    sp.add_argument("--jobs", type=int, default=1, help="episodes run in parallel processes")
+    sp.add_argument("--plots", type=int, default=4, help="episodes to plot per run")
+    sp.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
+    sp.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
+    sp.add_argument("--params", type=Path, default=DEFAULT_SORTS_PARAMS, help="planner parameters")
+    sp.add_argument("--config", type=Path, default=DEFAULT_SELFPLAY, help="experiment parameters")
+    sp.add_argument("--costmap", type=Path, help="a cost map file (default: built from the airport)")
+    tb = sub.add_parser("table", help="merge summary.json files into the paper-layout table")
+    tb.add_argument("summaries", type=Path, nargs="+", help="summary.json files or run folders")
+    tb.add_argument("--out", type=Path, help="write the table here (default: print it)")
+    return ap
+
+
+def cmd_selfplay(args) -> int:
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    airport = load_airport(args.airport)
+    rules = PatternRules.load(args.pattern_rules)
+    params = PlannerParams.load(args.params)
+    config = SelfPlayConfig.load(args.config)
+    costmap = (CostMap.load(args.costmap, airport, params.costmap) if args.costmap
+               else CostMap.build(airport, rules, params.costmap))
+    runs = [(p, n) for n in args.agents for p in args.planner]
+    single = len(runs) == 1
+    summaries = []
+    for planner, agents in runs:
+        out = args.out if single else args.out / f"{planner}_{agents}"
+        out.mkdir(parents=True, exist_ok=True)
+        setup = Setup(airport, rules, params, config, costmap, planner)
+        t0 = now()
+        with tqdm(total=args.episodes, desc=f"{planner} x{agents}", unit="ep",
+                  disable=None, file=sys.stderr) as bar:
+            results = run_episodes(setup, agents, args.episodes, args.seed, args.jobs, bar.update)
+        summary = summarise(results, planner, agents, args.seed, now() - t0)
+        summary["jobs"] = args.jobs
+        summaries.append(summary)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        with (out / "episodes.jsonl").open("w") as fh:
+            for ep in results:
+                fh.write(json.dumps(ep) + "\n")
+        (out / "table.md").write_text(table_markdown([summary]))
+        for ep in pick_episodes_to_plot(results, args.plots):
+            plot_episode(ep, airport, out / f"episode_{ep['episode']:03d}.png",
+                         f"{PLANNER_LABELS.get(planner, planner)}, {agents} agents, "
+                         f"episode {ep['episode']} (seed {args.seed})")
+        print(f"{planner} x{agents}: success {100 * summary['success']:.1f}%  "
+              f"LoS {100 * summary['los']:.1f}%  timeout {100 * summary['timeout']:.1f}%  "
+              f"offtrack {100 * summary['offtrack']:.1f}%  NMAC {100 * summary['nmac']:.1f}%  "
+              f"decision p50 {summary['decision_ms_p50']:.0f} ms p99 {summary['decision_ms_p99']:.0f} ms"
+              f"  -> {out}")
+    if not single:
+        (args.out / "table.md").write_text(table_markdown(summaries))
+        print(f"table: {args.out / 'table.md'}")
+    return 0
+
+
+def cmd_table(args) -> int:
+    summaries = []
+    for p in args.summaries:
+        f = p / "summary.json" if p.is_dir() else p
+        try:
+            summaries.append(json.loads(f.read_text()))
+        except FileNotFoundError:
+            raise ValueError(f"{f}: no such summary file") from None
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{f}: not valid JSON ({exc})") from None
+    text = table_markdown(summaries)
+    if args.out:
+        args.out.write_text(text)
+    else:
+        print(text, end="")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose)
+    commands = {"selfplay": cmd_selfplay, "table": cmd_table}
+    return run_main("sitl", lambda: commands[args.command](args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,94 @@
+"""Self-play outputs a person reads: the paper-layout table and episode plots."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from companion.airport import Airport  # noqa: E402
+
+PLANNER_LABELS = {"sorts": "SoRTS", "ablation": "Ablation", "pattern": "Human (pattern pilots)"}
+PAPER = {  # the paper's self-play table, success / LS / timeout / offtrack (%) and RE (km)
+    ("ablation", 2): (88.0, 12.0, 0.0, 0.0, 2.05), ("sorts", 2): (92.5, 4.0, 1.0, 2.5, 2.15),
+    ("ablation", 3): (74.7, 18.0, 5.3, 2.0, 2.02), ("sorts", 3): (86.3, 12.7, 0.3, 0.7, 2.03),
+    ("ablation", 4): (74.0, 18.5, 5.3, 3.2, 2.09), ("sorts", 4): (86.0, 13.0, 0.75, 0.25, 2.07),
+    ("ablation", 5): (69.4, 21.2, 6.2, 3.2, 2.04), ("sorts", 5): (81.8, 16.4, 1.6, 0.2, 2.06),
+}
+
+
+def table_markdown(summaries: list[dict]) -> str:
+    """The paper's self-play table layout, one row per (agents, planner),
+    with our extra columns and the paper's figures beside ours."""
+    rows = sorted(summaries, key=lambda s: (s["agents"], s["planner"] != "ablation", s["planner"]))
+    pct = lambda x: "-" if x is None else f"{100 * x:.1f}"
+    lines = [
+        "| # Agents | Algorithm | Success (↑%) | LS (↓%) | Timeout (↓%) | Offtrack (↓%) | "
+        "Ground (↓%) | RE (km) | NMAC (%) | LoS 0.3 km (%) | p50 / p99 ms | Paper S / LS / T / O / RE |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in rows:
+        paper = PAPER.get((s["planner"], s["agents"]))
+        ptxt = " / ".join(f"{v:g}" for v in paper) if paper else "-"
+        re = "-" if s["reference_error_km"] is None else f"{s['reference_error_km']:.2f}"
+        lines.append(
+            f"| {s['agents']} | {PLANNER_LABELS.get(s['planner'], s['planner'])} | "
+            f"{pct(s['success'])} | {pct(s['los'])} | {pct(s['timeout'])} | {pct(s['offtrack'])} | "
+            f"{pct(s['ground'])} | {re} | {pct(s['nmac'])} | {pct(s['los_300m'])} | "
+            f"{s['decision_ms_p50']:.0f} / {s['decision_ms_p99']:.0f} | {ptxt} |")
+    episodes = sorted({s["episodes"] for s in summaries})
+    lines += ["",
+              f"{'/'.join(map(str, episodes))} episodes per row, seed {summaries[0]['seed']}, "
+              f"world {summaries[0]['world']}. LS: loss of separation at 0.2 km horizontal "
+              "(the paper's table), checked between every pair at equal times; an agent that "
+              "lost separation counts as LS whatever happened after. NMAC: < 500 ft horizontal "
+              "and < 100 ft vertical. RE: mean distance from the executed path to the reference "
+              "path over successful agents (the paper's RE is defined differently, so compare "
+              "trends, not values)."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_episode(ep: dict, airport: Airport, path: Path, title: str) -> None:
+    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    for r in airport.runways:
+        far = r.threshold + r.along * r.length
+        ax.plot([r.threshold[0] / 1000, far[0] / 1000], [r.threshold[1] / 1000, far[1] / 1000],
+                color="k", lw=4, solid_capstyle="butt")
+        ax.annotate(r.ident, r.threshold / 1000 - r.along * 0.35, ha="center", va="center", fontsize=8)
+    colors = plt.cm.tab10.colors
+    for k, a in enumerate(ep["agents"]):
+        c = colors[k % len(colors)]
+        ref = np.array(a["reference"]) / 1000
+        trk = np.array(a["track"]) / 1000
+        ax.plot(ref[:, 0], ref[:, 1], "--", color=c, lw=1, alpha=0.6)
+        ax.plot(trk[:, 0], trk[:, 1], "-", color=c, lw=1.6, label=f"{a['id']}: {a['outcome']}")
+        ax.plot(trk[0, 0], trk[0, 1], "o", color=c)
+        for p in a["los_points"]:
+            ax.plot(p["at"][0] / 1000, p["at"][1] / 1000, "x", color="red", ms=10, mew=2)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (km)")
+    ax.set_ylabel("north (km)")
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{title}\nrunway {ep['runway']}, wind {ep['wind_from_deg']:.0f}° at "
+                 f"{ep['wind_kt']:.0f} kt (dashed: reference, x: loss of separation)", fontsize=9)
+    ax.legend(loc="upper right", fontsize=8)
+    lim = max(10.5, max(abs(v) for a in ep["agents"] for p in a["track"] for v in p[:2]) / 1000 + 0.5)
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def pick_episodes_to_plot(results: list[dict], count: int) -> list[dict]:
+    """The first episodes, plus the first ones with a failure."""
+    first = results[: max(1, count // 2)]
+    failed = [e for e in results if e not in first
+              and any(a["outcome"] != "success" for a in e["agents"])]
+    picked = first + failed[: count - len(first)]
+    return picked[:count] if count > 0 else []
+
+

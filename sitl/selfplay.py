@@ -1,0 +1,216 @@
+"""The paper's self-play experiment in a world of our own (§Self-Play).
+
+Each episode spawns N agents on a circle around the airport at distinct
+bearings, inbound above pattern altitude, every one flown by its own
+in-process planner; all land on the runway the wind makes active. Every
+world tick, every pair of airborne agents is checked for separation at
+equal times. An agent's outcome is `los` if it ever lost separation (the
+paper's 0.2 km horizontal) and otherwise how its flight ended: `success`
+(crossed the landing gate), `offtrack`, `ground` (flew into the terrain)
+or `timeout`. NMAC and the 0.3-km loss are reported beside it.
+"""
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.airport import Airport, PatternRules
+from companion.arrivals import ring_arrival, ring_bearings
+from companion.geo import wind_vector
+from companion.sorts.costmap import CostMap
+from companion.sorts.planner import PlannerParams, PlanningContext, make_planner
+from companion.sorts.separation import min_horizontal_distance, violates
+from companion import units
+
+from .controllers import PlannerController
+from .experiment import SelfPlayConfig
+from .kinematic import KinematicAircraft
+from .world import World
+
+OUTCOMES = ("success", "los", "timeout", "offtrack", "ground")
+
+
+@dataclass
+class AgentRecord:
+    id: str
+    spawn_bearing_deg: float
+    spawn_height_ft_agl: float
+    track: list = field(default_factory=list)     # positions at every tick
+    end: str | None = None                        # how the flight ended
+    end_time: float | None = None
+    los: bool = False
+    los_wide: bool = False
+    nmac: bool = False
+    los_points: list = field(default_factory=list)
+    min_separation_m: float = math.inf
+    decisions_ms: list = field(default_factory=list)
+
+    @property
+    def outcome(self) -> str:
+        return "los" if self.los else (self.end or "timeout")
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What every episode of a run shares (built once per process)."""
+    airport: Airport
+    rules: PatternRules
+    params: PlannerParams
+    config: SelfPlayConfig
+    costmap: CostMap
+    planner: str
+
+
+def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
+    cfg, ap, rules, params = setup.config, setup.airport, setup.rules, setup.params
+    rng = np.random.default_rng([seed, episode])
+    wind_speed = float(rng.uniform(*cfg.wind_speed))
+    wind_from = cfg.wind_from if cfg.wind_from is not None else float(rng.uniform(0, 2 * math.pi))
+    wind = wind_vector(wind_from, wind_speed)
+    runway = ap.active_runway(wind)
+    world = World(wind, cfg.dt)
+    records: dict[str, AgentRecord] = {}
+    controllers: dict[str, PlannerController] = {}
+    paths = {}
+    for i, b in enumerate(ring_bearings(rng, agents, cfg.min_bearing_separation)):
+        h = float(rng.uniform(*cfg.spawn_height))
+        start = ring_arrival(ap, b, cfg.spawn_radius, h, cfg.spawn_airspeed)
+        ident = f"A{i + 1}"
+        ctx = PlanningContext(params, ap, rules, setup.costmap)
+        paths[ident] = ap.pattern_path(runway, start, rules)
+        ctx.set_reference_path(ident, paths[ident])
+        controllers[ident] = PlannerController(make_planner(setup.planner, ctx),
+                                               params.primitives, params.executor_lead)
+        world.add(ident, KinematicAircraft(start), controllers[ident], runway.ident)
+        records[ident] = AgentRecord(ident, round(math.degrees(b), 1), round(units.m_to_ft(h)))
+        records[ident].track.append(start.position.tolist())
+
+    max_time = cfg.max_steps * params.primitives.duration
+    while world.active() and world.time < max_time - 1e-9:
+        before = {a.id: a.state.position for a in world.active()}
+        world.step()
+        now = world.active()
+        for a in now:
+            records[a.id].track.append(a.state.position.tolist())
+        _check_separation(cfg, now, before, records, world.time)
+        for a in now:
+            seg = np.stack([before[a.id], a.state.position])
+            end = None
+            if ap.runway(a.goal).gate_crossing(seg[None], rules.gate, ap.field_elevation)[0]:
+                end = "success"
+            elif a.state.alt < ap.field_elevation:
+                end = "ground"
+            elif math.hypot(a.state.east, a.state.north) > cfg.offtrack_radius:
+                end = "offtrack"
+            if end:
+                a.active = False
+                records[a.id].end, records[a.id].end_time = end, world.time
+    for a in world.active():
+        records[a.id].end, records[a.id].end_time = "timeout", world.time
+
+    out_agents = []
+    for ident, rec in records.items():
+        rec.decisions_ms = [d.elapsed_s * 1000.0 for d in controllers[ident].decisions]
+        track = np.array(rec.track)
+        ref_err = float(np.mean(paths[ident].distance_to(track))) / 1000.0
+        out_agents.append({
+            "id": ident, "outcome": rec.outcome, "end": rec.end, "end_time_s": rec.end_time,
+            "spawn_bearing_deg": rec.spawn_bearing_deg, "spawn_height_ft_agl": rec.spawn_height_ft_agl,
+            "los": rec.los, "los_300m": rec.los_wide, "nmac": rec.nmac,
+            "min_separation_m": None if math.isinf(rec.min_separation_m) else round(rec.min_separation_m, 1),
+            "steps": len(rec.decisions_ms), "reference_error_km": round(ref_err, 4),
+            "decision_ms": [round(x, 2) for x in rec.decisions_ms],
+            "los_points": rec.los_points,
+            "track": [[round(v, 1) for v in p] for p in rec.track[::5]] + [[round(v, 1) for v in rec.track[-1]]],
+            "reference": [[round(v, 1) for v in p] for p in paths[ident].points[::5].tolist()],
+        })
+    return {"episode": episode, "seed": seed, "runway": runway.ident,
+            "wind_from_deg": round(math.degrees(wind_from) % 360, 1),
+            "wind_kt": round(units.mps_to_kt(wind_speed), 1), "agents": out_agents}
+
+
+def _check_separation(cfg: SelfPlayConfig, now, before, records, t) -> None:
+    for i in range(len(now)):
+        for j in range(i + 1, len(now)):
+            a, b = now[i], now[j]
+            ta = np.stack([before[a.id], a.state.position])
+            tb = np.stack([before[b.id], b.state.position])
+            d = float(min_horizontal_distance(ta, tb))
+            for ra in (records[a.id], records[b.id]):
+                ra.min_separation_m = min(ra.min_separation_m, d)
+            flags = {name: bool(violates(ta, tb, vol)) for name, vol in
+                     (("los", cfg.los), ("los_wide", cfg.los_wide), ("nmac", cfg.nmac))}
+            for rec in (records[a.id], records[b.id]):
+                if flags["los"] and not rec.los:
+                    mid = (0.5 * (a.state.position + b.state.position)).round(1).tolist()
+                    rec.los_points.append({"t": t, "at": mid})
+                rec.los |= flags["los"]
+                rec.los_wide |= flags["los_wide"]
+                rec.nmac |= flags["nmac"]
+
+
+# -- running many ---------------------------------------------------------------
+_SETUP: Setup | None = None
+
+
+def _init_worker(setup: Setup) -> None:
+    global _SETUP
+    _SETUP = setup
+
+
+def _worker(job) -> dict:
+    agents, seed, episode = job
+    return run_episode(_SETUP, agents, seed, episode)
+
+
+def run_episodes(setup: Setup, agents: int, episodes: int, seed: int, jobs: int = 1,
+                 progress=None) -> list[dict]:
+    """Run episodes (in parallel processes when jobs > 1); results come back
+    in episode order and do not depend on `jobs`."""
+    work = [(agents, seed, e) for e in range(episodes)]
+    results: list[dict] = []
+    if jobs <= 1:
+        for job in work:
+            results.append(run_episode(setup, *job))
+            if progress:
+                progress()
+        return results
+    ctx = mp.get_context("fork")
+    with ctx.Pool(jobs, initializer=_init_worker, initargs=(setup,)) as pool:
+        for res in pool.imap(_worker, work):
+            results.append(res)
+            if progress:
+                progress()
+    return results
+
+
+def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s: float) -> dict:
+    recs = [a for ep in results for a in ep["agents"]]
+    n = max(len(recs), 1)
+    frac = lambda pred: round(sum(1 for a in recs if pred(a)) / n, 4)
+    ok = [a["reference_error_km"] for a in recs if a["outcome"] == "success"]
+    times = np.array([t for a in recs for t in a["decision_ms"]] or [math.nan])
+    seps = [a["min_separation_m"] for a in recs if a["min_separation_m"] is not None]
+    summary = {"planner": planner, "world": "kinematic", "agents": agents,
+               "episodes": len(results), "seed": seed}
+    for o in OUTCOMES:
+        summary[o] = frac(lambda a, o=o: a["outcome"] == o)
+    summary.update({
+        "nmac": frac(lambda a: a["nmac"]),
+        "los_300m": frac(lambda a: a["los_300m"]),
+        "reference_error_km": round(float(np.mean(ok)), 4) if ok else None,
+        "decision_ms_p50": round(float(np.percentile(times, 50)), 2),
+        "decision_ms_p99": round(float(np.percentile(times, 99)), 2),
+        "decisions": int(len(times)),
+        "min_separation_m_median": round(float(np.median(seps)), 1) if seps else None,
+        "wall_s": round(wall_s, 1),
+    })
+    return summary
+
+
+def now() -> float:
+    return time.perf_counter()

@@ -1,0 +1,87 @@
+"""A world: a clock, a steady wind, and aircraft each driven by a controller.
+
+Every aircraft is driven the same way (DESIGN.md, Worlds and controllers): its
+controller emits guided targets and its autopilot (here the FDM's own
+tracking) follows them. The world knows nothing of experiments; self-play,
+data generation and the demo watch it from outside.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from companion.types import Agent, AircraftState, GuidedTargets, Scene
+
+
+class Controller(Protocol):
+    def update(self, t: float, own: AircraftState, view: "WorldView") -> GuidedTargets | None:
+        """Targets for the aircraft now (None keeps the previous ones)."""
+
+
+@dataclass
+class WorldAircraft:
+    id: str
+    fdm: object                   # KinematicAircraft or a JSBSim aircraft: .state, .set_targets, .step
+    controller: Controller
+    goal: str                     # runway ident it lands on
+    active: bool = True
+    history: deque = field(default_factory=lambda: deque(maxlen=21))
+
+    @property
+    def state(self) -> AircraftState:
+        return self.fdm.state
+
+
+class WorldView:
+    """What a controller may observe: the other active aircraft and the wind."""
+
+    def __init__(self, world: "World", own_id: str):
+        self.world = world
+        self.own_id = own_id
+
+    @property
+    def wind_en(self):
+        return self.world.wind_en
+
+    def scene(self) -> Scene:
+        own = self.world.aircraft[self.own_id]
+        others = tuple(self.world.agent(a.id) for a in self.world.aircraft.values()
+                       if a.active and a.id != self.own_id)
+        return Scene(self.world.time, self.world.agent(own.id), others, self.world.wind_en)
+
+
+class World:
+    def __init__(self, wind_en=(0.0, 0.0), dt: float = 1.0):
+        self.wind_en = (float(wind_en[0]), float(wind_en[1]))
+        self.dt = float(dt)
+        self.time = 0.0
+        self.aircraft: dict[str, WorldAircraft] = {}
+
+    def add(self, ident: str, fdm, controller: Controller, goal: str) -> WorldAircraft:
+        if ident in self.aircraft:
+            raise ValueError(f"aircraft {ident!r} already in the world")
+        ac = WorldAircraft(ident, fdm, controller, goal)
+        ac.history.append(fdm.state.position)
+        self.aircraft[ident] = ac
+        return ac
+
+    def agent(self, ident: str) -> Agent:
+        ac = self.aircraft[ident]
+        return Agent(ac.id, ac.state, ac.goal, np.array(ac.history))
+
+    def active(self) -> list[WorldAircraft]:
+        return [a for a in self.aircraft.values() if a.active]
+
+    def step(self) -> None:
+        """Controllers decide on the state at `time`, then everyone flies dt."""
+        for ac in self.active():
+            targets = ac.controller.update(self.time, ac.state, WorldView(self, ac.id))
+            if targets is not None:
+                ac.fdm.set_targets(targets)
+        for ac in self.active():
+            ac.fdm.step(self.dt, self.wind_en)
+            ac.history.append(ac.state.position)
+        self.time += self.dt
