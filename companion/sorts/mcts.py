@@ -34,7 +34,8 @@ _NEG = -np.inf
 class _Node:
     __slots__ = ("depth", "mover", "states", "tracks", "headings", "partner_active", "pending",
                  "pending_track", "pending_heading", "terminal", "expanded", "pos", "hdg",
-                 "valid", "p_s", "p_r", "n_s", "n_sa", "q", "pr", "children", "value")
+                 "valid", "p_s", "p_r", "n_s", "n_sa", "q", "pr", "children", "value",
+                 "partner_move")
 
     def __init__(self, depth, mover, states, tracks, headings, partner_active,
                  pending=None, pending_track=None, pending_heading=None, terminal=None):
@@ -51,6 +52,7 @@ class _Node:
         self.expanded = False
         self.children = {}
         self.n_s = 0
+        self.partner_move = None          # partner's (pos, hdg, p_s, p_r) at this state
 
 
 class _Background:
@@ -62,29 +64,43 @@ class _Background:
         self.indices = indices
         self.scene = scene
         self._states = [list(scene.agents)]     # agents at each depth
-        self._tracks: list[np.ndarray] = []
+        self._tracks: list[np.ndarray] = []     # (n, T+1, 3) most likely tracks per depth
+        self._likely: np.ndarray | None = None  # (n * k, T+1, 3) at depth 0
 
     def tracks(self, depth: int) -> np.ndarray | None:
         if not self.indices:
             return None
         prims = self.ctx.primitives
+        k = self.ctx.params.mcts.likely_actions
         while len(self._tracks) <= depth:
             agents = self._states[-1]
             scene = Scene(self.scene.time + prims.duration * len(self._tracks), agents[0],
                           tuple(agents[1:]), self.scene.wind_en)
-            p = self.ctx.social.action_distributions(scene, range(len(agents)))
-            nxt, tr = [], []
-            for i, agent in enumerate(agents):
-                a = int(np.argmax(p[i]))
-                s = agent.state
+            p = self.ctx.social.action_distributions(scene, self.indices)
+            nxt, tr, likely = list(agents), [], []
+            for row, i in enumerate(self.indices):
+                a = int(np.argmax(p[row]))
+                s = agents[i].state
                 pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, scene.wind_en)
-                nxt.append(Agent(agent.id, end_state(prims, a, s, pos[0, a], hdg[0, a]),
-                                 agent.goal, pos[0, a]))
-                if i in self.indices:
-                    tr.append(pos[0, a])
+                nxt[i] = Agent(agents[i].id, end_state(prims, a, s, pos[0, a], hdg[0, a]),
+                               agents[i].goal, pos[0, a])
+                tr.append(pos[0, a])
+                if not self._tracks:   # first step: what it will most likely fly next
+                    p_r = self.ctx.reference.action_distribution(
+                        s, self.ctx.reference_path(agents[i]), pos[0])
+                    likely.append(pos[0, _likely(p[row], p_r, k)])
+            if not self._tracks:
+                self._likely = np.concatenate(likely)
             self._states.append(nxt)
             self._tracks.append(np.stack(tr))
         return self._tracks[depth]
+
+    def likely_now(self) -> np.ndarray | None:
+        """The most likely primitives of every background agent for the next
+        step (the first level of the tree): its social module's top few and
+        its best pattern-following ones."""
+        self.tracks(0)
+        return self._likely
 
     def agents_at(self, depth: int) -> list[Agent]:
         self.tracks(depth)
@@ -170,7 +186,7 @@ class SortsPlanner:
                 child = self._child(node, a)
                 node.children[a] = child
             node = child
-        # reference term backed up to each edge: mean adherence of the path below it
+        # reference term backed up to each edge: mean p_r of the path below it (Eq. 6)
         h = np.array([n.p_r[a] for n, a in path])
         suffix = np.cumsum(h[::-1])[::-1] / np.arange(len(h), 0, -1) if len(h) else h
         for (n, a), hr in zip(path, suffix):
@@ -187,27 +203,50 @@ class SortsPlanner:
 
     def _expand(self, node: _Node) -> float:
         ctx, prims = self.ctx, self.ctx.primitives
-        s: AircraftState = node.states[node.mover]
-        pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
-        pos, hdg = pos[0], hdg[0]
-        valid = self._valid(node, pos)
-        node.pos, node.hdg, node.valid = pos, hdg, valid
-        scene = self._node_scene(node)
-        node.p_s = ctx.social.action_distributions(scene, [0])[0]
-        node.p_r = ctx.reference.adherence(ctx.reference.errors(s, self._paths[node.mover], pos))
+        if node.mover == PARTNER:
+            # the partner's options were rolled out at the ego node above
+            pos, hdg, node.p_s, node.p_r = node.partner_move
+        else:
+            s: AircraftState = node.states[EGO]
+            pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
+            pos, hdg = pos[0], hdg[0]
+            scene = self._node_scene(node)
+            node.p_s = ctx.social.action_distributions(scene, [0])[0]
+            node.p_r = ctx.reference.action_distribution(s, self._paths[EGO], pos)
+            if node.partner_active:
+                node.partner_move = self._partner_move(node)
+        node.pos, node.hdg = pos, hdg
+        node.valid = self._valid(node, pos)
         node.n_sa = np.zeros(prims.size)
         node.q = np.zeros(prims.size)
         node.pr = node.p_r.copy()
         node.expanded = True
-        if not valid.any():
+        if not node.valid.any():
             node.terminal = -1.0
             return -1.0
         node.value = self._leaf_value(node)
         return node.value
 
+    def _partner_move(self, node: _Node):
+        """The partner's primitives from its state at an ego node, with its
+        social and reference terms (shared by every partner node below)."""
+        ctx, prims = self.ctx, self.ctx.primitives
+        s = node.states[PARTNER]
+        pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
+        scene = self._node_scene(node, mover=PARTNER)
+        p_s = ctx.social.action_distributions(scene, [0])[0]
+        p_r = ctx.reference.action_distribution(s, self._paths[PARTNER], pos[0])
+        return pos[0], hdg[0], p_s, p_r
+
     def _valid(self, node: _Node, pos: np.ndarray) -> np.ndarray:
         """Prune primitives that lose separation, go below the floor before the
-        threshold, or leave the planning area."""
+        threshold, or leave the planning area.
+
+        The ego also keeps clear of the partner's most likely primitives (the
+        social module's top few): the partner's own ply assumes it yields to
+        the ego, and when every aircraft runs this planner each would
+        otherwise expect the other to give way. If that leaves no action,
+        the ego falls back to relying on the partner's ply."""
         ctx = self.ctx
         gate = self._runway.gate_crossing(pos, ctx.rules.gate, ctx.airport.field_elevation)
         j = np.arange(pos.shape[1])[None, :]
@@ -217,10 +256,26 @@ class SortsPlanner:
         valid &= np.hypot(pos[:, -1, 0], pos[:, -1, 1]) <= ctx.params.offtrack_radius
         bg = self._background.tracks(node.depth)
         if bg is not None:
-            valid &= ~violates(pos[:, None], bg[None], ctx.params.separation).any(axis=1)
+            valid &= ~self._clear_of(pos, bg)
         if node.mover == PARTNER:
-            valid &= ~violates(pos, node.pending_track[None], ctx.params.separation)
+            return valid & ~violates(pos, node.pending_track[None], ctx.params.separation)
+        # the ego: also clear of the partner's likely primitives and, on the
+        # first step, of every background agent's likely primitives
+        likely = []
+        if node.partner_active:
+            p_pos, _, p_s, _ = node.partner_move
+            likely.append(p_pos[_likely(p_s, node.partner_move[3], self.params.likely_actions)])
+        if node.depth == 0 and bg is not None:
+            likely.append(self._background.likely_now())
+        if likely:
+            clear = ~self._clear_of(pos, np.concatenate(likely))
+            if (valid & clear).any():
+                valid &= clear
         return valid
+
+    def _clear_of(self, pos: np.ndarray, others: np.ndarray) -> np.ndarray:
+        """(A,) True where primitive tracks lose separation with any of `others`."""
+        return violates(pos[:, None], others[None], self.ctx.params.separation).any(axis=1)
 
     def _child(self, node: _Node, a: int) -> _Node:
         prims = self.ctx.primitives
@@ -231,8 +286,10 @@ class SortsPlanner:
                 return _Node(node.depth, EGO, node.states, node.tracks, node.headings,
                              node.partner_active, terminal=1.0)
             if node.partner_active:
-                return _Node(node.depth, PARTNER, node.states, node.tracks, node.headings, True,
-                             pending=a, pending_track=pos, pending_heading=hdg)
+                child = _Node(node.depth, PARTNER, node.states, node.tracks, node.headings, True,
+                              pending=a, pending_track=pos, pending_heading=hdg)
+                child.partner_move = node.partner_move
+                return child
             ego = end_state(prims, a, node.states[EGO], pos, hdg)
             child = _Node(node.depth + 1, EGO, (ego, None), (pos, None), (hdg, None), False)
         else:
@@ -264,14 +321,14 @@ class SortsPlanner:
         return self.ctx.costmap.leaf_value(np.stack([t for t, _ in items]),
                                            np.stack([h for _, h in items]), self._runway_index)
 
-    def _node_scene(self, node: _Node) -> Scene:
-        """The joint scene at a node for the social module, the mover first."""
+    def _node_scene(self, node: _Node, mover: int = EGO) -> Scene:
+        """The joint scene at a node for the social module, `mover` first."""
         ego_s, partner_s = node.states
         agents = [Agent(self._ego.id, ego_s, self._ego.goal, _history(node.tracks[EGO], ego_s))]
         if node.partner_active:
             partner = Agent(self._partner.id, partner_s, self._partner.goal,
                             _history(node.tracks[PARTNER], partner_s))
-            agents.insert(0 if node.mover == PARTNER else 1, partner)
+            agents.insert(0 if mover == PARTNER else 1, partner)
         agents.extend(self._background.agents_at(node.depth))
         return Scene(ego_s.t, agents[0], tuple(agents[1:]), self._scene.wind_en)
 
@@ -301,3 +358,9 @@ class SortsPlanner:
 
 def _history(track, state: AircraftState) -> np.ndarray:
     return track if track is not None else state.position[None, :]
+
+
+def _likely(p_s: np.ndarray, p_r: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the k most likely primitives under the social module and
+    the k best for following the reference (other pilots fly the pattern)."""
+    return np.union1d(np.argsort(-p_s)[:k], np.argsort(-p_r)[:k])

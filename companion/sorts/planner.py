@@ -36,6 +36,7 @@ class MctsParams:
     time_budget: float
     conflict_distance: float
     tcpa_horizon: float
+    likely_actions: int
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,7 @@ class PlannerParams:
             time_budget=m.number("time_budget_s", 0.0, min=0),
             conflict_distance=m.number("conflict_distance_m", 3000.0, min=0),
             tcpa_horizon=m.number("tcpa_horizon_s", 300.0, min=1),
+            likely_actions=m.integer("likely_actions", 5, min=0, max=252),
         )
         m.done()
         s = cfg.section("separation")
