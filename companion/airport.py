@@ -140,6 +140,8 @@ class Runway:
         u, v = self.to_runway(positions[..., 0], positions[..., 1])
         u0, u1 = u[..., :-1], u[..., 1:]
         crosses = (u0 < 0.0) & (u1 >= 0.0)
+        if not crosses.any():             # the common case, far from this threshold
+            return np.zeros(positions.shape[:-2], dtype=int)
         frac = np.where(crosses, -u0 / np.where(crosses, u1 - u0, 1.0), 0.0)
         v_at = v[..., :-1] + frac * (v[..., 1:] - v[..., :-1])
         z = positions[..., 2]

@@ -22,6 +22,9 @@ def setup_logging(verbose: bool) -> None:
 def run_main(prog: str, main: Callable[[], int]) -> int:
     try:
         return main()
+    except BrokenPipeError:        # output piped into `head` and closed: not an error
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130

@@ -35,7 +35,7 @@ class _Node:
     __slots__ = ("depth", "mover", "states", "tracks", "headings", "partner_active", "pending",
                  "pending_track", "pending_heading", "terminal", "expanded", "pos", "hdg",
                  "valid", "p_s", "p_r", "n_s", "n_sa", "q", "pr", "children", "value",
-                 "partner_move")
+                 "partner_move", "gate")
 
     def __init__(self, depth, mover, states, tracks, headings, partner_active,
                  pending=None, pending_track=None, pending_heading=None, terminal=None):
@@ -66,6 +66,7 @@ class _Background:
         self._states = [list(scene.agents)]     # agents at each depth
         self._tracks: list[np.ndarray] = []     # (n, T+1, 3) most likely tracks per depth
         self._likely: np.ndarray | None = None  # (n * k, T+1, 3) at depth 0
+        self._horizontal_only = math.isinf(ctx.params.separation.vertical)
 
     def tracks(self, depth: int) -> np.ndarray | None:
         if not self.indices:
@@ -76,19 +77,22 @@ class _Background:
             agents = self._states[-1]
             scene = Scene(self.scene.time + prims.duration * len(self._tracks), agents[0],
                           tuple(agents[1:]), self.scene.wind_en)
-            p = self.ctx.social.action_distributions(scene, self.indices)
+            rolls = [prims.rollout(a.state.east, a.state.north, a.state.alt, a.state.heading,
+                                   scene.wind_en) for a in (agents[i] for i in self.indices)]
+            p = self.ctx.social.action_distributions(scene, self.indices,
+                                                     np.stack([r[0][0] for r in rolls]))
             nxt, tr, likely = list(agents), [], []
             for row, i in enumerate(self.indices):
                 a = int(np.argmax(p[row]))
                 s = agents[i].state
-                pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, scene.wind_en)
+                pos, hdg = rolls[row]
                 nxt[i] = Agent(agents[i].id, end_state(prims, a, s, pos[0, a], hdg[0, a]),
                                agents[i].goal, pos[0, a])
                 tr.append(pos[0, a])
                 if not self._tracks:   # first step: what it will most likely fly next
                     p_r = self.ctx.reference.action_distribution(
                         s, self.ctx.reference_path(agents[i]), pos[0])
-                    likely.append(pos[0, _likely(p[row], p_r, k)])
+                    likely.append(pos[0, _likely(prims, p[row], p_r, k, self._horizontal_only)])
             if not self._tracks:
                 self._likely = np.concatenate(likely)
             self._states.append(nxt)
@@ -211,7 +215,7 @@ class SortsPlanner:
             pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
             pos, hdg = pos[0], hdg[0]
             scene = self._node_scene(node)
-            node.p_s = ctx.social.action_distributions(scene, [0])[0]
+            node.p_s = ctx.social.action_distributions(scene, [0], pos[None])[0]
             node.p_r = ctx.reference.action_distribution(s, self._paths[EGO], pos)
             if node.partner_active:
                 node.partner_move = self._partner_move(node)
@@ -234,7 +238,7 @@ class SortsPlanner:
         s = node.states[PARTNER]
         pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
         scene = self._node_scene(node, mover=PARTNER)
-        p_s = ctx.social.action_distributions(scene, [0])[0]
+        p_s = ctx.social.action_distributions(scene, [0], pos)[0]
         p_r = ctx.reference.action_distribution(s, self._paths[PARTNER], pos[0])
         return pos[0], hdg[0], p_s, p_r
 
@@ -249,6 +253,7 @@ class SortsPlanner:
         the ego falls back to relying on the partner's ply."""
         ctx = self.ctx
         gate = self._runway.gate_crossing(pos, ctx.rules.gate, ctx.airport.field_elevation)
+        node.gate = gate
         j = np.arange(pos.shape[1])[None, :]
         before_gate = (gate[:, None] == 0) | (j < gate[:, None])
         low = (pos[:, :, 2] < ctx.floor()) & before_gate
@@ -264,7 +269,9 @@ class SortsPlanner:
         likely = []
         if node.partner_active:
             p_pos, _, p_s, _ = node.partner_move
-            likely.append(p_pos[_likely(p_s, node.partner_move[3], self.params.likely_actions)])
+            likely.append(p_pos[_likely(self.ctx.primitives, p_s, node.partner_move[3],
+                                         self.params.likely_actions,
+                                         math.isinf(self.ctx.params.separation.vertical))])
         if node.depth == 0 and bg is not None:
             likely.append(self._background.likely_now())
         if likely:
@@ -281,8 +288,7 @@ class SortsPlanner:
         prims = self.ctx.primitives
         pos, hdg = node.pos[a], node.hdg[a]
         if node.mover == EGO:
-            if self._runway.gate_crossing(pos[None], self.ctx.rules.gate,
-                                          self.ctx.airport.field_elevation)[0]:
+            if node.gate[a]:
                 return _Node(node.depth, EGO, node.states, node.tracks, node.headings,
                              node.partner_active, terminal=1.0)
             if node.partner_active:
@@ -296,8 +302,7 @@ class SortsPlanner:
             ego_a = node.pending
             ego = end_state(prims, ego_a, node.states[EGO], node.pending_track, node.pending_heading)
             partner = end_state(prims, a, node.states[PARTNER], pos, hdg)
-            landed = bool(self._runway.gate_crossing(pos[None], self.ctx.rules.gate,
-                                                     self.ctx.airport.field_elevation)[0])
+            landed = bool(node.gate[a])
             child = _Node(node.depth + 1, EGO, (ego, None if landed else partner),
                           (node.pending_track, None if landed else pos),
                           (node.pending_heading, None if landed else hdg), not landed)
@@ -360,7 +365,13 @@ def _history(track, state: AircraftState) -> np.ndarray:
     return track if track is not None else state.position[None, :]
 
 
-def _likely(p_s: np.ndarray, p_r: np.ndarray, k: int) -> np.ndarray:
+def _likely(prims, p_s: np.ndarray, p_r: np.ndarray, k: int, horizontal_only: bool) -> np.ndarray:
     """Indices of the k most likely primitives under the social module and
-    the k best for following the reference (other pilots fly the pattern)."""
-    return np.union1d(np.argsort(-p_s)[:k], np.argsort(-p_r)[:k])
+    the k best for following the reference (other pilots fly the pattern).
+    For a horizontal-only separation check one primitive per airspeed/bank
+    family is enough: the others differ only in climb."""
+    idx = np.union1d(np.argsort(-p_s)[:k], np.argsort(-p_r)[:k])
+    if horizontal_only:
+        _, first = np.unique(prims.horizontal_family(idx), return_index=True)
+        idx = idx[first]
+    return idx

@@ -55,6 +55,12 @@ class PrimitiveSet:
     def size(self) -> int:
         return len(self.airspeed)
 
+    def horizontal_family(self, actions: np.ndarray) -> np.ndarray:
+        """Primitives that share airspeed and bank (they differ only in climb
+        and nearly coincide horizontally) get the same family number."""
+        key = np.round(self.airspeed[actions], 3) * 1000.0 + np.round(self.bank[actions], 4)
+        return key
+
     @staticmethod
     def from_section(sec: Section) -> "PrimitiveSet":
         speeds = sec.numbers("airspeeds_kt", required=True)
@@ -72,6 +78,7 @@ class PrimitiveSet:
         if abs(steps - round(steps)) > 1e-9:
             raise sec.error("sample_interval_s", f"must divide duration_s ({duration}) evenly")
         sec.done()
+        # index = (speed * banks + bank) * climbs + climb: the climb varies fastest
         v, b, c = np.meshgrid(units.kt_to_mps(np.array(speeds)), np.deg2rad(np.array(banks)),
                               units.fpm_to_mps(np.array(climbs)), indexing="ij")
         times = interval * np.arange(1, int(round(steps)) + 1)

@@ -30,8 +30,42 @@ class SeparationVolume:
 
 def violates(a: np.ndarray, b: np.ndarray, volume: SeparationVolume) -> np.ndarray:
     """True where the two tracks are inside `volume` of each other at some
-    instant of any interval. Shapes broadcast; result drops the last two axes."""
-    r = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    instant of any interval. Shapes broadcast; result drops the last two axes.
+
+    Most pairs are ruled out cheaply: first by bounding circles (each track
+    stays within its largest excursion from its first sample), then by
+    samples (between two samples the relative position moves at most
+    |r1 - r0|, so the closest approach in an interval is at least
+    (|r0| + |r1| - |r1 - r0|) / 2). Only the pairs left are solved exactly."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    ra = _excursion(a)
+    rb = _excursion(b)
+    gap = np.hypot(a[..., 0, 0] - b[..., 0, 0], a[..., 0, 1] - b[..., 0, 1])
+    cand = gap <= ra + rb + volume.horizontal
+    out = np.zeros(cand.shape, dtype=bool)
+    if not cand.any():
+        return out
+    shape = cand.shape + a.shape[-2:]
+    r = np.broadcast_to(a, shape)[cand] - np.broadcast_to(b, shape)[cand]    # (n, T+1, 3)
+    d = np.sqrt(r[..., 0] ** 2 + r[..., 1] ** 2)
+    step = np.sqrt(np.sum((r[:, 1:, :2] - r[:, :-1, :2]) ** 2, axis=-1))
+    near = np.min(0.5 * (d[:, :-1] + d[:, 1:] - step), axis=-1) < volume.horizontal
+    hit = np.zeros(len(r), dtype=bool)
+    if near.any():
+        hit[near] = _violates_exact(r[near], volume)
+    out[cand] = hit
+    return out
+
+
+def _excursion(tracks: np.ndarray) -> np.ndarray:
+    """Largest horizontal distance of any sample from the track's first one."""
+    d = tracks[..., :, :2] - tracks[..., :1, :2]
+    return np.sqrt(np.max(d[..., 0] ** 2 + d[..., 1] ** 2, axis=-1))
+
+
+def _violates_exact(r: np.ndarray, volume: SeparationVolume) -> np.ndarray:
+    """Exact check on relative tracks r (n, T+1, 3)."""
     r0, r1 = r[..., :-1, :], r[..., 1:, :]
     dr = r1 - r0
     # horizontal: |p0 + s dp|^2 < H^2  <=>  s in (lo_h, hi_h)

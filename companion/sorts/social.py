@@ -24,8 +24,11 @@ from .primitives import PrimitiveSet, error_distribution, track_errors
 class SocialModule(Protocol):
     name: str
 
-    def action_distributions(self, scene: Scene, agents: Sequence[int]) -> np.ndarray:
-        """(len(agents), A) probabilities; `agents` index scene.agents."""
+    def action_distributions(self, scene: Scene, agents: Sequence[int],
+                             tracks: np.ndarray | None = None) -> np.ndarray:
+        """(len(agents), A) probabilities; `agents` index scene.agents.
+        `tracks` (len(agents), A, T+1, 3), when the caller has already rolled
+        the agents' primitives out, saves doing it again."""
 
 
 @dataclass(frozen=True)
@@ -47,13 +50,17 @@ class ConstantVelocitySocial:
         self.params = params
         self.primitives = primitives
 
-    def action_distributions(self, scene: Scene, agents: Sequence[int]) -> np.ndarray:
+    def action_distributions(self, scene: Scene, agents: Sequence[int],
+                             tracks: np.ndarray | None = None) -> np.ndarray:
         everyone = scene.agents
         out = np.empty((len(agents), self.primitives.size))
         for row, i in enumerate(agents):
             s = everyone[i].state
-            tracks, _ = self.primitives.rollout(s.east, s.north, s.alt, s.heading, scene.wind_en)
+            if tracks is None:
+                mine = self.primitives.rollout(s.east, s.north, s.alt, s.heading, scene.wind_en)[0][0]
+            else:
+                mine = tracks[row]
             predicted = self.primitives.rollout_motion(s, scene.wind_en)[1:]
-            err = track_errors(tracks[0], predicted, self.params.vertical_weight)
+            err = track_errors(mine, predicted, self.params.vertical_weight)
             out[row] = error_distribution(err, self.params.temperature)
         return out
