@@ -50,14 +50,23 @@ class ReferencePath:
         return float(self.distance[-1])
 
     def nearest_index(self, east: float, north: float, heading: float | None = None,
-                      heading_weight_m: float = 0.0) -> int:
-        """Index of the closest point, optionally penalising points whose
-        track disagrees with `heading` (so a pattern that passes near itself,
-        such as a crossover above the downwind, matches the right leg)."""
-        d = np.hypot(self.points[:, 0] - east, self.points[:, 1] - north)
+                      heading_weight_m: float = 0.0, hint: int | None = None,
+                      behind_s: float = 10.0, ahead_s: float = 45.0) -> int:
+        """Index of the closest point, penalising points whose track disagrees
+        with `heading`. With a `hint` (the index found last time) only points
+        from `behind_s` before to `ahead_s` after it are searched, so progress
+        along a path that passes near itself (a teardrop, a crossover above
+        the downwind) never jumps back to an earlier leg."""
+        lo, hi = 0, len(self.points)
+        if hint is not None:
+            t0 = self.time[min(max(hint, 0), len(self.points) - 1)]
+            lo = int(np.searchsorted(self.time, t0 - behind_s, side="left"))
+            hi = int(np.searchsorted(self.time, t0 + ahead_s, side="right"))
+        pts = self.points[lo:hi]
+        d = np.hypot(pts[:, 0] - east, pts[:, 1] - north)
         if heading is not None and heading_weight_m > 0:
-            d = d + heading_weight_m * (1.0 - np.cos(self.track - heading))
-        return int(np.argmin(d))
+            d = d + heading_weight_m * (1.0 - np.cos(self.track[lo:hi] - heading))
+        return lo + int(np.argmin(d))
 
     def positions_at_times(self, t: np.ndarray) -> np.ndarray:
         """Positions (len(t), 3) at path times t (s), clamped to the ends."""

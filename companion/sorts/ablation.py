@@ -23,9 +23,11 @@ class AblationPlanner:
         t0 = timer()
         check_scene(scene, self.ctx)
         s = scene.ego.state
-        pos, _ = self.ctx.primitives.rollout(s.east, s.north, s.alt, s.heading, scene.wind_en)
-        p_r = self.ctx.reference.action_distribution(s, self.ctx.reference_path(scene.ego), pos[0])
-        p_s = self.ctx.social.action_distributions(scene, [0])[0]
+        pos, hdg = self.ctx.primitives.rollout(s.east, s.north, s.alt, s.heading, scene.wind_en)
+        k = self.ctx.progress(scene.ego)
+        p_r = self.ctx.reference.action_distribution(self.ctx.reference_path(scene.ego), k,
+                                                     pos[0], hdg[0])
+        p_s = self.ctx.social.action_distributions(scene, [0], pos)[0]
         score = self.lam * p_r + (1.0 - self.lam) * p_s
         a = int(np.argmax(score))
         return Decision(a, timer() - t0, 0, float(score[a]))

@@ -35,7 +35,7 @@ class _Node:
     __slots__ = ("depth", "mover", "states", "tracks", "headings", "partner_active", "pending",
                  "pending_track", "pending_heading", "terminal", "expanded", "pos", "hdg",
                  "valid", "p_s", "p_r", "n_s", "n_sa", "q", "pr", "children", "value",
-                 "partner_move", "gate")
+                 "partner_move", "gate", "progress")
 
     def __init__(self, depth, mover, states, tracks, headings, partner_active,
                  pending=None, pending_track=None, pending_heading=None, terminal=None):
@@ -53,6 +53,7 @@ class _Node:
         self.children = {}
         self.n_s = 0
         self.partner_move = None          # partner's (pos, hdg, p_s, p_r) at this state
+        self.progress = None              # (ego, partner) index along their reference paths
 
 
 class _Background:
@@ -90,8 +91,9 @@ class _Background:
                                agents[i].goal, pos[0, a])
                 tr.append(pos[0, a])
                 if not self._tracks:   # first step: what it will most likely fly next
+                    k_i = self.ctx.progress(agents[i])
                     p_r = self.ctx.reference.action_distribution(
-                        s, self.ctx.reference_path(agents[i]), pos[0])
+                        self.ctx.reference_path(agents[i]), k_i, pos[0], hdg[0])
                     likely.append(pos[0, _likely(prims, p[row], p_r, k, self._horizontal_only)])
             if not self._tracks:
                 self._likely = np.concatenate(likely)
@@ -131,12 +133,15 @@ class SortsPlanner:
         others = [i for i in range(1, len(scene.agents)) if i != partner_idx]
         self._partner = scene.agents[partner_idx] if partner_idx is not None else None
         self._background = _Background(self.ctx, scene, others)
+        progress = (self.ctx.progress(scene.ego),
+                    self.ctx.progress(self._partner) if self._partner else None)
         self._paths = [self.ctx.reference_path(scene.ego),
                        self.ctx.reference_path(self._partner) if self._partner else None]
 
         states = (scene.ego.state, self._partner.state if self._partner else None)
         tracks = (scene.ego.history, self._partner.history if self._partner else None)
         root = _Node(0, EGO, states, tracks, (None, None), self._partner is not None)
+        root.progress = progress
         sims, slowest = 0, 0.0
         self._expand(root)
         while root.terminal is None and sims < self.params.simulations:
@@ -212,11 +217,18 @@ class SortsPlanner:
             pos, hdg, node.p_s, node.p_r = node.partner_move
         else:
             s: AircraftState = node.states[EGO]
+            if node.depth > 0:     # progress along the paths, searched from the parent's
+                hint = node.progress
+                node.progress = (
+                    ctx.reference.locate(s, self._paths[EGO], hint[EGO]),
+                    ctx.reference.locate(node.states[PARTNER], self._paths[PARTNER], hint[PARTNER])
+                    if node.partner_active else None)
             pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
             pos, hdg = pos[0], hdg[0]
             scene = self._node_scene(node)
             node.p_s = ctx.social.action_distributions(scene, [0], pos[None])[0]
-            node.p_r = ctx.reference.action_distribution(s, self._paths[EGO], pos)
+            node.p_r = ctx.reference.action_distribution(self._paths[EGO], node.progress[EGO],
+                                                         pos, hdg)
             if node.partner_active:
                 node.partner_move = self._partner_move(node)
         node.pos, node.hdg = pos, hdg
@@ -239,7 +251,8 @@ class SortsPlanner:
         pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
         scene = self._node_scene(node, mover=PARTNER)
         p_s = ctx.social.action_distributions(scene, [0], pos)[0]
-        p_r = ctx.reference.action_distribution(s, self._paths[PARTNER], pos[0])
+        p_r = ctx.reference.action_distribution(self._paths[PARTNER], node.progress[PARTNER],
+                                                 pos[0], hdg[0])
         return pos[0], hdg[0], p_s, p_r
 
     def _valid(self, node: _Node, pos: np.ndarray) -> np.ndarray:
@@ -295,6 +308,7 @@ class SortsPlanner:
                 child = _Node(node.depth, PARTNER, node.states, node.tracks, node.headings, True,
                               pending=a, pending_track=pos, pending_heading=hdg)
                 child.partner_move = node.partner_move
+                child.progress = node.progress
                 return child
             ego = end_state(prims, a, node.states[EGO], pos, hdg)
             child = _Node(node.depth + 1, EGO, (ego, None), (pos, None), (hdg, None), False)
@@ -306,6 +320,7 @@ class SortsPlanner:
             child = _Node(node.depth + 1, EGO, (ego, None if landed else partner),
                           (node.pending_track, None if landed else pos),
                           (node.pending_heading, None if landed else hdg), not landed)
+        child.progress = node.progress      # a hint; the child finds its own on expansion
         if child.depth >= self.params.max_depth:
             child.terminal = self._leaf_value(child)
         return child

@@ -123,6 +123,7 @@ class PlanningContext:
         self.social = social or ConstantVelocitySocial(params.social_cv, self.primitives)
         self.costmap = costmap or CostMap.build(airport, rules, params.costmap)
         self._paths: dict[str, ReferencePath] = {}
+        self._progress: dict[str, int] = {}
 
     def runway(self, agent: Agent) -> Runway:
         try:
@@ -138,13 +139,30 @@ class PlanningContext:
         if path is None or path.runway != agent.goal:
             path = self.airport.pattern_path(self.runway(agent), agent.state, self.rules)
             self._paths[agent.id] = path
+            self._progress.pop(agent.id, None)
         return path
 
     def set_reference_path(self, agent_id: str, path: ReferencePath) -> None:
         self._paths[agent_id] = path
+        self._progress.pop(agent_id, None)
+
+    def progress(self, agent: Agent) -> int:
+        """Where the agent is along its reference path now, found near where
+        it was last time (see ReferencePath.nearest_index). An aircraft still
+        flying when its path is used up (past the threshold: it did not
+        land) goes around: a new pattern is planned from where it is."""
+        path = self.reference_path(agent)
+        k = self.reference.locate(agent.state, path, self._progress.get(agent.id))
+        if path.leg_at(k) == "rollout":
+            self.forget(agent.id)
+            path = self.reference_path(agent)
+            k = self.reference.locate(agent.state, path, None)
+        self._progress[agent.id] = k
+        return k
 
     def forget(self, agent_id: str) -> None:
         self._paths.pop(agent_id, None)
+        self._progress.pop(agent_id, None)
 
     def floor(self) -> float:
         return self.airport.field_elevation + self.params.min_height
