@@ -54,6 +54,9 @@ class PatternRules:
     max_bank: float             # rad, bank the path is flown with
     max_climb_rate: float       # m/s
     intercept_distance: float   # m: cross-track error that gives a 45-degree intercept
+    straight_in_distance: float # m: established on final within this -> straight in
+    straight_in_heading: float  # rad: ... and aligned within this
+    straight_in_offset: float   # rad: ... and inside this angle off the centreline
     gate: LandingGate
 
     @staticmethod
@@ -77,6 +80,9 @@ class PatternRules:
             max_bank=math.radians(p.number("max_bank_deg", 25.0, min=5, max=45)),
             max_climb_rate=units.fpm_to_mps(p.number("max_climb_rate_fpm", 1000.0, min=100)),
             intercept_distance=p.number("intercept_distance_m", 500.0, min=50),
+            straight_in_distance=units.nm_to_m(p.number("straight_in_max_nm", 3.0, min=0)),
+            straight_in_heading=math.radians(p.number("straight_in_max_heading_error_deg", 30.0, min=0, max=90)),
+            straight_in_offset=math.radians(p.number("straight_in_max_offset_deg", 10.0, min=0, max=45)),
             gate=LandingGate(
                 max_heading_error=math.radians(g.number("max_heading_error_deg", required=True, min=1, max=90)),
                 max_lateral=g.number("max_lateral_m", required=True, min=10),
@@ -189,12 +195,14 @@ class Airport:
         return max(self.runways, key=lambda r: r.headwind(wind_en))
 
     # -- reference paths ------------------------------------------------------
-    def pattern_route(self, runway: Runway, start: np.ndarray,
-                      rules: PatternRules) -> list["Waypoint"]:
+    def pattern_route(self, runway: Runway, start: np.ndarray, rules: PatternRules,
+                      heading: float | None = None) -> list["Waypoint"]:
         """Waypoints from `start` (east, north) through a 45-degree entry to the
         downwind, base and final of `runway`, by the AIM's rules. Arrivals from
         the non-pattern side cross midfield above pattern altitude and turn
-        back outside the pattern (teardrop) to join the 45."""
+        back outside the pattern (teardrop) to join the 45. An aircraft already
+        established on final (aligned, on the extended centreline, within the
+        straight-in distance) continues straight in."""
         d = rules.downwind_offset
         length = runway.length
         tpa = self.pattern_altitude
@@ -214,6 +222,14 @@ class Airport:
             wps.append(Waypoint(float(e), float(n), float(alt), leg, speed))
 
         enroute, pattern, final = rules.enroute_speed, rules.pattern_speed, rules.final_speed
+        tch = self.field_elevation + rules.threshold_crossing_height
+        aligned = heading is not None and \
+            abs(units.wrap_pi(heading - runway.heading)) <= rules.straight_in_heading
+        if aligned and 0 < -su <= rules.straight_in_distance and \
+                abs(sv) <= max(rules.gate.max_lateral, -su * math.tan(rules.straight_in_offset)):
+            add(0.0, 0.0, tch, "final", final)
+            add(min(rules.rollout, length), 0.0, self.field_elevation, "rollout", final)
+            return wps
         if sv >= v_max:
             pass                                                # already outside the downwind
         elif su < u_min or su > u_max:
@@ -232,7 +248,6 @@ class Airport:
         # descend from abeam the threshold to the threshold crossing height
         base_run = abs(u_base)
         total = base_run + d + base_run
-        tch = self.field_elevation + rules.threshold_crossing_height
 
         def alt_at(s):
             return tpa + (tch - tpa) * s / total
@@ -249,7 +264,7 @@ class Airport:
         coordinated-turn model at the rules' bank and speeds."""
         if isinstance(runway, str):
             runway = self.runway(runway)
-        route = self.pattern_route(runway, np.array([start.east, start.north]), rules)
+        route = self.pattern_route(runway, np.array([start.east, start.north]), rules, start.heading)
         return fly_route(route, start, rules, runway.ident, dt)
 
 

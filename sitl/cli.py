@@ -24,15 +24,19 @@ PLANNERS = ("sorts", "ablation")
 
 
 def _int_list(text: str) -> list[int]:
+    bad = argparse.ArgumentTypeError(f"expected agent counts like 2 or 2-5 or 2,3, got {text!r}")
     out = []
-    for part in text.split(","):
-        if "-" in part:
-            lo, hi = part.split("-", 1)
-            out.extend(range(int(lo), int(hi) + 1))
-        else:
-            out.append(int(part))
+    try:
+        for part in text.split(","):
+            if "-" in part:
+                lo, hi = part.split("-", 1)
+                out.extend(range(int(lo), int(hi) + 1))
+            else:
+                out.append(int(part))
+    except ValueError:
+        raise bad from None
     if not out or any(n < 1 for n in out):
-        raise argparse.ArgumentTypeError(f"expected agent counts like 2 or 2-5 or 2,3, got {text!r}")
+        raise bad
     return out
 
 

@@ -160,8 +160,10 @@ class SortsPlanner:
 
     def choose_partner(self, scene: Scene) -> int | None:
         """Index (in scene.agents) of the other agent to plan jointly with: the
-        soonest closest approach among those passing within the conflict
-        distance inside the horizon; failing that, the closest approach."""
+        soonest closest approach among those converging to pass within the
+        conflict distance inside the horizon (the reference code takes the
+        smallest TCPA, which a diverging aircraft always wins at 0); failing
+        that, the nearest one."""
         if len(scene.agents) < 2:
             return None
         ego = scene.ego.state
@@ -170,7 +172,7 @@ class SortsPlanner:
         for i, agent in enumerate(scene.agents[1:], start=1):
             t, d = time_to_closest_approach(ego.position, ve, agent.state.position,
                                             agent.state.ground_velocity(scene.wind_en))
-            conflict = d < self.params.conflict_distance and t <= self.params.tcpa_horizon
+            conflict = 0 < t <= self.params.tcpa_horizon and d < self.params.conflict_distance
             key = (0, t, d) if conflict else (1, d, t)
             if best_key is None or key < best_key:
                 best, best_key = i, key
@@ -235,6 +237,8 @@ class SortsPlanner:
         node.valid = self._valid(node, pos)
         node.n_sa = np.zeros(prims.size)
         node.q = np.zeros(prims.size)
+        if node.mover == EGO:          # landing is a known terminal: +1 without a visit
+            node.q[(node.gate > 0) & node.valid] = 1.0
         node.pr = node.p_r.copy()
         node.expanded = True
         if not node.valid.any():

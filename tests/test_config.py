@@ -1,0 +1,58 @@
+"""Broken configuration files: the error names the file, the key and what was expected."""
+import re
+
+import pytest
+
+from companion.config import ConfigError, params_path
+from companion.sorts.planner import PlannerParams
+from sitl.experiment import SelfPlayConfig
+
+
+def edited(tmp_path, name, old, new):
+    src = params_path(name)
+    dst = tmp_path / name.replace("/", "_")
+    text = src.read_text()
+    assert re.search(old, text, flags=re.M), f"{old!r} not in {name}"
+    dst.write_text(re.sub(old, new, text, count=1, flags=re.M))
+    return dst
+
+
+@pytest.mark.parametrize("old, new, message", [
+    (r"^simulations = 50", "", r"key 'mcts.simulations': missing"),
+    (r"^simulations = 50", 'simulations = "fifty"', r"key 'mcts.simulations': expected an integer"),
+    (r"^c2 = 5.0", "c2 = -1.0", r"key 'mcts.c2': must be >= 0"),
+    (r"^c1 = 2.0", "c1 = 2.0\nc3 = 1.0", r"key 'mcts.c3': unknown key"),
+    (r"^airspeeds_kt = .*", "airspeeds_kt = [60, 0]", r"key 'primitives.airspeeds_kt': airspeeds must be positive"),
+    (r"^sample_interval_s = 1.0", "sample_interval_s = 3.0", r"key 'primitives.sample_interval_s': must divide"),
+    (r"^model = \"cv\"", 'model = "oracle"', r"key 'social.model': must be one of"),
+    (r"^lambda = 0.3", "lambda = 1.5", r"key 'ablation.lambda': must be <= 1"),
+])
+def test_sorts_toml_errors(tmp_path, old, new, message):
+    f = edited(tmp_path, "sorts.toml", old, new)
+    with pytest.raises(ConfigError, match=re.escape(str(f)) + ": " + message):
+        PlannerParams.load(f)
+
+
+def test_missing_section(tmp_path):
+    f = edited(tmp_path, "sorts.toml", r"^\[ablation\]\nlambda = 0.3.*$", "")
+    with pytest.raises(ConfigError, match=r"key 'ablation': missing"):
+        PlannerParams.load(f)
+
+
+def test_selfplay_toml_errors(tmp_path):
+    f = edited(tmp_path, "selfplay.toml", r"^height_ft_agl = .*", "height_ft_agl = [1700, 1300]")
+    with pytest.raises(ConfigError, match=r"key 'spawn.height_ft_agl': expected \[low, high\]"):
+        SelfPlayConfig.load(f)
+    f = edited(tmp_path, "selfplay.toml", r"^max_steps = 100", "max_steps = 0")
+    with pytest.raises(ConfigError, match=r"key 'episode.max_steps': must be >= 1"):
+        SelfPlayConfig.load(f)
+
+
+def test_a_directory_is_not_a_config(tmp_path):
+    with pytest.raises(ConfigError, match="is a directory"):
+        PlannerParams.load(tmp_path)
+
+
+def test_shipped_files_load():
+    assert PlannerParams.load().primitives.size == 252
+    assert SelfPlayConfig.load().spawn_radius == 10000

@@ -1,0 +1,104 @@
+"""Cost map and TrajAir files."""
+import math
+
+import numpy as np
+import pytest
+
+from companion.arrivals import ring_arrival
+from companion.sorts.costmap import CostMap, CostMapError
+from companion.trajair import TrajAirError, from_local_track, read_trajair_file
+
+
+def test_pattern_is_worth_more_than_empty_sky(costmap, airport, rules):
+    rw = airport.runway("26")
+    ri = airport.runway_index("26")
+    start = ring_arrival(airport, math.radians(180), 10000, 450, rules.enroute_speed)
+    path = airport.pattern_path(rw, start, rules)
+    on = costmap.value(path.points[1:], path.track[:-1], ri)
+    assert on.mean() > 0.3
+    far = np.array([[9000.0, 9000.0, airport.field_elevation + 2500.0]])
+    assert costmap.value(far, np.array([0.0]), ri)[0] < 0.05
+    # the same places flown the other way round are worth much less
+    against = costmap.value(path.points[1:], path.track[:-1] + math.pi, ri)
+    assert against.mean() < 0.5 * on.mean()
+    assert 0.0 <= costmap.grid.min() and costmap.grid.max() == pytest.approx(1.0)
+
+
+def test_runway_keepout_except_when_landing(costmap, airport):
+    rw = airport.runway("26")
+    ri = airport.runway_index("26")
+    e, n = rw.from_runway(700.0, 0.0)
+    low = np.array([[float(e), float(n), airport.field_elevation + 60.0]])
+    assert costmap.keepout(low, np.array([rw.heading + math.pi / 2]), ri)[0]   # crossing low
+    assert not costmap.keepout(low, np.array([rw.heading]), ri)[0]            # landing on it
+    high = low + np.array([[0.0, 0.0, 600.0]])
+    assert not costmap.keepout(high, np.array([rw.heading + math.pi / 2]), ri)[0]
+
+
+def test_costmap_file_round_trip_and_refusals(costmap, airport, params, tmp_path, rules):
+    f = tmp_path / "kbtp.npz"
+    costmap.save(f)
+    back = CostMap.load(f, airport, params.costmap)
+    assert back.grid.shape == costmap.grid.shape
+    assert np.max(np.abs(back.grid - costmap.grid)) < 1e-4
+    (tmp_path / "junk.npz").write_bytes(b"not a zip at all")
+    with pytest.raises(CostMapError, match="junk.npz: not a readable cost map"):
+        CostMap.load(tmp_path / "junk.npz", airport, params.costmap)
+    with pytest.raises(CostMapError, match="not found"):
+        CostMap.load(tmp_path / "missing.npz", airport, params.costmap)
+    from dataclasses import replace
+    other = replace(airport, icao="KXYZ")
+    with pytest.raises(CostMapError, match="made for KBTP"):
+        CostMap.load(f, other, params.costmap)
+
+
+def _write_trajair(path, rows):
+    path.write_text("\n".join(" ".join(str(v) for v in r) for r in rows) + "\n")
+
+
+def test_trajair_reader_and_costmap_from_recorded_tracks(airport, rules, params, tmp_path):
+    rw = airport.runway("08")
+    start = ring_arrival(airport, math.radians(300), 9000, 450, rules.enroute_speed)
+    path = airport.pattern_path(rw, start, rules)
+    km = from_local_track(airport.trajair_frame, path.points)
+    rows = [(i, 7, round(x, 4), round(y, 4), round(z, 4), 3.0, 0.5) for i, (x, y, z) in enumerate(km)]
+    folder = tmp_path / "train"
+    folder.mkdir()
+    _write_trajair(folder / "scene1.txt", rows)
+    table = read_trajair_file(folder / "scene1.txt")
+    frames, xyz, wind = table.tracks()[7]
+    assert len(frames) == len(path.points) and np.allclose(xyz, km, atol=1e-4)
+    small = replace_params(params, arrival_distances_m=(), arrival_heights=())
+    cm = CostMap.build(airport, rules, small, [folder])
+    assert "1 TrajAir tracks" in cm.meta["sources"][-1]
+    ri = airport.runway_index("08")      # headwind > 0 along +x: runway 08 in use
+    assert cm.value(path.points[1:], path.track[:-1], ri).mean() > 0.3
+    assert cm.value(path.points[1:], path.track[:-1], airport.runway_index("26")).max() == 0.0
+
+
+def replace_params(params, **kw):
+    from dataclasses import replace
+    cm = params.costmap
+    return replace(cm, arrival_distances=kw.get("arrival_distances_m", cm.arrival_distances),
+                   arrival_heights=kw.get("arrival_heights", cm.arrival_heights))
+
+
+@pytest.mark.parametrize("text, message", [
+    ("1 7 0.1 0.2 0.8 1.0 0.0\n2 7 0.1 0.2\n", "line 2: expected 7 columns"),          # truncated
+    ("1 7 0.1 0.2 0.8 1.0 0.0\n2 7 0.1 abc 0.8 1.0 0.0\n", "line 2: not a number"),
+    ("1 7 0.1 0.2 nan 1.0 0.0\n", "line 1: non-finite"),
+    ("1.5 7 0.1 0.2 0.8 1.0 0.0\n", "line 1: Frame and ID must be integers"),
+    ("\n\n", "no data rows"),
+])
+def test_malformed_trajair_files_name_file_and_line(tmp_path, text, message):
+    f = tmp_path / "bad.txt"
+    f.write_text(text)
+    with pytest.raises(TrajAirError, match=f"bad.txt: {message}"):
+        read_trajair_file(f)
+
+
+def test_binary_trajair_file_is_refused(tmp_path):
+    f = tmp_path / "bin.txt"
+    f.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(TrajAirError, match="cannot read"):
+        read_trajair_file(f)

@@ -1,0 +1,134 @@
+"""The planners on built situations."""
+import math
+
+import numpy as np
+import pytest
+
+from companion import units
+from companion.arrivals import ring_arrival
+from companion.sorts.planner import make_planner
+from companion.sorts.separation import min_horizontal_distance, violates
+from companion.types import Agent, AircraftState, Scene
+from sitl.controllers import PlannerController
+from sitl.kinematic import KinematicAircraft
+from sitl.world import World
+
+
+def on_final(airport, runway, distance_m, height_ft, speed_kt=80, t=0.0):
+    """An aircraft on the extended centreline, `distance_m` before the threshold."""
+    e, n = runway.from_runway(-distance_m, 0.0)
+    return AircraftState(t, float(e), float(n), airport.field_elevation + units.ft_to_m(height_ft),
+                         runway.heading, units.kt_to_mps(speed_kt))
+
+
+def test_empty_sky_follows_the_reference_and_lands(ctx, airport, rules, params):
+    rw = airport.runway("26")
+    start = ring_arrival(airport, math.radians(200), 10000, units.ft_to_m(1500), rules.enroute_speed)
+    path = airport.pattern_path(rw, start, rules)
+    ctx.set_reference_path("A1", path)
+    ctrl = PlannerController(make_planner("sorts", ctx), params.primitives, params.executor_lead)
+    world = World()
+    ac = world.add("A1", KinematicAircraft(start), ctrl, "26")
+    track = [start.position]
+    landed = False
+    while world.time < 1200 and not landed:
+        before = ac.state.position
+        world.step()
+        track.append(ac.state.position)
+        landed = rw.gate_crossing(np.stack([before, ac.state.position])[None], rules.gate,
+                                  airport.field_elevation)[0] > 0
+    assert landed, "a lone aircraft should land"
+    err = path.distance_to(np.array(track))
+    assert err.mean() < 150.0, f"mean distance to the reference {err.mean():.0f} m"
+    assert np.percentile(err, 95) < 400.0
+
+
+def test_head_on_on_final_turns_away(ctx, airport, params):
+    rw = airport.runway("26")
+    ego = on_final(airport, rw, 5000, 900)
+    # opposite direction on the same centreline, same height, 1.7 km ahead
+    e, n = rw.from_runway(-3300, 0.0)
+    intruder = AircraftState(0.0, float(e), float(n), ego.alt, (rw.heading + math.pi) % (2 * math.pi),
+                             units.kt_to_mps(100))
+    scene = Scene(0.0, Agent("ego", ego, "26"), (Agent("intruder", intruder, "26"),))
+    p = params.primitives
+    straight = p.nearest(ego.airspeed, 0.0, 0.0)
+    pos, _ = p.rollout(ego.east, ego.north, ego.alt, ego.heading)
+    intruder_track = p.rollout_motion(intruder)
+    assert violates(pos[0, straight], intruder_track, params.separation), "the situation must be a conflict"
+    d = make_planner("sorts", ctx).decide(scene)
+    assert not violates(pos[0, d.action], intruder_track, params.separation)
+    assert min_horizontal_distance(pos[0, d.action], intruder_track) > params.separation.horizontal
+    assert abs(p.bank[d.action]) > 0, "separating means turning off the centreline"
+
+
+def test_goal_in_reach_is_taken(ctx, airport, rules, params):
+    rw = airport.runway("08")
+    ego = on_final(airport, rw, 700, 150, speed_kt=80)
+    d = make_planner("sorts", ctx).decide(Scene(0.0, Agent("ego", ego, "08"), ()))
+    pos, _ = params.primitives.rollout(ego.east, ego.north, ego.alt, ego.heading)
+    assert rw.gate_crossing(pos[0, d.action][None], rules.gate, airport.field_elevation)[0] > 0
+    assert d.value == pytest.approx(1.0)
+
+
+def test_partner_is_the_soonest_conflict_not_the_nearest(ctx, airport):
+    ego = AircraftState(0, 0, 0, 700, 0.0, 50)                       # north-bound
+    near_diverging = AircraftState(0, 800, -200, 700, math.radians(120), 50)
+    converging = AircraftState(0, 2500, 2500, 700, math.radians(270), 50)
+    scene = Scene(0, Agent("e", ego, "26"), (Agent("n", near_diverging, "26"), Agent("c", converging, "26")))
+    planner = make_planner("sorts", ctx)
+    assert scene.agents[planner.choose_partner(scene)].id == "c"
+
+
+def test_ablation_blends_reference_and_social(ctx, airport, params):
+    rw = airport.runway("26")
+    ego = on_final(airport, rw, 4000, 700)
+    scene = Scene(0.0, Agent("ego", ego, "26"), ())
+    d = make_planner("ablation", ctx).decide(scene)
+    assert 0 <= d.action < params.primitives.size and d.simulations == 0
+    # on a stabilised final both terms agree: about straight ahead
+    assert abs(params.primitives.bank[d.action]) <= math.radians(7)
+
+
+def test_wall_time_budget_is_anytime(ctx, airport):
+    rw = airport.runway("26")
+    scene = Scene(0.0, Agent("ego", on_final(airport, rw, 6000, 1000), "26"), ())
+    planner = make_planner("sorts", ctx)
+    d = planner.decide(scene, budget_s=1e-9)
+    assert d.simulations == 0 and 0 <= d.action < 252
+    full = planner.decide(scene)
+    assert full.simulations == ctx.params.mcts.simulations
+
+
+def test_same_scene_same_decision(ctx, airport):
+    rw = airport.runway("26")
+    a = on_final(airport, rw, 6000, 1000)
+    b = AircraftState(0.0, a.east + 1500, a.north - 900, a.alt, a.heading + 1.0, 45.0)
+    scene = Scene(0.0, Agent("a", a, "26"), (Agent("b", b, "26"),))
+    d1 = make_planner("sorts", ctx).decide(scene)
+    d2 = make_planner("sorts", ctx).decide(scene)
+    assert d1.action == d2.action and d1.value == d2.value
+
+
+def test_nan_state_is_refused_never_planned():
+    with pytest.raises(ValueError, match="'alt' is not a finite number"):
+        AircraftState(0.0, 0.0, 0.0, float("nan"), 0.0, 50.0)
+    with pytest.raises(ValueError, match="airspeed"):
+        AircraftState(0.0, 0.0, 0.0, 500.0, 0.0, float("inf"))
+    good = AircraftState(0.0, 0.0, 0.0, 500.0, 0.0, 50.0)
+    with pytest.raises(ValueError, match="history holds non-finite"):
+        Agent("x", good, "26", np.array([[0.0, float("nan"), 500.0]]))
+    with pytest.raises(ValueError, match="wind_east"):
+        Scene(0.0, Agent("x", good, "26"), (), (float("nan"), 0.0))
+
+
+def test_unknown_goal_runway_is_refused(ctx):
+    s = AircraftState(0.0, 0.0, 0.0, 700.0, 0.0, 50.0)
+    with pytest.raises(ValueError, match="no runway '27'"):
+        make_planner("sorts", ctx).decide(Scene(0.0, Agent("x", s, "27"), ()))
+
+
+def test_unknown_planner_name(ctx):
+    from companion.config import ConfigError
+    with pytest.raises(ConfigError, match="unknown planner 'greedy'"):
+        make_planner("greedy", ctx)
