@@ -6,7 +6,7 @@ FAA pattern builder (airport.py) or from a recorded TrajAir track.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -40,10 +40,10 @@ class ReferencePath:
         track = np.arctan2(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
         object.__setattr__(self, "track", np.concatenate([track, track[-1:]]))
 
-    # attributes set in __post_init__ (declared for readers and type checkers)
-    distance: np.ndarray = None   # (K,) m along the path, horizontal
-    time: np.ndarray = None       # (K,) s to fly to each point
-    track: np.ndarray = None      # (K,) rad compass track leaving each point
+    # derived in __post_init__
+    distance: np.ndarray = field(init=False, repr=False)   # (K,) m along the path, horizontal
+    time: np.ndarray = field(init=False, repr=False)       # (K,) s to fly to each point
+    track: np.ndarray = field(init=False, repr=False)      # (K,) rad compass track leaving each point
 
     @property
     def length(self) -> float:

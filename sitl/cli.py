@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -62,7 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--world", choices=("kinematic",), default="kinematic",
                     help="kinematic (the JSBSim world arrives with the SITL issue)")
     sp.add_argument("--out", type=Path, default=Path("runs/selfplay"))
-    sp.add_argument("--jobs", type=int, default=1, help="episodes run in parallel processes")
+    sp.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                    help="episodes run in parallel processes (default: one per CPU; "
+                         "results do not depend on it)")
     sp.add_argument("--plots", type=int, default=4, help="episodes to plot per run")
     sp.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     sp.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)

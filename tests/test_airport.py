@@ -1,6 +1,5 @@
 """Airport model: runways, active runway, and FAA pattern reference paths."""
 import math
-import textwrap
 
 import numpy as np
 import pytest
@@ -10,7 +9,6 @@ from companion.airport import load_airport
 from companion.arrivals import ring_arrival
 from companion.config import ConfigError
 from companion.geo import wind_vector
-from companion.types import AircraftState
 
 # A second airport, oriented north-south, with right traffic on runway 36:
 # nothing about KBTP may be hard-coded for this to work.

@@ -137,13 +137,11 @@ class CostMap:
         every arrival overlaps (the reference code normalises linearly, so a
         leg flown once is worth 1/200 of a pattern cell)."""
         g = np.log1p(np.minimum(self.grid, self.params.count_clip))
-        for _ in range(self.params.blur_passes):
-            for axis in (3, 4):
-                pad = [(0, 0)] * 5
-                pad[axis] = (1, 1)
-                p = np.pad(g, pad)
-                sl = lambda a, b: tuple(slice(a, b) if i == axis else slice(None) for i in range(5))
-                g = 0.25 * p[sl(0, -2)] + 0.5 * p[sl(1, -1)] + 0.25 * p[sl(2, None)]
+        for _ in range(self.params.blur_passes):      # [1 2 1]/4 along east, then north
+            p = np.pad(g, [(0, 0)] * 3 + [(1, 1), (0, 0)])
+            g = 0.25 * p[:, :, :, :-2] + 0.5 * p[:, :, :, 1:-1] + 0.25 * p[:, :, :, 2:]
+            p = np.pad(g, [(0, 0)] * 4 + [(1, 1)])
+            g = 0.25 * p[..., :-2] + 0.5 * p[..., 1:-1] + 0.25 * p[..., 2:]
         top = float(g.max())
         self.grid = (g / top if top > 0 else g).astype(np.float32)
         self._flat = self.grid.ravel()
@@ -172,7 +170,7 @@ class CostMap:
             n_tracks = 0
             for f in trajair_files(folder):
                 table = read_trajair_file(f)
-                for frames, xyz, wind in table.tracks().values():
+                for _frames, xyz, wind in table.tracks().values():
                     pts = to_local_track(airport.trajair_frame, xyz)
                     for ri in _runway_classes(airport, wind):
                         cm.add_track(pts, ri)

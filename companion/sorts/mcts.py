@@ -200,7 +200,7 @@ class SortsPlanner:
         # reference term backed up to each edge: mean p_r of the path below it (Eq. 6)
         h = np.array([n.p_r[a] for n, a in path])
         suffix = np.cumsum(h[::-1])[::-1] / np.arange(len(h), 0, -1) if len(h) else h
-        for (n, a), hr in zip(path, suffix):
+        for (n, a), hr in zip(path, suffix, strict=True):
             k = n.n_sa[a]
             n.q[a] = (k * n.q[a] + value) / (k + 1)
             n.pr[a] = (k * n.pr[a] + hr) / (k + 1)

@@ -13,7 +13,7 @@ start states in one call.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -44,12 +44,13 @@ class PrimitiveSet:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
 
-    horizontal_speed: np.ndarray = None   # (A,)
-    turn_rate: np.ndarray = None          # (A,) rad/s
-    forward: np.ndarray = None            # (A, T) body-frame displacement (m)
-    right: np.ndarray = None              # (A, T)
-    up: np.ndarray = None                 # (A, T)
-    dheading: np.ndarray = None           # (A, T) rad
+    # derived in __post_init__
+    horizontal_speed: np.ndarray = field(init=False, repr=False)   # (A,)
+    turn_rate: np.ndarray = field(init=False, repr=False)          # (A,) rad/s
+    forward: np.ndarray = field(init=False, repr=False)            # (A, T) body-frame offset (m)
+    right: np.ndarray = field(init=False, repr=False)              # (A, T)
+    up: np.ndarray = field(init=False, repr=False)                 # (A, T)
+    dheading: np.ndarray = field(init=False, repr=False)           # (A, T) rad
 
     @property
     def size(self) -> int:
