@@ -93,3 +93,21 @@ def to_local_track(frame: RunwayFrame, xyz_km: np.ndarray) -> np.ndarray:
 def from_local_track(frame: RunwayFrame, points: np.ndarray) -> np.ndarray:
     x, y, z = frame.from_local(points[:, 0], points[:, 1], points[:, 2])
     return np.stack([x, y, z], axis=-1)
+
+
+def reference_from_file(path: str | Path, frame: RunwayFrame, aircraft: int | None = None,
+                        runway: str = ""):
+    """A recorded TrajAir track as a reference path (local frame, speeds from
+    its 1-Hz timing). `aircraft` picks one ID when the file holds several."""
+    from .refpath import ReferencePath
+    tracks = read_trajair_file(path).tracks()
+    if aircraft is None:
+        if len(tracks) != 1:
+            raise TrajAirError(f"{path}: holds aircraft {sorted(tracks)}; say which one to use")
+        aircraft = next(iter(tracks))
+    if aircraft not in tracks:
+        raise TrajAirError(f"{path}: no aircraft {aircraft} (it holds {sorted(tracks)})")
+    frames, xyz, _ = tracks[aircraft]
+    if len(frames) < 2 or np.any(np.diff(frames) <= 0):
+        raise TrajAirError(f"{path}: aircraft {aircraft} needs >= 2 rows with increasing frames")
+    return ReferencePath.from_track(to_local_track(frame, xyz), frames.astype(float), runway)

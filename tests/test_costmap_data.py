@@ -102,3 +102,21 @@ def test_binary_trajair_file_is_refused(tmp_path):
     f.write_bytes(b"\xff\xfe\x00garbage")
     with pytest.raises(TrajAirError, match="cannot read"):
         read_trajair_file(f)
+
+
+def test_recorded_trajair_track_as_a_reference(airport, rules, tmp_path):
+    from companion.trajair import reference_from_file
+    rw = airport.runway("26")
+    start = ring_arrival(airport, math.radians(30), 8000, 450, rules.enroute_speed)
+    generated = airport.pattern_path(rw, start, rules)
+    km = from_local_track(airport.trajair_frame, generated.points)
+    f = tmp_path / "one.txt"
+    _write_trajair(f, [(100 + i, 3, x, y, z, -2.0, 0.0) for i, (x, y, z) in enumerate(km)])
+    ref = reference_from_file(f, airport.trajair_frame, runway="26")
+    assert np.allclose(ref.points, generated.points, atol=1e-6)
+    assert ref.time[-1] == pytest.approx(len(km) - 1, abs=1.0)
+    assert rw.gate_crossing(ref.points[None], rules.gate, airport.field_elevation)[0] > 0
+    two = tmp_path / "two.txt"
+    _write_trajair(two, [(1, 3, 0, 0, 0.5, 0, 0), (1, 4, 1, 1, 0.5, 0, 0)])
+    with pytest.raises(TrajAirError, match="holds aircraft \\[3, 4\\]; say which"):
+        reference_from_file(two, airport.trajair_frame)
