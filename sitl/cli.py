@@ -100,7 +100,8 @@ def cmd_selfplay(args) -> int:
         with tqdm(total=args.episodes, desc=f"{planner} x{agents}", unit="ep",
                   disable=None, file=sys.stderr) as bar:
             results = run_episodes(setup, agents, args.episodes, args.seed, args.jobs, bar.update)
-        summary = summarise(results, planner, agents, args.seed, now() - t0)
+        summary = summarise(results, planner, agents, args.seed, now() - t0,
+                            config.runway_occupancy_s)
         summary["jobs"] = args.jobs
         summaries.append(summary)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -26,6 +26,7 @@ class SelfPlayConfig:
     los: SeparationVolume
     los_wide: SeparationVolume
     nmac: SeparationVolume
+    runway_occupancy_s: float
     source: str
 
     @staticmethod
@@ -49,6 +50,7 @@ class SelfPlayConfig:
             los_wide=SeparationVolume("los_300m", mt.number("los_wide_horizontal_m", required=True, min=1)),
             nmac=SeparationVolume("nmac", units.ft_to_m(mt.number("nmac_horizontal_ft", required=True, min=1)),
                                   units.ft_to_m(mt.number("nmac_vertical_ft", required=True, min=1))),
+            runway_occupancy_s=mt.number("runway_occupancy_s", 30.0, min=0),
             source=str(path),
         )
         for s in (sp, wd, ep, mt, cfg):

@@ -27,8 +27,9 @@ def table_markdown(summaries: list[dict]) -> str:
     pct = lambda x: "-" if x is None else f"{100 * x:.1f}"
     lines = [
         "| # Agents | Algorithm | Success (↑%) | LS (↓%) | Timeout (↓%) | Offtrack (↓%) | "
-        "Ground (↓%) | RE (km) | NMAC (%) | LoS 0.3 km (%) | p50 / p99 ms | Paper S / LS / T / O / RE |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "Ground (↓%) | RE (km) | NMAC (%) | LoS 0.3 km (%) | Close landings (%) | p50 / p99 ms | "
+        "Paper S / LS / T / O / RE |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in rows:
         paper = PAPER.get((s["planner"], s["agents"]))
@@ -38,6 +39,7 @@ def table_markdown(summaries: list[dict]) -> str:
             f"| {s['agents']} | {PLANNER_LABELS.get(s['planner'], s['planner'])} | "
             f"{pct(s['success'])} | {pct(s['los'])} | {pct(s['timeout'])} | {pct(s['offtrack'])} | "
             f"{pct(s['ground'])} | {re} | {pct(s['nmac'])} | {pct(s['los_300m'])} | "
+            f"{pct(s.get('close_landings'))} | "
             f"{s['decision_ms_p50']:.0f} / {s['decision_ms_p99']:.0f} | {ptxt} |")
     episodes = sorted({s["episodes"] for s in summaries})
     lines += ["",
@@ -45,7 +47,8 @@ def table_markdown(summaries: list[dict]) -> str:
               f"world {summaries[0]['world']}. LS: loss of separation at 0.2 km horizontal "
               "(the paper's table), checked between every pair at equal times; an agent that "
               "lost separation counts as LS whatever happened after. NMAC: < 500 ft horizontal "
-              "and < 100 ft vertical. RE: mean distance from the executed path to the reference "
+              "and < 100 ft vertical. Close landings: crossed the threshold less than the runway "
+              "occupancy time (30 s) after the previous landing. RE: mean distance from the executed path to the reference "
               "path over successful agents (the paper's RE is defined differently, so compare "
               "trends, not values)."]
     return "\n".join(lines) + "\n"

@@ -46,6 +46,7 @@ class AgentRecord:
     los_wide: bool = False
     nmac: bool = False
     los_points: list = field(default_factory=list)
+    threshold_height_ft: float | None = None      # crossing height of a landing
     min_separation_m: float = math.inf
     decisions_ms: list = field(default_factory=list)
 
@@ -100,8 +101,13 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         for a in now:
             seg = np.stack([before[a.id], a.state.position])
             end = None
-            if ap.runway(a.goal).gate_crossing(seg[None], rules.gate, ap.field_elevation)[0]:
+            runway = ap.runway(a.goal)
+            if runway.gate_crossing(seg[None], rules.gate, ap.field_elevation)[0]:
                 end = "success"
+                u0, _ = runway.to_runway(seg[0, 0], seg[0, 1])
+                u1, _ = runway.to_runway(seg[1, 0], seg[1, 1])
+                z = seg[0, 2] + (seg[1, 2] - seg[0, 2]) * float(-u0 / (u1 - u0))
+                records[a.id].threshold_height_ft = round(units.m_to_ft(z - ap.field_elevation))
             elif a.state.alt < ap.field_elevation:
                 end = "ground"
             elif math.hypot(a.state.east, a.state.north) > cfg.offtrack_radius:
@@ -112,6 +118,8 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
     for a in world.active():
         records[a.id].end, records[a.id].end_time = "timeout", world.time
 
+    landings = sorted((r.end_time, r.id) for r in records.values() if r.end == "success")
+    gap = {ident: (t - landings[k - 1][0] if k else None) for k, (t, ident) in enumerate(landings)}
     out_agents = []
     for ident, rec in records.items():
         rec.decisions_ms = [d.elapsed_s * 1000.0 for d in controllers[ident].decisions]
@@ -123,6 +131,7 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             "los": rec.los, "los_300m": rec.los_wide, "nmac": rec.nmac,
             "min_separation_m": None if math.isinf(rec.min_separation_m) else round(rec.min_separation_m, 1),
             "steps": len(rec.decisions_ms), "reference_error_km": round(ref_err, 4),
+            "threshold_height_ft": rec.threshold_height_ft, "landing_gap_s": gap.get(ident),
             "decision_ms": [round(x, 2) for x in rec.decisions_ms],
             "los_points": rec.los_points,
             "track": [[round(v, 1) for v in p] for p in rec.track[::5]] + [[round(v, 1) for v in rec.track[-1]]],
@@ -188,13 +197,16 @@ def run_episodes(setup: Setup, agents: int, episodes: int, seed: int, jobs: int 
     return results
 
 
-def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s: float) -> dict:
+def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s: float,
+              runway_occupancy_s: float = 30.0) -> dict:
     recs = [a for ep in results for a in ep["agents"]]
     n = max(len(recs), 1)
     frac = lambda pred: round(sum(1 for a in recs if pred(a)) / n, 4)
     ok = [a["reference_error_km"] for a in recs if a["outcome"] == "success"]
     times = np.array([t for a in recs for t in a["decision_ms"]] or [math.nan])
     seps = [a["min_separation_m"] for a in recs if a["min_separation_m"] is not None]
+    heights = [a["threshold_height_ft"] for a in recs if a.get("threshold_height_ft") is not None]
+    gaps = [a["landing_gap_s"] for a in recs if a.get("landing_gap_s") is not None]
     summary = {"planner": planner, "world": "kinematic", "agents": agents,
                "episodes": len(results), "seed": seed}
     for o in OUTCOMES:
@@ -207,6 +219,12 @@ def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s:
         "decision_ms_p99": round(float(np.percentile(times, 99)), 2),
         "decisions": int(len(times)),
         "min_separation_m_median": round(float(np.median(seps)), 1) if seps else None,
+        "threshold_height_ft_median": float(np.median(heights)) if heights else None,
+        "threshold_height_ft_max": float(np.max(heights)) if heights else None,
+        # landings that crossed the threshold while the one before was still on the runway
+        "close_landings": frac(lambda a: a.get("landing_gap_s") is not None
+                               and a["landing_gap_s"] < runway_occupancy_s),
+        "landing_gap_s_min": float(np.min(gaps)) if gaps else None,
         "wall_s": round(wall_s, 1),
     })
     return summary

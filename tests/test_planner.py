@@ -132,3 +132,11 @@ def test_unknown_planner_name(ctx):
     from companion.config import ConfigError
     with pytest.raises(ConfigError, match="unknown planner 'greedy'"):
         make_planner("greedy", ctx)
+
+
+def test_an_aircraft_in_trail_is_the_partner(ctx):
+    ego = AircraftState(0, 0, 0, 700, 0.0, 50)
+    trail = AircraftState(0, 0, -250, 700, 0.0, 50)                  # same speed, 250 m behind
+    converging = AircraftState(0, 2500, 2500, 700, math.radians(270), 50)
+    scene = Scene(0, Agent("e", ego, "26"), (Agent("c", converging, "26"), Agent("t", trail, "26")))
+    assert scene.agents[make_planner("sorts", ctx).choose_partner(scene)].id == "t"

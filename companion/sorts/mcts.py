@@ -68,6 +68,7 @@ class _Background:
         self._tracks: list[np.ndarray] = []     # (n, T+1, 3) most likely tracks per depth
         self._likely: np.ndarray | None = None  # (n * k, T+1, 3) at depth 0
         self._horizontal_only = math.isinf(ctx.params.separation.vertical)
+        self._landed: set[int] = set()
 
     def tracks(self, depth: int) -> np.ndarray | None:
         if not self.indices:
@@ -89,7 +90,13 @@ class _Background:
                 pos, hdg = rolls[row]
                 nxt[i] = Agent(agents[i].id, end_state(prims, a, s, pos[0, a], hdg[0, a]),
                                agents[i].goal, pos[0, a])
-                tr.append(pos[0, a])
+                track = pos[0, a]
+                if i in self._landed:      # on the runway: no longer traffic
+                    track = np.full_like(track, 1e9)
+                elif self.ctx.runway(agents[i]).gate_crossing(
+                        track[None], self.ctx.rules.gate, self.ctx.airport.field_elevation)[0]:
+                    self._landed.add(i)
+                tr.append(track)
                 if not self._tracks:   # first step: what it will most likely fly next
                     k_i = self.ctx.progress(agents[i])
                     p_r = self.ctx.reference.action_distribution(
@@ -127,11 +134,12 @@ class SortsPlanner:
         budget = self.params.time_budget if budget_s is None else budget_s
         self._scene = scene
         self._ego = scene.ego
-        self._runway = self.ctx.runway(scene.ego)
-        self._runway_index = self.ctx.airport.runway_index(self._runway.ident)
+        self._runway_index = self.ctx.airport.runway_index(scene.ego.goal)
         partner_idx = self.choose_partner(scene)
         others = [i for i in range(1, len(scene.agents)) if i != partner_idx]
         self._partner = scene.agents[partner_idx] if partner_idx is not None else None
+        self._runways = [self.ctx.runway(scene.ego),
+                         self.ctx.runway(self._partner) if self._partner else None]
         self._background = _Background(self.ctx, scene, others)
         progress = (self.ctx.progress(scene.ego),
                     self.ctx.progress(self._partner) if self._partner else None)
@@ -159,11 +167,14 @@ class SortsPlanner:
         return Decision(action, timer() - t0, sims, value, info)
 
     def choose_partner(self, scene: Scene) -> int | None:
-        """Index (in scene.agents) of the other agent to plan jointly with: the
-        soonest closest approach among those converging to pass within the
-        conflict distance inside the horizon (the reference code takes the
-        smallest TCPA, which a diverging aircraft always wins at 0); failing
-        that, the nearest one."""
+        """Index (in scene.agents) of the other agent to plan jointly with.
+
+        First any aircraft already within twice the separation radius (one in
+        trail on the downwind keeps its distance: its TCPA is 0), nearest
+        first; then the soonest closest approach among aircraft converging to
+        pass within the conflict distance inside the horizon (the reference
+        code takes the smallest TCPA, which any diverging aircraft wins at 0);
+        failing both, the nearest one."""
         if len(scene.agents) < 2:
             return None
         ego = scene.ego.state
@@ -172,8 +183,14 @@ class SortsPlanner:
         for i, agent in enumerate(scene.agents[1:], start=1):
             t, d = time_to_closest_approach(ego.position, ve, agent.state.position,
                                             agent.state.ground_velocity(scene.wind_en))
+            now = float(np.hypot(agent.state.east - ego.east, agent.state.north - ego.north))
             conflict = 0 < t <= self.params.tcpa_horizon and d < self.params.conflict_distance
-            key = (0, t, d) if conflict else (1, d, t)
+            if now < 2 * self.ctx.params.separation.horizontal:
+                key = (0, now, t)
+            elif conflict:
+                key = (1, t, d)
+            else:
+                key = (2, now, t)
             if best_key is None or key < best_key:
                 best, best_key = i, key
         return best
@@ -196,6 +213,13 @@ class SortsPlanner:
             if child is None:
                 child = self._child(node, a)
                 node.children[a] = child
+            if not child.expanded and child.terminal is None:
+                value = self._expand(child)
+                if child.terminal is not None:
+                    value = child.terminal
+                    if value < 0 and node.valid.sum() > 1:
+                        node.valid[a] = False     # no safe move follows: prune the edge
+                break
             node = child
         # reference term backed up to each edge: mean p_r of the path below it (Eq. 6)
         h = np.array([n.p_r[a] for n, a in path])
@@ -237,15 +261,23 @@ class SortsPlanner:
         node.valid = self._valid(node, pos)
         node.n_sa = np.zeros(prims.size)
         node.q = np.zeros(prims.size)
-        if node.mover == EGO:          # landing is a known terminal: +1 without a visit
-            node.q[(node.gate > 0) & node.valid] = 1.0
+        if node.mover == EGO and not node.partner_active:
+            node.q[(node.gate > 0) & node.valid] = 1.0   # a known terminal: +1 without a visit
         node.pr = node.p_r.copy()
         node.expanded = True
         if not node.valid.any():
             node.terminal = -1.0
             return -1.0
+        if node.mover == PARTNER and node.partner_move is not None and self._ego_lands(node):
+            node.terminal = 1.0
+            return 1.0
         node.value = self._leaf_value(node)
         return node.value
+
+    def _ego_lands(self, node: _Node) -> bool:
+        """At a partner node: does the ego's pending primitive cross its gate?"""
+        return bool(self._runways[EGO].gate_crossing(node.pending_track[None], self.ctx.rules.gate,
+                                                     self.ctx.airport.field_elevation)[0])
 
     def _partner_move(self, node: _Node):
         """The partner's primitives from its state at an ego node, with its
@@ -269,13 +301,10 @@ class SortsPlanner:
         otherwise expect the other to give way. If that leaves no action,
         the ego falls back to relying on the partner's ply."""
         ctx = self.ctx
-        gate = self._runway.gate_crossing(pos, ctx.rules.gate, ctx.airport.field_elevation)
+        runway = self._runways[node.mover]
+        gate = runway.gate_crossing(pos, ctx.rules.gate, ctx.airport.field_elevation)
         node.gate = gate
-        j = np.arange(pos.shape[1])[None, :]
-        before_gate = (gate[:, None] == 0) | (j < gate[:, None])
-        low = (pos[:, :, 2] < ctx.floor()) & before_gate
-        valid = ~low[:, 1:].any(axis=1)
-        valid &= np.hypot(pos[:, -1, 0], pos[:, -1, 1]) <= ctx.params.offtrack_radius
+        valid = self._flyable(pos, gate)
         bg = self._background.tracks(node.depth)
         if bg is not None:
             valid &= ~self._clear_of(pos, bg)
@@ -297,6 +326,16 @@ class SortsPlanner:
                 valid &= clear
         return valid
 
+    def _flyable(self, pos: np.ndarray, gate: np.ndarray) -> np.ndarray:
+        """(A,) primitives that stay above the floor until the threshold and
+        inside the planning area."""
+        ctx = self.ctx
+        j = np.arange(pos.shape[1])[None, :]
+        before_gate = (gate[:, None] == 0) | (j < gate[:, None])
+        low = (pos[:, :, 2] < ctx.floor()) & before_gate
+        far = np.hypot(pos[:, 1:, 0], pos[:, 1:, 1]).max(axis=1) > ctx.params.offtrack_radius
+        return ~low[:, 1:].any(axis=1) & ~far
+
     def _clear_of(self, pos: np.ndarray, others: np.ndarray) -> np.ndarray:
         """(A,) True where primitive tracks lose separation with any of `others`."""
         return violates(pos[:, None], others[None], self.ctx.params.separation).any(axis=1)
@@ -305,10 +344,10 @@ class SortsPlanner:
         prims = self.ctx.primitives
         pos, hdg = node.pos[a], node.hdg[a]
         if node.mover == EGO:
-            if node.gate[a]:
+            if node.gate[a] and not node.partner_active:
                 return _Node(node.depth, EGO, node.states, node.tracks, node.headings,
-                             node.partner_active, terminal=1.0)
-            if node.partner_active:
+                             False, terminal=1.0)
+            if node.partner_active:     # a landing too: +1 only if the partner has a safe move
                 child = _Node(node.depth, PARTNER, node.states, node.tracks, node.headings, True,
                               pending=a, pending_track=pos, pending_heading=hdg)
                 child.partner_move = node.partner_move
@@ -368,16 +407,20 @@ class SortsPlanner:
         return a, float(root.q[a])
 
     def _least_bad(self, root: _Node) -> int:
+        """No primitive keeps separation: among the flyable ones (all, if none
+        is), the one whose closest approach to anyone is largest (capped, so
+        that ties fall to the reference), ties to the best p_r."""
         pos = root.pos
+        closest = np.full(len(pos), 5000.0)
         bg = self._background.tracks(0)
-        worst = np.full(len(pos), np.inf)
         if bg is not None:
-            worst = np.minimum(worst, min_horizontal_distance(pos[:, None], bg[None]).min(axis=1))
+            closest = np.minimum(closest, min_horizontal_distance(pos[:, None], bg[None]).min(axis=1))
         if self._partner is not None:
-            p = self._partner.state
-            guess = self.ctx.primitives.rollout_motion(p, self._scene.wind_en)
-            worst = np.minimum(worst, min_horizontal_distance(pos, guess[None]))
-        return int(np.argmax(worst + 1e-3 * root.p_r))
+            guess = self.ctx.primitives.rollout_motion(self._partner.state, self._scene.wind_en)
+            closest = np.minimum(closest, min_horizontal_distance(pos, guess[None]))
+        flyable = self._flyable(pos, root.gate)
+        score = np.where(flyable if flyable.any() else True, closest + root.p_r, -np.inf)
+        return int(np.argmax(score))
 
 
 def _history(track, state: AircraftState) -> np.ndarray:
