@@ -25,7 +25,7 @@ import numpy as np
 
 from ..types import Agent, AircraftState, Scene
 from .planner import Decision, PlanningContext, check_scene, end_state, timer
-from .separation import min_horizontal_distance, time_to_closest_approach, violates
+from .separation import excursion, min_horizontal_distance, time_to_closest_approach, violates
 
 EGO, PARTNER = 0, 1
 _NEG = -np.inf
@@ -126,6 +126,7 @@ class SortsPlanner:
     def __init__(self, ctx: PlanningContext):
         self.ctx = ctx
         self.params = ctx.params.mcts
+        self._reach_of = (None, None)       # (rollout, its excursion): computed once per node
 
     # -- public -------------------------------------------------------------------
     def decide(self, scene: Scene, budget_s: float | None = None) -> Decision:
@@ -309,7 +310,7 @@ class SortsPlanner:
         if bg is not None:
             valid &= ~self._clear_of(pos, bg)
         if node.mover == PARTNER:
-            return valid & ~violates(pos, node.pending_track[None], ctx.params.separation)
+            return valid & ~self._clear_of(pos, node.pending_track[None])
         # the ego: also clear of the partner's likely primitives and, on the
         # first step, of every background agent's likely primitives
         likely = []
@@ -333,12 +334,15 @@ class SortsPlanner:
         j = np.arange(pos.shape[1])[None, :]
         before_gate = (gate[:, None] == 0) | (j < gate[:, None])
         low = (pos[:, :, 2] < ctx.floor()) & before_gate
-        far = np.hypot(pos[:, 1:, 0], pos[:, 1:, 1]).max(axis=1) > ctx.params.offtrack_radius
+        far = (pos[:, 1:, 0] ** 2 + pos[:, 1:, 1] ** 2).max(axis=1) > ctx.params.offtrack_radius ** 2
         return ~low[:, 1:].any(axis=1) & ~far
 
     def _clear_of(self, pos: np.ndarray, others: np.ndarray) -> np.ndarray:
         """(A,) True where primitive tracks lose separation with any of `others`."""
-        return violates(pos[:, None], others[None], self.ctx.params.separation).any(axis=1)
+        if pos is not self._reach_of[0]:
+            self._reach_of = (pos, excursion(pos)[:, None])
+        return violates(pos[:, None], others[None], self.ctx.params.separation,
+                        self._reach_of[1]).any(axis=1)
 
     def _child(self, node: _Node, a: int) -> _Node:
         prims = self.ctx.primitives

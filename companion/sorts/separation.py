@@ -28,7 +28,8 @@ class SeparationVolume:
                 f"< {self.vertical / 0.3048:.0f} ft vertical")
 
 
-def violates(a: np.ndarray, b: np.ndarray, volume: SeparationVolume) -> np.ndarray:
+def violates(a: np.ndarray, b: np.ndarray, volume: SeparationVolume,
+             reach_a: np.ndarray | None = None) -> np.ndarray:
     """True where the two tracks are inside `volume` of each other at some
     instant of any interval. Shapes broadcast; result drops the last two axes.
 
@@ -36,11 +37,12 @@ def violates(a: np.ndarray, b: np.ndarray, volume: SeparationVolume) -> np.ndarr
     stays within its largest excursion from its first sample), then by
     samples (between two samples the relative position moves at most
     |r1 - r0|, so the closest approach in an interval is at least
-    (|r0| + |r1| - |r1 - r0|) / 2). Only the pairs left are solved exactly."""
+    (|r0| + |r1| - |r1 - r0|) / 2). Only the pairs left are solved exactly.
+    `reach_a`, when the caller knows it, is a's excursion (see `excursion`)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    ra = _excursion(a)
-    rb = _excursion(b)
+    ra = excursion(a) if reach_a is None else reach_a
+    rb = excursion(b)
     gap = np.hypot(a[..., 0, 0] - b[..., 0, 0], a[..., 0, 1] - b[..., 0, 1])
     cand = gap <= ra + rb + volume.horizontal
     out = np.zeros(cand.shape, dtype=bool)
@@ -58,7 +60,7 @@ def violates(a: np.ndarray, b: np.ndarray, volume: SeparationVolume) -> np.ndarr
     return out
 
 
-def _excursion(tracks: np.ndarray) -> np.ndarray:
+def excursion(tracks: np.ndarray) -> np.ndarray:
     """Largest horizontal distance of any sample from the track's first one."""
     d = tracks[..., :, :2] - tracks[..., :1, :2]
     return np.sqrt(np.max(d[..., 0] ** 2 + d[..., 1] ** 2, axis=-1))
