@@ -16,8 +16,8 @@ import numpy as np
 from . import units
 from .config import ConfigError, Section, load_toml, params_path
 from .geo import LocalFrame, RunwayFrame, bearing, unit_vector
-from .kinematics import advance_scalar
 from .refpath import ReferencePath
+from .route import Waypoint, fly_route
 from .types import AircraftState
 
 DEFAULT_AIRPORT = params_path("airports", "kbtp.toml")
@@ -265,71 +265,8 @@ class Airport:
         if isinstance(runway, str):
             runway = self.runway(runway)
         route = self.pattern_route(runway, np.array([start.east, start.north]), rules, start.heading)
-        return fly_route(route, start, rules, runway.ident, dt)
-
-
-@dataclass(frozen=True)
-class Waypoint:
-    east: float
-    north: float
-    alt: float      # m MSL to be at when reaching it
-    leg: str        # name of the leg that ends here
-    speed: float    # m/s flown on the leg that ends here
-
-
-LEG_NAMES = ("arrival", "crossover", "entry45", "downwind", "base", "final", "rollout")
-
-
-def fly_route(route: list[Waypoint], start: AircraftState, rules: PatternRules,
-              runway: str = "", dt: float = 1.0, max_time: float = 3600.0) -> ReferencePath:
-    """Fly a waypoint route with a cross-track intercept law and the
-    coordinated-turn model; returns the flown track as a reference path.
-
-    Legs join with a turn anticipated by R*tan(dpsi/2) (R: the turn radius at
-    the rules' bank), so corners are flown as real turns, not as kinks."""
-    e, n, z, psi = start.east, start.north, start.alt, start.heading
-    pe, pn, prev_alt = e, n, z
-    pts, spd, legs = [(e, n, z)], [route[0].speed], [LEG_NAMES.index(route[0].leg)]
-    tan_bank = math.tan(rules.max_bank)
-    i, t = 0, 0.0
-    while i < len(route) and t < max_time:
-        wp = route[i]
-        le, ln = wp.east - pe, wp.north - pn
-        leg_len = math.hypot(le, ln)
-        leg_brg = math.atan2(le, ln) if leg_len > 1e-6 else psi
-        ua_e, ua_n = math.sin(leg_brg), math.cos(leg_brg)
-        re, rn = e - pe, n - pn
-        along = re * ua_e + rn * ua_n
-        xte = re * ua_n - rn * ua_e                      # positive right of the leg
-        v = wp.speed
-        lead = 0.0
-        if i + 1 < len(route):
-            nxt = route[i + 1]
-            nb = math.atan2(nxt.east - wp.east, nxt.north - wp.north)
-            dpsi = abs(units.wrap_pi(nb - leg_brg))
-            radius = v * v / (units.G * tan_bank)
-            lead = radius * (math.tan(dpsi / 2.0) if dpsi < math.radians(120) else 1.0)
-        if along >= leg_len - lead:
-            pe, pn, prev_alt = wp.east, wp.north, wp.alt
-            i += 1
-            continue
-        # heading command: intercept the leg, 45 deg at `intercept_distance`
-        psi_cmd = leg_brg - math.atan(xte / rules.intercept_distance)
-        err = units.wrap_pi(psi_cmd - psi)
-        omega_max = units.G * tan_bank / v
-        omega = max(-omega_max, min(omega_max, 0.5 * err))
-        # altitude: the leg's straight-line profile, climb/descent rate limited
-        frac = min(max(along / leg_len, 0.0), 1.0) if leg_len > 1e-6 else 1.0
-        alt_cmd = prev_alt + frac * (wp.alt - prev_alt)
-        w = max(-rules.max_climb_rate, min(rules.max_climb_rate, (alt_cmd - z) / 5.0))
-        vh = math.sqrt(max(v * v - w * w, 1.0))
-        e, n, psi = advance_scalar(e, n, psi, vh, omega, dt)
-        z += w * dt
-        t += dt
-        pts.append((e, n, z))
-        spd.append(v)
-        legs.append(LEG_NAMES.index(wp.leg))
-    return ReferencePath(np.array(pts), np.array(spd), np.array(legs), LEG_NAMES, runway)
+        return fly_route(route, start, rules.max_bank, rules.max_climb_rate,
+                         rules.intercept_distance, runway.ident, dt)
 
 
 # --------------------------------------------------------------------------
