@@ -58,6 +58,8 @@ class PatternRules:
     straight_in_heading: float  # rad: ... and aligned within this
     straight_in_offset: float   # rad: ... and inside this angle off the centreline
     gate: LandingGate
+    altitude_offset: float = 0.0   # m a pilot flies the pattern above the published altitude
+    base_extension: float = 0.0    # m the downwind is extended before turning base
 
     @staticmethod
     def load(path: str | Path = DEFAULT_PATTERN_RULES) -> "PatternRules":
@@ -196,65 +198,125 @@ class Airport:
 
     # -- reference paths ------------------------------------------------------
     def pattern_route(self, runway: Runway, start: np.ndarray, rules: PatternRules,
-                      heading: float | None = None) -> list["Waypoint"]:
-        """Waypoints from `start` (east, north) through a 45-degree entry to the
-        downwind, base and final of `runway`, by the AIM's rules. Arrivals from
-        the non-pattern side cross midfield above pattern altitude and turn
-        back outside the pattern (teardrop) to join the 45. An aircraft already
-        established on final (aligned, on the extended centreline, within the
-        straight-in distance) continues straight in."""
-        d = rules.downwind_offset
-        length = runway.length
-        tpa = self.pattern_altitude
-        u_base = -max(d / math.tan(rules.base_angle), rules.min_final)
-        ce, se = math.cos(rules.entry_angle), math.sin(rules.entry_angle)
-        join = np.array([length / 2.0, d])                      # midfield on the downwind
-        entry_start = join + rules.entry_leg * np.array([ce, se])
-        m = rules.pattern_clearance
-        u_min, u_max, v_min, v_max = u_base - m, length + m, -m, d + m
+                      heading: float | None = None, entry: str = "45") -> list["Waypoint"]:
+        """Waypoints from `start` (east, north) to land on `runway`, by the AIM.
+
+        entry "45" (the default): a 45-degree entry to midfield downwind.
+        Arrivals from the non-pattern side cross midfield above pattern
+        altitude and turn back outside the pattern (teardrop) to join the 45;
+        arrivals from either end step around the pattern to the outside.
+        entry "straight_in": to a final approach point on the extended
+        centreline, then final. An aircraft already established on final
+        (aligned, near the centreline, within the straight-in distance)
+        continues straight in whatever the entry."""
+        g = self._geometry(runway, rules)
         su, sv = runway.to_runway(start[0], start[1])
-        cross_alt = tpa + rules.crossover_height
-
         wps: list[Waypoint] = []
-
-        def add(u, v, alt, leg, speed):
-            e, n = runway.from_runway(u, v)
-            wps.append(Waypoint(float(e), float(n), float(alt), leg, speed))
-
-        enroute, pattern, final = rules.enroute_speed, rules.pattern_speed, rules.final_speed
-        tch = self.field_elevation + rules.threshold_crossing_height
+        add = self._adder(runway, wps)
         aligned = heading is not None and \
             abs(units.wrap_pi(heading - runway.heading)) <= rules.straight_in_heading
         if aligned and 0 < -su <= rules.straight_in_distance and \
                 abs(sv) <= max(rules.gate.max_lateral, -su * math.tan(rules.straight_in_offset)):
-            add(0.0, 0.0, tch, "final", final)
-            add(min(rules.rollout, length), 0.0, self.field_elevation, "rollout", final)
-            return wps
-        if sv >= v_max:
+            return self._final_legs(runway, rules, wps)
+        if entry == "straight_in":
+            faf = -rules.straight_in_distance
+            if su > faf + 500.0:       # not yet behind the approach end: go round to it
+                side = g["v_max"] if sv >= 0 else g["v_min"]
+                if su > g["u_min"]:
+                    add(g["u_max"] if su > g["u_max"] else su, side, g["tpa"], "arrival", rules.enroute_speed)
+                add(faf, side, g["tpa"], "arrival", rules.enroute_speed)
+            glide = g["tch"] + rules.straight_in_distance * math.tan(math.radians(3.0))
+            add(faf, 0.0, min(glide, g["tpa"]), "arrival", rules.enroute_speed)
+            return self._final_legs(runway, rules, wps)
+        if entry != "45":
+            raise ValueError(f"unknown pattern entry {entry!r}: use '45' or 'straight_in'")
+        m = rules.pattern_clearance
+        if sv >= g["v_max"]:
             pass                                                # already outside the downwind
-        elif su < u_min or su > u_max:
+        elif su < g["u_min"] or su > g["u_max"]:
             # behind the approach end or beyond the departure end: step around
             # the pattern to the outside, clear of base, final and upwind
-            add(u_min if su < u_min else u_max, entry_start[1], tpa, "arrival", enroute)
+            add(g["u_min"] if su < g["u_min"] else g["u_max"], g["entry_start"][1], g["tpa"],
+                "arrival", rules.enroute_speed)
         else:
             # abeam the field on the wrong side (or over it): cross midfield
             # above pattern altitude, then teardrop onto the 45
-            if sv < v_min:
-                add(length / 2.0, v_min, cross_alt, "crossover", enroute)
-            add(length / 2.0, entry_start[1] + m / 2.0, cross_alt, "crossover", pattern)
-        add(entry_start[0], entry_start[1], tpa, "arrival", enroute)
-        add(join[0], join[1], tpa, "entry45", pattern)
-        add(0.0, d, tpa, "downwind", pattern)
-        # descend from abeam the threshold to the threshold crossing height
+            if sv < g["v_min"]:
+                add(runway.length / 2.0, g["v_min"], g["cross_alt"], "crossover", rules.enroute_speed)
+            add(runway.length / 2.0, g["entry_start"][1] + m / 2.0, g["cross_alt"], "crossover",
+                rules.pattern_speed)
+        add(g["entry_start"][0], g["entry_start"][1], g["tpa"], "arrival", rules.enroute_speed)
+        add(g["join"][0], g["join"][1], g["tpa"], "entry45", rules.pattern_speed)
+        return self._downwind_to_landing(runway, rules, wps)
+
+    def circuit_route(self, runway: Runway, rules: PatternRules) -> list["Waypoint"]:
+        """After a go-around (or a touch-and-go): climb out over the runway,
+        crosswind at the departure end, downwind, base, final."""
+        g = self._geometry(runway, rules)
+        wps: list[Waypoint] = []
+        add = self._adder(runway, wps)
+        climb_out = runway.length + g["d"] * 0.6
+        add(climb_out, 0.0, g["tpa"] - units.ft_to_m(300), "upwind", rules.pattern_speed)
+        add(climb_out, g["d"], g["tpa"], "crosswind", rules.pattern_speed)
+        return self._downwind_to_landing(runway, rules, wps)
+
+    def departure_route(self, runway: Runway, rules: PatternRules, exit_bearing: float,
+                        exit_distance: float) -> list["Waypoint"]:
+        """Take off from `runway`: climb straight out to within 300 ft of
+        pattern altitude beyond the departure end (AIM 4-3-3), then turn onto
+        the exit bearing and leave, climbing to pattern altitude + 500 ft."""
+        g = self._geometry(runway, rules)
+        wps: list[Waypoint] = []
+        add = self._adder(runway, wps)
+        add(runway.length + g["d"] * 0.6, 0.0, g["tpa"] - units.ft_to_m(300), "upwind",
+            rules.pattern_speed)
+        e = exit_distance * math.sin(exit_bearing)
+        n = exit_distance * math.cos(exit_bearing)
+        wps.append(Waypoint(float(e), float(n), g["tpa"] + units.ft_to_m(500), "departure",
+                            rules.enroute_speed))
+        return wps
+
+    # -- route pieces -------------------------------------------------------------
+    def _geometry(self, runway: Runway, rules: PatternRules) -> dict:
+        d = rules.downwind_offset
+        tpa = self.pattern_altitude + rules.altitude_offset
+        u_base = -max(d / math.tan(rules.base_angle), rules.min_final) - rules.base_extension
+        ce, se = math.cos(rules.entry_angle), math.sin(rules.entry_angle)
+        join = np.array([runway.length / 2.0, d])                # midfield on the downwind
+        m = rules.pattern_clearance
+        return {"d": d, "tpa": tpa, "u_base": u_base, "join": join,
+                "entry_start": join + rules.entry_leg * np.array([ce, se]),
+                "u_min": u_base - m, "u_max": runway.length + m, "v_min": -m, "v_max": d + m,
+                "cross_alt": tpa + rules.crossover_height,
+                "tch": self.field_elevation + rules.threshold_crossing_height}
+
+    @staticmethod
+    def _adder(runway: Runway, wps: list):
+        def add(u, v, alt, leg, speed):
+            e, n = runway.from_runway(u, v)
+            wps.append(Waypoint(float(e), float(n), float(alt), leg, speed))
+        return add
+
+    def _downwind_to_landing(self, runway: Runway, rules: PatternRules, wps: list) -> list:
+        """Downwind at pattern altitude to abeam the threshold, then descend
+        through base and final to the threshold crossing height."""
+        g = self._geometry(runway, rules)
+        add = self._adder(runway, wps)
+        d, tpa, tch, u_base = g["d"], g["tpa"], g["tch"], g["u_base"]
+        add(0.0, d, tpa, "downwind", rules.pattern_speed)
         base_run = abs(u_base)
         total = base_run + d + base_run
 
         def alt_at(s):
             return tpa + (tch - tpa) * s / total
-        add(u_base, d, alt_at(base_run), "downwind", pattern)
-        add(u_base, 0.0, alt_at(base_run + d), "base", final)
-        add(0.0, 0.0, tch, "final", final)
-        add(min(rules.rollout, length), 0.0, self.field_elevation, "rollout", final)
+        add(u_base, d, alt_at(base_run), "downwind", rules.pattern_speed)
+        add(u_base, 0.0, alt_at(base_run + d), "base", rules.final_speed)
+        return self._final_legs(runway, rules, wps)
+
+    def _final_legs(self, runway: Runway, rules: PatternRules, wps: list) -> list:
+        add = self._adder(runway, wps)
+        add(0.0, 0.0, self.field_elevation + rules.threshold_crossing_height, "final", rules.final_speed)
+        add(min(rules.rollout, runway.length), 0.0, self.field_elevation, "rollout", rules.final_speed)
         return wps
 
     def pattern_path(self, runway: Runway | str, start: AircraftState,

@@ -62,6 +62,7 @@ class Agent:
     state: AircraftState
     goal: str                                  # runway ident it lands on
     history: np.ndarray = field(default=None)  # (k, 3) past positions at 1 Hz, oldest first
+    airborne: bool = True                      # False: on the runway (landed, rolling out)
 
     def __post_init__(self):
         if self.history is None:

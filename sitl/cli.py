@@ -17,11 +17,12 @@ from companion.sorts.planner import PlannerParams
 from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
 
 from .experiment import DEFAULT_SELFPLAY, SelfPlayConfig
+from .pilots import DEFAULT_PILOTS, PilotConfig
 from .report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
 from .selfplay import Setup, now, run_episodes, summarise
 
 log = logging.getLogger("sitl")
-PLANNERS = ("sorts", "ablation")
+PLANNERS = ("sorts", "ablation", "pattern")
 
 
 def _int_list(text: str) -> list[int]:
@@ -56,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     sp = sub.add_parser("selfplay", help="the paper's self-play experiment")
     sp.add_argument("--planner", type=_planner_list, default=["sorts"],
-                    help="sorts | ablation, or several comma-separated (default sorts)")
+                    help="sorts | ablation | pattern (rule-based pilots: the 'Human' row), "
+                         "or several comma-separated (default sorts)")
     sp.add_argument("--agents", type=_int_list, default=[2], help="agents per episode: 2, 2-5 or 2,4")
     sp.add_argument("--episodes", type=int, default=100)
     sp.add_argument("--seed", type=int, default=0)
@@ -72,6 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--params", type=Path, default=DEFAULT_SORTS_PARAMS, help="planner parameters")
     sp.add_argument("--config", type=Path, default=DEFAULT_SELFPLAY, help="experiment parameters")
     sp.add_argument("--costmap", type=Path, help="a cost map file (default: built from the airport)")
+    sp.add_argument("--pilots", type=Path, default=DEFAULT_PILOTS, help="pattern-pilot parameters")
     tb = sub.add_parser("table", help="merge summary.json files into the paper-layout table")
     tb.add_argument("summaries", type=Path, nargs="+", help="summary.json files or run folders")
     tb.add_argument("--out", type=Path, help="write the table here (default: print it)")
@@ -87,6 +90,7 @@ def cmd_selfplay(args) -> int:
     rules = PatternRules.load(args.pattern_rules)
     params = PlannerParams.load(args.params)
     config = SelfPlayConfig.load(args.config)
+    pilots = PilotConfig.load(args.pilots)
     costmap = (CostMap.load(args.costmap, airport, params.costmap) if args.costmap
                else CostMap.build(airport, rules, params.costmap))
     runs = [(p, n) for n in args.agents for p in args.planner]
@@ -95,7 +99,7 @@ def cmd_selfplay(args) -> int:
     for planner, agents in runs:
         out = args.out if single else args.out / f"{planner}_{agents}"
         out.mkdir(parents=True, exist_ok=True)
-        setup = Setup(airport, rules, params, config, costmap, planner)
+        setup = Setup(airport, rules, params, config, costmap, planner, pilots)
         t0 = now()
         with tqdm(total=args.episodes, desc=f"{planner} x{agents}", unit="ep",
                   disable=None, file=sys.stderr) as bar:
@@ -116,7 +120,7 @@ def cmd_selfplay(args) -> int:
         print(f"{planner} x{agents}: success {100 * summary['success']:.1f}%  "
               f"LoS {100 * summary['los']:.1f}%  timeout {100 * summary['timeout']:.1f}%  "
               f"offtrack {100 * summary['offtrack']:.1f}%  NMAC {100 * summary['nmac']:.1f}%  "
-              f"decision p50 {summary['decision_ms_p50']:.0f} ms p99 {summary['decision_ms_p99']:.0f} ms"
+              f"decision p50 {summary['decision_ms_p50']} ms p99 {summary['decision_ms_p99']} ms"
               f"  -> {out}")
     if not single:
         (args.out / "table.md").write_text(table_markdown(summaries))

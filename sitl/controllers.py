@@ -1,6 +1,9 @@
 """Controllers that live inside the simulator process."""
 from __future__ import annotations
 
+import math
+
+from companion.airport import Runway
 from companion.sorts.planner import Decision, Planner
 from companion.sorts.primitives import PrimitiveExecutor, PrimitiveSet
 from companion.types import AircraftState, GuidedTargets
@@ -24,3 +27,26 @@ class PlannerController:
             self.executor.start(decision.action, own)
             self.next_decision = t + self.interval
         return self.executor.targets(t)
+
+
+class RolloutController:
+    """After touchdown: roll along the runway, slowing to taxi speed, on the
+    ground, for the runway occupancy time; then the flight is over."""
+
+    def __init__(self, runway: Runway, field_elevation: float, landed_at: float,
+                 occupancy_s: float, taxi_speed: float = 8.0):
+        self.runway = runway
+        self.field_elevation = field_elevation
+        self.landed_at = landed_at
+        self.occupancy_s = occupancy_s
+        self.taxi_speed = taxi_speed
+        self.finished = False
+
+    def update(self, t: float, own: AircraftState, view) -> GuidedTargets:
+        elapsed = t - self.landed_at
+        self.finished = elapsed >= self.occupancy_s
+        frac = min(max(elapsed / max(self.occupancy_s, 1e-6), 0.0), 1.0)
+        speed = max(own.airspeed * (1.0 - 0.15 * frac) if elapsed > 0 else own.airspeed,
+                    self.taxi_speed)
+        return GuidedTargets(speed, 5.0, self.field_elevation, self.runway.heading % (2 * math.pi),
+                             3.0)

@@ -40,7 +40,7 @@ def table_markdown(summaries: list[dict]) -> str:
             f"{pct(s['success'])} | {pct(s['los'])} | {pct(s['timeout'])} | {pct(s['offtrack'])} | "
             f"{pct(s['ground'])} | {re} | {pct(s['nmac'])} | {pct(s['los_300m'])} | "
             f"{pct(s.get('close_landings'))} | "
-            f"{s['decision_ms_p50']:.0f} / {s['decision_ms_p99']:.0f} | {ptxt} |")
+            f"{_ms(s['decision_ms_p50'])} / {_ms(s['decision_ms_p99'])} | {ptxt} |")
     episodes = sorted({s["episodes"] for s in summaries})
     lines += ["",
               f"{'/'.join(map(str, episodes))} episodes per row, seed {summaries[0]['seed']}, "
@@ -52,6 +52,10 @@ def table_markdown(summaries: list[dict]) -> str:
               "path over successful agents (the paper's RE is defined differently, so compare "
               "trends, not values)."]
     return "\n".join(lines) + "\n"
+
+
+def _ms(x) -> str:
+    return "-" if x is None else f"{x:.0f}"
 
 
 def plot_episode(ep: dict, airport: Airport, path: Path, title: str) -> None:

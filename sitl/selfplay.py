@@ -26,9 +26,10 @@ from companion.sorts.planner import PlannerParams, PlanningContext, make_planner
 from companion.sorts.separation import min_horizontal_distance, violates
 from companion import units
 
-from .controllers import PlannerController
+from .controllers import PlannerController, RolloutController
 from .experiment import SelfPlayConfig
 from .kinematic import KinematicAircraft
+from .pilots import PatternPilot, PilotConfig, PilotStyle
 from .world import World
 
 OUTCOMES = ("success", "los", "timeout", "offtrack", "ground")
@@ -64,6 +65,7 @@ class Setup:
     config: SelfPlayConfig
     costmap: CostMap
     planner: str
+    pilots: PilotConfig | None = None     # for planner "pattern"
 
 
 def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
@@ -75,26 +77,33 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
     runway = ap.active_runway(wind)
     world = World(wind, cfg.dt)
     records: dict[str, AgentRecord] = {}
-    controllers: dict[str, PlannerController] = {}
+    controllers = {}
     paths = {}
+    style_rng = np.random.default_rng([seed, episode, 1])   # spawns stay the same for every planner
     for i, b in enumerate(ring_bearings(rng, agents, cfg.min_bearing_separation)):
         h = float(rng.uniform(*cfg.spawn_height))
         start = ring_arrival(ap, b, cfg.spawn_radius, h, cfg.spawn_airspeed)
         ident = f"A{i + 1}"
-        ctx = PlanningContext(params, ap, rules, setup.costmap)
         paths[ident] = ap.pattern_path(runway, start, rules)
-        ctx.set_reference_path(ident, paths[ident])
-        controllers[ident] = PlannerController(make_planner(setup.planner, ctx),
-                                               params.primitives, params.executor_lead)
+        if setup.planner == "pattern":
+            if setup.pilots is None:
+                raise ValueError("planner 'pattern' needs the pilots configuration")
+            style = PilotStyle.draw(style_rng, rules, setup.pilots)
+            controllers[ident] = PatternPilot(ident, ap, style, setup.pilots, start, runway)
+        else:
+            ctx = PlanningContext(params, ap, rules, setup.costmap)
+            ctx.set_reference_path(ident, paths[ident])
+            controllers[ident] = PlannerController(make_planner(setup.planner, ctx),
+                                                   params.primitives, params.executor_lead)
         world.add(ident, KinematicAircraft(start), controllers[ident], runway.ident)
         records[ident] = AgentRecord(ident, round(math.degrees(b), 1), round(units.m_to_ft(h)))
         records[ident].track.append(start.position.tolist())
 
     max_time = cfg.max_steps * params.primitives.duration
-    while world.active() and world.time < max_time - 1e-9:
+    while any(a.airborne for a in world.active()) and world.time < max_time - 1e-9:
         before = {a.id: a.state.position for a in world.active()}
         world.step()
-        now = world.active()
+        now = [a for a in world.active() if a.airborne]
         for a in now:
             records[a.id].track.append(a.state.position.tolist())
         _check_separation(cfg, now, before, records, world.time)
@@ -112,17 +121,23 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                 end = "ground"
             elif math.hypot(a.state.east, a.state.north) > cfg.offtrack_radius:
                 end = "offtrack"
-            if end:
+            if end == "success":      # it lands and occupies the runway for a while
+                a.airborne = False
+                a.controller = RolloutController(runway, ap.field_elevation, world.time,
+                                                 cfg.runway_occupancy_s)
+            elif end:
                 a.active = False
+            if end:
                 records[a.id].end, records[a.id].end_time = end, world.time
     for a in world.active():
-        records[a.id].end, records[a.id].end_time = "timeout", world.time
+        if a.airborne:
+            records[a.id].end, records[a.id].end_time = "timeout", world.time
 
     landings = sorted((r.end_time, r.id) for r in records.values() if r.end == "success")
     gap = {ident: (t - landings[k - 1][0] if k else None) for k, (t, ident) in enumerate(landings)}
     out_agents = []
     for ident, rec in records.items():
-        rec.decisions_ms = [d.elapsed_s * 1000.0 for d in controllers[ident].decisions]
+        rec.decisions_ms = [d.elapsed_s * 1000.0 for d in getattr(controllers[ident], "decisions", [])]
         track = np.array(rec.track)
         ref_err = float(np.mean(paths[ident].distance_to(track))) / 1000.0
         out_agents.append({
@@ -133,6 +148,7 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             "steps": len(rec.decisions_ms), "reference_error_km": round(ref_err, 4),
             "threshold_height_ft": rec.threshold_height_ft, "landing_gap_s": gap.get(ident),
             "decision_ms": [round(x, 2) for x in rec.decisions_ms],
+            "events": [[t, e] for t, e in getattr(controllers[ident], "events", [])],
             "los_points": rec.los_points,
             "track": [[round(v, 1) for v in p] for p in rec.track[::5]] + [[round(v, 1) for v in rec.track[-1]]],
             "reference": [[round(v, 1) for v in p] for p in paths[ident].points[::5].tolist()],
@@ -203,7 +219,7 @@ def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s:
     n = max(len(recs), 1)
     frac = lambda pred: round(sum(1 for a in recs if pred(a)) / n, 4)
     ok = [a["reference_error_km"] for a in recs if a["outcome"] == "success"]
-    times = np.array([t for a in recs for t in a["decision_ms"]] or [math.nan])
+    times = np.array([t for a in recs for t in a["decision_ms"]])
     seps = [a["min_separation_m"] for a in recs if a["min_separation_m"] is not None]
     heights = [a["threshold_height_ft"] for a in recs if a.get("threshold_height_ft") is not None]
     gaps = [a["landing_gap_s"] for a in recs if a.get("landing_gap_s") is not None]
@@ -215,8 +231,8 @@ def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s:
         "nmac": frac(lambda a: a["nmac"]),
         "los_300m": frac(lambda a: a["los_300m"]),
         "reference_error_km": round(float(np.mean(ok)), 4) if ok else None,
-        "decision_ms_p50": round(float(np.percentile(times, 50)), 2),
-        "decision_ms_p99": round(float(np.percentile(times, 99)), 2),
+        "decision_ms_p50": round(float(np.percentile(times, 50)), 2) if len(times) else None,
+        "decision_ms_p99": round(float(np.percentile(times, 99)), 2) if len(times) else None,
         "decisions": int(len(times)),
         "min_separation_m_median": round(float(np.median(seps)), 1) if seps else None,
         "threshold_height_ft_median": float(np.median(heights)) if heights else None,

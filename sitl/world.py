@@ -28,6 +28,7 @@ class WorldAircraft:
     controller: Controller
     goal: str                     # runway ident it lands on
     active: bool = True
+    airborne: bool = True
     history: deque = field(default_factory=lambda: deque(maxlen=21))
 
     @property
@@ -70,7 +71,7 @@ class World:
 
     def agent(self, ident: str) -> Agent:
         ac = self.aircraft[ident]
-        return Agent(ac.id, ac.state, ac.goal, np.array(ac.history))
+        return Agent(ac.id, ac.state, ac.goal, np.array(ac.history), ac.airborne)
 
     def active(self) -> list[WorldAircraft]:
         return [a for a in self.aircraft.values() if a.active]
@@ -85,3 +86,6 @@ class World:
             ac.fdm.step(self.dt, self.wind_en)
             ac.history.append(ac.state.position)
         self.time += self.dt
+        for ac in self.active():       # a controller may declare its flight over
+            if getattr(ac.controller, "finished", False):
+                ac.active = False

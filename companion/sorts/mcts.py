@@ -98,9 +98,12 @@ class _Background:
                     self._landed.add(i)
                 tr.append(track)
                 if not self._tracks:   # first step: what it will most likely fly next
-                    k_i = self.ctx.progress(agents[i])
-                    p_r = self.ctx.reference.action_distribution(
-                        self.ctx.reference_path(agents[i]), k_i, pos[0], hdg[0])
+                    if agents[i].airborne:
+                        k_i = self.ctx.progress(agents[i])
+                        p_r = self.ctx.reference.action_distribution(
+                            self.ctx.reference_path(agents[i]), k_i, pos[0], hdg[0])
+                    else:                  # rolling out: no pattern to follow
+                        p_r = p[row]
                     likely.append(pos[0, _likely(prims, p[row], p_r, k, self._horizontal_only)])
             if not self._tracks:
                 self._likely = np.concatenate(likely)
@@ -176,12 +179,14 @@ class SortsPlanner:
         pass within the conflict distance inside the horizon (the reference
         code takes the smallest TCPA, which any diverging aircraft wins at 0);
         failing both, the nearest one."""
-        if len(scene.agents) < 2:
+        if not any(a.airborne for a in scene.agents[1:]):
             return None
         ego = scene.ego.state
         ve = ego.ground_velocity(scene.wind_en)
         best, best_key = None, None
         for i, agent in enumerate(scene.agents[1:], start=1):
+            if not agent.airborne:          # on the runway: background, not a player
+                continue
             t, d = time_to_closest_approach(ego.position, ve, agent.state.position,
                                             agent.state.ground_velocity(scene.wind_en))
             now = float(np.hypot(agent.state.east - ego.east, agent.state.north - ego.north))
