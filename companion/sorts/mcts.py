@@ -11,11 +11,17 @@ separation are pruned.
 Shared clock (the reference code moves one agent per step and compares
 unsynchronised segments, sorts.md §11): a tree level is one 20-s step of
 the joint state. The ego picks its primitive at an ego node; the partner
-(the other agent with the soonest closest approach) then picks its own at a
-partner node, knowing the ego's; both are flown over the same 20 s and
-checked against each other at equal times. All other agents are advanced by
-the social module's most likely primitive in one joint rollout shared by
-the whole tree. With one agent in the sky, only the ego moves.
+(the most conflicting other aircraft, see `choose_partner`) then picks its
+own at a partner node, knowing the ego's; both are flown over the same 20 s
+and checked against each other at equal times. All other agents are
+advanced by the social module's most likely primitive in one joint rollout
+shared by the whole tree. With one agent in the sky, only the ego moves.
+
+Beyond the paper, for safety when every aircraft runs this planner: the ego
+also keeps clear of the partner's likely primitives at every ego node, and
+of every background aircraft's on the first step (`_valid`); an edge into a
+node with no safe move is pruned when alternatives remain; a landing counts
+(+1) only if the partner still has a safe move.
 """
 from __future__ import annotations
 
