@@ -55,6 +55,11 @@ class PilotConfig:
     conflict_horizon_s: float
     give_way_turn_deg: float
     give_way_s: float
+    avoid_distance_m: float
+    avoid_horizon_s: float
+    avoid_vertical_ft: float
+    avoid_turn_deg: float
+    avoid_s: float
 
     @staticmethod
     def load(path=DEFAULT_PILOTS) -> "PilotConfig":
@@ -76,6 +81,12 @@ class PilotConfig:
             conflict_horizon_s=sq.number("conflict_horizon_s", required=True, min=1),
             give_way_turn_deg=sq.number("give_way_turn_deg", required=True, min=0, max=180),
             give_way_s=sq.number("give_way_s", required=True, min=1),
+            avoid_distance_m=sq.number("avoid_distance_m", required=True, min=0),
+            avoid_horizon_s=sq.number("avoid_horizon_s", required=True, min=1),
+            avoid_vertical_ft=sq.number("avoid_vertical_ft", required=True, min=0),
+            avoid_turn_deg=sq.number("avoid_turn_deg", required=True, min=0, max=180),
+            avoid_s=sq.number("avoid_s", required=True, min=1),
+
         )
         for s in (st, sq, cfg):
             s.done()
@@ -134,6 +145,9 @@ class PatternPilot:
         self.orbit_turned = 0.0
         self.give_way_until = -math.inf
         self.give_way_heading = 0.0
+        self.avoid_until = -math.inf
+        self.avoid_heading = 0.0
+        self.avoid_altitude = 0.0
         self.next_assessment = 0.0
         self.events: list[tuple[float, str]] = []
         if intent == "arrival":
@@ -164,11 +178,44 @@ class PatternPilot:
                 self.orbiting = False
         if t < self.give_way_until:
             heading = self.give_way_heading
-        return GuidedTargets(cmd.speed, r.max_climb_rate, cmd.altitude, heading % (2 * math.pi), lat)
+        altitude = cmd.altitude
+        self._see_and_avoid(t, own, view)
+        if t < self.avoid_until:
+            heading, altitude = self.avoid_heading, self.avoid_altitude
+        return GuidedTargets(cmd.speed, r.max_climb_rate, altitude, heading % (2 * math.pi), lat)
 
     @property
     def leg(self) -> str:
         return self.follower.leg
+
+    def _see_and_avoid(self, t: float, own: AircraftState, view) -> None:
+        """The last layer, every second: traffic about to pass too close at a
+        similar height -> turn right and climb (if we are the higher one, or
+        level and later in the alphabet) or descend, until clear."""
+        if t < self.avoid_until - self.cfg.avoid_s + 5.0:
+            return                                 # keep a fresh manoeuvre a few seconds
+        mine = own.ground_velocity()
+        for o in view.scene().others:
+            if not o.airborne:
+                continue
+            dz = own.alt - o.state.alt
+            if abs(dz) > units.ft_to_m(self.cfg.avoid_vertical_ft):
+                continue
+            tcpa, dcpa = time_to_closest_approach(own.position, mine, o.state.position,
+                                                  o.state.ground_velocity())
+            now = math.hypot(o.state.east - own.east, o.state.north - own.north)
+            if min(dcpa, now) >= self.cfg.avoid_distance_m or tcpa > self.cfg.avoid_horizon_s:
+                continue
+            up = dz > 1.0 or (abs(dz) <= 1.0 and self.id > o.id)
+            if t >= self.avoid_until:
+                self._event(t, f"avoid {o.id}: turn right, {'climb' if up else 'descend'} "
+                               f"(cpa {dcpa:.0f} m in {tcpa:.0f} s)")
+                self.avoid_heading = own.heading + math.radians(self.cfg.avoid_turn_deg)
+                floor = self.airport.field_elevation + units.ft_to_m(500)
+                step = units.ft_to_m(self.cfg.avoid_vertical_ft)
+                self.avoid_altitude = own.alt + step if up else max(own.alt - step, floor)
+            self.avoid_until = t + self.cfg.avoid_s
+            return
 
     # -- decisions ------------------------------------------------------------------
     def _assess(self, t: float, own: AircraftState, view) -> None:

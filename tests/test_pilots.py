@@ -131,3 +131,24 @@ def test_pilot_config_errors_name_the_key(tmp_path):
     f.write_text(params_path("pilots.toml").read_text().replace("spacing_s = [45, 75]", "spacing_s = [75, 45]"))
     with pytest.raises(ConfigError, match=r"pilots.toml: key 'style.spacing_s': expected \[low, high\]"):
         PilotConfig.load(f)
+
+
+def test_see_and_avoid_turns_right_and_separates_vertically(airport, rules, pilots):
+    rw = airport.runway("26")
+    alt = airport.pattern_altitude + 150.0
+    a = AircraftState(0.0, 0.0, 6000.0, alt, math.radians(90), 50.0)            # eastbound
+    b = AircraftState(0.0, 900.0, 6000.0, alt, math.radians(270), 50.0)         # westbound, head-on
+    world = World()
+    pa = PatternPilot("A", airport, PilotStyle.draw(np.random.default_rng(1), rules, pilots), pilots, a, rw)
+    pb = PatternPilot("B", airport, PilotStyle.draw(np.random.default_rng(2), rules, pilots), pilots, b, rw)
+    world.add("A", KinematicAircraft(a), pa, "26")
+    world.add("B", KinematicAircraft(b), pb, "26")
+    nmac = []
+    for _ in range(40):
+        world.step()
+        sa, sb = world.aircraft["A"].state, world.aircraft["B"].state
+        nmac.append(math.hypot(sa.east - sb.east, sa.north - sb.north) < units.ft_to_m(500)
+                    and abs(sa.alt - sb.alt) < units.ft_to_m(100))
+    assert any("avoid B: turn right, descend" in e for _, e in pa.events), pa.events
+    assert any("avoid A: turn right, climb" in e for _, e in pb.events), pb.events
+    assert not any(nmac)
