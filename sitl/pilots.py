@@ -47,6 +47,7 @@ class PilotConfig:
     spacing_s: tuple[float, float]
     reaction_s: tuple[float, float]
     max_extension_nm: float
+    max_orbits: int
     go_around_gap_s: float
     final_separation_m: float
     runway_occupancy_s: float
@@ -73,6 +74,7 @@ class PilotConfig:
             base_turn_angle_deg=r("base_turn_angle_deg"), spacing_s=r("spacing_s"),
             reaction_s=r("reaction_s"),
             max_extension_nm=sq.number("max_extension_nm", required=True, min=0),
+            max_orbits=sq.integer("max_orbits", required=True, min=0),
             go_around_gap_s=sq.number("go_around_gap_s", required=True, min=0),
             final_separation_m=sq.number("final_separation_m", required=True, min=0),
             runway_occupancy_s=sq.number("runway_occupancy_s", required=True, min=0),
@@ -142,6 +144,7 @@ class PatternPilot:
         self.extension = 0.0
         self.go_arounds = 0
         self.orbiting = False
+        self.orbits = 0                # 360s flown for spacing on this arrival
         self.orbit_turned = 0.0
         self.give_way_until = -math.inf
         self.give_way_heading = 0.0
@@ -231,8 +234,9 @@ class PatternPilot:
         if gap is None or gap >= self.style.spacing_s:
             return
         deficit = self.style.spacing_s - gap
-        if leg in ARRIVAL_LEGS and not self.orbiting:
+        if leg in ARRIVAL_LEGS and not self.orbiting and self.orbits < self.cfg.max_orbits:
             self.orbiting = True
+            self.orbits += 1
             self.orbit_turned = 0.0
             self._event(t, f"360 for spacing ({gap:.0f} s behind)")
         elif leg == "downwind":

@@ -99,3 +99,31 @@ def pick_episodes_to_plot(results: list[dict], count: int) -> list[dict]:
     return picked[:count] if count > 0 else []
 
 
+
+
+def plot_traffic(result, airport: Airport, path: Path, start_s: float, end_s: float, title: str) -> None:
+    """Tracks of a traffic scene between two times (arrivals blue, departures orange)."""
+    fig, ax = plt.subplots(figsize=(8, 8))
+    for r in airport.runways:
+        far = r.threshold + r.along * r.length
+        ax.plot([r.threshold[0] / 1000, far[0] / 1000], [r.threshold[1] / 1000, far[1] / 1000],
+                color="k", lw=4, solid_capstyle="butt")
+        ax.annotate(r.ident, r.threshold / 1000 - r.along * 0.35, ha="center", va="center", fontsize=8)
+    for f in result.flights:
+        frames, pts = np.array(f.frames), np.array(f.points)
+        if len(pts) == 0:
+            continue
+        sel = (frames >= start_s) & (frames < end_s)
+        if sel.sum() > 1:
+            ax.plot(pts[sel, 0] / 1000, pts[sel, 1] / 1000, lw=0.7,
+                    color="tab:blue" if f.kind == "arrival" else "tab:orange")
+    ax.set_aspect("equal")
+    ax.set_xlim(-12, 12)
+    ax.set_ylim(-12, 12)
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("east (km)")
+    ax.set_ylabel("north (km)")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -152,3 +152,27 @@ def test_see_and_avoid_turns_right_and_separates_vertically(airport, rules, pilo
     assert any("avoid B: turn right, descend" in e for _, e in pa.events), pa.events
     assert any("avoid A: turn right, climb" in e for _, e in pb.events), pb.events
     assert not any(nmac)
+
+
+def test_continuous_traffic_lands_and_departs_without_nmac(airport, rules, pilots):
+    from sitl.traffic import SceneSpec, run_scene
+    spec = SceneSpec(4, 1800.0, 0.3, math.radians(80), 4.0, 1.5)
+    r = run_scene(airport, rules, pilots, spec, np.random.default_rng(11))
+    ends = [f.end for f in r.flights]
+    assert r.runway == "08"                      # the wind blows from 080
+    assert ends.count("landed") >= 5 and r.nmac_events == 0
+    assert r.wind.shape == (1800, 2) and r.wind.std(axis=0).max() > 0.1   # gusty
+    for f in r.flights:
+        assert np.all(np.diff(f.frames) == 1)    # 1 Hz, no gaps within a flight
+
+
+def test_traffic_command(tmp_path):
+    import json
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "sitl.cli", "traffic", "--hours", "0.25", "--aircraft", "3",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["nmac_events"] == 0 and s["flights"] >= 3
+    assert (tmp_path / "tracks.png").read_bytes()[:4] == b"\x89PNG"
