@@ -111,3 +111,58 @@ def reference_from_file(path: str | Path, frame: RunwayFrame, aircraft: int | No
     if len(frames) < 2 or np.any(np.diff(frames) <= 0):
         raise TrajAirError(f"{path}: aircraft {aircraft} needs >= 2 rows with increasing frames")
     return ReferencePath.from_track(to_local_track(frame, xyz), frames.astype(float), runway)
+
+
+def wind_components(frame: RunwayFrame, wind_en) -> tuple[float, float]:
+    """TrajAir's (Headwind, Crosswind) for a wind vector (the air's velocity,
+    east/north m/s): the headwind for a landing along the frame's +x, and the
+    crosswind from the right of +x (air moving toward +y). The public
+    processing code does not document its sign convention; this is ours,
+    and the reader uses the same one."""
+    s, c = math.sin(frame.x_bearing_rad), math.cos(frame.x_bearing_rad)
+    along = wind_en[0] * s + wind_en[1] * c
+    left = -wind_en[0] * c + wind_en[1] * s
+    return -along, left
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One TrajAir scene: contiguous 1-Hz frames, every aircraft's track."""
+    path: str
+    first_frame: int
+    last_frame: int
+    tracks: dict                     # id -> (frames, xyz_km, wind)
+
+
+def split_scenes(table: TrajAirTable, max_gap_s: int = 1) -> list[Scene]:
+    """Scenes at frame gaps (TrajAir starts a new scene when consecutive
+    frames are more than 1 s apart)."""
+    frames = np.unique(table.frame)
+    breaks = np.nonzero(np.diff(frames) > max_gap_s)[0]
+    starts = np.concatenate([[frames[0]], frames[breaks + 1]])
+    ends = np.concatenate([frames[breaks], [frames[-1]]])
+    scenes = []
+    all_tracks = table.tracks()
+    for lo, hi in zip(starts, ends, strict=True):
+        tracks = {}
+        for ident, (f, xyz, wind) in all_tracks.items():
+            sel = (f >= lo) & (f <= hi)
+            if sel.sum() >= 2:
+                tracks[ident] = (f[sel], xyz[sel], wind[sel])
+        if tracks:
+            scenes.append(Scene(table.path, int(lo), int(hi), tracks))
+    return scenes
+
+
+def load_scenes(folder: str | Path) -> list[Scene]:
+    """Every scene of every .txt file under a TrajAir folder."""
+    return [s for f in trajair_files(folder) for s in split_scenes(read_trajair_file(f))]
+
+
+def write_trajair_file(path: str | Path, rows: list[tuple]) -> None:
+    """Rows (frame, id, x_km, y_km, z_km, headwind, crosswind), sorted by frame."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w") as fh:
+        for fr, ident, x, y, z, hw, cw in sorted(rows, key=lambda r: (r[0], r[1])):
+            fh.write(f"{int(fr)} {int(ident)} {x:.4f} {y:.4f} {z:.4f} {hw:.2f} {cw:.2f}\n")

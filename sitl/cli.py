@@ -87,6 +87,14 @@ def build_parser() -> argparse.ArgumentParser:
     tf.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     tf.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
     tf.add_argument("--pilots", type=Path, default=DEFAULT_PILOTS)
+    gd = sub.add_parser("gen-data", help="synthetic TrajAir-format traffic flown by pattern pilots")
+    gd.add_argument("--hours", type=float, required=True, help="hours of scenes to generate")
+    gd.add_argument("--seed", type=int, default=0)
+    gd.add_argument("--out", type=Path, required=True)
+    gd.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    gd.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
+    gd.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
+    gd.add_argument("--pilots", type=Path, default=DEFAULT_PILOTS)
     tb = sub.add_parser("table", help="merge summary.json files into the paper-layout table")
     tb.add_argument("summaries", type=Path, nargs="+", help="summary.json files or run folders")
     tb.add_argument("--out", type=Path, help="write the table here (default: print it)")
@@ -176,6 +184,24 @@ def cmd_traffic(args) -> int:
     return 0
 
 
+def cmd_gen_data(args) -> int:
+    from .gendata import GenSetup, generate, plan_scenes
+    if args.hours <= 0 or args.jobs < 1:
+        raise ValueError("--hours must be > 0 and --jobs >= 1")
+    airport = load_airport(args.airport)
+    setup = GenSetup(airport, PatternRules.load(args.pattern_rules), PilotConfig.load(args.pilots),
+                     args.out)
+    n = len(plan_scenes(args.hours, args.seed, airport))
+    args.out.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=n, desc="scenes", unit="scene", disable=None, file=sys.stderr) as bar:
+        m = generate(setup, args.hours, args.seed, args.jobs, bar.update)
+    rows = sum(s["rows"] for s in m["scenes"])
+    nmac = sum(s["nmac_events"] for s in m["scenes"])
+    print(f"{len(m['scenes'])} scenes, {m['hours']} h, {rows} rows (aircraft-seconds), "
+          f"splits {m['splits']}, {nmac} NMAC -> {args.out}")
+    return 0
+
+
 def cmd_table(args) -> int:
     summaries = []
     for p in args.summaries:
@@ -197,7 +223,8 @@ def cmd_table(args) -> int:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
-    commands = {"selfplay": cmd_selfplay, "table": cmd_table, "traffic": cmd_traffic}
+    commands = {"selfplay": cmd_selfplay, "table": cmd_table, "traffic": cmd_traffic,
+                "gen-data": cmd_gen_data}
     return run_main("sitl", lambda: commands[args.command](args))
 
 
