@@ -30,6 +30,20 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--costmap", type=Path)
 
+    t = sub.add_parser("train-social", help="train the social model on TrajAir-format data")
+    common(t)
+    t.add_argument("--data", type=Path, required=True, help="folder with train/ (val/, test/) TrajAir files")
+    t.add_argument("--out", type=Path, required=True, help="weights file to write (.pt)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--epochs", type=int, default=40)
+
+    e = sub.add_parser("eval-social", help="ADE/FDE and primitive accuracy on the test split, vs constant velocity")
+    common(e)
+    e.add_argument("--data", type=Path, required=True)
+    e.add_argument("--weights", type=Path, required=True)
+    e.add_argument("--split", default="test", choices=("train", "val", "test"))
+    e.add_argument("--out", type=Path, help="also write the report here (JSON)")
+
     c = sub.add_parser("costmap", help="build the cost map and save it to a file")
     common(c)
     c.add_argument("--trajair", type=Path, action="append", default=[],
@@ -81,10 +95,51 @@ def cmd_costmap(args) -> int:
     return 0
 
 
+def cmd_train_social(args) -> int:
+    from tqdm import tqdm
+
+    from .sorts.train_social import TrainConfig, split_folders, train_and_save
+    from .trajair import trajair_files
+    airport, rules, params, _ = _load(args)
+    if args.epochs < 1:
+        raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
+    folders = split_folders(args.data)
+    n_files = sum(len(trajair_files(folders[s])) for s in ("train", "val") if s in folders)
+    with tqdm(total=n_files, desc="samples", unit="file", disable=None, file=sys.stderr) as bar:
+        ep = tqdm(total=args.epochs, desc="epochs", unit="epoch", disable=None, file=sys.stderr)
+        report = train_and_save(args.data, args.out, airport, params.primitives, params.social_cv,
+                                TrainConfig(seed=args.seed, epochs=args.epochs),
+                                lambda: bar.update(), lambda h: (ep.update(), ep.set_postfix(h)))
+        ep.close()
+    last = report["epochs"][-1]
+    print(f"trained on {report['train_samples']} samples ({report['val_samples']} val) in "
+          f"{report['train_s']} s, {len(report['epochs'])} epochs, best val NLL {report['best_val_nll']} "
+          f"(last epoch train {last['train_nll']}) -> {args.out}")
+    return 0
+
+
+def cmd_eval_social(args) -> int:
+    from .sorts.features import FeatureLayout
+    from .sorts.social_model import load_weights
+    from .sorts.train_social import evaluate, load_split_samples
+    airport, rules, params, _ = _load(args)
+    layout = FeatureLayout.for_airport(airport)
+    net, _ = load_weights(args.weights, layout, params.primitives, airport)
+    samples = load_split_samples(args.data, airport, layout, params.primitives, (args.split,))[args.split]
+    report = evaluate(net, layout, airport, params.primitives, params.social_cv, samples)
+    report.update({"weights": str(args.weights), "data": str(args.data), "split": args.split})
+    text = json.dumps(report, indent=2)
+    if args.out:
+        args.out.write_text(text + "\n")
+    print(text)
+    return 0
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
-    commands = {"bench": cmd_bench, "costmap": cmd_costmap}
+    commands = {"bench": cmd_bench, "costmap": cmd_costmap, "train-social": cmd_train_social,
+                "eval-social": cmd_eval_social}
     return run_main("companion", lambda: commands[args.command](args))
 
 

@@ -8,9 +8,11 @@ from typing import Callable
 
 from .config import ConfigError
 from .sorts.costmap import CostMapError
+from .sorts.social_model import SocialModelError
 from .trajair import TrajAirError
 
-USER_ERRORS = (ConfigError, CostMapError, TrajAirError, ValueError, KeyError, FileNotFoundError,
+USER_ERRORS = (ConfigError, CostMapError, TrajAirError, SocialModelError, ValueError, KeyError,
+               FileNotFoundError,
                PermissionError, IsADirectoryError)
 
 

@@ -6,6 +6,7 @@ import json
 import logging
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from tqdm import tqdm
@@ -13,7 +14,7 @@ from tqdm import tqdm
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.cli_util import run_main, setup_logging
 from companion.sorts.costmap import CostMap
-from companion.sorts.planner import PlannerParams
+from companion.sorts.planner import PlannerParams, make_social
 from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
 
 from .experiment import DEFAULT_SELFPLAY, SelfPlayConfig
@@ -75,6 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--config", type=Path, default=DEFAULT_SELFPLAY, help="experiment parameters")
     sp.add_argument("--costmap", type=Path, help="a cost map file (default: built from the airport)")
     sp.add_argument("--pilots", type=Path, default=DEFAULT_PILOTS, help="pattern-pilot parameters")
+    sp.add_argument("--social", choices=("learned", "cv"),
+                    help="the planners' social module (default: params' [social] model)")
     tf = sub.add_parser("traffic", help="pattern pilots alone: continuous arrivals and departures")
     tf.add_argument("--aircraft", type=int, default=6, help="most aircraft airborne at once")
     tf.add_argument("--hours", type=float, default=2.0)
@@ -109,15 +112,20 @@ def cmd_selfplay(args) -> int:
     airport = load_airport(args.airport)
     rules = PatternRules.load(args.pattern_rules)
     params = PlannerParams.load(args.params)
+    if args.social:
+        params = replace(params, social_model=args.social)
     config = SelfPlayConfig.load(args.config)
     pilots = PilotConfig.load(args.pilots)
     costmap = (CostMap.load(args.costmap, airport, params.costmap) if args.costmap
                else CostMap.build(airport, rules, params.costmap))
     runs = [(p, n) for n in args.agents for p in args.planner]
     single = len(runs) == 1
+    if any(p in ("sorts", "ablation") for p in args.planner):
+        make_social(params, airport)          # fail now, with a clear message, if weights are missing
     summaries = []
     for planner, agents in runs:
-        out = args.out if single else args.out / f"{planner}_{agents}"
+        tag = planner if planner == "pattern" else f"{planner}-{params.social_model}"
+        out = args.out if single else args.out / f"{tag}_{agents}"
         out.mkdir(parents=True, exist_ok=True)
         setup = Setup(airport, rules, params, config, costmap, planner, pilots)
         t0 = now()
@@ -127,6 +135,7 @@ def cmd_selfplay(args) -> int:
         summary = summarise(results, planner, agents, args.seed, now() - t0,
                             config.runway_occupancy_s)
         summary["jobs"] = args.jobs
+        summary["social"] = params.social_model if planner in ("sorts", "ablation") else None
         summaries.append(summary)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         with (out / "episodes.jsonl").open("w") as fh:

@@ -23,7 +23,9 @@ PAPER = {  # the paper's self-play table, success / LS / timeout / offtrack (%) 
 def table_markdown(summaries: list[dict]) -> str:
     """The paper's self-play table layout, one row per (agents, planner),
     with our extra columns and the paper's figures beside ours."""
-    rows = sorted(summaries, key=lambda s: (s["agents"], s["planner"] != "ablation", s["planner"]))
+    rank = {"pattern": 0, "ablation": 1, "sorts": 2}
+    rows = sorted(summaries, key=lambda s: (s["agents"], rank.get(s["planner"], 3),
+                                            s.get("social") != "cv"))
     pct = lambda x: "-" if x is None else f"{100 * x:.1f}"
     lines = [
         "| # Agents | Algorithm | Success (↑%) | LS (↓%) | Timeout (↓%) | Offtrack (↓%) | "
@@ -35,8 +37,11 @@ def table_markdown(summaries: list[dict]) -> str:
         paper = PAPER.get((s["planner"], s["agents"]))
         ptxt = " / ".join(f"{v:g}" for v in paper) if paper else "-"
         re = "-" if s["reference_error_km"] is None else f"{s['reference_error_km']:.2f}"
+        label = PLANNER_LABELS.get(s["planner"], s["planner"])
+        if s.get("social"):
+            label += f" ({'CV' if s['social'] == 'cv' else s['social']})"
         lines.append(
-            f"| {s['agents']} | {PLANNER_LABELS.get(s['planner'], s['planner'])} | "
+            f"| {s['agents']} | {label} | "
             f"{pct(s['success'])} | {pct(s['los'])} | {pct(s['timeout'])} | {pct(s['offtrack'])} | "
             f"{pct(s['ground'])} | {re} | {pct(s['nmac'])} | {pct(s['los_300m'])} | "
             f"{pct(s.get('close_landings'))} | "

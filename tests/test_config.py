@@ -24,7 +24,7 @@ def edited(tmp_path, name, old, new):
     (r"^c1 = 2.0", "c1 = 2.0\nc3 = 1.0", r"key 'mcts.c3': unknown key"),
     (r"^airspeeds_kt = .*", "airspeeds_kt = [60, 0]", r"key 'primitives.airspeeds_kt': airspeeds must be positive"),
     (r"^sample_interval_s = 1.0", "sample_interval_s = 3.0", r"key 'primitives.sample_interval_s': must divide"),
-    (r"^model = \"cv\"", 'model = "oracle"', r"key 'social.model': must be one of"),
+    (r"^model = \"learned\"", 'model = "oracle"', r"key 'social.model': must be one of"),
     (r"^lambda = 0.3", "lambda = 1.5", r"key 'ablation.lambda': must be <= 1"),
 ])
 def test_sorts_toml_errors(tmp_path, old, new, message):

@@ -73,11 +73,11 @@ def test_selfplay_command_writes_its_outputs(tmp_path):
     lines = (out / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 2 and len(json.loads(lines[0])["agents"]) == 2
     table = (out / "table.md").read_text()
-    assert "| 2 | SoRTS |" in table and "Success" in table
+    assert "| 2 | SoRTS (learned) |" in table and "Success" in table
     pngs = list(out.glob("episode_*.png"))
     assert pngs and pngs[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     merged = sitl("table", str(out))
-    assert merged.returncode == 0 and "| 2 | SoRTS |" in merged.stdout
+    assert merged.returncode == 0 and "| 2 | SoRTS (learned) |" in merged.stdout
 
 
 @pytest.mark.parametrize("args, message", [

@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from ..types import Agent, AircraftState, Scene
+from ..units import G
 from .planner import Decision, PlanningContext, check_scene, end_state, timer
 from .separation import excursion, min_horizontal_distance, time_to_closest_approach, violates
 
@@ -110,7 +111,7 @@ class _Background:
                             self.ctx.reference_path(agents[i]), k_i, pos[0], hdg[0])
                     else:                  # rolling out: no pattern to follow
                         p_r = p[row]
-                    likely.append(pos[0, _likely(prims, p[row], p_r, k, self._horizontal_only)])
+                    likely.append(pos[0, _likely(prims, p[row], p_r, k, self._horizontal_only, s)])
             if not self._tracks:
                 self._likely = np.concatenate(likely)
             self._states.append(nxt)
@@ -261,14 +262,17 @@ class SortsPlanner:
                     ctx.reference.locate(s, self._paths[EGO], hint[EGO]),
                     ctx.reference.locate(node.states[PARTNER], self._paths[PARTNER], hint[PARTNER])
                     if node.partner_active else None)
-            pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
-            pos, hdg = pos[0], hdg[0]
+            pos, hdg = self._rollout(s)
             scene = self._node_scene(node)
-            node.p_s = ctx.social.action_distributions(scene, [0], pos[None])[0]
+            if node.partner_active:       # one social call for both players
+                p_pos, p_hdg = self._rollout(node.states[PARTNER])
+                p = ctx.social.action_distributions(scene, [0, 1], np.stack([pos, p_pos]))
+                node.partner_move = self._partner_move(node, p_pos, p_hdg, p[1])
+            else:
+                p = ctx.social.action_distributions(scene, [0], pos[None])
+            node.p_s = p[0]
             node.p_r = ctx.reference.action_distribution(self._paths[EGO], node.progress[EGO],
                                                          pos, hdg)
-            if node.partner_active:
-                node.partner_move = self._partner_move(node)
         node.pos, node.hdg = pos, hdg
         node.valid = self._valid(node, pos)
         node.n_sa = np.zeros(prims.size)
@@ -291,17 +295,16 @@ class SortsPlanner:
         return bool(self._runways[EGO].gate_crossing(node.pending_track[None], self.ctx.rules.gate,
                                                      self.ctx.airport.field_elevation)[0])
 
-    def _partner_move(self, node: _Node):
+    def _rollout(self, s: AircraftState):
+        pos, hdg = self.ctx.primitives.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
+        return pos[0], hdg[0]
+
+    def _partner_move(self, node: _Node, pos, hdg, p_s):
         """The partner's primitives from its state at an ego node, with its
         social and reference terms (shared by every partner node below)."""
-        ctx, prims = self.ctx, self.ctx.primitives
-        s = node.states[PARTNER]
-        pos, hdg = prims.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
-        scene = self._node_scene(node, mover=PARTNER)
-        p_s = ctx.social.action_distributions(scene, [0], pos)[0]
-        p_r = ctx.reference.action_distribution(self._paths[PARTNER], node.progress[PARTNER],
-                                                 pos[0], hdg[0])
-        return pos[0], hdg[0], p_s, p_r
+        p_r = self.ctx.reference.action_distribution(self._paths[PARTNER], node.progress[PARTNER],
+                                                     pos, hdg)
+        return pos, hdg, p_s, p_r
 
     def _valid(self, node: _Node, pos: np.ndarray) -> np.ndarray:
         """Prune primitives that lose separation, go below the floor before the
@@ -329,7 +332,8 @@ class SortsPlanner:
             p_pos, _, p_s, _ = node.partner_move
             likely.append(p_pos[_likely(self.ctx.primitives, p_s, node.partner_move[3],
                                          self.params.likely_actions,
-                                         math.isinf(self.ctx.params.separation.vertical))])
+                                         math.isinf(self.ctx.params.separation.vertical),
+                                         node.states[PARTNER])])
         if node.depth == 0 and bg is not None:
             likely.append(self._background.likely_now())
         if likely:
@@ -399,14 +403,14 @@ class SortsPlanner:
         return self.ctx.costmap.leaf_value(np.stack([t for t, _ in items]),
                                            np.stack([h for _, h in items]), self._runway_index)
 
-    def _node_scene(self, node: _Node, mover: int = EGO) -> Scene:
-        """The joint scene at a node for the social module, `mover` first."""
+    def _node_scene(self, node: _Node) -> Scene:
+        """The joint scene at a node for the social module: ego, partner, background."""
         ego_s, partner_s = node.states
         agents = [Agent(self._ego.id, ego_s, self._ego.goal, _history(node.tracks[EGO], ego_s))]
         if node.partner_active:
             partner = Agent(self._partner.id, partner_s, self._partner.goal,
                             _history(node.tracks[PARTNER], partner_s))
-            agents.insert(0 if mover == PARTNER else 1, partner)
+            agents.append(partner)
         agents.extend(self._background.agents_at(node.depth))
         return Scene(ego_s.t, agents[0], tuple(agents[1:]), self._scene.wind_en)
 
@@ -442,12 +446,17 @@ def _history(track, state: AircraftState) -> np.ndarray:
     return track if track is not None else state.position[None, :]
 
 
-def _likely(prims, p_s: np.ndarray, p_r: np.ndarray, k: int, horizontal_only: bool) -> np.ndarray:
-    """Indices of the k most likely primitives under the social module and
-    the k best for following the reference (other pilots fly the pattern).
-    For a horizontal-only separation check one primitive per airspeed/bank
-    family is enough: the others differ only in climb."""
-    idx = np.union1d(np.argsort(-p_s)[:k], np.argsort(-p_r)[:k])
+def _likely(prims, p_s: np.ndarray, p_r: np.ndarray, k: int, horizontal_only: bool,
+            state: AircraftState) -> np.ndarray:
+    """Indices of the k most likely primitives under the social module, the
+    k best for following the reference (other pilots fly the pattern), and
+    the one closest to what the aircraft is doing now (whatever a model
+    predicts, it may just carry on). For a horizontal-only separation check
+    one primitive per airspeed/bank family is enough: the others differ
+    only in climb."""
+    vh = max(state.horizontal_speed, 1.0)
+    as_is = prims.nearest(state.airspeed, math.atan(state.turn_rate * vh / G), state.climb_rate)
+    idx = np.union1d(np.union1d(np.argsort(-p_s)[:k], np.argsort(-p_r)[:k]), [as_is])
     if horizontal_only:
         _, first = np.unique(prims.horizontal_family(idx), return_index=True)
         idx = idx[first]

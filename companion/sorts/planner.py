@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import units
 from ..airport import Airport, PatternRules, Runway
-from ..config import ConfigError, load_toml
+from ..config import ConfigError, load_toml, params_path
 from ..refpath import ReferencePath
 from ..types import Agent, AircraftState, Scene
 from .costmap import CostMap, CostMapParams
@@ -48,7 +48,8 @@ class PlannerParams:
     offtrack_radius: float       # m
     executor_lead: float         # s
     reference: ReferenceParams
-    social_model: str
+    social_model: str                 # "learned" | "cv"
+    social_weights: Path              # weights of the learned model
     social_cv: ConstantVelocityParams
     ablation_lambda: float
     costmap: CostMapParams
@@ -82,7 +83,8 @@ class PlannerParams:
         p.done()
         ref = ReferenceParams.from_section(cfg.section("reference"))
         so = cfg.section("social")
-        model = so.string("model", "cv", choices=("cv",))
+        model = so.string("model", "learned", choices=("learned", "cv"))
+        weights = params_path(so.string("weights", "social/pattern-v1.pt"))
         cv = ConstantVelocityParams.from_section(so)
         so.done()
         ab = cfg.section("ablation")
@@ -90,7 +92,7 @@ class PlannerParams:
         ab.done()
         cm = CostMapParams.from_section(cfg.section("costmap"))
         cfg.done()
-        return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, cv,
+        return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, weights, cv,
                              lam, cm, str(path))
 
 
@@ -120,7 +122,7 @@ class PlanningContext:
         self.rules = rules
         self.primitives = params.primitives
         self.reference = ReferenceModule(params.reference, self.primitives)
-        self.social = social or ConstantVelocitySocial(params.social_cv, self.primitives)
+        self.social = social or make_social(params, airport)
         self.costmap = costmap or CostMap.build(airport, rules, params.costmap)
         self._paths: dict[str, ReferencePath] = {}
         self._progress: dict[str, int] = {}
@@ -185,6 +187,17 @@ def end_state(prims: PrimitiveSet, action: int, start: AircraftState,
                          float(pos[-1, 2]), float(hdg[-1] % (2 * math.pi)),
                          float(prims.airspeed[action]), float(prims.climb_rate[action]),
                          float(prims.turn_rate[action]))
+
+
+def make_social(params: PlannerParams, airport: Airport, model: str | None = None) -> SocialModule:
+    """The social module the parameters ask for (`model` overrides them)."""
+    model = model or params.social_model
+    if model == "cv":
+        return ConstantVelocitySocial(params.social_cv, params.primitives)
+    if model == "learned":
+        from .social_model import LearnedSocial
+        return LearnedSocial(params.social_weights, airport, params.primitives)
+    raise ConfigError(f"unknown social model {model!r}; choose 'learned' or 'cv'")
 
 
 def make_planner(name: str, ctx: PlanningContext) -> Planner:

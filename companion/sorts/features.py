@@ -1,0 +1,184 @@
+"""Inputs and labels of the learned social model: one definition for
+training (TrajAir tracks) and for inference (the planner's scenes).
+
+For each agent, everything is expressed in its own frame (forward along its
+ground track, left, up; km), so the model learns how pilots move relative
+to where they are going, not where on a map they are:
+  ego (E = 42 + G):  10 past positions (every 2 s over 20 s), ground speed,
+                     climb rate, turn rate, height above the field, the goal
+                     point and its direction (runway threshold and heading,
+                     or the exit), the traffic side, the wind, a goal one-hot
+  neighbours (K x 9): the K nearest others within the radius: relative
+                     position now and 10 s ago, relative velocity, present
+The label is the primitive whose track (flown from the agent's state, with
+the wind) best matches what the agent actually flew over the next 20 s.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..airport import Airport
+from .primitives import PrimitiveSet, track_errors
+
+FEATURE_VERSION = 1
+EXIT_SECTORS = 8
+
+
+@dataclass(frozen=True)
+class FeatureLayout:
+    version: int = FEATURE_VERSION
+    history_s: int = 20
+    history_step_s: int = 2
+    neighbours: int = 4
+    radius_m: float = 6000.0
+    runways: tuple[str, ...] = ()
+
+    @property
+    def goals(self) -> int:
+        return len(self.runways) + EXIT_SECTORS
+
+    @property
+    def ego_dim(self) -> int:
+        return 3 * (self.history_s // self.history_step_s) + 3 + 1 + 3 + 2 + 1 + 2 + self.goals
+
+    nbr_dim = 9
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["runways"] = list(self.runways)
+        return d
+
+    @staticmethod
+    def for_airport(airport: Airport) -> "FeatureLayout":
+        return FeatureLayout(runways=tuple(r.ident for r in airport.runways))
+
+
+def goal_index(layout: FeatureLayout, goal: str) -> int:
+    """A runway ident lands there; 'exit:k' leaves through sector k (of 8,
+    clockwise from north)."""
+    if goal.startswith("exit:"):
+        return len(layout.runways) + int(goal[5:]) % EXIT_SECTORS
+    return layout.runways.index(goal)
+
+
+def _frame(track: np.ndarray):
+    """(heading, forward unit, left unit) from the last 2 s of a 1-Hz track."""
+    d = track[-1, :2] - track[-3, :2]
+    heading = math.atan2(d[0], d[1]) if np.hypot(*d) > 1e-3 else 0.0
+    fwd = np.array([math.sin(heading), math.cos(heading)])
+    return heading, fwd, np.array([-fwd[1], fwd[0]])
+
+
+def _rot(v, fwd, left):
+    """(..., 2) east/north -> (..., 2) forward/left."""
+    return np.stack([v[..., 0] * fwd[0] + v[..., 1] * fwd[1],
+                     v[..., 0] * left[0] + v[..., 1] * left[1]], axis=-1)
+
+
+def encode(layout: FeatureLayout, airport: Airport, tracks: np.ndarray, goals: np.ndarray,
+           wind_en, which: np.ndarray | None = None):
+    """Features for agents `which` (default all) of one scene.
+
+    tracks: (N, H+1, 3) 1-Hz positions (local m) ending now, H = history_s.
+    goals: (N,) goal indices. Returns ego (n, E), neighbours (n, K, 9), mask (n, K)."""
+    n_all = len(tracks)
+    which = np.arange(n_all) if which is None else np.asarray(which)
+    H, step, K = layout.history_s, layout.history_step_s, layout.neighbours
+    ego = np.zeros((len(which), layout.ego_dim), np.float32)
+    nbr = np.zeros((len(which), K, layout.nbr_dim), np.float32)
+    mask = np.zeros((len(which), K), bool)
+    wind = np.asarray(wind_en, dtype=float)
+    now = tracks[:, -1]
+    vel = (tracks[:, -1] - tracks[:, -3]) / 2.0                     # (N, 3) m/s over the last 2 s
+    for row, i in enumerate(which):
+        tr = tracks[i]
+        heading, fwd, left = _frame(tr)
+        past = tr[-1 - H:-1:step] - tr[-1]                          # t-20, t-18, ..., t-2
+        hist = np.concatenate([_rot(past[:, :2], fwd, left), past[:, 2:3]], axis=1) / 1000.0
+        speed = float(np.hypot(*vel[i, :2]))
+        earlier = tr[-5, :2] - tr[-7, :2]
+        turn = (heading - math.atan2(earlier[0], earlier[1])) if np.hypot(*earlier) > 1e-3 else 0.0
+        turn = (turn + math.pi) % (2 * math.pi) - math.pi
+        g = int(goals[i])
+        goal_pt, goal_dir, side = _goal_geometry(airport, layout, g)
+        rel_goal = goal_pt - tr[-1]
+        feats = [hist.ravel(),
+                 [speed / 100.0, vel[i, 2] / 10.0, turn / 4.0 * 10.0],
+                 [(tr[-1, 2] - airport.field_elevation) / 1000.0],
+                 np.concatenate([_rot(rel_goal[:2], fwd, left), [rel_goal[2]]]) / 10000.0,
+                 _rot(goal_dir, fwd, left), [side],
+                 _rot(wind, fwd, left) / 10.0,
+                 np.eye(layout.goals)[g]]
+        ego[row] = np.concatenate([np.asarray(f, dtype=float).ravel() for f in feats])
+        # neighbours: nearest first
+        d = np.hypot(now[:, 0] - now[i, 0], now[:, 1] - now[i, 1])
+        d[i] = np.inf
+        order = [j for j in np.argsort(d) if d[j] < layout.radius_m][:K]
+        for k, j in enumerate(order):
+            rp = tracks[j, -1] - tr[-1]
+            rp10 = tracks[j, -11] - tr[-1]
+            rv = vel[j] - vel[i]
+            nbr[row, k] = np.concatenate([_rot(rp[:2], fwd, left) / 1000.0, [rp[2] / 1000.0],
+                                          _rot(rp10[:2], fwd, left) / 1000.0, [rp10[2] / 1000.0],
+                                          _rot(rv[:2], fwd, left) / 100.0, [rv[2] / 10.0]])[:layout.nbr_dim]
+            mask[row, k] = True
+    return ego, nbr, mask
+
+
+def _goal_geometry(airport: Airport, layout: FeatureLayout, g: int):
+    """(goal point (3,), goal direction (2,), traffic side)"""
+    if g < len(layout.runways):
+        rw = airport.runway(layout.runways[g])
+        return (np.array([rw.threshold[0], rw.threshold[1], airport.field_elevation]),
+                rw.along, float(rw.pattern_side))
+    b = 2 * math.pi * (g - len(layout.runways)) / EXIT_SECTORS
+    out = np.array([math.sin(b), math.cos(b)])
+    return np.array([12000 * out[0], 12000 * out[1], airport.pattern_altitude]), out, 0.0
+
+
+FUTURE_POINTS = 30      # the continuous head: every 2 s for 60 s
+FUTURE_STEP_S = 2
+
+
+def future_to_ego(track_now: np.ndarray, future: np.ndarray) -> np.ndarray:
+    """(T, 3) local future (1 Hz, T >= 60) -> (30, 3) km in the agent's frame,
+    every 2 s (NaN stays NaN)."""
+    _, fwd, left = _frame(track_now)
+    pts = future[FUTURE_STEP_S - 1:FUTURE_POINTS * FUTURE_STEP_S:FUTURE_STEP_S] - track_now[-1]
+    return np.concatenate([_rot(pts[:, :2], fwd, left), pts[:, 2:3]], axis=1) / 1000.0
+
+
+def ego_to_local(track_now: np.ndarray, ego_km: np.ndarray) -> np.ndarray:
+    """Inverse of future_to_ego: (..., 3) km in the agent's frame -> local m."""
+    _, fwd, left = _frame(track_now)
+    m = np.asarray(ego_km) * 1000.0
+    east = m[..., 0] * fwd[0] + m[..., 1] * left[0]
+    north = m[..., 0] * fwd[1] + m[..., 1] * left[1]
+    return np.stack([east, north, m[..., 2]], axis=-1) + track_now[-1]
+
+
+def air_heading(track: np.ndarray, wind_en) -> float:
+    """Heading through the air from a ground track's last 2 s and the wind."""
+    v = (track[-1, :2] - track[-3, :2]) / 2.0 - np.asarray(wind_en)[:2]
+    return math.atan2(v[0], v[1])
+
+
+def primitive_errors(primitives: PrimitiveSet, track_now: np.ndarray, future: np.ndarray,
+                     wind_en, vertical_weight: float = 2.0) -> np.ndarray:
+    """(A,) mean distance (m) of each primitive, flown from the end of
+    `track_now` (at least 3 samples) in the wind, from `future` (T, 3)."""
+    p = track_now[-1]
+    pos, _ = primitives.rollout(p[0], p[1], p[2], air_heading(track_now, wind_en), wind_en)
+    return track_errors(pos[0], future, vertical_weight)
+
+
+def primitive_signature(primitives: PrimitiveSet) -> dict:
+    """What a weights file must match: the primitive set it was trained for."""
+    return {"size": primitives.size, "duration_s": primitives.duration,
+            "samples": len(primitives.times),
+            "airspeed": np.round(primitives.airspeed, 4).tolist(),
+            "bank": np.round(primitives.bank, 5).tolist(),
+            "climb_rate": np.round(primitives.climb_rate, 4).tolist()}
