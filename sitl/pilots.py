@@ -11,7 +11,12 @@ the traffic it sees:
   * right of way (14 CFR 91.113): head-on, both turn right; converging, the
     aircraft on the right has the right of way; an aircraft on final (the
     lower one) has it over one in the pattern; overtaking passes on the
-    right.
+    right;
+  * see and avoid, the last layer, every second: traffic about to pass
+    within 300 m at a similar height -> turn right, the higher aircraft
+    climbing and the lower descending, until clear.
+At most two 360s per arrival: more starved aircraft that kept seeing new
+traffic land ahead of them.
 Each pilot's speeds, pattern width, bank, turn points, spacing and reaction
 time come from a seeded generator (`PilotStyle.draw`).
 """
