@@ -108,6 +108,7 @@ class Runway:
     heading: float            # rad, landing direction (toward the far threshold)
     length: float             # m, threshold to far threshold
     pattern_side: int         # +1 left traffic, -1 right traffic
+    width: float = 30.0       # m
 
     @property
     def along(self) -> np.ndarray:
@@ -343,14 +344,15 @@ def load_airport(path: str | Path = DEFAULT_AIRPORT) -> Airport:
     calm = cfg.string("calm_wind_runway", required=True)
     calm_speed = units.kt_to_mps(cfg.number("calm_wind_kt", 3.0, min=0.0))
 
-    raw: list[tuple[Section, str, float, float, str, str]] = []
+    raw: list[tuple[Section, str, float, float, str, str, float]] = []
     for rs in cfg.sections("runways"):
         ident = rs.string("ident", required=True)
         lat = rs.number("threshold_lat_deg", required=True, min=-90, max=90)
         lon = rs.number("threshold_lon_deg", required=True, min=-180, max=180)
         opposite = rs.string("opposite", required=True)
         side = rs.string("pattern", "left", choices=("left", "right"))
-        raw.append((rs, ident, lat, lon, opposite, side))
+        width = units.ft_to_m(rs.number("width_ft", 100, min=20, max=500))
+        raw.append((rs, ident, lat, lon, opposite, side, width))
         rs.done()
     idents = [r[1] for r in raw]
     if len(set(idents)) != len(idents):
@@ -366,7 +368,7 @@ def load_airport(path: str | Path = DEFAULT_AIRPORT) -> Airport:
     frame = LocalFrame(ref_lat, ref_lon, elev)
 
     runways = []
-    for rs, ident, lat, lon, opposite, side in raw:
+    for rs, ident, lat, lon, opposite, side, width in raw:
         if opposite not in by_ident or opposite == ident:
             raise rs.error("opposite", f"must name another runway of this file, got {opposite!r}")
         e0, n0, _ = frame.to_local(lat, lon, elev)
@@ -376,7 +378,7 @@ def load_airport(path: str | Path = DEFAULT_AIRPORT) -> Airport:
             raise rs.error("threshold_lat_deg", f"runway {ident} is only {length:.0f} m long")
         runways.append(Runway(ident, np.array([float(e0), float(n0)]),
                               float(bearing(e0, n0, e1, n1)), length,
-                              +1 if side == "left" else -1))
+                              +1 if side == "left" else -1, width))
     if calm not in by_ident:
         raise cfg.error("calm_wind_runway", f"must be one of {idents}, got {calm!r}")
 

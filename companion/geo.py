@@ -107,3 +107,23 @@ def wind_vector(from_bearing_rad: float, speed_mps: float) -> tuple[float, float
     """(east, north) velocity of the air for a wind reported, as pilots and
     METARs do, by the direction it blows *from*."""
     return (-speed_mps * math.sin(from_bearing_rad), -speed_mps * math.cos(from_bearing_rad))
+
+
+_WGS84_A = 6378137.0
+_WGS84_E2 = 6.69437999014e-3
+
+
+def flat_offset(lat_deg: float, lon_deg: float, lat_ref_deg: float, lon_ref_deg: float):
+    """(east, north) metres from a reference point to a nearby one on the
+    WGS-84 ellipsoid, using the radii of curvature at the reference.
+
+    For control loops that run 40 times a second, where an exact ENU
+    conversion costs too much: the relative error is about distance / 6400 km
+    (under 2 m at 10 km), far below what a loiter or a landing line needs."""
+    phi = math.radians(lat_ref_deg)
+    w = 1.0 - _WGS84_E2 * math.sin(phi) ** 2
+    r_meridian = _WGS84_A * (1.0 - _WGS84_E2) / w ** 1.5
+    r_normal = _WGS84_A / math.sqrt(w)
+    north = math.radians(lat_deg - lat_ref_deg) * r_meridian
+    east = math.radians(lon_deg - lon_ref_deg) * r_normal * math.cos(math.radians(0.5 * (lat_deg + lat_ref_deg)))
+    return east, north

@@ -1,0 +1,133 @@
+"""The parameters of a simulated aircraft and its guided autopilot
+(params/aircraft/*.toml), parsed into typed, validated objects."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from companion import units
+from companion.config import load_toml, params_path
+
+DEFAULT_AIRCRAFT = params_path("aircraft", "c172p.toml")
+
+
+@dataclass(frozen=True)
+class Limits:
+    airspeed_min: float        # m/s
+    airspeed_max: float
+    airspeed_cruise: float
+    roll_limit: float          # rad
+    max_climb: float           # m/s
+    max_descent: float         # m/s (positive)
+    loiter_radius: float       # m
+    rtl_altitude_agl: float    # m
+
+
+@dataclass(frozen=True)
+class Landing:
+    approach_speed: float      # m/s
+    glide_slope: float         # rad
+    flaps: float               # 0..1
+    flap_speed: float          # m/s
+    flare_height: float        # m, wheel height
+    flare_sink: float          # m/s
+    brake_delay_s: float
+    stopped_speed: float       # m/s
+
+
+@dataclass(frozen=True)
+class CrashLimits:
+    max_sink: float            # m/s at contact
+    max_bank: float            # rad, on the ground
+    min_pitch: float           # rad
+    max_pitch: float
+    max_load_g: float
+    max_load_steps: int
+    runway_margin: float       # m
+
+
+@dataclass(frozen=True)
+class Gains:
+    heading_to_bank: float
+    bank_kp: float
+    bank_ki: float
+    roll_damping: float
+    yaw_damping: float
+    climb_kp: float
+    climb_ki: float
+    pitch_kp: float
+    pitch_ki: float
+    pitch_damping: float
+    speed_kp: float
+    speed_ki: float
+    climb_throttle: float
+    altitude_capture: float
+    speed_priority: float
+
+
+@dataclass(frozen=True)
+class AircraftParams:
+    model: str
+    rate_hz: int
+    autopilot_rate_hz: int
+    cg_height: float           # m
+    limits: Limits
+    landing: Landing
+    crash: CrashLimits
+    gains: Gains
+    source: str
+
+    @property
+    def autopilot_divider(self) -> int:
+        return max(1, round(self.rate_hz / self.autopilot_rate_hz))
+
+    @staticmethod
+    def load(path: str | Path = DEFAULT_AIRCRAFT) -> "AircraftParams":
+        cfg = load_toml(path)
+        f = cfg.section("fdm")
+        model = f.string("model", "c172p")
+        rate = f.integer("rate_hz", 120, min=30, max=1200)
+        ap_rate = f.integer("autopilot_rate_hz", 40, min=20, max=rate)
+        cg = units.ft_to_m(f.number("cg_height_ft", 4.36, min=0.0, max=20.0))
+        f.done()
+        li = cfg.section("limits")
+        kt, fpm = units.kt_to_mps, units.fpm_to_mps
+        vmin = kt(li.number("airspeed_min_kt", required=True, min=20, max=300))
+        vmax = kt(li.number("airspeed_max_kt", required=True, min=20, max=400))
+        if vmax <= vmin:
+            raise li.error("airspeed_max_kt", "must be above airspeed_min_kt")
+        cruise = kt(li.number("airspeed_cruise_kt", required=True, min=20, max=400))
+        if not vmin <= cruise <= vmax:
+            raise li.error("airspeed_cruise_kt", "must lie within [airspeed_min_kt, airspeed_max_kt]")
+        limits = Limits(vmin, vmax, cruise,
+                        units.deg_to_rad(li.number("roll_limit_deg", 30, min=5, max=60)),
+                        fpm(li.number("max_climb_fpm", 700, min=100, max=5000)),
+                        fpm(li.number("max_descent_fpm", 1000, min=100, max=5000)),
+                        li.number("loiter_radius_m", 500, min=50, max=5000),
+                        units.ft_to_m(li.number("rtl_altitude_ft_agl", 1500, min=100, max=10000)))
+        li.done()
+        la = cfg.section("landing")
+        landing = Landing(kt(la.number("approach_speed_kt", 65, min=20, max=200)),
+                          units.deg_to_rad(la.number("glide_slope_deg", 3.0, min=1.0, max=8.0)),
+                          la.number("flaps", 0.66, min=0.0, max=1.0),
+                          kt(la.number("flap_speed_kt", 85, min=20, max=200)),
+                          units.ft_to_m(la.number("flare_height_ft", 20, min=2, max=100)),
+                          fpm(la.number("flare_sink_fpm", 100, min=10, max=600)),
+                          la.number("brake_delay_s", 2.0, min=0.0, max=30.0),
+                          kt(la.number("stopped_speed_kt", 1.0, min=0.1, max=10)))
+        la.done()
+        cr = cfg.section("crash")
+        crash = CrashLimits(fpm(cr.number("max_sink_fpm", 900, min=100, max=5000)),
+                            units.deg_to_rad(cr.number("max_bank_deg", 30, min=5, max=90)),
+                            units.deg_to_rad(cr.number("min_pitch_deg", -12, min=-90, max=0)),
+                            units.deg_to_rad(cr.number("max_pitch_deg", 18, min=0, max=90)),
+                            cr.number("max_load_g", 6, min=2, max=50),
+                            cr.integer("max_load_steps", 6, min=1, max=1000),
+                            cr.number("runway_margin_m", 5, min=0, max=500))
+        cr.done()
+        g = cfg.section("gains")
+        names = Gains.__dataclass_fields__
+        gains = Gains(**{n: g.number(n, required=True) for n in names})
+        g.done()
+        cfg.done()
+        return AircraftParams(model, rate, ap_rate, cg, limits, landing, crash, gains, str(path))

@@ -1,0 +1,371 @@
+"""The guided autopilot of a simulated aircraft: ArduPlane's modes on PI loops.
+
+Modes (ArduPlane's semantics, research/mavlink.md section 2):
+  GUIDED  tracks the companion's targets: airspeed (43000), altitude at a
+          climb rate (43001), heading or course with a lateral-acceleration
+          limit (43002). Without a heading target it circles the point where
+          GUIDED was entered; without an altitude target it holds the entry
+          altitude; without an airspeed target it flies the cruise speed.
+  LOITER, CIRCLE  circle the entry point at the loiter radius.
+  RTL     climb or descend to the RTL altitude, fly home, circle it.
+  AUTO    fly the uploaded mission: waypoints, then NAV_LAND: a straight
+          final from the previous waypoint (or from where the landing began)
+          on the glide slope, flare, touchdown, rollout with brakes and
+          nose-wheel steering to a stop, then disarm.
+Every mode change clears the guided targets, as ArduPlane's Mode::enter does;
+setting the mode it is already in changes nothing.
+
+The inner loops are those of research/jsbsim.md section 4.2 (bank on
+aileron, climb rate on pitch on elevator, airspeed on throttle), plus speed
+priority: at full throttle a speed deficit takes back commanded climb, so an
+aircraft never trades its airspeed for a climb it cannot make. Their gains
+are tuned in degrees, ft/min and knots, the units the gains file states.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from companion import units
+from companion.geo import flat_offset
+from companion.types import GuidedTargets
+
+from .aircraft_params import AircraftParams
+from .jsbsim_fdm import Controls, FdmSample
+
+MODES = ("GUIDED", "LOITER", "CIRCLE", "RTL", "AUTO")
+HEADING_COURSE, HEADING_HEADING = 0, 1        # MAVLink HEADING_TYPE
+NAV_WAYPOINT, NAV_LAND = 16, 21               # MAV_CMD_NAV_*
+WAYPOINT_RADIUS = 150.0                       # m, a waypoint counts as reached
+
+
+def clip(x, lo, hi):
+    return lo if x < lo else hi if x > hi else x
+
+
+def wrap180(deg):
+    return (deg + 180.0) % 360.0 - 180.0
+
+
+class PI:
+    """PI with feed-forward and conditional-integration anti-windup."""
+
+    def __init__(self, kp, ki, lo, hi):
+        self.kp, self.ki, self.lo, self.hi, self.i = kp, ki, lo, hi, 0.0
+
+    def __call__(self, err, dt, ff=0.0):
+        u = ff + self.kp * err + self.i
+        if self.lo < u < self.hi or (u >= self.hi and err < 0) or (u <= self.lo and err > 0):
+            self.i += self.ki * err * dt
+        return clip(ff + self.kp * err + self.i, self.lo, self.hi)
+
+    def reset(self):
+        self.i = 0.0
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    seq: int
+    command: int
+    lat: float              # deg
+    lon: float              # deg
+    alt: float              # m MSL
+    params: tuple = ()
+
+
+@dataclass
+class GuidedState:
+    """The companion's current targets; None = not set since the last mode change."""
+    airspeed: float | None = None          # m/s (calibrated, as ArduPlane's EAS)
+    airspeed_accel: float = 0.0            # m/s/s, 0 = at once
+    altitude: float | None = None          # m MSL
+    climb_rate: float = 0.0                # m/s magnitude, 0 = the aircraft's maximum
+    heading: float | None = None           # rad
+    heading_type: int = HEADING_COURSE
+    lateral_accel: float = 0.0             # m/s^2, 0 = the roll limit
+
+
+@dataclass
+class LandingState:
+    start: tuple[float, float]             # local (east, north) the final begins at
+    point: tuple[float, float]             # touchdown aim point
+    alt: float                             # m MSL of the runway at the aim point
+    course: float                          # rad, final approach course
+    phase: str = "approach"                # approach | flare | rollout | stopped
+    touchdown_t: float | None = None
+
+
+@dataclass
+class Navigation:
+    mode: str
+    center: tuple[float, float] = (0.0, 0.0)      # loiter centre (local)
+    altitude: float = 0.0                          # m MSL held when nothing else says
+    mission_index: int = 1
+    landing: LandingState | None = None
+    events: list = field(default_factory=list)
+
+
+class GuidedAutopilot:
+    """Flies one FDM. `update` is called at the autopilot rate with the
+    latest sample and returns the controls for the next FDM steps."""
+
+    def __init__(self, params: AircraftParams, home: tuple[float, float, float],
+                 trim: Controls, sample: FdmSample, mode: str = "GUIDED", armed: bool = True):
+        self.p = params
+        self.home = home                   # (lat, lon, alt MSL) of the field
+        self.trim = trim
+        self.armed = armed
+        self.guided = GuidedState()
+        self.mission: list[MissionItem] = []
+        self.airspeed_override: float | None = None    # DO_CHANGE_SPEED, until a mode change
+        self._speed_target = sample.cas
+        g = params.gains
+        self.bank_pi = PI(g.bank_kp, g.bank_ki, -1, 1)
+        self.climb_pi = PI(g.climb_kp, g.climb_ki, -8, 12)      # ft/min -> deg of pitch
+        self.pitch_pi = PI(g.pitch_kp, g.pitch_ki, -1, 1)
+        self.speed_pi = PI(g.speed_kp, g.speed_ki, 0, 1)
+        self.theta_trim = math.degrees(sample.pitch)
+        self.nav = Navigation(mode)
+        self.last_controls = trim
+        self.on_ground = sample.wow
+        self._enter(mode, sample)
+
+    # -- modes ------------------------------------------------------------------
+    @property
+    def mode(self) -> str:
+        return self.nav.mode
+
+    def set_mode(self, mode: str, sample: FdmSample) -> bool:
+        if mode not in MODES:
+            return False
+        if mode == self.nav.mode:
+            return True                    # ArduPlane: same mode, no reset
+        if mode == "AUTO" and not self.mission_has_items():
+            return False
+        self._enter(mode, sample)
+        return True
+
+    def _enter(self, mode: str, s: FdmSample) -> None:
+        self.guided = GuidedState()        # Mode::enter clears every offboard target
+        self.airspeed_override = None
+        pos = self.local(s)
+        self.nav = Navigation(mode, pos, s.alt, events=self.nav.events)
+        if mode == "RTL":
+            self.nav.center = self.local_of(self.home[0], self.home[1])
+            self.nav.altitude = self.home[2] + self.p.limits.rtl_altitude_agl
+        if mode == "AUTO":
+            self.nav.mission_index = 1
+        self.nav.events.append((s.t, f"mode {mode}"))
+
+    def mission_has_items(self) -> bool:
+        return len(self.mission) > 1
+
+    def set_mission(self, items: list[MissionItem]) -> None:
+        self.mission = list(items)
+        if self.nav.mode == "AUTO":
+            self.nav.mission_index = 1
+
+    def set_targets(self, t: GuidedTargets) -> None:
+        """All three targets at once (an in-process controller)."""
+        g = self.guided
+        g.airspeed, g.airspeed_accel = t.airspeed, 0.0
+        g.altitude, g.climb_rate = t.altitude, t.climb_rate
+        g.heading, g.heading_type, g.lateral_accel = t.heading, HEADING_HEADING, t.lateral_accel
+
+    @property
+    def landing_phase(self) -> str | None:
+        return self.nav.landing.phase if self.nav.landing else None
+
+    # -- geometry -----------------------------------------------------------------
+    def local_of(self, lat: float, lon: float) -> tuple[float, float]:
+        return flat_offset(lat, lon, self.home[0], self.home[1])
+
+    def local(self, s: FdmSample) -> tuple[float, float]:
+        return self.local_of(s.lat, s.lon)
+
+    # -- the loop -------------------------------------------------------------------
+    def update(self, s: FdmSample, dt: float) -> Controls:
+        self.on_ground = s.wow
+        if not self.armed:
+            c = Controls(throttle=0.0, brake=1.0, flaps=self.last_controls.flaps)
+            self.last_controls = c
+            return c
+        pos = self.local(s)
+        nav = self.nav
+        lim = self.p.limits
+        bank_limit = lim.roll_limit
+        speed = self.airspeed_override or lim.airspeed_cruise
+        altitude, climb_rate = nav.altitude, lim.max_climb
+        flaps = 0.0
+        track, use_course = None, True
+        if nav.mode == "GUIDED":
+            g = self.guided
+            if g.airspeed is not None:
+                speed = g.airspeed
+            if g.altitude is not None:
+                altitude = g.altitude
+                climb_rate = g.climb_rate if g.climb_rate > 0 else lim.max_climb
+            if g.heading is not None:
+                track, use_course = g.heading, g.heading_type == HEADING_COURSE
+                if g.lateral_accel > 0:
+                    bank_limit = min(bank_limit, math.atan(g.lateral_accel / units.G))
+            else:
+                track = self._loiter_course(pos, nav.center, lim.loiter_radius)
+        elif nav.mode in ("LOITER", "CIRCLE"):
+            track = self._loiter_course(pos, nav.center, lim.loiter_radius)
+        elif nav.mode == "RTL":
+            d = math.dist(pos, nav.center)
+            track = (self._loiter_course(pos, nav.center, lim.loiter_radius)
+                     if d < 2 * lim.loiter_radius else self._course_to(pos, nav.center))
+        elif nav.mode == "AUTO":
+            out = self._auto(s, pos, dt)
+            if out is not None:                      # landing: flare or on the ground
+                return out
+            track, speed, altitude, flaps = self._auto_targets
+            climb_rate = lim.max_climb
+        return self._fly(s, dt, speed, altitude, climb_rate, track, use_course, bank_limit, flaps)
+
+    # -- AUTO -------------------------------------------------------------------------
+    def _auto(self, s: FdmSample, pos, dt) -> Controls | None:
+        nav, lim = self.nav, self.p.limits
+        while nav.mission_index < len(self.mission):
+            item = self.mission[nav.mission_index]
+            target = self.local_of(item.lat, item.lon)
+            if item.command == NAV_LAND:
+                if nav.landing is None:
+                    nav.landing = self._begin_landing(pos, item, nav.mission_index)
+                    nav.events.append((s.t, "landing: final approach"))
+                return self._land(s, pos, dt)
+            if item.command == NAV_WAYPOINT:
+                if math.dist(pos, target) < WAYPOINT_RADIUS:
+                    nav.mission_index += 1
+                    nav.events.append((s.t, f"waypoint {item.seq} reached"))
+                    continue
+                self._auto_targets = (self._course_to(pos, target), self.airspeed_override
+                                      or lim.airspeed_cruise, item.alt, 0.0)
+                return None
+            nav.mission_index += 1                 # items we do not fly are skipped
+        last = self.mission[-1] if self.mission else None   # mission over: circle its end
+        centre = self.local_of(last.lat, last.lon) if last else nav.center
+        alt = last.alt if last else nav.altitude
+        self._auto_targets = (self._loiter_course(pos, centre, lim.loiter_radius),
+                              lim.airspeed_cruise, alt, 0.0)
+        return None
+
+    def _begin_landing(self, pos, item: MissionItem, index: int) -> LandingState:
+        point = self.local_of(item.lat, item.lon)
+        start = pos
+        prev = self.mission[index - 1] if index > 1 else None
+        if prev is not None and prev.command == NAV_WAYPOINT:
+            start = self.local_of(prev.lat, prev.lon)
+        course = math.atan2(point[0] - start[0], point[1] - start[1]) % (2 * math.pi)
+        return LandingState(start, point, item.alt, course)
+
+    def _land(self, s: FdmSample, pos, dt) -> Controls | None:
+        L, lp, lim = self.nav.landing, self.p.landing, self.p.limits
+        along = (math.sin(L.course), math.cos(L.course))
+        de, dn = pos[0] - L.point[0], pos[1] - L.point[1]
+        to_go = -(de * along[0] + dn * along[1])             # m before the aim point
+        xtrack = de * along[1] - dn * along[0]               # m right of the centreline
+        correction = -math.atan(xtrack / 150.0) * (0.6 if L.phase == "approach" else 0.3)
+        course = (L.course + correction) % (2 * math.pi)
+        wheel_height = s.alt - self.p.cg_height - L.alt
+        if L.phase == "approach" and s.wow:
+            L.phase = "rollout"
+        if L.phase == "approach" and wheel_height < lp.flare_height:
+            L.phase = "flare"
+            self.nav.events.append((s.t, "landing: flare"))
+        if L.phase == "approach":
+            path_alt = L.alt + self.p.cg_height + max(to_go, 0.0) * math.tan(lp.glide_slope)
+            flaps = lp.flaps if (s.cas < lp.flap_speed and to_go < 6000) else 0.0
+            vs_ff = -s.groundspeed * math.tan(lp.glide_slope)
+            return self._fly(s, dt, lp.approach_speed, path_alt, lim.max_descent, course, True,
+                             lim.roll_limit, flaps, climb_ff=vs_ff, capture=0.08)
+        if L.phase == "flare":
+            if s.wow_mains:
+                L.phase, L.touchdown_t = "rollout", s.t
+                self.nav.events.append((s.t, "landing: touchdown"))
+            else:
+                return self._fly(s, dt, lp.approach_speed, None, lp.flare_sink, course, True,
+                                 math.radians(10), lp.flaps, throttle=0.0,
+                                 climb_ff=-lp.flare_sink)
+        if L.touchdown_t is None:
+            L.touchdown_t = s.t
+        # on the ground: idle, nose wheel down, steer along the centreline, brake
+        heading_err = wrap180(math.degrees(L.course - s.yaw))
+        steer = clip(0.08 * heading_err - 0.05 * xtrack, -1, 1)
+        brake = 1.0 if s.t - L.touchdown_t > lp.brake_delay_s else 0.0
+        if L.phase != "stopped" and s.groundspeed < lp.stopped_speed:
+            L.phase = "stopped"
+            self.armed = False                      # LAND_DISARMDELAY
+            self.nav.events.append((s.t, "landing: stopped, disarmed"))
+        c = Controls(aileron=0.0, elevator=0.0, rudder=steer, throttle=0.0, flaps=lp.flaps,
+                     brake=brake, steer=steer)
+        self.last_controls = c
+        return c
+
+    # -- navigation helpers -----------------------------------------------------------
+    @staticmethod
+    def _course_to(pos, target) -> float:
+        return math.atan2(target[0] - pos[0], target[1] - pos[1]) % (2 * math.pi)
+
+    @staticmethod
+    def _loiter_course(pos, centre, radius, clockwise: bool = True) -> float:
+        """Course onto and around a circle: tangent plus a correction toward the
+        circle that grows with the radial error."""
+        de, dn = pos[0] - centre[0], pos[1] - centre[1]
+        d = math.hypot(de, dn)
+        if d < 1.0:
+            return 0.0
+        radial = math.atan2(de, dn)
+        sign = 1.0 if clockwise else -1.0
+        err = clip((d - radius) / radius, -1.0, 3.0)
+        return (radial + sign * (math.pi / 2 + math.atan(2.0 * err))) % (2 * math.pi)
+
+    # -- inner loops --------------------------------------------------------------------
+    def _fly(self, s: FdmSample, dt: float, speed: float, altitude: float | None,
+             climb_rate: float, track: float | None, use_course: bool, bank_limit: float,
+             flaps: float, throttle: float | None = None, climb_ff: float = 0.0,
+             capture: float | None = None) -> Controls:
+        g, lim, tr = self.p.gains, self.p.limits, self.trim
+        # lateral: heading (or course) error -> bank -> aileron
+        if track is None:
+            bank_cmd = 0.0
+        else:
+            measured = s.course if (use_course and s.groundspeed > 5.0) else s.yaw
+            err = wrap180(math.degrees(track - measured))
+            bank_cmd = clip(g.heading_to_bank * err, -math.degrees(bank_limit), math.degrees(bank_limit))
+        aileron = clip(self.bank_pi(bank_cmd - math.degrees(s.roll), dt, ff=tr.aileron)
+                       - g.roll_damping * math.degrees(s.p), -1, 1)
+        rudder = clip(tr.rudder - g.yaw_damping * math.degrees(s.beta), -1, 1)
+        # speed target, slewed at the commanded acceleration
+        accel = self.guided.airspeed_accel if self.nav.mode == "GUIDED" else 0.0
+        speed = clip(speed, lim.airspeed_min, lim.airspeed_max)
+        if accel > 0:
+            step = accel * dt
+            self._speed_target += clip(speed - self._speed_target, -step, step)
+        else:
+            self._speed_target = speed
+        speed_err_kt = units.mps_to_kt(self._speed_target - s.cas)
+        # vertical: altitude capture -> climb rate -> pitch -> elevator
+        vs_max = min(climb_rate, lim.max_climb)
+        vs_min = -min(climb_rate, lim.max_descent)
+        if altitude is None:
+            vs_cmd = climb_ff
+        else:
+            k = capture if capture is not None else units.fpm_to_mps(g.altitude_capture) / units.FT_M
+            vs_cmd = clip(climb_ff + k * (altitude - s.alt), vs_min, vs_max)
+        vs_cmd_fpm = units.mps_to_fpm(vs_cmd)
+        saturated = self.last_controls.throttle >= 0.99
+        if saturated and speed_err_kt > 2.0:               # speed priority at full throttle
+            vs_cmd_fpm -= g.speed_priority * (speed_err_kt - 2.0)
+        if throttle == 0.0 and altitude is not None and speed_err_kt < -5.0:
+            vs_cmd_fpm -= g.speed_priority * (-speed_err_kt - 5.0)
+        theta_cmd = self.theta_trim + self.climb_pi(vs_cmd_fpm - units.mps_to_fpm(s.climb), dt)
+        elevator = clip(-self.pitch_pi(theta_cmd - math.degrees(s.pitch), dt)
+                        + g.pitch_damping * s.q, -1, 1)
+        if throttle is None:
+            throttle = self.speed_pi(speed_err_kt, dt, ff=tr.throttle + g.climb_throttle * vs_cmd_fpm)
+        c = Controls(aileron, elevator, rudder, throttle, flaps)
+        self.last_controls = c
+        return c

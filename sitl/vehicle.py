@@ -1,0 +1,120 @@
+"""A simulated aircraft of the JSBSim world: FDM + guided autopilot + ground
+monitor. It is what sitl.world.World steps (`state`, `set_targets`, `step`)
+and what a MAVLink endpoint commands (modes, targets, mission, arming)."""
+from __future__ import annotations
+
+import logging
+import math
+
+from companion.airport import Airport
+from companion.types import AircraftState, GuidedTargets
+from companion.units import wrap_2pi
+
+from .aircraft_params import AircraftParams
+from .autopilot import GuidedAutopilot
+from .ground_contact import Crash, GroundMonitor
+from .jsbsim_fdm import FdmSample, JSBSimFDM, Turbulence
+
+log = logging.getLogger(__name__)
+
+
+class JSBSimVehicle:
+    kind = "jsbsim"
+
+    def __init__(self, ident: str, params: AircraftParams, airport: Airport, seed: int,
+                 turbulence: Turbulence = Turbulence()):
+        self.id = ident
+        self.params = params
+        self.airport = airport
+        self.fdm = JSBSimFDM(params, airport.frame, airport.field_elevation, seed, turbulence)
+        self.autopilot: GuidedAutopilot | None = None
+        self.monitor: GroundMonitor | None = None
+        self.crash: Crash | None = None
+        self._sample: FdmSample | None = None
+        self._state: AircraftState | None = None
+        self._steps = 0
+
+    # -- starting -------------------------------------------------------------------
+    def start_air(self, state: AircraftState, wind_en=(0.0, 0.0), mode: str = "GUIDED") -> None:
+        """`state.airspeed` is taken as the calibrated airspeed to trim at."""
+        self.fdm.start_air(state.east, state.north, state.alt, state.heading, state.airspeed, wind_en)
+        self._begin(mode, on_ground=False)
+
+    def start_runway(self, east: float, north: float, heading: float, wind_en=(0.0, 0.0)) -> None:
+        self.fdm.start_runway(east, north, heading, wind_en)
+        self._begin("LOITER", on_ground=True, armed=False)
+
+    def _begin(self, mode: str, on_ground: bool, armed: bool = True) -> None:
+        s = self.fdm.sample()
+        fr = self.airport.frame
+        home = (fr.lat0_deg, fr.lon0_deg, self.airport.field_elevation)
+        self.autopilot = GuidedAutopilot(self.params, home, self.fdm.trim_controls(), s, mode, armed)
+        self.monitor = GroundMonitor(self.params.crash, self.airport.runways, self.params.cg_height,
+                                     on_ground)
+        self._sample, self._state = s, None
+
+    # -- world interface -----------------------------------------------------------
+    @property
+    def sample(self) -> FdmSample:
+        return self._sample
+
+    @property
+    def state(self) -> AircraftState:
+        """The exact local-frame state (the FDM's heading and true airspeed)."""
+        if self._state is None:
+            s = self._sample
+            e, n, alt = self.airport.frame.to_local(s.lat, s.lon, s.alt)
+            self._state = AircraftState(s.t, float(e), float(n), float(alt), float(wrap_2pi(s.yaw)),
+                                        max(s.tas, 0.0), s.climb, s.yaw_rate)
+        return self._state
+
+    def set_targets(self, targets: GuidedTargets | None) -> None:
+        if targets is not None and self.autopilot.mode == "GUIDED":
+            self.autopilot.set_targets(targets)
+
+    @property
+    def on_ground(self) -> bool:
+        return bool(self._sample.wow)
+
+    def step(self, dt: float, wind_en=(0.0, 0.0)) -> AircraftState:
+        """Fly dt seconds: FDM steps at its rate, the autopilot every
+        `autopilot_divider` of them, the ground monitor at every step."""
+        if self.crash is not None:            # a wreck stays where it came to rest
+            return self.state
+        f, ap, mon = self.fdm, self.autopilot, self.monitor
+        f.set_wind(wind_en)
+        div = self.params.autopilot_divider
+        n = max(1, round(dt / f.dt))
+        for _ in range(n):
+            if self._steps % div == 0:
+                f.set_controls(ap.update(self._sample, div * f.dt))
+            f.run()
+            self._steps += 1
+            s = f.sample()
+            self._sample = s
+            east, north = ap.local(s)
+            if mon.update(s, east, north) is not None:
+                self.crash = mon.crash
+                ap.armed = False
+                log.warning("%s crashed at t=%.1f s: %s", self.id, s.t, self.crash.reason)
+                break
+        self._state = None
+        return self.state
+
+    @property
+    def landed(self) -> bool:
+        """Stopped on a runway after an AUTO landing."""
+        return self.autopilot.landing_phase == "stopped" and self.crash is None
+
+    @property
+    def groundspeed(self) -> float:
+        return self._sample.groundspeed
+
+    @property
+    def course(self) -> float:
+        return self._sample.course
+
+    def describe(self) -> str:
+        s = self._sample
+        return (f"{self.id}: {self.autopilot.mode} t={s.t:.1f} alt={s.alt:.0f} m cas={s.cas:.1f} m/s "
+                f"hdg={math.degrees(s.yaw) % 360:.0f}")

@@ -1,0 +1,158 @@
+"""The JSBSim aircraft and its guided autopilot, flown on sim time."""
+import dataclasses
+import math
+
+import pytest
+
+from companion import units
+from companion.airport import load_airport
+from companion.config import ConfigError
+from companion.types import AircraftState
+from sitl.aircraft_params import AircraftParams
+from sitl.autopilot import NAV_LAND, MissionItem
+from sitl.jsbsim_fdm import Controls, FdmError
+from sitl.vehicle import JSBSimVehicle
+
+AIRPORT = load_airport()
+PARAMS = AircraftParams.load()
+
+
+def fly(v, seconds, wind=(0.0, 0.0), until=None):
+    for _ in range(int(round(seconds / 0.05))):
+        v.step(0.05, wind)
+        if v.crash or (until and until(v)):
+            break
+    return v
+
+
+def airborne(ident="A", east=3000.0, north=3000.0, height_ft=2000, heading_deg=90, kt=90,
+             wind=(0.0, 0.0), params=PARAMS):
+    v = JSBSimVehicle(ident, params, AIRPORT, seed=3)
+    v.start_air(AircraftState(0, east, north, AIRPORT.field_elevation + units.ft_to_m(height_ft),
+                              math.radians(heading_deg), units.kt_to_mps(kt)), wind_en=wind)
+    return v
+
+
+def test_guided_targets_are_tracked_in_wind():
+    wind = (4.0, -3.0)
+    v = airborne(wind=wind)
+    g = v.autopilot.guided
+    alt0 = v.sample.alt
+    g.heading, g.heading_type, g.lateral_accel = math.radians(0), 1, 3.0
+    g.altitude, g.climb_rate = alt0 + units.ft_to_m(500), 2.5
+    fly(v, 30, wind)
+    assert abs(units.mps_to_fpm(v.sample.climb) - units.mps_to_fpm(2.5)) < 80   # climbing at the rate
+    assert math.degrees(abs(math.remainder(v.sample.yaw, 2 * math.pi))) < 2
+    fly(v, 120, wind)
+    assert abs(v.sample.alt - g.altitude) < units.ft_to_m(15)
+    g.airspeed = units.kt_to_mps(75)
+    fly(v, 60, wind)
+    assert abs(units.mps_to_kt(v.sample.cas) - 75) < 1.5
+    assert abs(v.sample.alt - g.altitude) < units.ft_to_m(30)
+    assert v.crash is None
+
+
+def test_bank_respects_the_lateral_acceleration_limit():
+    v = airborne()
+    g = v.autopilot.guided
+    g.heading, g.heading_type, g.lateral_accel = math.radians(270), 1, 2.0
+    worst = 0.0
+    for _ in range(200):
+        v.step(0.05)
+        worst = max(worst, abs(v.sample.roll))
+    assert math.degrees(worst) < math.degrees(math.atan(2.0 / units.G)) + 3
+
+
+def test_loiter_circles_the_entry_point():
+    v = airborne()
+    centre = v.autopilot.local(v.sample)
+    assert v.autopilot.set_mode("LOITER", v.sample)
+    fly(v, 120)
+    dists = []
+    for _ in range(60):
+        fly(v, 1)
+        dists.append(math.dist(v.autopilot.local(v.sample), centre))
+    r = PARAMS.limits.loiter_radius
+    assert max(abs(d - r) for d in dists) < 0.3 * r
+
+
+def test_rtl_goes_home():
+    v = airborne(east=6000, north=0)
+    assert v.autopilot.set_mode("RTL", v.sample)
+    fly(v, 300)
+    assert math.dist(v.autopilot.local(v.sample), v.autopilot.nav.center) < 2.5 * PARAMS.limits.loiter_radius
+
+
+def final_approach(runway="26", nm=3.0, wind=(0.0, 0.0), aim_m=150.0, land_at=None):
+    rw = AIRPORT.runway(runway)
+    e, n = rw.from_runway(-units.nm_to_m(nm), 0)
+    alt = AIRPORT.field_elevation + units.nm_to_m(nm) * math.tan(math.radians(3))
+    v = JSBSimVehicle("L", PARAMS, AIRPORT, seed=5)
+    v.start_air(AircraftState(0, float(e), float(n), alt, rw.heading, units.kt_to_mps(75)),
+                wind_en=wind)
+    ae, an = land_at if land_at else rw.from_runway(aim_m, 0)
+    lat, lon, _ = AIRPORT.frame.to_geodetic(float(ae), float(an), AIRPORT.field_elevation)
+    fr = AIRPORT.frame
+    v.autopilot.set_mission([MissionItem(0, 16, fr.lat0_deg, fr.lon0_deg, AIRPORT.field_elevation),
+                             MissionItem(1, NAV_LAND, lat, lon, AIRPORT.field_elevation)])
+    assert v.autopilot.set_mode("AUTO", v.sample)
+    return v, rw
+
+
+def test_auto_landing_from_a_3nm_final_stops_on_the_runway():
+    wind = (3.0, 1.0)        # a headwind and a little crosswind on 26
+    v, rw = final_approach(wind=wind)
+    fly(v, 400, wind, until=lambda x: x.landed)
+    assert v.crash is None and v.landed, v.autopilot.nav.events
+    td = v.monitor.touchdowns[0]
+    assert td.runway == "26"
+    assert units.mps_to_fpm(td.sink) < 500
+    u, lateral = rw.to_runway(*v.state.position[:2])
+    assert 0 < u < rw.length and abs(lateral) < rw.width / 2
+    assert v.sample.groundspeed < PARAMS.landing.stopped_speed and not v.autopilot.armed
+    phases = [e for _, e in v.autopilot.nav.events if e.startswith("landing")]
+    assert phases == ["landing: final approach", "landing: flare", "landing: touchdown",
+                      "landing: stopped, disarmed"]
+
+
+def test_landing_in_a_field_is_a_crash():
+    v, rw = final_approach(nm=1.5, land_at=AIRPORT.runway("26").from_runway(200, 400))
+    fly(v, 300)
+    assert v.crash is not None and "off the runway" in v.crash.reason
+    frozen = v.state
+    fly(v, 5)
+    assert v.state == frozen                   # a wreck does not move
+
+
+def test_hard_impact_on_the_runway_is_a_crash():
+    """An uncontrolled dive (stick forward, full power) onto the runway."""
+    rw = AIRPORT.runway("26")
+    e, n = rw.from_runway(100, 0)
+    v = airborne(east=float(e), north=float(n), height_ft=120, heading_deg=math.degrees(rw.heading),
+                 kt=100)
+    v.autopilot.update = lambda sample, dt: Controls(elevator=0.5, throttle=1.0)
+    fly(v, 30)
+    assert v.crash is not None and "hard impact" in v.crash.reason, v.crash
+    assert v.monitor.touchdowns[0].runway == "26"
+
+
+def test_runway_start_rests_on_the_gear():
+    rw = AIRPORT.runway("08")
+    v = JSBSimVehicle("G", PARAMS, AIRPORT, seed=1)
+    e, n = rw.from_runway(20, 0)
+    v.start_runway(float(e), float(n), rw.heading)
+    fly(v, 10)
+    assert v.crash is None and v.on_ground
+    assert v.sample.groundspeed < 0.1
+    assert abs(v.sample.agl - PARAMS.cg_height) < 0.1
+
+
+def test_unknown_model_and_bad_params_are_named(tmp_path):
+    bad = dataclasses.replace(PARAMS, model="no-such-plane")
+    with pytest.raises(FdmError, match="no-such-plane"):
+        JSBSimVehicle("X", bad, AIRPORT, seed=0)
+    text = open(PARAMS.source).read().replace("airspeed_max_kt = 120", "airspeed_max_kt = 40")
+    path = tmp_path / "ac.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match="airspeed_max_kt"):
+        AircraftParams.load(path)
