@@ -21,7 +21,7 @@ def setup_logging(verbose: bool) -> None:
                         format="%(levelname)s %(name)s: %(message)s")
 
 
-def run_main(prog: str, main: Callable[[], int]) -> int:
+def run_main(prog: str, main: Callable[[], int], extra_errors: tuple = ()) -> int:
     try:
         return main()
     except BrokenPipeError:        # output piped into `head` and closed: not an error
@@ -30,7 +30,7 @@ def run_main(prog: str, main: Callable[[], int]) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
-    except USER_ERRORS as exc:
+    except USER_ERRORS + tuple(extra_errors) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"{prog}: error: {msg}", file=sys.stderr)
         return 2

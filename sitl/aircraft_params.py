@@ -33,6 +33,7 @@ class Landing:
     flare_sink: float          # m/s
     brake_delay_s: float
     stopped_speed: float       # m/s
+    aim_distance: float        # m past the threshold a pilot aims to touch down
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,8 @@ class AircraftParams:
                           units.ft_to_m(la.number("flare_height_ft", 20, min=2, max=100)),
                           fpm(la.number("flare_sink_fpm", 100, min=10, max=600)),
                           la.number("brake_delay_s", 2.0, min=0.0, max=30.0),
-                          kt(la.number("stopped_speed_kt", 1.0, min=0.1, max=10)))
+                          kt(la.number("stopped_speed_kt", 1.0, min=0.1, max=10)),
+                          la.number("aim_distance_m", 150, min=0, max=1000))
         la.done()
         cr = cfg.section("crash")
         crash = CrashLimits(fpm(cr.number("max_sink_fpm", 900, min=100, max=5000)),

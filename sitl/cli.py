@@ -18,6 +18,7 @@ from companion.sorts.planner import PlannerParams, make_social
 from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
 
 from .experiment import DEFAULT_SELFPLAY, SelfPlayConfig
+from .scenario import DEFAULT_SCENARIO
 from .pilots import DEFAULT_PILOTS, PilotConfig
 from .report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
 from .selfplay import Setup, now, run_episodes, summarise
@@ -98,6 +99,21 @@ def build_parser() -> argparse.ArgumentParser:
     gd.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     gd.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
     gd.add_argument("--pilots", type=Path, default=DEFAULT_PILOTS)
+    rn = sub.add_parser("run", help="the JSBSim SITL on its own: MAVLink endpoints for companions")
+    rn.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
+    pace = rn.add_mutually_exclusive_group()
+    pace.add_argument("--realtime", action="store_true", help="sim time = wall time (the default)")
+    pace.add_argument("--speedup", type=float, help="run X times faster than real time")
+    pace.add_argument("--fast", action="store_true", help="as fast as the CPU allows")
+    rn.add_argument("--lockstep", action="store_true",
+                    help="advance each sim second only after a HEARTBEAT from every companion")
+    rn.add_argument("--duration", type=float, help="override the scenario's duration_s")
+    rn.add_argument("--out", type=Path, help="output folder (default runs/sitl/NAME-TIME)")
+    rn.add_argument("--keep-running", action="store_true",
+                    help="run for the whole duration even when every aircraft is done")
+    bn = sub.add_parser("bench", help="real-time factor of the JSBSim world, 1 and 6 aircraft")
+    bn.add_argument("--sim-seconds", type=float, default=300.0)
+    bn.add_argument("--aircraft", type=_int_list, default=[1, 6])
     tb = sub.add_parser("table", help="merge summary.json files into the paper-layout table")
     tb.add_argument("summaries", type=Path, nargs="+", help="summary.json files or run folders")
     tb.add_argument("--out", type=Path, help="write the table here (default: print it)")
@@ -229,12 +245,25 @@ def cmd_table(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from .runner import run_scenario
+    return run_scenario(args)
+
+
+def cmd_bench(args) -> int:
+    from .bench import bench
+    print(json.dumps(bench(args.aircraft, args.sim_seconds), indent=2))
+    return 0
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
     commands = {"selfplay": cmd_selfplay, "table": cmd_table, "traffic": cmd_traffic,
-                "gen-data": cmd_gen_data}
-    return run_main("sitl", lambda: commands[args.command](args))
+                "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench}
+    from companion.link.mavlink import LinkError
+    from .jsbsim_fdm import FdmError
+    return run_main("sitl", lambda: commands[args.command](args), (LinkError, FdmError))
 
 
 if __name__ == "__main__":

@@ -157,6 +157,7 @@ class PatternPilot:
         self.avoid_heading = 0.0
         self.avoid_altitude = 0.0
         self.next_assessment = 0.0
+        self.last_update: float | None = None
         self.events: list[tuple[float, str]] = []
         if intent == "arrival":
             route = airport.pattern_route(runway, np.array([start.east, start.north]),
@@ -169,6 +170,8 @@ class PatternPilot:
 
     # -- controller ---------------------------------------------------------------
     def update(self, t: float, own: AircraftState, view) -> GuidedTargets | None:
+        dt = 0.0 if self.last_update is None else t - self.last_update
+        self.last_update = t
         if t >= self.next_assessment:
             self._assess(t, own, view)
             self.next_assessment = t + self.style.reaction_s
@@ -179,7 +182,7 @@ class PatternPilot:
         lat = units.G * math.tan(r.max_bank)
         heading = cmd.heading
         if self.orbiting:                                   # a 360 to the traffic side
-            self.orbit_turned += abs(own.turn_rate) * view.world.dt
+            self.orbit_turned += abs(own.turn_rate) * dt
             heading = own.heading - self.runway.pattern_side * math.radians(90)
             if self.orbit_turned >= 2 * math.pi - math.radians(20):
                 self._event(t, "360 done")

@@ -30,6 +30,7 @@ class WorldAircraft:
     active: bool = True
     airborne: bool = True
     history: deque = field(default_factory=lambda: deque(maxlen=21))
+    icao: int | None = None       # ADS-B address; None = derived from the id
 
     @property
     def state(self) -> AircraftState:
@@ -55,11 +56,18 @@ class WorldView:
 
 
 class World:
+    """`dt` is the step the FDMs are advanced by and the controllers asked
+    at; the track history the social model reads is kept at 1 Hz whatever
+    the step."""
+
+    HISTORY_PERIOD_S = 1.0
+
     def __init__(self, wind_en=(0.0, 0.0), dt: float = 1.0):
         self.wind_en = (float(wind_en[0]), float(wind_en[1]))
         self.dt = float(dt)
         self.time = 0.0
         self.aircraft: dict[str, WorldAircraft] = {}
+        self._next_history = self.HISTORY_PERIOD_S
 
     def add(self, ident: str, fdm, controller: Controller, goal: str) -> WorldAircraft:
         if ident in self.aircraft:
@@ -84,8 +92,11 @@ class World:
                 ac.fdm.set_targets(targets)
         for ac in self.active():
             ac.fdm.step(self.dt, self.wind_en)
-            ac.history.append(ac.state.position)
         self.time += self.dt
+        if self.time >= self._next_history - 1e-9:
+            for ac in self.active():
+                ac.history.append(ac.state.position)
+            self._next_history += self.HISTORY_PERIOD_S
         for ac in self.active():       # a controller may declare its flight over
             if getattr(ac.controller, "finished", False):
                 ac.active = False

@@ -1,0 +1,107 @@
+"""ADS-B out of the world's aircraft, as an autopilot forwards it to a companion.
+
+Each target is heard by the ownship's receiver about once a second; a
+squitter can be lost (dropout), arrives `latency_s` late, and carries GNSS
+position noise. Like ArduPilot's AP_ADSB the vehicle forwards its table at
+`rate_hz` per target with `tslc` = seconds since that target was last
+heard, and drops a target it has not heard for 5 s (research/mavlink.md 2.4).
+"""
+from __future__ import annotations
+
+import math
+import zlib
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.geo import LocalFrame
+
+STALE_S = 5.0                 # ArduPilot's VEHICLE_TIMEOUT_MS
+EMITTER_LIGHT = 1             # ADSB_EMITTER_TYPE_LIGHT (< 15500 lb)
+SQUAWK_VFR = 1200
+
+
+@dataclass(frozen=True)
+class AdsbConfig:
+    rate_hz: float = 1.0
+    position_noise_m: float = 0.0     # 1-sigma, horizontal
+    altitude_noise_m: float = 0.0
+    latency_s: float = 0.0
+    dropout: float = 0.0              # probability a squitter is not heard
+
+
+@dataclass(frozen=True)
+class TrafficReport:
+    t: float
+    lat: float                # deg
+    lon: float
+    alt: float                # m MSL (geometric)
+    course: float             # rad over the ground
+    groundspeed: float        # m/s
+    climb: float              # m/s up
+
+
+def icao_for(ident: str) -> int:
+    """A stable 24-bit address for an aircraft without a configured one."""
+    return 0xA00000 | (zlib.crc32(ident.encode()) & 0x0FFFFF)
+
+
+def report_of(fdm, frame: LocalFrame, wind_en) -> TrafficReport:
+    """What an aircraft's own ADS-B out says about it, from either FDM kind."""
+    sample = getattr(fdm, "sample", None)
+    if sample is not None:                                 # JSBSim: geodetic state
+        return TrafficReport(sample.t, sample.lat, sample.lon, sample.alt, sample.course,
+                             sample.groundspeed, sample.climb)
+    s = fdm.state                                          # kinematic: local state
+    lat, lon, alt = frame.to_geodetic(s.east, s.north, s.alt)
+    ve, vn, vu = s.ground_velocity(wind_en)
+    return TrafficReport(s.t, lat, lon, alt, math.atan2(ve, vn) % (2 * math.pi),
+                         math.hypot(ve, vn), vu)
+
+
+class AdsbReceiver:
+    """The ownship's view of the other aircraft, updated every poll."""
+
+    def __init__(self, config: AdsbConfig, rng: np.random.Generator):
+        self.config = config
+        self.rng = rng
+        self._truth: dict[str, deque] = {}          # id -> (t, report) for latency
+        self._heard: dict[str, tuple[float, TrafficReport]] = {}
+        self._next_squitter: dict[str, float] = {}
+
+    def observe(self, t: float, ident: str, report: TrafficReport) -> None:
+        buf = self._truth.setdefault(ident, deque())
+        buf.append((t, report))
+        while len(buf) > 1 and buf[1][0] <= t - self.config.latency_s:
+            buf.popleft()
+        due = self._next_squitter.get(ident)
+        if due is None:     # stagger targets so they do not all arrive together
+            due = t + self.rng.uniform(0, 1.0 / self.config.rate_hz)
+        if t >= due:
+            self._next_squitter[ident] = due + 1.0 / self.config.rate_hz
+            if self.rng.uniform() >= self.config.dropout:
+                self._heard[ident] = (t, self._noisy(buf[0][1]))
+        else:
+            self._next_squitter[ident] = due
+
+    def forget(self, ident: str) -> None:
+        for table in (self._truth, self._heard, self._next_squitter):
+            table.pop(ident, None)
+
+    def _noisy(self, r: TrafficReport) -> TrafficReport:
+        c = self.config
+        if c.position_noise_m <= 0 and c.altitude_noise_m <= 0:
+            return r
+        de, dn = self.rng.normal(0.0, c.position_noise_m, 2) if c.position_noise_m > 0 else (0.0, 0.0)
+        dz = self.rng.normal(0.0, c.altitude_noise_m) if c.altitude_noise_m > 0 else 0.0
+        dlat = math.degrees(dn / 6371000.0)
+        dlon = math.degrees(de / (6371000.0 * math.cos(math.radians(r.lat))))
+        return TrafficReport(r.t, r.lat + dlat, r.lon + dlon, r.alt + dz, r.course, r.groundspeed,
+                             r.climb)
+
+    def table(self, t: float) -> dict[str, tuple[float, TrafficReport]]:
+        """Targets heard within the last 5 s: id -> (time heard, report)."""
+        for ident in [i for i, (th, _) in self._heard.items() if t - th > STALE_S]:
+            del self._heard[ident]
+        return dict(self._heard)

@@ -1,0 +1,60 @@
+"""`sitl run`: a scenario on its own, for a companion, a person or hardware."""
+from __future__ import annotations
+
+import logging
+import signal
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from .clock import ClockConfig
+from .scenario import load_scenario
+from .simulation import Simulation
+
+log = logging.getLogger("sitl")
+
+
+def clock_from_args(args) -> ClockConfig:
+    if args.fast:
+        speedup = None
+    elif args.speedup is not None:
+        if not args.speedup > 0:
+            raise ValueError(f"--speedup must be > 0, got {args.speedup}")
+        speedup = args.speedup
+    else:
+        speedup = 1.0
+    return ClockConfig(speedup=speedup, lockstep=args.lockstep)
+
+
+def run_scenario(args) -> int:
+    scenario = load_scenario(args.scenario)
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise ValueError(f"--duration must be > 0, got {args.duration}")
+        scenario = replace(scenario, duration_s=args.duration)
+    out = args.out or Path("runs") / "sitl" / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    clock = clock_from_args(args)
+    sim = Simulation(scenario, out, clock)
+    print(f"sitl: scenario {scenario.name} ({scenario.source}), runway {sim.runway.ident}, "
+          f"{clock.describe()}, up to {scenario.duration_s:g} s", flush=True)
+    for ident, url, sysid in sim.endpoints():
+        print(f"sitl: {ident}: MAVLink endpoint {url} (sysid {sysid})", flush=True)
+    for r in sim.records.values():
+        if r.endpoint is None:
+            print(f"sitl: {r.spec.id}: {r.spec.controller} traffic", flush=True)
+
+    def stop(signum, frame):
+        log.info("signal %d: stopping", signum)
+        sim.stop()
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        summary = sim.run(stop_when_done=not args.keep_running)
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    for a in summary["aircraft"]:
+        extra = f" ({a['crash']['reason']})" if a["crash"] else ""
+        print(f"sitl: {a['id']}: {a['outcome']}{extra}", flush=True)
+    print(f"sitl: {summary['sim_s']:.0f} s simulated in {summary['wall_s']:.1f} s; "
+          f"outputs in {out}", flush=True)
+    return 0

@@ -1,0 +1,190 @@
+"""Scenario files (params/scenarios/*.toml): who flies, from where, in what air.
+
+A scenario names the airport and the aircraft type, the wind and turbulence,
+the ADS-B receiver's imperfections, the duration, and one [[aircraft]] table
+per aircraft: its spawn (in the air by bearing/distance/altitude from the
+airport, or on a runway) and its controller:
+  mavlink  an outside companion commands it over MAVLink (`url` or `port`)
+  pattern  a rule-based pattern pilot (sitl.pilots)
+  sorts    the SoRTS planner in-process (params/sorts.toml)
+Every error names the file and the key.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from companion import units
+from companion.airport import Airport, load_airport
+from companion.config import ConfigError, Section, load_toml, params_path
+from companion.geo import wind_vector
+
+from .adsb import AdsbConfig
+from .aircraft_params import AircraftParams
+
+CONTROLLERS = ("mavlink", "pattern", "sorts")
+TURBULENCE = ("none", "light", "moderate", "severe")
+DEFAULT_SCENARIO = params_path("scenarios", "kbtp_arrival.toml")
+
+
+@dataclass(frozen=True)
+class Spawn:
+    on_runway: str | None          # runway ident for a runway start, else None
+    bearing: float = 0.0           # rad from the airport reference point
+    distance: float = 0.0          # m
+    altitude: float = 0.0          # m MSL
+    heading: float = 0.0           # rad
+    airspeed: float = 0.0          # m/s calibrated
+
+    def position(self) -> tuple[float, float]:
+        return self.distance * math.sin(self.bearing), self.distance * math.cos(self.bearing)
+
+
+@dataclass(frozen=True)
+class AircraftSpec:
+    id: str
+    controller: str
+    spawn: Spawn
+    url: str | None = None         # mavlink
+    sysid: int = 1
+    mode: str = "GUIDED"           # mavlink: the mode it starts in
+    icao: int | None = None
+    entry: str = "45"              # pattern: "45" or "straight_in"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    airport: Airport
+    aircraft_params: AircraftParams
+    duration_s: float
+    seed: int
+    wind_en: tuple[float, float]
+    wind_from: float
+    wind_speed: float
+    turbulence: str
+    adsb: AdsbConfig
+    watchdog_s: float
+    aircraft: tuple[AircraftSpec, ...]
+    source: str
+
+    @property
+    def runway(self):
+        return self.airport.active_runway(self.wind_en)
+
+
+def _resolve(base: Path, value: str) -> Path:
+    """A path in a scenario: absolute, relative to the scenario file, or in params/."""
+    p = Path(value)
+    if p.is_absolute():
+        return p
+    for candidate in (base.parent / p, params_path(value)):
+        if candidate.exists():
+            return candidate
+    return params_path(value)
+
+
+def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
+    path = Path(path)
+    cfg = load_toml(path)
+    name = cfg.string("name", path.stem)
+    airport = load_airport(_resolve(path, cfg.string("airport", "airports/kbtp.toml")))
+    params = AircraftParams.load(_resolve(path, cfg.string("aircraft_params", "aircraft/c172p.toml")))
+    duration = cfg.number("duration_s", 900, min=1, max=24 * 3600)
+    seed = cfg.integer("seed", 0, min=0)
+
+    w = cfg.section("wind", required=False)
+    wind_from = math.radians(w.number("from_deg", 0.0, min=0, max=360))
+    wind_speed = units.kt_to_mps(w.number("speed_kt", 0.0, min=0, max=60))
+    turbulence = w.string("turbulence", "none", choices=TURBULENCE)
+    w.done()
+
+    a = cfg.section("adsb", required=False)
+    adsb = AdsbConfig(a.number("rate_hz", 1.0, min=0.1, max=10),
+                      a.number("position_noise_m", 0.0, min=0, max=1000),
+                      a.number("altitude_noise_m", 0.0, min=0, max=1000),
+                      a.number("latency_s", 0.0, min=0, max=10),
+                      a.number("dropout", 0.0, min=0, max=0.95))
+    a.done()
+    m = cfg.section("mavlink", required=False)
+    watchdog = m.number("watchdog_s", 5.0, min=0, max=600)
+    m.done()
+
+    specs = []
+    for i, s in enumerate(cfg.sections("aircraft")):
+        specs.append(_aircraft(s, i, airport, params))
+        s.done()
+    if not specs:
+        raise cfg.error("aircraft", "a scenario needs at least one [[aircraft]]")
+    ids = [s.id for s in specs]
+    if len(set(ids)) != len(ids):
+        raise cfg.error("aircraft", f"aircraft ids must be unique, got {ids}")
+    endpoints = [(s.url, s.sysid) for s in specs if s.controller == "mavlink"]
+    if len({u for u, _ in endpoints}) != len(endpoints):
+        raise cfg.error("aircraft", "every mavlink aircraft needs its own url/port")
+    cfg.done()
+    return Scenario(name, airport, params, duration, seed, wind_vector(wind_from, wind_speed),
+                    wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path))
+
+
+def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) -> AircraftSpec:
+    ident = s.string("id", f"AC{index + 1}")
+    if not ident or len(ident) > 8 or not ident.isalnum():
+        raise s.error("id", f"must be 1-8 letters or digits (it is the ADS-B callsign), got {ident!r}")
+    controller = s.string("controller", required=True, choices=CONTROLLERS)
+    spawn = _spawn(s.section("spawn"), airport, params)
+    url, sysid, mode = None, s.integer("sysid", 1, min=1, max=255), s.string("mode", "GUIDED",
+                                                                             choices=("GUIDED", "LOITER", "AUTO", "RTL"))
+    if controller == "mavlink":
+        if s.has("url") and s.has("port"):
+            raise s.error("url", "give either url or port, not both")
+        if s.has("url"):
+            url = s.string("url")
+            if ":" not in url:
+                raise s.error("url", f"expected a pymavlink URL such as udpout:127.0.0.1:14550, got {url!r}")
+        else:
+            url = f"udpout:127.0.0.1:{s.integer('port', 14550, min=1, max=65535)}"
+    elif s.has("url") or s.has("port"):
+        raise s.error("url" if s.has("url") else "port", f"only a mavlink aircraft has a link (controller is {controller!r})")
+    if controller != "mavlink" and spawn.on_runway is not None:
+        raise s.error("spawn", f"a {controller} aircraft starts in the air (only mavlink aircraft may wait on the runway)")
+    icao = None
+    if s.has("icao"):
+        text = s.string("icao")
+        try:
+            icao = int(text, 16)
+        except ValueError:
+            raise s.error("icao", f"expected a 24-bit hex address like 'A1B2C3', got {text!r}") from None
+        if not 0 < icao <= 0xFFFFFF:
+            raise s.error("icao", f"must be a 24-bit address (1..FFFFFF), got {text!r}")
+    entry = s.string("entry", "45", choices=("45", "straight_in"))
+    return AircraftSpec(ident, controller, spawn, url, sysid, mode, icao, entry)
+
+
+def _spawn(s: Section, airport: Airport, params: AircraftParams) -> Spawn:
+    if s.has("runway"):
+        ident = s.string("runway")
+        try:
+            airport.runway(ident)
+        except KeyError as exc:
+            raise s.error("runway", exc.args[0]) from None
+        s.done()
+        return Spawn(ident)
+    bearing = math.radians(s.number("bearing_deg", required=True, min=0, max=360))
+    distance = units.nm_to_m(s.number("distance_nm", required=True, min=0, max=30))
+    alt_ft = s.number("altitude_ft", required=True, min=-1000, max=18000)
+    altitude = units.ft_to_m(alt_ft)
+    if altitude < airport.field_elevation + units.ft_to_m(300):
+        raise s.error("altitude_ft", f"an air start must be >= 300 ft above the field "
+                      f"({units.m_to_ft(airport.field_elevation):.0f} ft MSL), got {alt_ft:g}")
+    toward = (bearing + math.pi) % (2 * math.pi)
+    heading = math.radians(s.number("heading_deg", math.degrees(toward), min=0, max=360))
+    lim = params.limits
+    kt = s.number("airspeed_kt", units.mps_to_kt(lim.airspeed_cruise),
+                  min=units.mps_to_kt(lim.airspeed_min), max=units.mps_to_kt(lim.airspeed_max))
+    s.done()
+    return Spawn(None, bearing, distance, altitude, heading, units.kt_to_mps(kt))
+
+
+__all__ = ["Scenario", "AircraftSpec", "Spawn", "load_scenario", "ConfigError", "CONTROLLERS"]
