@@ -20,7 +20,7 @@ import numpy as np
 from companion.link.ardupilot import (CMD_GUIDED_CHANGE_ALTITUDE, CMD_GUIDED_CHANGE_HEADING,
                                       CMD_GUIDED_CHANGE_SPEED, PLANE_MODE_NAMES, PLANE_MODES,
                                       VEHICLE_COMPONENT)
-from companion.link.mavlink import ML, connect
+from companion.link.mavlink import ML, connect, read_messages
 
 from .adsb import EMITTER_LIGHT, SQUAWK_VFR, AdsbConfig, AdsbReceiver, icao_for, report_of
 from .autopilot import NAV_LAND, NAV_WAYPOINT, MissionItem
@@ -73,6 +73,7 @@ class Stats:
     received: int = 0
     sent: int = 0
     bad_frames: int = 0
+    unknown_messages: int = 0          # well-framed, but an id this dialect does not know
     commands: int = 0
     results: dict = field(default_factory=dict)     # MAV_RESULT name -> count
     watchdog_trips: int = 0
@@ -170,16 +171,12 @@ class VehicleEndpoint:
     # -- the loop -------------------------------------------------------------------
     def poll(self, now: float) -> None:
         self.now = now
-        for _ in range(MAX_MESSAGES_PER_POLL):
-            try:
-                msg = self.conn.recv_msg()
-            except ConnectionRefusedError:
-                break                    # udpout with nobody listening yet: not bad data
-            except (OSError, ValueError, struct.error, IndexError, TypeError) as exc:
-                self._bad(f"receive failed: {exc}")
-                continue
-            if msg is None:
-                break
+        try:
+            messages = read_messages(self.conn, MAX_MESSAGES_PER_POLL)
+        except (OSError, ValueError, struct.error, IndexError, TypeError) as exc:
+            self._bad(f"receive failed: {exc}")
+            messages = []
+        for msg in messages:
             self._receive(msg)
         self._watchdog()
         self._resend_mission_request()
@@ -197,6 +194,9 @@ class VehicleEndpoint:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             self._bad(getattr(msg, "reason", "bad data"))
+            return
+        if kind.startswith("UNKNOWN_"):
+            self.stats.unknown_messages += 1
             return
         self.stats.received += 1
         if self._tlog is not None:

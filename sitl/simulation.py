@@ -349,6 +349,7 @@ class Simulation:
                 "mavlink": None if ep is None else {
                     "url": r.spec.url, "sysid": r.spec.sysid, "received": ep.stats.received,
                     "sent": ep.stats.sent, "bad_frames": ep.stats.bad_frames,
+                    "unknown_messages": ep.stats.unknown_messages,
                     "commands": ep.stats.commands, "results": ep.stats.results,
                     "watchdog_trips": ep.stats.watchdog_trips},
             })

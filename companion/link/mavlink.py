@@ -8,6 +8,7 @@ import mavutil from here, never directly.
 from __future__ import annotations
 
 import os
+import socket
 
 os.environ["MAVLINK20"] = "1"
 os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
@@ -17,6 +18,7 @@ from pymavlink import mavutil  # noqa: E402
 mavutil.set_dialect("ardupilotmega")
 ML = mavutil.mavlink
 
+_SOCK_DGRAM = socket.SOCK_DGRAM
 URL_FORMS = ("udpin:HOST:PORT", "udpout:HOST:PORT", "tcp:HOST:PORT", "tcpin:HOST:PORT",
              "/dev/ttyX,BAUD")
 
@@ -43,4 +45,46 @@ def connect(url: str, source_system: int, source_component: int, **kwargs):
         raise LinkError(f"cannot open MAVLink link {url!r}: {exc}") from None
     conn.robust_parsing = True
     conn.mav.robust_parsing = True
+    port = getattr(conn, "port", None)
+    if port is not None and getattr(port, "type", None) == _SOCK_DGRAM:
+        try:                                  # room for bursts while the sim is busy stepping
+            port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        except OSError:
+            pass
     return conn
+
+
+def read_messages(conn, limit: int = 1000) -> list:
+    """Every message waiting on the link (BAD_DATA included), at most `limit`.
+
+    On UDP each datagram is parsed on its own: MAVLink frames never span
+    datagrams, and a garbage datagram that declares a long frame must not
+    swallow the good frames of the next ones (pymavlink's stream parser
+    would, and then stay out of step for many frames)."""
+    out: list = []
+    datagrams = hasattr(conn, "port") and getattr(conn.port, "type", None) == _SOCK_DGRAM
+    if not datagrams:
+        while len(out) < limit:
+            msg = conn.recv_msg()
+            if msg is None:
+                break
+            out.append(msg)
+        return out
+    mav = conn.mav
+    while len(out) < limit:
+        data = conn.recv()
+        if not data:
+            break
+        mav.buf, mav.buf_index = bytearray(), 0
+        mav.expected_length, mav.have_prefix_error = ML.HEADER_LEN_V1 + 2, False
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except Exception as exc:          # pymavlink's own error types vary by version
+            msgs = [ML.MAVLink_bad_data(bytearray(data), f"unparseable datagram: {exc}")]
+        if not msgs and data:
+            msgs = [ML.MAVLink_bad_data(bytearray(data), "incomplete frame in datagram")]
+        for m in msgs:
+            if m.get_type() != "BAD_DATA":
+                conn.post_message(m)
+            out.append(m)
+    return out

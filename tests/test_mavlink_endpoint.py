@@ -1,0 +1,228 @@
+"""The SITL's MAVLink endpoint as clients see it: streams, ADS-B, missions and
+an AUTO landing, parameters, FTP refusal, the watchdog, fuzzed input, the tlog."""
+import json
+import math
+import random
+import subprocess
+import sys
+import time
+
+import pytest
+
+from companion import units
+from companion.airport import load_airport
+from companion.link.ardupilot import PLANE_MODES
+from companion.link.mavlink import ML
+from sitl_harness import Client, free_udp_port, scenario_file, start_sitl, stop_sitl
+
+AIRPORT = load_airport()
+
+
+def final_spawn(runway="26", nm=3.0) -> str:
+    rw = AIRPORT.runway(runway)
+    e, n = rw.from_runway(-units.nm_to_m(nm), 0.0)
+    bearing = math.degrees(math.atan2(e, n)) % 360
+    dist_nm = units.m_to_nm(math.hypot(e, n))
+    alt_ft = units.m_to_ft(AIRPORT.field_elevation + units.nm_to_m(nm) * math.tan(math.radians(3)))
+    return (f"bearing_deg = {bearing:.3f}\ndistance_nm = {dist_nm:.4f}\naltitude_ft = {alt_ft:.0f}\n"
+            f"heading_deg = {math.degrees(rw.heading):.2f}\nairspeed_kt = 75")
+
+
+def run(tmp_path, mode="GUIDED", traffic=0, speed="20", extra="", spawn=None, flags=()):
+    port = free_udp_port()
+    scen = scenario_file(tmp_path / "s.toml", f"udpout:127.0.0.1:{port}", mode=mode,
+                         traffic=traffic, extra=extra, spawn=spawn)
+    proc = start_sitl(scen, tmp_path / "out", "--speedup", speed, *flags)
+    client = Client(f"udpin:127.0.0.1:{port}")
+    client.wait("HEARTBEAT", timeout=60)
+    return client, proc
+
+
+def upload(c: Client, items) -> int:
+    """MISSION_COUNT, answer each MISSION_REQUEST_INT, return the MISSION_ACK type."""
+    c.conn.mav.mission_count_send(1, 1, len(items), 0)
+    sent = set()
+    for _ in range(2000):
+        c.pump(0.01)
+        req = c.latest.pop("MISSION_REQUEST_INT", None)
+        if req is not None and req.seq < len(items):
+            seq, frame, cmd, lat, lon, alt = items[req.seq]
+            c.conn.mav.mission_item_int_send(1, 1, seq, frame, cmd, 0, 1, 0, 0, 0, 0,
+                                             int(round(lat * 1e7)), int(round(lon * 1e7)), alt, 0)
+            sent.add(req.seq)
+        ack = c.latest.pop("MISSION_ACK", None)
+        if ack is not None:
+            return ack.type
+    raise AssertionError("no MISSION_ACK")
+
+
+@pytest.mark.slow
+def test_auto_landing_over_mavlink_from_a_3nm_final(tmp_path):
+    c, proc = run(tmp_path, mode="GUIDED", spawn=final_spawn(), speed="30")
+    try:
+        rw = AIRPORT.runway("26")
+        e, n = rw.from_runway(150.0, 0.0)
+        lat, lon, _ = AIRPORT.frame.to_geodetic(float(e), float(n), AIRPORT.field_elevation)
+        fr = AIRPORT.frame
+        items = [(0, ML.MAV_FRAME_GLOBAL, 16, fr.lat0_deg, fr.lon0_deg, AIRPORT.field_elevation),
+                 (1, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT, 21, lat, lon, 0.0)]
+        assert upload(c, items) == ML.MAV_MISSION_ACCEPTED
+        assert c.set_mode(PLANE_MODES["AUTO"]) == ML.MAV_RESULT_ACCEPTED
+        c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == ML.MAV_LANDED_STATE_LANDING)
+        c.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1
+               and not m.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED, timeout=120)   # stopped, disarmed
+        assert c.latest["EXTENDED_SYS_STATE"].landed_state == ML.MAV_LANDED_STATE_ON_GROUND
+    finally:
+        c.close()
+        stop_sitl(proc)
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    own = summary["aircraft"][0]
+    assert own["outcome"] == "landed", own
+    assert own["touchdown"]["runway"] == "26" and own["touchdown"]["sink_fpm"] < 500
+
+
+@pytest.mark.slow
+def test_streams_adsb_params_ftp_and_requests(tmp_path):
+    c, proc = run(tmp_path, traffic=2, speed="10")
+    try:
+        c.keep = True
+        c.wait_sim(8)
+        for kind in ("GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "SYS_STATUS", "SYSTEM_TIME",
+                     "HEARTBEAT", "ADSB_VEHICLE", "EXTENDED_SYS_STATE"):
+            assert c.counts.get(kind, 0) > 0, kind
+        hb = c.latest["HEARTBEAT"]
+        assert hb.type == ML.MAV_TYPE_FIXED_WING and hb.autopilot == ML.MAV_AUTOPILOT_ARDUPILOTMEGA
+        assert hb.custom_mode == PLANE_MODES["GUIDED"]
+        # ADS-B of both traffic aircraft, with realistic fields
+        adsb = [m for m in c.all if m.get_type() == "ADSB_VEHICLE"]
+        callsigns = {m.callsign for m in adsb}
+        assert callsigns == {"TFC1", "TFC2"}
+        a = adsb[-1]
+        assert 0 < a.ICAO_address <= 0xFFFFFF and a.emitter_type == ML.ADSB_EMITTER_TYPE_LIGHT
+        assert a.flags & ML.ADSB_FLAGS_VALID_COORDS and a.tslc <= 5 and a.squawk == 1200
+        assert abs(a.altitude / 1000 - units.ft_to_m(2900)) < 200
+        # GLOBAL_POSITION_INT at ~10 Hz of sim time
+        gpi = [m.time_boot_ms for m in c.all if m.get_type() == "GLOBAL_POSITION_INT"]
+        span = (gpi[-1] - gpi[0]) / 1000.0
+        assert 8.0 < (len(gpi) - 1) / span < 12.0
+        # SYSTEM_TIME is sim time
+        st = c.latest["SYSTEM_TIME"]
+        assert abs(st.time_boot_ms / 1000.0 - c.sim_s) < 2.0
+        # SET_MESSAGE_INTERVAL: ATTITUDE off
+        assert c.command_long(511, ML.MAVLINK_MSG_ID_ATTITUDE, -1) == ML.MAV_RESULT_ACCEPTED
+        c.pump(0.3)
+        n = c.counts["ATTITUDE"]
+        c.wait_sim(3)
+        assert c.counts["ATTITUDE"] == n
+        # REQUEST_MESSAGE: AUTOPILOT_VERSION and HOME_POSITION
+        assert c.command_long(512, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == ML.MAV_RESULT_ACCEPTED
+        v = c.wait("AUTOPILOT_VERSION")
+        assert v.capabilities & ML.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        assert c.command_long(512, ML.MAVLINK_MSG_ID_HOME_POSITION) == ML.MAV_RESULT_ACCEPTED
+        home = c.wait("HOME_POSITION")
+        assert abs(home.altitude / 1000 - AIRPORT.field_elevation) < 0.01
+        # parameters
+        c.conn.mav.param_request_list_send(1, 1)
+        c.pump(1.0)
+        names = {m.param_id for m in c.all if m.get_type() == "PARAM_VALUE"}
+        assert {"AIRSPEED_MIN", "AIRSPEED_MAX", "ARMING_CHECK", "SIM_GUIDED_WDOG"} <= names
+        c.conn.mav.param_set_send(1, 1, b"AIRSPEED_MAX", 35.0, ML.MAV_PARAM_TYPE_REAL32)
+        c.wait("PARAM_VALUE", lambda m: m.param_id == "AIRSPEED_MAX" and m.param_value == 35.0)
+        assert c.command_int(43000, 0, 0, 40.0, 0) == ML.MAV_RESULT_DENIED     # now above max
+        c.conn.mav.param_set_send(1, 1, b"AIRSPEED_MAX", math.nan, ML.MAV_PARAM_TYPE_REAL32)
+        c.wait("PARAM_VALUE", lambda m: m.param_id == "AIRSPEED_MAX")
+        c.pump(0.3)
+        assert c.latest["PARAM_VALUE"].param_value == 35.0                       # NaN ignored
+        # MAVLink FTP is refused with a NAK
+        c.conn.mav.file_transfer_protocol_send(0, 1, 1, [1, 0, 0, 4] + [0] * 247)
+        ftp = c.wait("FILE_TRANSFER_PROTOCOL")
+        assert ftp.payload[3] == 129 and ftp.payload[12] == 10
+    finally:
+        c.close()
+        stop_sitl(proc)
+
+
+@pytest.mark.slow
+def test_watchdog_takes_a_silent_companion_to_loiter(tmp_path):
+    c, proc = run(tmp_path, speed="4", extra="[mavlink]\nwatchdog_s = 2")
+    try:
+        assert c.command_int(43002, 0, 1, 90.0, 3.0) == ML.MAV_RESULT_ACCEPTED   # we command it
+        c.pump(3.0)                                                             # heartbeats: fine
+        assert c.latest["HEARTBEAT"].custom_mode == PLANE_MODES["GUIDED"]
+        c.pump(6.0, heartbeat=False)                                            # silence
+        c.wait("HEARTBEAT", lambda m: m.custom_mode == PLANE_MODES["LOITER"], timeout=10)
+        st = c.wait("STATUSTEXT")
+        assert "Companion lost" in st.text
+    finally:
+        c.close()
+        stop_sitl(proc)
+
+
+@pytest.mark.slow
+def test_ten_thousand_random_and_mutated_frames_do_not_break_it(tmp_path):
+    c, proc = run(tmp_path, speed="5")
+    try:
+        rng = random.Random(7)
+        mav = c.conn.mav
+        good = []
+        mav.send_callback = lambda m: good.append(bytes(m.get_msgbuf()))
+        mav.send_callback_args, mav.send_callback_kwargs = (), {}
+        c.heartbeat()
+        mav.command_int_send(1, 1, 0, 43000, 0, 0, 0, 40.0, 0, 0, 0, 0, 0)
+        mav.param_request_read_send(1, 1, b"AIRSPEED_MIN", -1)
+        frames = []
+        for i in range(10000):
+            kind = i % 4
+            if kind == 0:                                   # random bytes
+                frames.append(bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 280))))
+            elif kind == 1:                                 # a good frame with a flipped byte
+                f = bytearray(rng.choice(good))
+                f[rng.randrange(len(f))] ^= 1 << rng.randrange(8)
+                frames.append(bytes(f))
+            elif kind == 2:                                 # truncated
+                f = rng.choice(good)
+                frames.append(f[:rng.randrange(1, len(f))])
+            else:                                           # a valid header with garbage behind it
+                frames.append(bytes([0xFD, rng.randint(0, 255), 0, 0, 0, 1, 1])
+                              + bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 60))))
+        sock, vehicle = c.conn.port, next(iter(c.conn.clients))
+        for k, f in enumerate(frames):
+            sock.sendto(f, vehicle)
+            if k % 200 == 199:
+                time.sleep(0.02)            # bursts the sim's socket buffer can hold
+        c.pump(2.0)
+        assert proc.poll() is None, stop_sitl(proc)[-3000:]
+        # still alive and answering
+        assert c.command_int(43000, 0, 0, 41.0, 0) == ML.MAV_RESULT_ACCEPTED
+        c.wait_sim(2)
+    finally:
+        c.close()
+        out = stop_sitl(proc)
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    stats = summary["aircraft"][0]["mavlink"]
+    assert stats["bad_frames"] + stats["unknown_messages"] >= 9000, stats
+    assert "malformed MAVLink" in out
+    assert proc.returncode == 0, out[-2000:]
+
+
+@pytest.mark.slow
+def test_mavlogdump_reads_the_tlog(tmp_path):
+    c, proc = run(tmp_path, speed="10")
+    try:
+        c.wait_sim(5)
+        assert c.command_int(43000, 0, 0, 40.0, 0) == ML.MAV_RESULT_ACCEPTED
+    finally:
+        c.close()
+        stop_sitl(proc)
+    tlog = tmp_path / "out" / "OWN.tlog"
+    res = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types",
+                          "GLOBAL_POSITION_INT,COMMAND_INT,COMMAND_ACK", str(tlog)],
+                         capture_output=True, text=True, timeout=120)
+    if res.returncode != 0 and "No module named" in res.stderr:
+        tool = next(p for p in __import__("pathlib").Path(sys.executable).parent.glob("mavlogdump.py"))
+        res = subprocess.run([sys.executable, str(tool), "--types",
+                              "GLOBAL_POSITION_INT,COMMAND_INT,COMMAND_ACK", str(tlog)],
+                             capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.count("GLOBAL_POSITION_INT") > 20
+    assert "COMMAND_INT" in res.stdout and "COMMAND_ACK" in res.stdout

@@ -1,0 +1,97 @@
+"""A named flight against `sitl run` over loopback MAVLink: ArduPlane's GUIDED
+slew commands, checked on sim time, and refused outside GUIDED."""
+import math
+
+import pytest
+
+from companion.link.ardupilot import PLANE_MODES
+from companion.link.mavlink import ML
+from sitl_harness import Client, angle_diff_deg, free_udp_port, scenario_file, start_sitl, stop_sitl
+
+ACCEPTED, DENIED, FAILED = ML.MAV_RESULT_ACCEPTED, ML.MAV_RESULT_DENIED, ML.MAV_RESULT_FAILED
+REL = ML.MAV_FRAME_GLOBAL_RELATIVE_ALT
+
+
+@pytest.fixture
+def sitl(tmp_path):
+    port = free_udp_port()
+    scen = scenario_file(tmp_path / "s.toml", f"udpout:127.0.0.1:{port}", mode="LOITER")
+    proc = start_sitl(scen, tmp_path / "out", "--speedup", "15")
+    client = Client(f"udpin:127.0.0.1:{port}")
+    try:
+        client.wait("HEARTBEAT", timeout=60)
+        yield client, proc, tmp_path / "out"
+    finally:
+        client.close()
+        stop_sitl(proc)
+
+
+def mode_of(client) -> int:
+    return client.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1).custom_mode
+
+
+@pytest.mark.slow
+def test_guided_heading_climb_and_speed_settle_on_sim_time(sitl):
+    c, proc, out = sitl
+    assert mode_of(c) == PLANE_MODES["LOITER"]
+    # outside GUIDED, ArduPlane refuses the slew commands with FAILED
+    assert c.command_int(43000, 0, 0, 40.0, 0) == FAILED
+    assert c.command_int(43001, REL, 0, 0, 2.5, z=1000.0) == FAILED
+    assert c.command_int(43002, 0, 1, 90.0, 3.0) == FAILED
+    assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED
+    c.wait("HEARTBEAT", lambda m: m.custom_mode == PLANE_MODES["GUIDED"])
+
+    c.pump(0.5)
+    h0 = c.heading_deg()
+    rel0 = c.position().relative_alt / 1000.0
+    target_hdg = (h0 - 90.0) % 360.0
+    target_rel = rel0 + 500 * 0.3048
+    target_speed = 40.0                                          # m/s, from ~46
+    assert c.command_int(43002, 0, 1, target_hdg, 3.0) == ACCEPTED   # heading, 3 m/s/s
+    assert c.command_int(43001, REL, 0, 0, 2.5, z=target_rel) == ACCEPTED
+    assert c.command_int(43000, 0, 0, target_speed, 0) == ACCEPTED
+    t0 = c.sim_s
+    c.wait_sim(30)
+    climb = c.wait("VFR_HUD").climb
+    assert 1.8 < climb < 3.2, f"climbing at {climb:.2f} m/s, commanded 2.5"
+    c.wait_sim(120 - (c.sim_s - t0))
+    hud = c.wait("VFR_HUD")
+    rel = c.position().relative_alt / 1000.0
+    assert angle_diff_deg(hud.heading, target_hdg) <= 3, (hud.heading, target_hdg)
+    assert abs(rel - target_rel) < 10, (rel, target_rel)
+    assert abs(hud.airspeed - target_speed) < 1.5, hud.airspeed
+
+    # a mode change clears the targets, and the commands are refused again
+    assert c.set_mode(PLANE_MODES["LOITER"]) == ACCEPTED
+    assert c.command_int(43002, 0, 1, 10.0, 3.0) == FAILED
+    assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED
+    assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED            # same mode: no reset
+
+
+@pytest.mark.slow
+def test_bad_parameters_are_denied(sitl):
+    c, proc, out = sitl
+    assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED
+    nan = math.nan
+    assert c.command_int(43000, 0, 0, nan, 0) == DENIED
+    assert c.command_int(43000, 0, 1, 30.0, 0) == DENIED            # groundspeed type
+    assert c.command_int(43000, 0, 0, 99.0, 0) == DENIED            # above AIRSPEED_MAX
+    assert c.command_int(43000, 0, 0, 30.0, -1) == DENIED
+    assert c.command_int(43001, REL, 0, 0, 2.5, z=nan) == DENIED
+    assert c.command_int(43001, ML.MAV_FRAME_LOCAL_NED, 0, 0, 2.5, z=300.0) == DENIED
+    assert c.command_int(43001, REL, 0, 0, 2.5, z=0.0) == DENIED
+    assert c.command_int(43001, REL, 0, 0, 2.5, z=50000.0) == DENIED
+    assert c.command_int(43002, 0, 1, 360.0, 3.0) == DENIED
+    assert c.command_int(43002, 0, 7, 90.0, 3.0) == DENIED
+    assert c.command_int(43002, 0, 1, nan, 3.0) == DENIED
+    assert c.command_int(43002, 0, 1, 90.0, -2.0) == DENIED
+    assert c.command_long(ML.MAV_CMD_DO_SET_MODE, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, nan) == DENIED
+    assert c.command_long(ML.MAV_CMD_DO_SET_MODE, 0, 15) == DENIED   # no custom-mode flag
+    assert c.set_mode(99) == FAILED                                   # no such mode
+    assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0) == FAILED   # disarm in flight
+    assert c.command_long(31010) == ML.MAV_RESULT_UNSUPPORTED
+    # the COMMAND_LONG form (ArduPilot >= 4.5 reads it as COMMAND_INT, frame GLOBAL)
+    assert c.command_long(43000, 0, 38.0, 0) == ACCEPTED
+    assert c.command_long(43001, 0, 0, 2.0, 0, 0, 0, nan) == DENIED
+    # still flying, still answering
+    assert c.command_int(43000, 0, 0, 42.0, 0) == ACCEPTED
