@@ -24,7 +24,7 @@ are tuned in degrees, ft/min and knots, the units the gains file states.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from companion import units
 from companion.geo import flat_offset
@@ -37,6 +37,8 @@ MODES = ("GUIDED", "LOITER", "CIRCLE", "RTL", "AUTO")
 HEADING_COURSE, HEADING_HEADING = 0, 1        # MAVLink HEADING_TYPE
 NAV_WAYPOINT, NAV_LAND = 16, 21               # MAV_CMD_NAV_*
 WAYPOINT_RADIUS = 150.0                       # m, a waypoint counts as reached
+ROLLOUT_ELEVATOR = 0.0                        # neutral: back stick at speed lifts it off again
+ROLLOUT_BRAKE_FAST = 0.3                      # brake above 12 m/s (full below)
 
 
 def clip(x, lo, hi):
@@ -285,21 +287,32 @@ class GuidedAutopilot:
             if s.wow_mains:
                 L.phase, L.touchdown_t = "rollout", s.t
                 self.nav.events.append((s.t, "landing: touchdown"))
-            else:
-                return self._fly(s, dt, lp.approach_speed, None, lp.flare_sink, course, True,
-                                 math.radians(10), lp.flaps, throttle=0.0,
-                                 climb_ff=-lp.flare_sink)
+            else:            # decrab: rudder aligns the nose, the bank loop holds the track
+                c = self._fly(s, dt, lp.approach_speed, None, lp.flare_sink, course, True,
+                              math.radians(10), lp.flaps, throttle=0.0, climb_ff=-lp.flare_sink)
+                align = wrap180(math.degrees(L.course - s.yaw))
+                c = replace(c, rudder=clip(-0.06 * align, -1, 1))
+                self.last_controls = c
+                return c
         if L.touchdown_t is None:
             L.touchdown_t = s.t
-        # on the ground: idle, nose wheel down, steer along the centreline, brake
-        heading_err = wrap180(math.degrees(L.course - s.yaw))
-        steer = clip(0.08 * heading_err - 0.05 * xtrack, -1, 1)
-        brake = 1.0 if s.t - L.touchdown_t > lp.brake_delay_s else 0.0
+        # on the ground: idle, nose wheel down, steer back onto the centreline, brake.
+        # In the c172p a positive nose-wheel command turns right, a positive rudder left.
+        wanted = L.course - math.atan(xtrack / 40.0)
+        heading_err = wrap180(math.degrees(wanted - s.yaw))
+        authority = min(1.0, 8.0 / max(s.groundspeed, 1.0))     # gentle nose wheel when fast
+        steer = clip(0.08 * heading_err * authority, -1, 1)
+        # flaps up and moderate brakes until slow (swept over ten winds, 0-10 kt crosswind):
+        # braking at 50 kt with lift on the wings wheelbarrows the c172p onto its nose
+        braking = s.t - L.touchdown_t > lp.brake_delay_s
+        brake = 0.0 if not braking else (ROLLOUT_BRAKE_FAST if s.groundspeed > 12.0 else 1.0)
+        elevator = ROLLOUT_ELEVATOR
         if L.phase != "stopped" and s.groundspeed < lp.stopped_speed:
             L.phase = "stopped"
             self.armed = False                      # LAND_DISARMDELAY
             self.nav.events.append((s.t, "landing: stopped, disarmed"))
-        c = Controls(aileron=0.0, elevator=0.0, rudder=steer, throttle=0.0, flaps=lp.flaps,
+        rudder = clip(-0.06 * heading_err, -1, 1)
+        c = Controls(aileron=0.0, elevator=elevator, rudder=rudder, throttle=0.0, flaps=0.0,
                      brake=brake, steer=steer)
         self.last_controls = c
         return c

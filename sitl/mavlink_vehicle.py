@@ -182,6 +182,13 @@ class VehicleEndpoint:
         self._resend_mission_request()
         self._send_streams()
 
+    def sync_time(self) -> None:
+        """Lockstep barrier: tell the companion the sim second it must answer."""
+        self._send_once(ML.MAVLINK_MSG_ID_SYSTEM_TIME)
+        interval = self.intervals.get(ML.MAVLINK_MSG_ID_SYSTEM_TIME)
+        if interval:
+            self._next_send[ML.MAVLINK_MSG_ID_SYSTEM_TIME] = self.now + interval
+
     def _bad(self, why: str) -> None:
         self.stats.bad_frames += 1
         wall = time.monotonic()
@@ -596,7 +603,7 @@ class VehicleEndpoint:
             if interval is None:
                 continue
             due = self._next_send.get(mid, 0.0)
-            if self.now >= due:
+            if self.now + 1e-6 >= due:
                 self._send_once(mid)
                 self._next_send[mid] = max(due + interval, self.now)
         self._send_traffic()

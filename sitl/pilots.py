@@ -260,15 +260,15 @@ class PatternPilot:
         my_eta = max(-u, 0.0) / max(own.horizontal_speed, 1.0)
         for o in traffic:
             if o.on_runway and my_eta < self.cfg.runway_occupancy_s:
-                return self._go_around(t, own, f"runway occupied by {o.id}")
+                return self.go_around(t, own, f"runway occupied by {o.id}")
             d = math.hypot(o.state.east - own.east, o.state.north - own.north)
             if not o.on_runway and d < self.cfg.final_separation_m and \
                     abs(o.state.alt - own.alt) < units.ft_to_m(self.cfg.conflict_vertical_ft):
                 ou, ov = self.runway.to_runway(o.state.east, o.state.north)
                 if ou > u:   # the other is ahead of us on the approach
-                    return self._go_around(t, own, f"too close behind {o.id} ({d:.0f} m)")
+                    return self.go_around(t, own, f"too close behind {o.id} ({d:.0f} m)")
 
-    def _go_around(self, t: float, own: AircraftState, why: str) -> None:
+    def go_around(self, t: float, own: AircraftState, why: str) -> None:
         self.go_arounds += 1
         self.extension = 0.0
         self._event(t, f"go around: {why}")

@@ -66,6 +66,7 @@ class Scenario:
     turbulence: str
     adsb: AdsbConfig
     watchdog_s: float
+    base_extension: float          # m the traffic extends its downwind before turning base
     aircraft: tuple[AircraftSpec, ...]
     source: str
 
@@ -110,6 +111,9 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     m = cfg.section("mavlink", required=False)
     watchdog = m.number("watchdog_s", 5.0, min=0, max=600)
     m.done()
+    tr = cfg.section("traffic", required=False)
+    base_extension = units.nm_to_m(tr.number("base_extension_nm", 0.6, min=0, max=5))
+    tr.done()
 
     specs = []
     for i, s in enumerate(cfg.sections("aircraft")):
@@ -125,7 +129,8 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         raise cfg.error("aircraft", "every mavlink aircraft needs its own url/port")
     cfg.done()
     return Scenario(name, airport, params, duration, seed, wind_vector(wind_from, wind_speed),
-                    wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path))
+                    wind_from, wind_speed, turbulence, adsb, watchdog, base_extension, tuple(specs),
+                    str(path))
 
 
 def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) -> AircraftSpec:

@@ -14,7 +14,7 @@ import json
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,12 +38,16 @@ log = logging.getLogger(__name__)
 TICK_S = 0.05
 
 
-def short_final(runway: Runway, state: AircraftState, field_elevation: float) -> bool:
-    """Established on a short final: where traffic hands over to the AUTO landing."""
+def short_final(runway: Runway, state: AircraftState, field_elevation: float,
+                glide_slope: float, aim_distance: float) -> bool:
+    """Established on a short final, aligned and not far above the glide path
+    to the aim point: where traffic hands over to the AUTO landing."""
     u, v = runway.to_runway(state.east, state.north)
     err = abs(math.remainder(state.heading - runway.heading, 2 * math.pi))
-    return (-2500.0 < u < -300.0 and abs(v) < 120.0 and err < math.radians(20)
-            and state.alt - field_elevation < units.ft_to_m(700))
+    glide_height = (aim_distance - u) * math.tan(glide_slope)
+    height = state.alt - field_elevation
+    return (-3000.0 < u < -200.0 and abs(v) < 150.0 and err < math.radians(25)
+            and height < glide_height + units.ft_to_m(250))
 
 
 def landing_mission(airport, runway: Runway, aim_distance: float) -> list[MissionItem]:
@@ -92,13 +96,17 @@ class TrafficController:
             return None
         if v.crash is not None:
             return None
-        if short_final(self.runway, own, v.airport.field_elevation):
+        lp = v.params.landing
+        if short_final(self.runway, own, v.airport.field_elevation, lp.glide_slope, lp.aim_distance):
             ap = v.autopilot
             ap.set_mission(landing_mission(v.airport, self.runway, v.params.landing.aim_distance))
             ap.set_mode("AUTO", v.sample)
             self.landing = True
             self.events.append((t, "short final: AUTO landing"))
             return None
+        if getattr(self.inner, "leg", None) == "rollout" and hasattr(self.inner, "go_around"):
+            # past the threshold without a handover: too high or not aligned
+            self.inner.go_around(t, own, "not established for the landing")
         if t + 1e-9 < self.next_t:
             return None
         self.next_t = t + self.period_s
@@ -138,7 +146,6 @@ class Simulation:
         self._nmac = SeparationVolume("nmac", units.ft_to_m(500), units.ft_to_m(100))
         self._prev_positions: dict[str, np.ndarray] = {}
         self._lockstep_off: set[str] = set()
-        self._barrier_counts: dict[str, int] = {}
         for k, spec in enumerate(scenario.aircraft):
             self._add(k, spec)
 
@@ -179,6 +186,9 @@ class Simulation:
             rules = PatternRules.load()
             cfg = PilotConfig.load()
             style = PilotStyle.draw(np.random.default_rng([sc.seed, index, 7]), rules, cfg)
+            # a pattern a C172 can descend through at ~500 ft/min (the kinematic
+            # pilots' tighter pattern asks for 1000 ft/min)
+            style = replace(style, rules=replace(style.rules, base_extension=sc.base_extension))
             return PatternPilot(spec.id, ap, style, cfg, state, self.runway,
                                 entry="straight_in" if spec.entry == "straight_in" else "45")
         from companion.sorts.planner import PlannerParams, PlanningContext, make_planner
@@ -263,27 +273,29 @@ class Simulation:
             log.warning("lockstep: no companion heartbeat for %s within %.0f s; running it free",
                         r.spec.id, self.clock.connect_timeout_s)
             self._lockstep_off.add(r.spec.id)
-        for r in self._lockstep_endpoints():
-            self._barrier_counts[r.spec.id] = r.endpoint.companion_heartbeats
 
     def _barrier(self) -> bool:
-        """Wait until every lockstep companion has sent a heartbeat since the
-        last barrier. True if the sim waited."""
+        """Send each lockstep companion this sim second (SYSTEM_TIME) and wait
+        for its next HEARTBEAT; whatever it sent before that heartbeat (its
+        commands for this second) is handled here, before the sim moves on.
+        Heartbeats already waiting are drained first, so none is banked for
+        a later second. True if the sim waited."""
         waited = False
         deadline = time.monotonic() + self.clock.lockstep_timeout_s
         for r in self._lockstep_endpoints():
             ep = r.endpoint
             ep.poll(self.world.time)
-            while ep.companion_heartbeats <= self._barrier_counts.get(r.spec.id, 0):
+            seen = ep.companion_heartbeats
+            ep.sync_time()
+            while ep.companion_heartbeats <= seen:
                 if time.monotonic() > deadline or self._stop:
                     log.warning("lockstep: companion of %s silent for %.0f s; running it free",
                                 r.spec.id, self.clock.lockstep_timeout_s)
                     self._lockstep_off.add(r.spec.id)
                     break
                 waited = True
-                time.sleep(0.0005)
+                time.sleep(0.0002)
                 ep.poll(self.world.time)
-            self._barrier_counts[r.spec.id] = ep.companion_heartbeats
         return waited
 
     # -- records ------------------------------------------------------------------------

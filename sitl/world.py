@@ -66,6 +66,7 @@ class World:
         self.wind_en = (float(wind_en[0]), float(wind_en[1]))
         self.dt = float(dt)
         self.time = 0.0
+        self.steps = 0                # time = steps * dt, rounded: no drift over long runs
         self.aircraft: dict[str, WorldAircraft] = {}
         self._next_history = self.HISTORY_PERIOD_S
 
@@ -92,7 +93,8 @@ class World:
                 ac.fdm.set_targets(targets)
         for ac in self.active():
             ac.fdm.step(self.dt, self.wind_en)
-        self.time += self.dt
+        self.steps += 1
+        self.time = round(self.steps * self.dt, 9)
         if self.time >= self._next_history - 1e-9:
             for ac in self.active():
                 ac.history.append(ac.state.position)

@@ -1,0 +1,109 @@
+"""Lockstep makes a flight with a companion repeatable; scenario errors name the key."""
+import csv
+import subprocess
+import sys
+import time
+
+import pytest
+
+from companion.config import ConfigError
+from companion.link.ardupilot import PLANE_MODES
+from companion.link.mavlink import ML
+from sitl.scenario import DEFAULT_SCENARIO, load_scenario
+from sitl_harness import ROOT, Client, free_udp_port, scenario_file, start_sitl, stop_sitl
+
+
+def lockstep_flight(tmp_path, name: str, seconds: int = 80, stall_at: int = 5) -> tuple[list, list]:
+    """A companion that answers each SYSTEM_TIME second with a heartbeat, turns
+    at second 10, and thinks for a full wall second at `stall_at`."""
+    port = free_udp_port()
+    scen = scenario_file(tmp_path / f"{name}.toml", f"udpout:127.0.0.1:{port}", traffic=1,
+                         duration=seconds, wind='from_deg = 250\nspeed_kt = 10\nturbulence = "light"')
+    proc = start_sitl(scen, tmp_path / name, "--fast", "--lockstep")
+    c = Client(f"udpin:127.0.0.1:{port}")
+    seen, stall, hello = -1, None, 0.0
+    try:
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            c.pump(0.002, heartbeat=False)
+            st = c.latest.get("SYSTEM_TIME")
+            if st is None or st.time_boot_ms // 1000 <= seen:
+                if seen == -1 and time.monotonic() - hello > 0.2:
+                    c.heartbeat()            # hello, until the first second arrives
+                    hello = time.monotonic()
+                continue
+            seen = st.time_boot_ms // 1000
+            if seen == 2:
+                c.conn.mav.command_long_send(1, 1, ML.MAV_CMD_DO_SET_MODE, 0,
+                                             ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                             PLANE_MODES["GUIDED"], 0, 0, 0, 0, 0)
+            if seen == 10:
+                c.conn.mav.command_int_send(1, 1, 0, 43002, 0, 0, 1, 120.0, 3.0, 0, 0, 0, 0)
+            if seen == stall_at:
+                t0 = c.sim_s
+                time.sleep(1.0)              # thinking: the sim must wait
+                c.pump(0.01, heartbeat=False)
+                stall = c.sim_s - t0
+            c.heartbeat()
+    finally:
+        c.close()
+        out = stop_sitl(proc)
+    assert proc.returncode == 0, out[-2000:]
+    with (tmp_path / name / "trajectory.csv").open() as fh:
+        rows = [r for r in csv.DictReader(fh)]
+    return rows, [stall]
+
+
+@pytest.mark.slow
+def test_lockstep_waits_for_the_companion_and_repeats_exactly(tmp_path):
+    a, stall_a = lockstep_flight(tmp_path, "a")
+    b, _ = lockstep_flight(tmp_path, "b")
+    assert stall_a[0] is not None and stall_a[0] <= 1.0        # the sim did not run on
+    own_a = [r for r in a if r["id"] == "OWN"]
+    own_b = [r for r in b if r["id"] == "OWN"]
+    assert len(own_a) >= 80
+    assert own_a == own_b                                       # bit-identical trajectories
+    hdg = float(own_a[-1]["heading_deg"])
+    assert abs(hdg - 120.0) < 5                                 # the turn at second 10 was flown
+
+
+def test_scenario_errors_name_the_key(tmp_path):
+    base = DEFAULT_SCENARIO.read_text()
+    cases = {
+        "speed_kt = 8": ("speed_kt = -3", "wind.speed_kt"),
+        'controller = "pattern"': ('controller = "autopilot"', "controller"),
+        'icao = "A1B2C3"': ('icao = "XYZ"', "icao"),
+        "distance_nm = 5\n": ("distance_nm = 5\ncolour = 3\n", "colour"),
+        "altitude_ft = 3000": ("altitude_ft = 1300", "altitude_ft"),
+    }
+    for old, (new, key) in cases.items():
+        path = tmp_path / "bad.toml"
+        path.write_text(base.replace(old, new, 1))
+        with pytest.raises(ConfigError, match=key):
+            load_scenario(path)
+    path.write_text(base + "\n[[aircraft]]\nid = \"T1\"\ncontroller = \"pattern\"\n"
+                    "[aircraft.spawn]\nbearing_deg = 1\ndistance_nm = 3\naltitude_ft = 3000\n")
+    with pytest.raises(ConfigError, match="unique"):
+        load_scenario(path)
+    path.write_text(base.replace('name = "kbtp-arrival"', 'name = "x'))
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_scenario(path)
+
+
+def test_sitl_run_reports_a_bad_scenario_without_a_traceback(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(DEFAULT_SCENARIO.read_text().replace("speed_kt = 8", "speed_kt = 'fast'"))
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "run", "--scenario", str(path), "--fast"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    assert "wind.speed_kt" in res.stderr and "Traceback" not in res.stderr
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "run", "--scenario", str(tmp_path / "none.toml")],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "file not found" in res.stderr
+
+
+def test_default_scenario_loads():
+    sc = load_scenario()
+    assert sc.runway.ident == "26"
+    assert [a.controller for a in sc.aircraft] == ["mavlink", "pattern", "pattern"]
+    assert sc.aircraft[0].icao == 0xA1B2C3
