@@ -9,6 +9,7 @@ conversion; the geoid offset does not move a point horizontally.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -16,6 +17,16 @@ import numpy as np
 import pymap3d
 
 from .units import KM_M
+
+
+_WGS84_A = 6378137.0
+_WGS84_E2 = 6.69437999014e-3
+
+
+def _ecef(phi: float, lam: float, h: float) -> tuple[float, float, float]:
+    n = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * math.sin(phi) ** 2)
+    return ((n + h) * math.cos(phi) * math.cos(lam), (n + h) * math.cos(phi) * math.sin(lam),
+            (n * (1.0 - _WGS84_E2) + h) * math.sin(phi))
 
 
 @dataclass(frozen=True)
@@ -28,10 +39,32 @@ class LocalFrame:
 
     def to_local(self, lat_deg, lon_deg, alt_m):
         """Geodetic (deg, deg, m MSL) -> (east m, north m, alt m MSL)."""
+        if isinstance(lat_deg, float) and isinstance(lon_deg, float) and isinstance(alt_m, float):
+            return self._to_local_scalar(lat_deg, lon_deg, alt_m)
         _check_finite("latitude/longitude/altitude", lat_deg, lon_deg, alt_m)
         e, n, _ = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m,
                                        self.lat0_deg, self.lon0_deg, self.alt0_m)
         return e, n, alt_m
+
+    @functools.cached_property
+    def _reference(self):
+        """ECEF of the origin and the ENU rotation (sines, cosines)."""
+        phi, lam = math.radians(self.lat0_deg), math.radians(self.lon0_deg)
+        return (_ecef(phi, lam, self.alt0_m), math.sin(phi), math.cos(phi),
+                math.sin(lam), math.cos(lam))
+
+    def _to_local_scalar(self, lat_deg: float, lon_deg: float, alt_m: float):
+        """The same WGS-84 geodetic -> ECEF -> ENU as pymap3d, for one point in
+        plain floats: ~10x cheaper, for the SITL's per-tick state."""
+        if not (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)):
+            raise ValueError(f"latitude/longitude/altitude must be finite numbers, got "
+                             f"{(lat_deg, lon_deg, alt_m)!r}")
+        (x0, y0, z0), sp, cp, sl, cl = self._reference
+        x, y, z = _ecef(math.radians(lat_deg), math.radians(lon_deg), alt_m)
+        dx, dy, dz = x - x0, y - y0, z - z0
+        east = -sl * dx + cl * dy
+        north = -sp * cl * dx - sp * sl * dy + cp * dz
+        return east, north, alt_m
 
     def to_geodetic(self, east_m, north_m, alt_m):
         """(east m, north m, alt m MSL) -> geodetic (deg, deg, m MSL).
@@ -109,8 +142,6 @@ def wind_vector(from_bearing_rad: float, speed_mps: float) -> tuple[float, float
     return (-speed_mps * math.sin(from_bearing_rad), -speed_mps * math.cos(from_bearing_rad))
 
 
-_WGS84_A = 6378137.0
-_WGS84_E2 = 6.69437999014e-3
 
 
 def flat_offset(lat_deg: float, lon_deg: float, lat_ref_deg: float, lon_ref_deg: float):

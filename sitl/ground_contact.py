@@ -61,6 +61,14 @@ class GroundMonitor:
         self._last_climb = 0.0
         self._high_load = 0
 
+    def update_load(self, nz: float, t: float) -> Crash | None:
+        """A step seen only by its load factor (high above the ground)."""
+        if self.crash is None:
+            self._high_load = self._high_load + 1 if abs(nz) > self.limits.max_load_g else 0
+            if self._high_load >= self.limits.max_load_steps:
+                self.crash = Crash(t, f"structural load {nz:.1f} g sustained")
+        return self.crash
+
     def update(self, s: FdmSample, east: float, north: float) -> Crash | None:
         if self.crash is not None:
             return self.crash

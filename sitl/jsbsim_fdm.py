@@ -120,6 +120,7 @@ class JSBSimFDM:
         self.seed = int(seed)
         self.turbulence = turbulence
         self.wind_en = (0.0, 0.0)
+        self._last_controls: dict[str, float] = {}
         pm = f.get_property_manager()
         for name in _WRITTEN:                  # a misspelt property would be silently created
             if not pm.hasNode(name):
@@ -150,6 +151,7 @@ class JSBSimFDM:
         except Exception as exc:                          # jsbsim.TrimFailureError
             raise FdmError(f"cannot trim the {self.params.model} at "
                            f"{units.mps_to_kt(cas):.0f} KCAS, {units.m_to_ft(alt):.0f} ft: {exc}") from None
+        self._last_controls = {}         # the trim wrote the commands behind our back
         self._add_wind_consistently(wind_en)
         self._apply_turbulence()
 
@@ -165,6 +167,7 @@ class JSBSimFDM:
             f["simulation/do_simple_trim"] = 2              # ground trim: gear not sunk in
         except Exception as exc:
             raise FdmError(f"cannot settle the {self.params.model} on the runway: {exc}") from None
+        self._last_controls = {}
         self.set_controls(Controls(throttle=0.0, brake=1.0))
         self.set_wind(wind_en)
         self._apply_turbulence()
@@ -204,15 +207,14 @@ class JSBSimFDM:
         self.fdm["atmosphere/wind-north-fps"] = self.wind_en[1] / FPS
 
     def set_controls(self, c: Controls) -> None:
+        """Write the commands that changed (a property write costs ~0.5 us)."""
+        last = self._last_controls
         f = self.fdm
-        f["fcs/aileron-cmd-norm"] = c.aileron
-        f["fcs/elevator-cmd-norm"] = c.elevator
-        f["fcs/rudder-cmd-norm"] = c.rudder
-        f["fcs/throttle-cmd-norm"] = c.throttle
-        f["fcs/flap-cmd-norm"] = c.flaps
-        f["fcs/left-brake-cmd-norm"] = c.brake
-        f["fcs/right-brake-cmd-norm"] = c.brake
-        f["fcs/steer-cmd-norm"] = c.steer
+        for name, value in zip(_CONTROL_PROPERTIES, (c.aileron, c.elevator, c.rudder, c.throttle,
+                                                      c.flaps, c.brake, c.brake, c.steer)):
+            if last.get(name) != value:
+                f[name] = value
+                last[name] = value
 
     def trim_controls(self) -> Controls:
         """The commands the trim left (the autopilot's feed-forward). The trim's
@@ -245,6 +247,9 @@ class JSBSimFDM:
             f["gear/wow"] > 0.5, f["gear/unit[1]/WOW"] > 0.5 and f["gear/unit[2]/WOW"] > 0.5)
 
 
+_CONTROL_PROPERTIES = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm",
+                       "fcs/throttle-cmd-norm", "fcs/flap-cmd-norm", "fcs/left-brake-cmd-norm",
+                       "fcs/right-brake-cmd-norm", "fcs/steer-cmd-norm")
 _WRITTEN = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm",
             "fcs/throttle-cmd-norm", "fcs/flap-cmd-norm", "fcs/left-brake-cmd-norm",
             "fcs/right-brake-cmd-norm", "fcs/steer-cmd-norm", "fcs/mixture-cmd-norm",

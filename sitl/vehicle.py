@@ -8,6 +8,7 @@ import math
 
 from companion.airport import Airport
 from companion.types import AircraftState, GuidedTargets
+from companion.units import FT_M
 from companion.units import wrap_2pi
 
 from .aircraft_params import AircraftParams
@@ -16,6 +17,7 @@ from .ground_contact import Crash, GroundMonitor
 from .jsbsim_fdm import FdmSample, JSBSimFDM, Turbulence
 
 log = logging.getLogger(__name__)
+NEAR_GROUND_M = 15.0          # below this the ground monitor checks every FDM step
 
 
 class JSBSimVehicle:
@@ -76,30 +78,39 @@ class JSBSimVehicle:
     def on_ground(self) -> bool:
         return bool(self._sample.wow)
 
-    def step(self, dt: float, wind_en=(0.0, 0.0)) -> AircraftState:
+    def step(self, dt: float, wind_en=(0.0, 0.0)) -> None:
         """Fly dt seconds: FDM steps at its rate, the autopilot every
-        `autopilot_divider` of them, the ground monitor at every step."""
+        `autopilot_divider` of them. The ground monitor sees every step near
+        the ground (below NEAR_GROUND_M); higher up, where only a sustained
+        load factor can end the flight, it sees the load at every step and
+        the full state at the autopilot's rate."""
         if self.crash is not None:            # a wreck stays where it came to rest
-            return self.state
+            return
         f, ap, mon = self.fdm, self.autopilot, self.monitor
         f.set_wind(wind_en)
         div = self.params.autopilot_divider
         n = max(1, round(dt / f.dt))
-        for _ in range(n):
+        agl_ft = f.fdm.get_property_manager().get_node("position/h-agl-ft")
+        for i in range(n):
             if self._steps % div == 0:
                 f.set_controls(ap.update(self._sample, div * f.dt))
             f.run()
             self._steps += 1
-            s = f.sample()
-            self._sample = s
-            east, north = ap.local(s)
-            if mon.update(s, east, north) is not None:
-                self.crash = mon.crash
+            near = agl_ft.get_double_value() * FT_M < NEAR_GROUND_M
+            if near or self._steps % div == 0 or i == n - 1:
+                s = f.sample()
+                self._sample = s
+                east, north = ap.local(s) if near else (0.0, 0.0)
+                crash = mon.update(s, east, north)
+            else:
+                crash = mon.update_load(f.fdm["accelerations/Nz"], f.time)
+            if crash is not None:
+                self._sample = f.sample()
+                self.crash = crash
                 ap.armed = False
-                log.warning("%s crashed at t=%.1f s: %s", self.id, s.t, self.crash.reason)
+                log.warning("%s crashed at t=%.1f s: %s", self.id, crash.t, crash.reason)
                 break
         self._state = None
-        return self.state
 
     @property
     def landed(self) -> bool:
