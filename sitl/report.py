@@ -63,13 +63,45 @@ def _ms(x) -> str:
     return "-" if x is None else f"{x:.0f}"
 
 
-def plot_episode(ep: dict, airport: Airport, path: Path, title: str) -> None:
-    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+def _draw_runways(ax, airport: Airport) -> None:
     for r in airport.runways:
         far = r.threshold + r.along * r.length
         ax.plot([r.threshold[0] / 1000, far[0] / 1000], [r.threshold[1] / 1000, far[1] / 1000],
                 color="k", lw=4, solid_capstyle="butt")
         ax.annotate(r.ident, r.threshold / 1000 - r.along * 0.35, ha="center", va="center", fontsize=8)
+
+
+def plot_tracks(tracks: dict, airport: Airport, path: Path, title: str, notes: dict | None = None) -> None:
+    """Tracks (id -> (T, 2) east/north metres) over the airport; `notes` label them."""
+    fig, ax = plt.subplots(figsize=(8, 8))
+    _draw_runways(ax, airport)
+    colors = plt.cm.tab10.colors
+    lim = 3.0
+    for k, (ident, pts) in enumerate(tracks.items()):
+        pts = np.asarray(pts, dtype=float) / 1000
+        if len(pts) == 0:
+            continue
+        c = colors[k % len(colors)]
+        label = f"{ident}: {notes[ident]}" if notes and ident in notes else ident
+        ax.plot(pts[:, 0], pts[:, 1], "-", color=c, lw=1.4, label=label)
+        ax.plot(pts[0, 0], pts[0, 1], "o", color=c)
+        lim = max(lim, float(np.abs(pts).max()) + 0.5)
+    ax.set_aspect("equal")
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("east (km)")
+    ax.set_ylabel("north (km)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_episode(ep: dict, airport: Airport, path: Path, title: str) -> None:
+    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    _draw_runways(ax, airport)
     colors = plt.cm.tab10.colors
     for k, a in enumerate(ep["agents"]):
         c = colors[k % len(colors)]
@@ -109,11 +141,7 @@ def pick_episodes_to_plot(results: list[dict], count: int) -> list[dict]:
 def plot_traffic(result, airport: Airport, path: Path, start_s: float, end_s: float, title: str) -> None:
     """Tracks of a traffic scene between two times (arrivals blue, departures orange)."""
     fig, ax = plt.subplots(figsize=(8, 8))
-    for r in airport.runways:
-        far = r.threshold + r.along * r.length
-        ax.plot([r.threshold[0] / 1000, far[0] / 1000], [r.threshold[1] / 1000, far[1] / 1000],
-                color="k", lw=4, solid_capstyle="butt")
-        ax.annotate(r.ident, r.threshold / 1000 - r.along * 0.35, ha="center", va="center", fontsize=8)
+    _draw_runways(ax, airport)
     for f in result.flights:
         frames, pts = np.array(f.frames), np.array(f.points)
         if len(pts) == 0:

@@ -394,3 +394,10 @@ class Simulation:
                 x, y, z = frame.from_local(row[5], row[6], row[4])
                 traj.append((row[0], numbers[r.spec.id], float(x), float(y), float(z), hw, cw))
         write_trajair_file(self.out / "trajair" / f"{self.scenario.name}.txt", traj)
+        from .report import plot_tracks        # matplotlib only when writing outputs
+        tracks = {r.spec.id: [(row[5], row[6]) for row in r.rows] for r in self.records.values()}
+        notes = {a["id"]: a["outcome"] for a in summary["aircraft"]}
+        plot_tracks(tracks, self.airport, self.out / "tracks.png",
+                    f"{self.scenario.name}: runway {self.runway.ident}, wind "
+                    f"{summary['wind_from_deg']:.0f}° at {summary['wind_kt']:.0f} kt, "
+                    f"{summary['sim_s']:.0f} s", notes)
