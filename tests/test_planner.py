@@ -140,3 +140,25 @@ def test_an_aircraft_in_trail_is_the_partner(ctx):
     converging = AircraftState(0, 2500, 2500, 700, math.radians(270), 50)
     scene = Scene(0, Agent("e", ego, "26"), (Agent("c", converging, "26"), Agent("t", trail, "26")))
     assert scene.agents[make_planner("sorts", ctx).choose_partner(scene)].id == "t"
+
+
+def test_likely_moves_by_family_cover_distinct_turns():
+    """`likely_by = "family"`: a p_s concentrated on one turn (its climbs) still
+    yields k distinct turn families to keep clear of, not one."""
+    from companion.sorts.mcts import _likely
+    from companion.sorts.planner import PlannerParams
+    prims = PlannerParams.load().primitives
+    n = prims.count if hasattr(prims, "count") else len(prims.airspeed)
+    fam = prims.horizontal_family(np.arange(n))
+    first = np.flatnonzero(fam == fam[0])
+    p_s = np.full(n, 1e-4)
+    p_s[first] = 1.0                          # all the mass on one family
+    p_s[np.flatnonzero(fam != fam[0])[:3]] = 0.05
+    p_s /= p_s.sum()
+    p_r = np.full(n, 1.0 / n)
+    state = AircraftState(0, 0, 0, 1000, 0, 45.0)
+    by_prim = _likely(prims, p_s, p_r, 3, True, state, by_family=False)
+    by_fam = _likely(prims, p_s, p_r, 3, True, state, by_family=True)
+    social_fams = lambda idx: set(fam[idx]) - set(fam[np.argsort(-p_r)[:3]])  # noqa: E731
+    assert len(set(fam[by_fam])) > len(set(fam[by_prim]))
+    assert fam[0] in set(fam[by_fam]) and len(social_fams(by_fam)) >= 2

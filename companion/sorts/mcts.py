@@ -111,7 +111,8 @@ class _Background:
                             self.ctx.reference_path(agents[i]), k_i, pos[0], hdg[0])
                     else:                  # rolling out: no pattern to follow
                         p_r = p[row]
-                    likely.append(pos[0, _likely(prims, p[row], p_r, k, self._horizontal_only, s)])
+                    likely.append(pos[0, _likely(prims, p[row], p_r, k, self._horizontal_only, s,
+                                                 self.ctx.params.mcts.likely_by_family)])
             if not self._tracks:
                 self._likely = np.concatenate(likely)
             self._states.append(nxt)
@@ -333,7 +334,7 @@ class SortsPlanner:
             likely.append(p_pos[_likely(self.ctx.primitives, p_s, node.partner_move[3],
                                          self.params.likely_actions,
                                          math.isinf(self.ctx.params.separation.vertical),
-                                         node.states[PARTNER])])
+                                         node.states[PARTNER], self.params.likely_by_family)])
         if node.depth == 0 and bg is not None:
             likely.append(self._background.likely_now())
         if likely:
@@ -447,7 +448,7 @@ def _history(track, state: AircraftState) -> np.ndarray:
 
 
 def _likely(prims, p_s: np.ndarray, p_r: np.ndarray, k: int, horizontal_only: bool,
-            state: AircraftState) -> np.ndarray:
+            state: AircraftState, by_family: bool = False) -> np.ndarray:
     """Indices of the k most likely primitives under the social module, the
     k best for following the reference (other pilots fly the pattern), and
     the one closest to what the aircraft is doing now (whatever a model
@@ -456,7 +457,15 @@ def _likely(prims, p_s: np.ndarray, p_r: np.ndarray, k: int, horizontal_only: bo
     only in climb."""
     vh = max(state.horizontal_speed, 1.0)
     as_is = prims.nearest(state.airspeed, math.atan(state.turn_rate * vh / G), state.climb_rate)
-    idx = np.union1d(np.union1d(np.argsort(-p_s)[:k], np.argsort(-p_r)[:k]), [as_is])
+    if by_family:       # the k turn families with the most social mass, each's likeliest member
+        fam = prims.horizontal_family(np.arange(len(p_s)))
+        keys, inverse = np.unique(fam, return_inverse=True)
+        mass = np.bincount(inverse, weights=p_s, minlength=len(keys))
+        social = [int(np.flatnonzero(inverse == f)[np.argmax(p_s[inverse == f])])
+                  for f in np.argsort(-mass)[:k]]
+    else:
+        social = np.argsort(-p_s)[:k]
+    idx = np.union1d(np.union1d(social, np.argsort(-p_r)[:k]), [as_is])
     if horizontal_only:
         _, first = np.unique(prims.horizontal_family(idx), return_index=True)
         idx = idx[first]
