@@ -71,7 +71,12 @@ def test_guided_heading_climb_and_speed_settle_on_sim_time(sitl):
 @pytest.mark.slow
 def test_bad_parameters_are_denied(sitl):
     c, proc, out = sitl
+    assert c.command_long(ML.MAV_CMD_DO_CHANGE_SPEED, 0, 38.0, -1) == FAILED    # LOITER
+    assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
     assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED
+    assert c.command_long(ML.MAV_CMD_DO_CHANGE_SPEED, 0, 38.0, -1) == ACCEPTED
+    assert c.command_long(ML.MAV_CMD_DO_CHANGE_SPEED, 1, 20.0, -1) == ACCEPTED  # groundspeed: ignored
+    assert c.command_long(ML.MAV_CMD_DO_CHANGE_SPEED, 0, 99.0, -1) == DENIED
     nan = math.nan
     assert c.command_int(43000, 0, 0, nan, 0) == DENIED
     assert c.command_int(43000, 0, 1, 30.0, 0) == DENIED            # groundspeed type

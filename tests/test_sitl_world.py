@@ -1,0 +1,93 @@
+"""The SITL world in-process: ADS-B receiver imperfections, the outputs of a
+scenario run, traffic handing over to the AUTO landing."""
+import csv
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from companion.trajair import read_trajair_file, to_local_track
+from sitl.adsb import AdsbConfig, AdsbReceiver, TrafficReport
+from sitl.clock import ClockConfig
+from sitl.scenario import load_scenario
+from sitl.simulation import Simulation
+
+
+def report(t, lat=40.8, lon=-79.9):
+    return TrafficReport(t, lat, lon, 900.0, 1.0, 45.0, 0.0)
+
+
+def feed(rx, seconds, dt=0.05, start=0.0, ident="T1"):
+    t = start
+    while t < start + seconds - 1e-9:
+        rx.observe(t, ident, report(t, lat=40.8 + t * 1e-5))
+        t = round(t + dt, 6)
+    return t
+
+
+def test_adsb_receiver_rate_latency_noise_dropouts_and_staleness():
+    # perfect receiver: heard about once a second, 0.5 s late
+    rx = AdsbReceiver(AdsbConfig(rate_hz=1.0, latency_s=0.5), np.random.default_rng(1))
+    heard = []
+    t = 0.0
+    while t < 20.0:
+        rx.observe(t, "T1", report(t, lat=40.8 + t * 1e-5))
+        table = rx.table(t)
+        if table and (not heard or table["T1"][0] != heard[-1][0]):
+            heard.append(table["T1"])
+        t = round(t + 0.05, 6)
+    assert 19 <= len(heard) <= 21
+    for when, r in heard[1:]:
+        assert abs((when - r.t) - 0.5) < 0.06          # the report is half a second old
+    # noise: positions scatter with the configured sigma
+    rx = AdsbReceiver(AdsbConfig(position_noise_m=10.0), np.random.default_rng(2))
+    lats = []
+    for k in range(400):
+        rx.observe(float(k), "T1", report(float(k)))
+        tab = rx.table(float(k))
+        if "T1" in tab:
+            lats.append(tab["T1"][1].lat)
+    sigma_m = np.std(np.array(lats) - 40.8) * 111_000
+    assert 7.0 < sigma_m < 13.0
+    # dropouts: some squitters are lost, so tslc grows; a silent target goes stale after 5 s
+    rx = AdsbReceiver(AdsbConfig(dropout=0.5), np.random.default_rng(3))
+    ages = []
+    for k in range(200):
+        rx.observe(float(k), "T1", report(float(k)))
+        tab = rx.table(float(k))
+        if "T1" in tab:
+            ages.append(k - tab["T1"][0])
+    assert max(ages) >= 2 and 0.3 < ages.count(0) / len(ages) < 0.7
+    t = feed(rx, 1.0, start=300.0)
+    assert "T1" in rx.table(t)
+    assert "T1" not in rx.table(t + 5.5)                 # nothing heard for 5 s: dropped
+
+
+def test_scenario_run_writes_consistent_outputs_and_traffic_lands(tmp_path):
+    sc = load_scenario()
+    sc = replace(sc, aircraft=tuple(a for a in sc.aircraft if a.controller != "mavlink"))
+    sim = Simulation(sc, tmp_path, ClockConfig(speedup=None))
+    summary = sim.run()
+    by_id = {a["id"]: a for a in summary["aircraft"]}
+    assert set(by_id) == {"T1", "T2"}
+    for a in by_id.values():                            # both traffic aircraft land on 26
+        assert a["outcome"] == "landed", a
+        assert a["touchdown"]["runway"] == "26" and a["touchdown"]["sink_fpm"] < 600
+        assert any(e == "short final: AUTO landing" for _, e in a["events"])
+        assert a["nmac_s"] == 0
+    with (tmp_path / "trajectory.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["id"] for r in rows} == {"T1", "T2"}
+    t1 = [r for r in rows if r["id"] == "T1"]
+    assert [int(r["t_s"]) for r in t1[:5]] == [0, 1, 2, 3, 4]          # 1 Hz
+    table = read_trajair_file(tmp_path / "trajair" / f"{sc.name}.txt")
+    tracks = table.tracks()
+    assert len(tracks) == 2
+    frames, xyz, wind = tracks[1]
+    local = to_local_track(sc.airport.trajair_frame, xyz)
+    first = t1[0]
+    assert math.hypot(local[0, 0] - float(first["east_m"]), local[0, 1] - float(first["north_m"])) < 1.0
+    assert abs(wind[0, 0] + 4.1) < 0.3 and abs(wind[0, 1]) < 0.5   # 8 kt from 250: a tailwind along +x (08)
+    assert (tmp_path / "tracks.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "summary.json").read_text())["runway"] == "26"
