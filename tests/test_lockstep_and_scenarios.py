@@ -107,3 +107,12 @@ def test_default_scenario_loads():
     assert sc.runway.ident == "26"
     assert [a.controller for a in sc.aircraft] == ["mavlink", "pattern", "pattern"]
     assert sc.aircraft[0].icao == 0xA1B2C3
+
+
+def test_bad_mavlink_urls_are_refused_clearly():
+    from companion.link.mavlink import LinkError, connect
+    for url, why in [("udpout:no-such-host.invalid:14550", "cannot resolve host"),
+                     ("udpout:127.0.0.1", "HOST:PORT"), ("carrier-pigeon:1:2", "unknown MAVLink URL"),
+                     ("udpin:127.0.0.1:99999", "HOST:PORT"), ("", "URL is needed")]:
+        with pytest.raises(LinkError, match=why):
+            connect(url, 1, 1)

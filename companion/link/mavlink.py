@@ -35,6 +35,14 @@ def connect(url: str, source_system: int, source_component: int, **kwargs):
     kind = url.split(":", 1)[0]
     if ":" in url and kind not in ("udpin", "udpout", "udp", "tcp", "tcpin", "udpbcast"):
         raise LinkError(f"unknown MAVLink URL {url!r}: use one of {', '.join(URL_FORMS)}")
+    if ":" in url and kind != "/dev":
+        parts = url.split(":")
+        if len(parts) != 3 or not parts[2].isdigit() or not 0 <= int(parts[2]) <= 65535:
+            raise LinkError(f"MAVLink URL {url!r}: expected {kind}:HOST:PORT")
+        try:                  # a bad host would otherwise fail (slowly) at every send
+            socket.getaddrinfo(parts[1], int(parts[2]))
+        except (socket.gaierror, UnicodeError) as exc:
+            raise LinkError(f"MAVLink URL {url!r}: cannot resolve host {parts[1]!r} ({exc})") from None
     try:
         conn = mavutil.mavlink_connection(url, source_system=source_system,
                                           source_component=source_component,
