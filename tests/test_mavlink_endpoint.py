@@ -226,3 +226,45 @@ def test_mavlogdump_reads_the_tlog(tmp_path):
     assert res.returncode == 0, res.stderr
     assert res.stdout.count("GLOBAL_POSITION_INT") > 20
     assert "COMMAND_INT" in res.stdout and "COMMAND_ACK" in res.stdout
+
+
+@pytest.mark.slow
+def test_two_companions_each_get_their_own_endpoint_and_see_each_other(tmp_path):
+    p1, p2 = free_udp_port(), free_udp_port()
+    text = f'''name = "two"
+duration_s = 600
+[[aircraft]]
+id = "AAA"
+controller = "mavlink"
+url = "udpout:127.0.0.1:{p1}"
+sysid = 1
+[aircraft.spawn]
+bearing_deg = 90
+distance_nm = 4
+altitude_ft = 3000
+[[aircraft]]
+id = "BBB"
+controller = "mavlink"
+port = {p2}
+sysid = 2
+[aircraft.spawn]
+bearing_deg = 270
+distance_nm = 4
+altitude_ft = 3500
+'''
+    (tmp_path / "two.toml").write_text(text)
+    proc = start_sitl(tmp_path / "two.toml", tmp_path / "out", "--speedup", "5")
+    a, b = Client(f"udpin:127.0.0.1:{p1}"), Client(f"udpin:127.0.0.1:{p2}", sysid=2)
+    try:
+        a.wait("HEARTBEAT", timeout=60)
+        b.wait("HEARTBEAT", timeout=60)
+        a.wait("ADSB_VEHICLE", timeout=30)
+        b.wait("ADSB_VEHICLE", timeout=30)
+        assert a.latest["HEARTBEAT"].get_srcSystem() == 1 and b.latest["HEARTBEAT"].get_srcSystem() == 2
+        assert a.latest["ADSB_VEHICLE"].callsign == "BBB" and b.latest["ADSB_VEHICLE"].callsign == "AAA"
+        alt_b = a.latest["ADSB_VEHICLE"].altitude / 1000
+        assert abs(alt_b - units.ft_to_m(3500)) < 60
+    finally:
+        a.close()
+        b.close()
+        stop_sitl(proc)
