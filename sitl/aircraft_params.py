@@ -30,7 +30,8 @@ class Landing:
     flaps: float               # 0..1
     flap_speed: float          # m/s
     flare_height: float        # m, wheel height
-    flare_sink: float          # m/s
+    flare_pitch_rate: float    # rad/s the nose comes up in the flare
+    flare_pitch: float         # rad, the flare attitude
     brake_delay_s: float
     stopped_speed: float       # m/s
     aim_distance: float        # m past the threshold a pilot aims to touch down
@@ -113,7 +114,8 @@ class AircraftParams:
                           la.number("flaps", 0.66, min=0.0, max=1.0),
                           kt(la.number("flap_speed_kt", 85, min=20, max=200)),
                           units.ft_to_m(la.number("flare_height_ft", 20, min=2, max=100)),
-                          fpm(la.number("flare_sink_fpm", 100, min=10, max=600)),
+                          units.deg_to_rad(la.number("flare_pitch_rate_dps", 1.5, min=0.2, max=10)),
+                          units.deg_to_rad(la.number("flare_pitch_deg", 5.0, min=0, max=15)),
                           la.number("brake_delay_s", 2.0, min=0.0, max=30.0),
                           kt(la.number("stopped_speed_kt", 1.0, min=0.1, max=10)),
                           la.number("aim_distance_m", 150, min=0, max=1000))

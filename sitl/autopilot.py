@@ -95,6 +95,7 @@ class LandingState:
     course: float                          # rad, final approach course
     phase: str = "approach"                # approach | flare | rollout | stopped
     touchdown_t: float | None = None
+    flare_pitch: float | None = None       # deg, the flare's pitch target
 
 
 @dataclass
@@ -288,8 +289,13 @@ class GuidedAutopilot:
                 L.phase, L.touchdown_t = "rollout", s.t
                 self.nav.events.append((s.t, "landing: touchdown"))
             else:            # decrab: rudder aligns the nose, the bank loop holds the track
-                c = self._fly(s, dt, lp.approach_speed, None, lp.flare_sink, course, True,
-                              math.radians(10), lp.flaps, throttle=0.0, climb_ff=-lp.flare_sink)
+                # the flare: raise the nose at a steady rate to the flare attitude
+                if L.flare_pitch is None:
+                    L.flare_pitch = math.degrees(s.pitch)
+                L.flare_pitch = min(L.flare_pitch + math.degrees(lp.flare_pitch_rate) * dt,
+                                    math.degrees(lp.flare_pitch))
+                c = self._fly(s, dt, lp.approach_speed, None, lim.max_descent, course, True,
+                              math.radians(10), lp.flaps, throttle=0.0, pitch_cmd=L.flare_pitch)
                 align = wrap180(math.degrees(L.course - s.yaw))
                 c = replace(c, rudder=clip(-0.06 * align, -1, 1))
                 self.last_controls = c
@@ -339,7 +345,7 @@ class GuidedAutopilot:
     def _fly(self, s: FdmSample, dt: float, speed: float, altitude: float | None,
              climb_rate: float, track: float | None, use_course: bool, bank_limit: float,
              flaps: float, throttle: float | None = None, climb_ff: float = 0.0,
-             capture: float | None = None) -> Controls:
+             capture: float | None = None, pitch_cmd: float | None = None) -> Controls:
         g, lim, tr = self.p.gains, self.p.limits, self.trim
         # lateral: heading (or course) error -> bank -> aileron
         if track is None:
@@ -374,7 +380,10 @@ class GuidedAutopilot:
             vs_cmd_fpm -= g.speed_priority * (speed_err_kt - 2.0)
         if throttle == 0.0 and altitude is not None and speed_err_kt < -5.0:
             vs_cmd_fpm -= g.speed_priority * (-speed_err_kt - 5.0)
-        theta_cmd = self.theta_trim + self.climb_pi(vs_cmd_fpm - units.mps_to_fpm(s.climb), dt)
+        if pitch_cmd is None:
+            theta_cmd = self.theta_trim + self.climb_pi(vs_cmd_fpm - units.mps_to_fpm(s.climb), dt)
+        else:
+            theta_cmd = pitch_cmd
         elevator = clip(-self.pitch_pi(theta_cmd - math.degrees(s.pitch), dt)
                         + g.pitch_damping * s.q, -1, 1)
         if throttle is None:
