@@ -120,6 +120,7 @@ class GuidedAutopilot:
         self.armed = armed
         self.guided = GuidedState()
         self.mission: list[MissionItem] = []
+        self.start_index = 1
         self.airspeed_override: float | None = None    # DO_CHANGE_SPEED, until a mode change
         self._speed_target = sample.cas
         g = params.gains
@@ -157,16 +158,19 @@ class GuidedAutopilot:
             self.nav.center = self.local_of(self.home[0], self.home[1])
             self.nav.altitude = self.home[2] + self.p.limits.rtl_altitude_agl
         if mode == "AUTO":
-            self.nav.mission_index = 1
+            self.nav.mission_index = self.start_index
         self.nav.events.append((s.t, f"mode {mode}"))
 
     def mission_has_items(self) -> bool:
         return len(self.mission) > 1
 
-    def set_mission(self, items: list[MissionItem]) -> None:
+    def set_mission(self, items: list[MissionItem], current: int = 1) -> None:
+        """A new mission; `current` is the item AUTO flies first (MISSION_SET_CURRENT)."""
         self.mission = list(items)
+        self.start_index = current
         if self.nav.mode == "AUTO":
-            self.nav.mission_index = 1
+            self.nav.mission_index = current
+            self.nav.landing = None
 
     def set_targets(self, t: GuidedTargets) -> None:
         """All three targets at once (an in-process controller)."""

@@ -18,6 +18,7 @@ from companion.sorts.planner import PlannerParams, make_social
 from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
 
 from .experiment import DEFAULT_SELFPLAY, SelfPlayConfig
+from .aircraft_params import DEFAULT_AIRCRAFT, AircraftParams
 from .scenario import DEFAULT_SCENARIO
 from .pilots import DEFAULT_PILOTS, PilotConfig
 from .report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
@@ -64,8 +65,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--agents", type=_int_list, default=[2], help="agents per episode: 2, 2-5 or 2,4")
     sp.add_argument("--episodes", type=int, default=100)
     sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--world", choices=("kinematic",), default="kinematic",
-                    help="kinematic (the JSBSim world arrives with the SITL issue)")
+    sp.add_argument("--world", choices=("kinematic", "jsbsim"), default="kinematic",
+                    help="kinematic (the primitives flown exactly) or jsbsim (c172p flight dynamics "
+                         "and the guided autopilot; landings handed to the AUTO landing)")
+    sp.add_argument("--aircraft-params", type=Path, default=DEFAULT_AIRCRAFT,
+                    help="the jsbsim world's aircraft file")
     sp.add_argument("--out", type=Path, default=Path("runs/selfplay"))
     sp.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                     help="episodes run in parallel processes (default: one per CPU; "
@@ -143,13 +147,14 @@ def cmd_selfplay(args) -> int:
         tag = planner if planner == "pattern" else f"{planner}-{params.social_model}"
         out = args.out if single else args.out / f"{tag}_{agents}"
         out.mkdir(parents=True, exist_ok=True)
-        setup = Setup(airport, rules, params, config, costmap, planner, pilots)
+        setup = Setup(airport, rules, params, config, costmap, planner, pilots, args.world,
+                      AircraftParams.load(args.aircraft_params) if args.world == "jsbsim" else None)
         t0 = now()
         with tqdm(total=args.episodes, desc=f"{planner} x{agents}", unit="ep",
                   disable=None, file=sys.stderr) as bar:
             results = run_episodes(setup, agents, args.episodes, args.seed, args.jobs, bar.update)
         summary = summarise(results, planner, agents, args.seed, now() - t0,
-                            config.runway_occupancy_s)
+                            config.runway_occupancy_s, args.world)
         summary["jobs"] = args.jobs
         summary["social"] = params.social_model if planner in ("sorts", "ablation") else None
         summaries.append(summary)

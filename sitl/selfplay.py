@@ -27,6 +27,8 @@ from companion.sorts.separation import min_horizontal_distance, violates
 from companion import units
 
 from .controllers import PlannerController, RolloutController
+from .ground_contact import touchdown_summary
+from .simulation import TrafficController
 from .experiment import SelfPlayConfig
 from .kinematic import KinematicAircraft
 from .pilots import PatternPilot, PilotConfig, PilotStyle
@@ -66,6 +68,8 @@ class Setup:
     costmap: CostMap
     planner: str
     pilots: PilotConfig | None = None     # for planner "pattern"
+    world: str = "kinematic"              # or "jsbsim"
+    aircraft: object = None               # AircraftParams, for the jsbsim world
 
 
 def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
@@ -75,7 +79,8 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
     wind_from = cfg.wind_from if cfg.wind_from is not None else float(rng.uniform(0, 2 * math.pi))
     wind = wind_vector(wind_from, wind_speed)
     runway = ap.active_runway(wind)
-    world = World(wind, cfg.dt)
+    jsbsim = setup.world == "jsbsim"
+    world = World(wind, JSBSIM_TICK_S if jsbsim else cfg.dt)
     records: dict[str, AgentRecord] = {}
     controllers = {}
     paths = {}
@@ -95,14 +100,26 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             ctx.set_reference_path(ident, paths[ident])
             controllers[ident] = PlannerController(make_planner(setup.planner, ctx),
                                                    params.primitives, params.executor_lead)
-        world.add(ident, KinematicAircraft(start), controllers[ident], runway.ident)
+        if jsbsim:
+            fdm = _jsbsim_aircraft(setup, ident, start, wind, seed, episode, i)
+            controller = TrafficController(controllers[ident], fdm, runway, 1.0,
+                                           cfg.runway_occupancy_s)
+        else:
+            fdm, controller = KinematicAircraft(start), controllers[ident]
+        world.add(ident, fdm, controller, runway.ident)
         records[ident] = AgentRecord(ident, round(math.degrees(b), 1), round(units.m_to_ft(h)))
         records[ident].track.append(start.position.tolist())
 
     max_time = cfg.max_steps * params.primitives.duration
-    while any(a.airborne for a in world.active()) and world.time < max_time - 1e-9:
-        before = {a.id: a.state.position for a in world.active()}
+    before = {a.id: a.state.position for a in world.active()}
+    def flying() -> bool:        # in the jsbsim world, landings are flown to the stop too
+        return any(a.airborne or (jsbsim and not a.fdm.landed and a.fdm.crash is None)
+                   for a in world.active())
+
+    while flying() and world.time < max_time - 1e-9:
         world.step()
+        if jsbsim and abs(world.time - round(world.time)) > 1e-6:
+            continue              # outcomes and separation once per second, as in the kinematic world
         now = [a for a in world.active() if a.airborne]
         for a in now:
             records[a.id].track.append(a.state.position.tolist())
@@ -111,7 +128,9 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             seg = np.stack([before[a.id], a.state.position])
             end = None
             runway = ap.runway(a.goal)
-            if runway.gate_crossing(seg[None], rules.gate, ap.field_elevation)[0]:
+            if jsbsim and a.fdm.crash is not None:
+                end = "ground"
+            elif runway.gate_crossing(seg[None], rules.gate, ap.field_elevation)[0]:
                 end = "success"
                 u0, _ = runway.to_runway(seg[0, 0], seg[0, 1])
                 u1, _ = runway.to_runway(seg[1, 0], seg[1, 1])
@@ -121,7 +140,10 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                 end = "ground"
             elif math.hypot(a.state.east, a.state.north) > cfg.offtrack_radius:
                 end = "offtrack"
-            if end == "success":      # it lands and occupies the runway for a while
+            if end == "success" and jsbsim:   # the AUTO landing flies it to a stop, then it taxis clear
+                a.airborne = False
+                a.controller.hand_over()
+            elif end == "success":            # it lands and occupies the runway for a while
                 a.airborne = False
                 a.controller = RolloutController(runway, ap.field_elevation, world.time,
                                                  cfg.runway_occupancy_s)
@@ -129,9 +151,14 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                 a.active = False
             if end:
                 records[a.id].end, records[a.id].end_time = end, world.time
+        before = {a.id: a.state.position for a in world.active()}
     for a in world.active():
         if a.airborne:
             records[a.id].end, records[a.id].end_time = "timeout", world.time
+    if jsbsim:                   # through the gate, then crashed on the landing: not a success
+        for ident, rec in records.items():
+            if rec.end == "success" and world.aircraft[ident].fdm.crash is not None:
+                rec.end = "ground"
 
     landings = sorted((r.end_time, r.id) for r in records.values() if r.end == "success")
     gap = {ident: (t - landings[k - 1][0] if k else None) for k, (t, ident) in enumerate(landings)}
@@ -149,6 +176,10 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             "threshold_height_ft": rec.threshold_height_ft, "landing_gap_s": gap.get(ident),
             "decision_ms": [round(x, 2) for x in rec.decisions_ms],
             "events": [[t, e] for t, e in getattr(controllers[ident], "events", [])],
+            "touchdown": (touchdown_summary(world.aircraft[ident].fdm.monitor.last_touchdown)
+                          if jsbsim else None),
+            "crash": (world.aircraft[ident].fdm.crash.reason
+                      if jsbsim and world.aircraft[ident].fdm.crash else None),
             "los_points": rec.los_points,
             "track": [[round(v, 1) for v in p] for p in rec.track[::5]] + [[round(v, 1) for v in rec.track[-1]]],
             "reference": [[round(v, 1) for v in p] for p in paths[ident].points[::5].tolist()],
@@ -176,6 +207,19 @@ def _check_separation(cfg: SelfPlayConfig, now, before, records, t) -> None:
                 rec.los |= flags["los"]
                 rec.los_wide |= flags["los_wide"]
                 rec.nmac |= flags["nmac"]
+
+
+JSBSIM_TICK_S = 0.05
+
+
+def _jsbsim_aircraft(setup: Setup, ident: str, start, wind, seed: int, episode: int, index: int):
+    """A c172p trimmed at the spawn (its airspeed taken as calibrated), with its
+    own turbulence seed; steady air, as in the kinematic world."""
+    from .vehicle import JSBSimVehicle
+    v = JSBSimVehicle(ident, setup.aircraft, setup.airport,
+                      seed=int(np.random.default_rng([seed, episode, 2, index]).integers(1, 2**31)))
+    v.start_air(start, wind)
+    return v
 
 
 # -- running many ---------------------------------------------------------------
@@ -214,7 +258,7 @@ def run_episodes(setup: Setup, agents: int, episodes: int, seed: int, jobs: int 
 
 
 def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s: float,
-              runway_occupancy_s: float = 30.0) -> dict:
+              runway_occupancy_s: float = 30.0, world: str = "kinematic") -> dict:
     recs = [a for ep in results for a in ep["agents"]]
     n = max(len(recs), 1)
     frac = lambda pred: round(sum(1 for a in recs if pred(a)) / n, 4)
@@ -223,7 +267,7 @@ def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s:
     seps = [a["min_separation_m"] for a in recs if a["min_separation_m"] is not None]
     heights = [a["threshold_height_ft"] for a in recs if a.get("threshold_height_ft") is not None]
     gaps = [a["landing_gap_s"] for a in recs if a.get("landing_gap_s") is not None]
-    summary = {"planner": planner, "world": "kinematic", "agents": agents,
+    summary = {"planner": planner, "world": world, "agents": agents,
                "episodes": len(results), "seed": seed}
     for o in OUTCOMES:
         summary[o] = frac(lambda a, o=o: a["outcome"] == o)

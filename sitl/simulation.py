@@ -50,13 +50,21 @@ def short_final(runway: Runway, state: AircraftState, field_elevation: float,
             and height < glide_height + units.ft_to_m(250))
 
 
+APPROACH_FIX_M = 2000.0     # the landing line starts this far out on the extended centreline
+
+
 def landing_mission(airport, runway: Runway, aim_distance: float) -> list[MissionItem]:
-    """Home, then NAV_LAND on the centreline `aim_distance` past the threshold."""
+    """Home, an approach fix on the extended centreline, and NAV_LAND on the
+    centreline `aim_distance` past the threshold. Flown from item 2 (the
+    landing), the fix only defines the final approach course."""
     fr = airport.frame
-    e, n = runway.from_runway(aim_distance, 0.0)
-    lat, lon, _ = fr.to_geodetic(float(e), float(n), airport.field_elevation)
-    return [MissionItem(0, NAV_WAYPOINT, fr.lat0_deg, fr.lon0_deg, airport.field_elevation),
-            MissionItem(1, NAV_LAND, lat, lon, airport.field_elevation)]
+    items = [MissionItem(0, NAV_WAYPOINT, fr.lat0_deg, fr.lon0_deg, airport.field_elevation)]
+    for seq, (u, cmd) in enumerate(((-APPROACH_FIX_M, NAV_WAYPOINT), (aim_distance, NAV_LAND)), 1):
+        e, n = runway.from_runway(u, 0.0)
+        lat, lon, _ = fr.to_geodetic(float(e), float(n), airport.field_elevation)
+        alt = airport.field_elevation + max(aim_distance - u, 0.0) * math.tan(math.radians(3))
+        items.append(MissionItem(seq, cmd, lat, lon, alt if cmd == NAV_WAYPOINT else airport.field_elevation))
+    return items
 
 
 class MavlinkControlled:
@@ -86,6 +94,15 @@ class TrafficController:
         self.stopped_at: float | None = None
         self.events = getattr(inner, "events", [])
 
+    def hand_over(self) -> None:
+        """Land now, from wherever it is (self-play: the landing gate was crossed)."""
+        if not self.landing:
+            v = self.vehicle
+            v.autopilot.set_mission(landing_mission(v.airport, self.runway, v.params.landing.aim_distance),
+                                    current=2)
+            v.autopilot.set_mode("AUTO", v.sample)
+            self.landing = True
+
     def update(self, t: float, own: AircraftState, view) -> GuidedTargets | None:
         v = self.vehicle
         if self.landing:
@@ -98,10 +115,7 @@ class TrafficController:
             return None
         lp = v.params.landing
         if short_final(self.runway, own, v.airport.field_elevation, lp.glide_slope, lp.aim_distance):
-            ap = v.autopilot
-            ap.set_mission(landing_mission(v.airport, self.runway, v.params.landing.aim_distance))
-            ap.set_mode("AUTO", v.sample)
-            self.landing = True
+            self.hand_over()
             self.events.append((t, "short final: AUTO landing"))
             return None
         if getattr(self.inner, "leg", None) == "rollout" and hasattr(self.inner, "go_around"):

@@ -91,3 +91,20 @@ def test_scenario_run_writes_consistent_outputs_and_traffic_lands(tmp_path):
     assert abs(wind[0, 0] + 4.1) < 0.3 and abs(wind[0, 1]) < 0.5   # 8 kt from 250: a tailwind along +x (08)
     assert (tmp_path / "tracks.png").stat().st_size > 10_000
     assert json.loads((tmp_path / "summary.json").read_text())["runway"] == "26"
+
+
+def test_selfplay_in_the_jsbsim_world_lands_every_agent(tmp_path):
+    import subprocess
+    import sys
+    from sitl_harness import ROOT
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "selfplay", "--world", "jsbsim",
+                          "--agents", "2", "--episodes", "1", "--jobs", "1", "--social", "cv",
+                          "--seed", "7", "--out", str(tmp_path)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["world"] == "jsbsim" and summary["success"] == 1.0
+    episode = json.loads((tmp_path / "episodes.jsonl").read_text().splitlines()[0])
+    for agent in episode["agents"]:            # through the gate, then the AUTO landing to a stop
+        assert agent["touchdown"] is not None and agent["crash"] is None
+        assert agent["touchdown"]["runway"] == episode["runway"]
