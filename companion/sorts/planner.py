@@ -37,7 +37,7 @@ class MctsParams:
     conflict_distance: float
     tcpa_horizon: float
     likely_actions: int
-    likely_by_family: bool = False   # rank other aircraft's likely moves by turn family, not primitive
+    likely_by_family: bool = True    # rank other aircraft's likely moves by turn family, not primitive
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ class PlannerParams:
             conflict_distance=m.number("conflict_distance_m", 3000.0, min=0),
             tcpa_horizon=m.number("tcpa_horizon_s", 300.0, min=1),
             likely_actions=m.integer("likely_actions", 5, min=0, max=252),
-            likely_by_family=m.string("likely_by", "primitive", choices=("primitive", "family")) == "family",
+            likely_by_family=m.string("likely_by", "family", choices=("primitive", "family")) == "family",
         )
         m.done()
         s = cfg.section("separation")
