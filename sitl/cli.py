@@ -118,6 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
     bn = sub.add_parser("bench", help="real-time factor of the JSBSim world, 1 and 6 aircraft")
     bn.add_argument("--sim-seconds", type=float, default=300.0)
     bn.add_argument("--aircraft", type=_int_list, default=[1, 6])
+    ld = sub.add_parser("landings", help="AUTO landings from a final approach in a set of winds")
+    ld.add_argument("--runway", default="26")
+    ld.add_argument("--final-nm", type=float, default=3.0)
+    ld.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"), default="none")
+    ld.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
+    ld.add_argument("--aircraft-params", type=Path, default=DEFAULT_AIRCRAFT)
     tb = sub.add_parser("table", help="merge summary.json files into the paper-layout table")
     tb.add_argument("summaries", type=Path, nargs="+", help="summary.json files or run folders")
     tb.add_argument("--out", type=Path, help="write the table here (default: print it)")
@@ -255,6 +261,21 @@ def cmd_run(args) -> int:
     return run_scenario(args)
 
 
+def cmd_landings(args) -> int:
+    from .landings import DEFAULT_WINDS, fly_landing
+    if not 0.5 <= args.final_nm <= 10:
+        raise ValueError(f"--final-nm must be within 0.5..10, got {args.final_nm}")
+    airport, params = load_airport(args.airport), AircraftParams.load(args.aircraft_params)
+    airport.runway(args.runway)                     # a KeyError naming the runways if unknown
+    rows = [fly_landing(airport, params, args.runway, args.final_nm, rel, kt, args.turbulence)
+            for rel, kt in DEFAULT_WINDS]
+    for r in rows:
+        print(json.dumps(r), flush=True)
+    ok = [r for r in rows if r["outcome"] == "stopped"]
+    print(f"landings: {len(ok)} of {len(rows)} stopped on the runway", file=sys.stderr)
+    return 0 if len(ok) == len(rows) else 1
+
+
 def cmd_bench(args) -> int:
     from .bench import bench
     print(json.dumps(bench(args.aircraft, args.sim_seconds), indent=2))
@@ -265,7 +286,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
     commands = {"selfplay": cmd_selfplay, "table": cmd_table, "traffic": cmd_traffic,
-                "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench}
+                "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench,
+                "landings": cmd_landings}
     from companion.link.mavlink import LinkError
     from .jsbsim_fdm import FdmError
     return run_main("sitl", lambda: commands[args.command](args), (LinkError, FdmError))

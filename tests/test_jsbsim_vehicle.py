@@ -156,3 +156,17 @@ def test_unknown_model_and_bad_params_are_named(tmp_path):
     path.write_text(text)
     with pytest.raises(ConfigError, match="airspeed_max_kt"):
         AircraftParams.load(path)
+
+
+def test_landings_command_stops_on_the_runway_in_every_default_wind():
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "landings"], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parent.parent, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    rows = [json.loads(line) for line in res.stdout.splitlines()]
+    assert len(rows) == 10 and all(r["outcome"] == "stopped" for r in rows)
+    assert max(r["touchdown_sink_fpm"] for r in rows) < 500
+    assert all(abs(r["stop_off_centreline_m"]) < 5 for r in rows)
