@@ -52,6 +52,7 @@ class AgentRecord:
     threshold_height_ft: float | None = None      # crossing height of a landing
     min_separation_m: float = math.inf
     decisions_ms: list = field(default_factory=list)
+    go_arounds: int = 0                           # jsbsim world: gate crossings not established to land
 
     @property
     def outcome(self) -> str:
@@ -132,6 +133,11 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                 end = "ground"
             elif runway.gate_crossing(seg[None], rules.gate, ap.field_elevation)[0]:
                 end = "success"
+                if jsbsim and not a.controller.landing:
+                    # through the gate but never established on a short final: no
+                    # landing from there; its pilot (or planner) goes around
+                    end = None
+                    records[a.id].go_arounds += 1
                 u0, _ = runway.to_runway(seg[0, 0], seg[0, 1])
                 u1, _ = runway.to_runway(seg[1, 0], seg[1, 1])
                 z = seg[0, 2] + (seg[1, 2] - seg[0, 2]) * float(-u0 / (u1 - u0))
@@ -142,7 +148,6 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                 end = "offtrack"
             if end == "success" and jsbsim:   # the AUTO landing flies it to a stop, then it taxis clear
                 a.airborne = False
-                a.controller.hand_over()
             elif end == "success":            # it lands and occupies the runway for a while
                 a.airborne = False
                 a.controller = RolloutController(runway, ap.field_elevation, world.time,
@@ -174,6 +179,7 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             "min_separation_m": None if math.isinf(rec.min_separation_m) else round(rec.min_separation_m, 1),
             "steps": len(rec.decisions_ms), "reference_error_km": round(ref_err, 4),
             "threshold_height_ft": rec.threshold_height_ft, "landing_gap_s": gap.get(ident),
+            "go_arounds": rec.go_arounds,
             "decision_ms": [round(x, 2) for x in rec.decisions_ms],
             "events": [[t, e] for t, e in getattr(controllers[ident], "events", [])],
             "touchdown": (touchdown_summary(world.aircraft[ident].fdm.monitor.last_touchdown)
