@@ -46,9 +46,7 @@ def short_final(runway: Runway, state: AircraftState, field_elevation: float,
     err = abs(math.remainder(state.heading - runway.heading, 2 * math.pi))
     glide_height = (aim_distance - u) * math.tan(glide_slope)
     height = state.alt - field_elevation
-    # the closer in, the tighter: 150 m off the centreline at 3 km, 40 m at 300 m
-    return (-3000.0 < u < -200.0 and abs(v) < 30.0 + 0.04 * abs(u)
-            and err < math.radians(25 if u < -1000.0 else 15)
+    return (-3000.0 < u < -200.0 and abs(v) < 150.0 and err < math.radians(25)
             and height < glide_height + units.ft_to_m(250))
 
 
