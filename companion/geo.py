@@ -144,6 +144,21 @@ def wind_vector(from_bearing_rad: float, speed_mps: float) -> tuple[float, float
 
 
 
+def _radii(lat_deg: float) -> tuple[float, float]:
+    """WGS-84 meridional and prime-vertical radii of curvature (m)."""
+    w = 1.0 - _WGS84_E2 * math.sin(math.radians(lat_deg)) ** 2
+    return _WGS84_A * (1.0 - _WGS84_E2) / w ** 1.5, _WGS84_A / math.sqrt(w)
+
+
+def flat_displace(lat_deg: float, lon_deg: float, east_m: float, north_m: float):
+    """The point (lat, lon deg) `east_m`/`north_m` metres from a given one:
+    the inverse of flat_offset, for small displacements (GNSS noise)."""
+    r_meridian, r_normal = _radii(lat_deg)
+    lat = lat_deg + math.degrees(north_m / r_meridian)
+    lon = lon_deg + math.degrees(east_m / (r_normal * math.cos(math.radians(0.5 * (lat + lat_deg)))))
+    return lat, lon
+
+
 def flat_offset(lat_deg: float, lon_deg: float, lat_ref_deg: float, lon_ref_deg: float):
     """(east, north) metres from a reference point to a nearby one on the
     WGS-84 ellipsoid, using the radii of curvature at the reference.
@@ -151,10 +166,7 @@ def flat_offset(lat_deg: float, lon_deg: float, lat_ref_deg: float, lon_ref_deg:
     For control loops that run 40 times a second, where an exact ENU
     conversion costs too much: the relative error is about distance / 6400 km
     (under 2 m at 10 km), far below what a loiter or a landing line needs."""
-    phi = math.radians(lat_ref_deg)
-    w = 1.0 - _WGS84_E2 * math.sin(phi) ** 2
-    r_meridian = _WGS84_A * (1.0 - _WGS84_E2) / w ** 1.5
-    r_normal = _WGS84_A / math.sqrt(w)
+    r_meridian, r_normal = _radii(lat_ref_deg)
     north = math.radians(lat_deg - lat_ref_deg) * r_meridian
     east = math.radians(lon_deg - lon_ref_deg) * r_normal * math.cos(math.radians(0.5 * (lat_deg + lat_ref_deg)))
     return east, north

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.geo import LocalFrame
+from companion.geo import LocalFrame, flat_displace
 
 STALE_S = 5.0                 # ArduPilot's VEHICLE_TIMEOUT_MS
 EMITTER_LIGHT = 1             # ADSB_EMITTER_TYPE_LIGHT (< 15500 lb)
@@ -95,10 +95,8 @@ class AdsbReceiver:
             return r
         de, dn = self.rng.normal(0.0, c.position_noise_m, 2) if c.position_noise_m > 0 else (0.0, 0.0)
         dz = self.rng.normal(0.0, c.altitude_noise_m) if c.altitude_noise_m > 0 else 0.0
-        dlat = math.degrees(dn / 6371000.0)
-        dlon = math.degrees(de / (6371000.0 * math.cos(math.radians(r.lat))))
-        return TrafficReport(r.t, r.lat + dlat, r.lon + dlon, r.alt + dz, r.course, r.groundspeed,
-                             r.climb)
+        lat, lon = flat_displace(r.lat, r.lon, float(de), float(dn))
+        return TrafficReport(r.t, lat, lon, r.alt + dz, r.course, r.groundspeed, r.climb)
 
     def table(self, t: float) -> dict[str, tuple[float, TrafficReport]]:
         """Targets heard within the last 5 s: id -> (time heard, report)."""

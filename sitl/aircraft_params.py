@@ -77,6 +77,7 @@ class AircraftParams:
     landing: Landing
     crash: CrashLimits
     gains: Gains
+    pattern_base_extension: float   # m pattern pilots extend the downwind in this type
     source: str
 
     @property
@@ -133,5 +134,9 @@ class AircraftParams:
         names = Gains.__dataclass_fields__
         gains = Gains(**{n: g.number(n, required=True) for n in names})
         g.done()
+        pt = cfg.section("pattern", required=False)
+        base_extension = units.nm_to_m(pt.number("base_extension_nm", 0.0, min=0, max=5))
+        pt.done()
         cfg.done()
-        return AircraftParams(model, rate, ap_rate, cg, limits, landing, crash, gains, str(path))
+        return AircraftParams(model, rate, ap_rate, cg, limits, landing, crash, gains,
+                              base_extension, str(path))

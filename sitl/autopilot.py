@@ -28,9 +28,10 @@ from dataclasses import dataclass, field, replace
 
 from companion import units
 from companion.geo import flat_offset
+from companion.units import wrap_pi
 from companion.types import GuidedTargets
 
-from .aircraft_params import AircraftParams
+from .aircraft_params import AircraftParams, Landing
 from .jsbsim_fdm import Controls, FdmSample
 
 MODES = ("GUIDED", "LOITER", "CIRCLE", "RTL", "AUTO")
@@ -43,10 +44,6 @@ ROLLOUT_BRAKE_FAST = 0.3                      # brake above 12 m/s (full below)
 
 def clip(x, lo, hi):
     return lo if x < lo else hi if x > hi else x
-
-
-def wrap180(deg):
-    return (deg + 180.0) % 360.0 - 180.0
 
 
 class PI:
@@ -73,6 +70,24 @@ class MissionItem:
     lon: float              # deg
     alt: float              # m MSL
     params: tuple = ()
+
+
+APPROACH_FIX_M = 2000.0     # the landing line starts this far out on the extended centreline
+
+
+def landing_mission(airport, runway, landing: Landing) -> list[MissionItem]:
+    """Home, an approach fix on the extended centreline (on the glide slope),
+    and NAV_LAND on the centreline `landing.aim_distance` past the threshold.
+    Flown from item 2 (the landing), the fix only defines the final course."""
+    fr = airport.frame
+    aim = landing.aim_distance
+    items = [MissionItem(0, NAV_WAYPOINT, fr.lat0_deg, fr.lon0_deg, airport.field_elevation)]
+    for seq, (u, cmd) in enumerate(((-APPROACH_FIX_M, NAV_WAYPOINT), (aim, NAV_LAND)), 1):
+        e, n = runway.from_runway(u, 0.0)
+        lat, lon, _ = fr.to_geodetic(float(e), float(n), airport.field_elevation)
+        alt = airport.field_elevation + max(aim - u, 0.0) * math.tan(landing.glide_slope)
+        items.append(MissionItem(seq, cmd, lat, lon, alt))
+    return items
 
 
 @dataclass
@@ -225,15 +240,11 @@ class GuidedAutopilot:
             track = (self._loiter_course(pos, nav.center, lim.loiter_radius)
                      if d < 2 * lim.loiter_radius else self._course_to(pos, nav.center))
         elif nav.mode == "AUTO":
-            out = self._auto(s, pos, dt)
-            if out is not None:                      # landing: flare or on the ground
-                return out
-            track, speed, altitude, flaps = self._auto_targets
-            climb_rate = lim.max_climb
+            return self._auto(s, pos, dt)
         return self._fly(s, dt, speed, altitude, climb_rate, track, use_course, bank_limit, flaps)
 
     # -- AUTO -------------------------------------------------------------------------
-    def _auto(self, s: FdmSample, pos, dt) -> Controls | None:
+    def _auto(self, s: FdmSample, pos, dt) -> Controls:
         nav, lim = self.nav, self.p.limits
         while nav.mission_index < len(self.mission):
             item = self.mission[nav.mission_index]
@@ -248,16 +259,14 @@ class GuidedAutopilot:
                     nav.mission_index += 1
                     nav.events.append((s.t, f"waypoint {item.seq} reached"))
                     continue
-                self._auto_targets = (self._course_to(pos, target), self.airspeed_override
-                                      or lim.airspeed_cruise, item.alt, 0.0)
-                return None
+                return self._fly(s, dt, self.airspeed_override or lim.airspeed_cruise, item.alt,
+                                 lim.max_climb, self._course_to(pos, target), True, lim.roll_limit, 0.0)
             nav.mission_index += 1                 # items we do not fly are skipped
         last = self.mission[-1] if self.mission else None   # mission over: circle its end
         centre = self.local_of(last.lat, last.lon) if last else nav.center
         alt = last.alt if last else nav.altitude
-        self._auto_targets = (self._loiter_course(pos, centre, lim.loiter_radius),
-                              lim.airspeed_cruise, alt, 0.0)
-        return None
+        return self._fly(s, dt, lim.airspeed_cruise, alt, lim.max_climb,
+                         self._loiter_course(pos, centre, lim.loiter_radius), True, lim.roll_limit, 0.0)
 
     def _begin_landing(self, pos, item: MissionItem, index: int) -> LandingState:
         point = self.local_of(item.lat, item.lon)
@@ -268,7 +277,7 @@ class GuidedAutopilot:
         course = math.atan2(point[0] - start[0], point[1] - start[1]) % (2 * math.pi)
         return LandingState(start, point, item.alt, course)
 
-    def _land(self, s: FdmSample, pos, dt) -> Controls | None:
+    def _land(self, s: FdmSample, pos, dt) -> Controls:
         L, lp, lim = self.nav.landing, self.p.landing, self.p.limits
         along = (math.sin(L.course), math.cos(L.course))
         de, dn = pos[0] - L.point[0], pos[1] - L.point[1]
@@ -300,7 +309,7 @@ class GuidedAutopilot:
                                     math.degrees(lp.flare_pitch))
                 c = self._fly(s, dt, lp.approach_speed, None, lim.max_descent, course, True,
                               math.radians(10), lp.flaps, throttle=0.0, pitch_cmd=L.flare_pitch)
-                align = wrap180(math.degrees(L.course - s.yaw))
+                align = math.degrees(wrap_pi(L.course - s.yaw))
                 c = replace(c, rudder=clip(-0.06 * align, -1, 1))
                 self.last_controls = c
                 return c
@@ -309,7 +318,7 @@ class GuidedAutopilot:
         # on the ground: idle, nose wheel down, steer back onto the centreline, brake.
         # In the c172p a positive nose-wheel command turns right, a positive rudder left.
         wanted = L.course - math.atan(xtrack / 40.0)
-        heading_err = wrap180(math.degrees(wanted - s.yaw))
+        heading_err = math.degrees(wrap_pi(wanted - s.yaw))
         authority = min(1.0, 8.0 / max(s.groundspeed, 1.0))     # gentle nose wheel when fast
         steer = clip(0.08 * heading_err * authority, -1, 1)
         # flaps up and moderate brakes until slow (swept over ten winds, 0-10 kt crosswind):
@@ -356,7 +365,7 @@ class GuidedAutopilot:
             bank_cmd = 0.0
         else:
             measured = s.course if (use_course and s.groundspeed > 5.0) else s.yaw
-            err = wrap180(math.degrees(track - measured))
+            err = math.degrees(wrap_pi(track - measured))
             bank_cmd = clip(g.heading_to_bank * err, -math.degrees(bank_limit), math.degrees(bank_limit))
         aileron = clip(self.bank_pi(bank_cmd - math.degrees(s.roll), dt, ff=tr.aileron)
                        - g.roll_damping * math.degrees(s.p), -1, 1)

@@ -72,9 +72,10 @@ class GroundMonitor:
     def update(self, s: FdmSample, east: float, north: float) -> Crash | None:
         if self.crash is not None:
             return self.crash
+        if self.update_load(s.nz, s.t) is not None:
+            return self.crash
         lim = self.limits
         contact = s.wow or s.agl < 0.5 * self.cg_height
-        self._high_load = self._high_load + 1 if abs(s.nz) > lim.max_load_g else 0
         reason = None
         if contact and not self.on_ground:
             sink = max(-self._last_climb, 0.0)        # the contact step itself is already bounced
@@ -95,8 +96,6 @@ class GroundMonitor:
             elif s.groundspeed > 3.0 and runway_under(self.runways, east, north,
                                                       lim.runway_margin) is None:
                 reason = f"ran off the runway at ({east:.0f}, {north:.0f}) m"
-        if reason is None and self._high_load >= lim.max_load_steps:
-            reason = f"structural load {s.nz:.1f} g sustained"
         if reason is None and s.agl < 0.2 * self.cg_height:
             reason = f"fuselage below the ground (CG {s.agl:.2f} m above it)"
         self.on_ground = contact

@@ -125,6 +125,7 @@ class JSBSimFDM:
         for name in _WRITTEN:                  # a misspelt property would be silently created
             if not pm.hasNode(name):
                 raise FdmError(f"model {params.model!r} lacks property {name}")
+        self.agl_ft_node = pm.get_node("position/h-agl-ft")   # read every step: cached
 
     # -- starting ------------------------------------------------------------
     def _initial(self, east, north, alt, heading, cas):

@@ -1,8 +1,9 @@
 """`sitl landings`: AUTO landings from a final approach in a set of winds.
 
 For tuning and checking the autopilot's landing: each case starts trimmed on
-the extended centreline on the glide slope, uploads home + NAV_LAND at the
-aim point, switches to AUTO and flies to a stop (or a crash). Winds are given
+the extended centreline on the glide slope, takes the landing mission traffic
+uses (sitl.autopilot.landing_mission), switches to AUTO and flies to a stop
+(or a crash). Winds are given
 relative to the runway: the default set covers calm, headwinds, a tailwind,
 pure and quartering crosswinds from both sides.
 """
@@ -16,7 +17,7 @@ from companion.geo import wind_vector
 from companion.types import AircraftState
 
 from .aircraft_params import AircraftParams
-from .autopilot import NAV_LAND, NAV_WAYPOINT, MissionItem
+from .autopilot import landing_mission
 from .jsbsim_fdm import Turbulence
 from .vehicle import JSBSimVehicle
 
@@ -38,11 +39,7 @@ def fly_landing(airport: Airport, params: AircraftParams, runway: str, final_nm:
                       turbulence=Turbulence.named(turbulence, units.kt_to_mps(speed_kt)))
     v.start_air(AircraftState(0.0, float(e), float(n), alt, rw.heading, params.landing.approach_speed + 5.0),
                 wind_en=wind)
-    fr = airport.frame
-    ae, an = rw.from_runway(aim, 0.0)
-    lat, lon, _ = fr.to_geodetic(float(ae), float(an), airport.field_elevation)
-    v.autopilot.set_mission([MissionItem(0, NAV_WAYPOINT, fr.lat0_deg, fr.lon0_deg, airport.field_elevation),
-                             MissionItem(1, NAV_LAND, lat, lon, airport.field_elevation)])
+    v.autopilot.set_mission(landing_mission(airport, rw, params.landing), current=2)
     v.autopilot.set_mode("AUTO", v.sample)
     while v.sample.t < timeout_s and not v.landed and v.crash is None:
         v.step(0.05, wind)

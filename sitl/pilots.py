@@ -106,6 +106,11 @@ class PilotStyle:
     spacing_s: float          # time gap kept to the aircraft ahead at the threshold
     reaction_s: float         # how often the pilot reassesses the traffic
 
+    def with_base_extension(self, metres: float) -> "PilotStyle":
+        """The style flown in an aircraft type that needs a longer final (the
+        c172p descends at ~500 ft/min where the tight pattern asks 1000)."""
+        return replace(self, rules=replace(self.rules, base_extension=metres))
+
     @staticmethod
     def draw(rng: np.random.Generator, base: PatternRules, cfg: PilotConfig) -> "PilotStyle":
         u = lambda lo_hi: float(rng.uniform(*lo_hi))   # noqa: E731
@@ -369,7 +374,8 @@ class PatternPilot:
                                       r.max_climb_rate, r.intercept_distance)
 
     def _replan_downwind(self, own: AircraftState) -> None:
-        rules = replace(self.style.rules, base_extension=self.extension)
+        rules = replace(self.style.rules,
+                        base_extension=self.style.rules.base_extension + self.extension)
         route = self.airport.pattern_route(self.runway, np.array([own.east, own.north]),
                                            rules, own.heading)
         downwind = [w for w in route if w.leg not in ARRIVAL_LEGS]

@@ -66,7 +66,6 @@ class Scenario:
     turbulence: str
     adsb: AdsbConfig
     watchdog_s: float
-    base_extension: float          # m the traffic extends its downwind before turning base
     aircraft: tuple[AircraftSpec, ...]
     source: str
 
@@ -111,9 +110,6 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     m = cfg.section("mavlink", required=False)
     watchdog = m.number("watchdog_s", 5.0, min=0, max=600)
     m.done()
-    tr = cfg.section("traffic", required=False)
-    base_extension = units.nm_to_m(tr.number("base_extension_nm", 0.6, min=0, max=5))
-    tr.done()
 
     specs = []
     for i, s in enumerate(cfg.sections("aircraft")):
@@ -129,8 +125,7 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         raise cfg.error("aircraft", "every mavlink aircraft needs its own url/port")
     cfg.done()
     return Scenario(name, airport, params, duration, seed, wind_vector(wind_from, wind_speed),
-                    wind_from, wind_speed, turbulence, adsb, watchdog, base_extension, tuple(specs),
-                    str(path))
+                    wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path))
 
 
 def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) -> AircraftSpec:
@@ -191,5 +186,3 @@ def _spawn(s: Section, airport: Airport, params: AircraftParams) -> Spawn:
     s.done()
     return Spawn(None, bearing, distance, altitude, heading, units.kt_to_mps(kt))
 
-
-__all__ = ["Scenario", "AircraftSpec", "Spawn", "load_scenario", "ConfigError", "CONTROLLERS"]

@@ -95,6 +95,8 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             if setup.pilots is None:
                 raise ValueError("planner 'pattern' needs the pilots configuration")
             style = PilotStyle.draw(style_rng, rules, setup.pilots)
+            if setup.world == "jsbsim":
+                style = style.with_base_extension(setup.aircraft.pattern_base_extension)
             controllers[ident] = PatternPilot(ident, ap, style, setup.pilots, start, runway)
         else:
             ctx = PlanningContext(params, ap, rules, setup.costmap)

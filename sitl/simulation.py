@@ -14,19 +14,20 @@ import json
 import logging
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from companion import units
 from companion.airport import PatternRules, Runway
-from companion.sorts.separation import SeparationVolume, violates
+from companion.sorts.separation import violates
 from companion.trajair import wind_components, write_trajair_file
 from companion.types import AircraftState, GuidedTargets
 
-from .autopilot import NAV_LAND, NAV_WAYPOINT, MissionItem
+from .autopilot import landing_mission
 from .clock import ClockConfig, Pacer
+from .experiment import SelfPlayConfig
 from .ground_contact import touchdown_summary
 from .jsbsim_fdm import Turbulence
 from .mavlink_vehicle import EndpointConfig, VehicleEndpoint
@@ -48,23 +49,6 @@ def short_final(runway: Runway, state: AircraftState, field_elevation: float,
     height = state.alt - field_elevation
     return (-3000.0 < u < -200.0 and abs(v) < 150.0 and err < math.radians(25)
             and height < glide_height + units.ft_to_m(250))
-
-
-APPROACH_FIX_M = 2000.0     # the landing line starts this far out on the extended centreline
-
-
-def landing_mission(airport, runway: Runway, aim_distance: float) -> list[MissionItem]:
-    """Home, an approach fix on the extended centreline, and NAV_LAND on the
-    centreline `aim_distance` past the threshold. Flown from item 2 (the
-    landing), the fix only defines the final approach course."""
-    fr = airport.frame
-    items = [MissionItem(0, NAV_WAYPOINT, fr.lat0_deg, fr.lon0_deg, airport.field_elevation)]
-    for seq, (u, cmd) in enumerate(((-APPROACH_FIX_M, NAV_WAYPOINT), (aim_distance, NAV_LAND)), 1):
-        e, n = runway.from_runway(u, 0.0)
-        lat, lon, _ = fr.to_geodetic(float(e), float(n), airport.field_elevation)
-        alt = airport.field_elevation + max(aim_distance - u, 0.0) * math.tan(math.radians(3))
-        items.append(MissionItem(seq, cmd, lat, lon, alt if cmd == NAV_WAYPOINT else airport.field_elevation))
-    return items
 
 
 class MavlinkControlled:
@@ -98,7 +82,7 @@ class TrafficController:
         """Land now, from wherever it is (self-play: the landing gate was crossed)."""
         if not self.landing:
             v = self.vehicle
-            v.autopilot.set_mission(landing_mission(v.airport, self.runway, v.params.landing.aim_distance),
+            v.autopilot.set_mission(landing_mission(v.airport, self.runway, v.params.landing),
                                     current=2)
             v.autopilot.set_mode("AUTO", v.sample)
             self.landing = True
@@ -156,8 +140,8 @@ class Simulation:
         self.epoch = time.time()
         self._planning = None
         self._stop = False
-        self._los = SeparationVolume("los", 200.0)
-        self._nmac = SeparationVolume("nmac", units.ft_to_m(500), units.ft_to_m(100))
+        metrics = SelfPlayConfig.load()          # the experiment's LoS and NMAC volumes, one home
+        self._los, self._nmac = metrics.los, metrics.nmac
         self._prev_positions: dict[str, np.ndarray] = {}
         self._lockstep_off: set[str] = set()
         for k, spec in enumerate(scenario.aircraft):
@@ -200,9 +184,7 @@ class Simulation:
             rules = PatternRules.load()
             cfg = PilotConfig.load()
             style = PilotStyle.draw(np.random.default_rng([sc.seed, index, 7]), rules, cfg)
-            # a pattern a C172 can descend through at ~500 ft/min (the kinematic
-            # pilots' tighter pattern asks for 1000 ft/min)
-            style = replace(style, rules=replace(style.rules, base_extension=sc.base_extension))
+            style = style.with_base_extension(sc.aircraft_params.pattern_base_extension)
             return PatternPilot(spec.id, ap, style, cfg, state, self.runway,
                                 entry="straight_in" if spec.entry == "straight_in" else "45")
         from companion.sorts.planner import PlannerParams, PlanningContext, make_planner

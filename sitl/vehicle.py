@@ -4,7 +4,6 @@ and what a MAVLink endpoint commands (modes, targets, mission, arming)."""
 from __future__ import annotations
 
 import logging
-import math
 
 from companion.airport import Airport
 from companion.types import AircraftState, GuidedTargets
@@ -90,13 +89,12 @@ class JSBSimVehicle:
         f.set_wind(wind_en)
         div = self.params.autopilot_divider
         n = max(1, round(dt / f.dt))
-        agl_ft = f.fdm.get_property_manager().get_node("position/h-agl-ft")
         for i in range(n):
             if self._steps % div == 0:
                 f.set_controls(ap.update(self._sample, div * f.dt))
             f.run()
             self._steps += 1
-            near = agl_ft.get_double_value() * FT_M < NEAR_GROUND_M
+            near = f.agl_ft_node.get_double_value() * FT_M < NEAR_GROUND_M
             if near or self._steps % div == 0 or i == n - 1:
                 s = f.sample()
                 self._sample = s
@@ -116,16 +114,3 @@ class JSBSimVehicle:
     def landed(self) -> bool:
         """Stopped on a runway after an AUTO landing."""
         return self.autopilot.landing_phase == "stopped" and self.crash is None
-
-    @property
-    def groundspeed(self) -> float:
-        return self._sample.groundspeed
-
-    @property
-    def course(self) -> float:
-        return self._sample.course
-
-    def describe(self) -> str:
-        s = self._sample
-        return (f"{self.id}: {self.autopilot.mode} t={s.t:.1f} alt={s.alt:.0f} m cas={s.cas:.1f} m/s "
-                f"hdg={math.degrees(s.yaw) % 360:.0f}")

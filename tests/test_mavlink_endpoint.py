@@ -2,7 +2,9 @@
 an AUTO landing, parameters, FTP refusal, the watchdog, fuzzed input, the tlog."""
 import json
 import math
+import os
 import random
+import shutil
 import subprocess
 import sys
 import time
@@ -215,14 +217,10 @@ def test_mavlogdump_reads_the_tlog(tmp_path):
         c.close()
         stop_sitl(proc)
     tlog = tmp_path / "out" / "OWN.tlog"
-    res = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types",
-                          "GLOBAL_POSITION_INT,COMMAND_INT,COMMAND_ACK", str(tlog)],
-                         capture_output=True, text=True, timeout=120)
-    if res.returncode != 0 and "No module named" in res.stderr:
-        tool = next(p for p in __import__("pathlib").Path(sys.executable).parent.glob("mavlogdump.py"))
-        res = subprocess.run([sys.executable, str(tool), "--types",
-                              "GLOBAL_POSITION_INT,COMMAND_INT,COMMAND_ACK", str(tlog)],
-                             capture_output=True, text=True, timeout=120)
+    tool = shutil.which("mavlogdump.py", path=os.path.dirname(sys.executable))
+    assert tool, "pymavlink's mavlogdump.py is not installed next to this Python"
+    res = subprocess.run([sys.executable, tool, "--types", "GLOBAL_POSITION_INT,COMMAND_INT,COMMAND_ACK",
+                          str(tlog)], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout.count("GLOBAL_POSITION_INT") > 20
     assert "COMMAND_INT" in res.stdout and "COMMAND_ACK" in res.stdout

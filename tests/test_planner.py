@@ -149,7 +149,7 @@ def test_likely_moves_by_family_cover_distinct_turns():
     from companion.sorts.planner import PlannerParams
     prims = PlannerParams.load().primitives
     n = prims.count if hasattr(prims, "count") else len(prims.airspeed)
-    fam = prims.horizontal_family(np.arange(n))
+    fam = prims.family
     first = np.flatnonzero(fam == fam[0])
     p_s = np.full(n, 1e-4)
     p_s[first] = 1.0                          # all the mass on one family

@@ -458,15 +458,14 @@ def _likely(prims, p_s: np.ndarray, p_r: np.ndarray, k: int, horizontal_only: bo
     vh = max(state.horizontal_speed, 1.0)
     as_is = prims.nearest(state.airspeed, math.atan(state.turn_rate * vh / G), state.climb_rate)
     if by_family:       # the k turn families with the most social mass, each's likeliest member
-        fam = prims.horizontal_family(np.arange(len(p_s)))
-        keys, inverse = np.unique(fam, return_inverse=True)
-        mass = np.bincount(inverse, weights=p_s, minlength=len(keys))
-        social = [int(np.flatnonzero(inverse == f)[np.argmax(p_s[inverse == f])])
+        fam = prims.family
+        mass = np.bincount(fam, weights=p_s)
+        social = [int(np.flatnonzero(fam == f)[np.argmax(p_s[fam == f])])
                   for f in np.argsort(-mass)[:k]]
     else:
         social = np.argsort(-p_s)[:k]
     idx = np.union1d(np.union1d(social, np.argsort(-p_r)[:k]), [as_is])
     if horizontal_only:
-        _, first = np.unique(prims.horizontal_family(idx), return_index=True)
+        _, first = np.unique(prims.family[idx], return_index=True)
         idx = idx[first]
     return idx

@@ -38,9 +38,12 @@ class PrimitiveSet:
         vh = np.sqrt(self.airspeed ** 2 - self.climb_rate ** 2)
         omega = turn_rate(vh, self.bank)
         fwd, right = arc_offsets(vh[:, None], omega[:, None], self.times[None, :])
+        _, family = np.unique(self.horizontal_family(np.arange(len(self.airspeed))),
+                              return_inverse=True)
         for name, value in (("horizontal_speed", vh), ("turn_rate", omega), ("forward", fwd),
                             ("right", right), ("up", self.climb_rate[:, None] * self.times[None, :]),
-                            ("dheading", omega[:, None] * self.times[None, :])):
+                            ("dheading", omega[:, None] * self.times[None, :]),
+                            ("family", family.astype(int))):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
 
@@ -51,6 +54,7 @@ class PrimitiveSet:
     right: np.ndarray = field(init=False, repr=False)              # (A, T)
     up: np.ndarray = field(init=False, repr=False)                 # (A, T)
     dheading: np.ndarray = field(init=False, repr=False)           # (A, T) rad
+    family: np.ndarray = field(init=False, repr=False)             # (A,) horizontal family 0..F-1
 
     @property
     def size(self) -> int:
