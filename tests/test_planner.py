@@ -162,3 +162,32 @@ def test_likely_moves_by_family_cover_distinct_turns():
     social_fams = lambda idx: set(fam[idx]) - set(fam[np.argsort(-p_r)[:3]])  # noqa: E731
     assert len(set(fam[by_fam])) > len(set(fam[by_prim]))
     assert fam[0] in set(fam[by_fam]) and len(social_fams(by_fam)) >= 2
+
+
+def test_a_conflict_between_two_others_does_not_blind_a_bystander(ctx):
+    """Two other aircraft 250 m apart and closing: their conflict is theirs.
+    A bystander 2 km off still finds safe plans (the partner's moves are not
+    all counted as losses for their clash with the background aircraft)."""
+    ego = AircraftState(0, 0, 0, 700, 0.0, 50)                          # north-bound
+    a = AircraftState(0, 2000, 2000, 700, math.radians(270), 50)        # west-bound, converging
+    b = AircraftState(0, 1750, 2000, 700, math.radians(90), 50)         # head-on with a, 250 m
+    scene = Scene(0, Agent("e", ego, "26"), (Agent("a", a, "26"), Agent("b", b, "26")))
+    d = make_planner("sorts", ctx).decide(scene)
+    # blind, it flew the first unsearched move (1 visit at most, value 0)
+    assert d.info["visits"] >= 5, f"bystander planned blind: {d.info}"
+    assert d.value is not None and d.value > -1.0
+
+
+def test_when_every_searched_move_loses_separation_the_least_bad_is_flown(ctx, params):
+    """Head-on at 350 m: no move keeps 300 m. The decision is the move that
+    keeps the most, not an arbitrary unsearched one."""
+    ego = AircraftState(0, 0, 0, 700, 0.0, 50)
+    intruder = AircraftState(0, 0, 350, 700, math.pi, 50)
+    scene = Scene(0, Agent("e", ego, "26"), (Agent("i", intruder, "26"),))
+    d = make_planner("sorts", ctx).decide(scene)
+    p = params.primitives
+    pos, _ = p.rollout(ego.east, ego.north, ego.alt, ego.heading)
+    closest = min_horizontal_distance(pos[0], p.rollout_motion(intruder)[None])
+    assert d.value == -1.0
+    assert closest[d.action] >= closest.max() - 1.0, \
+        f"flew {closest[d.action]:.0f} m of closest approach; {closest.max():.0f} m was possible"

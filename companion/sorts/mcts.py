@@ -322,10 +322,18 @@ class SortsPlanner:
         node.gate = gate
         valid = self._flyable(pos, gate)
         bg = self._background.tracks(node.depth)
+        if node.mover == PARTNER:
+            # the partner must keep clear of the ego; a conflict it cannot avoid
+            # with a background aircraft is theirs, not the ego's, and must not
+            # make every ego move look like a loss
+            valid &= ~self._clear_of(pos, node.pending_track[None])
+            if bg is not None:
+                clear = ~self._clear_of(pos, bg)
+                if (valid & clear).any():
+                    valid &= clear
+            return valid
         if bg is not None:
             valid &= ~self._clear_of(pos, bg)
-        if node.mover == PARTNER:
-            return valid & ~self._clear_of(pos, node.pending_track[None])
         # the ego: also clear of the partner's likely primitives and, on the
         # first step, of every background agent's likely primitives
         likely = []
@@ -422,6 +430,11 @@ class SortsPlanner:
         if root.n_sa.sum() == 0:
             a = self._select(root)
             return a, None
+        if not (root.valid & (root.n_sa > 0) & (root.q > -1.0 + 1e-9)).any():
+            # every move searched lost separation further on (and those were
+            # pruned): an unsearched one is no better a guess than any other,
+            # so take the one that keeps the most
+            return self._least_bad(root), -1.0
         key = np.where(root.valid, root.n_sa + 1e-6 * (root.q - root.q.min()), _NEG)
         a = int(np.argmax(key))
         return a, float(root.q[a])
