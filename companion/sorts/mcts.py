@@ -21,7 +21,9 @@ Beyond the paper, for safety when every aircraft runs this planner: the ego
 also keeps clear of the partner's likely primitives at every ego node, and
 of every background aircraft's on the first step (`_valid`); an edge into a
 node with no safe move is pruned when alternatives remain; a landing counts
-(+1) only if the partner still has a safe move.
+(+1) only if the partner still has a safe move; the partner keeps clear of
+the background only where it can (their conflict is not the ego's loss); and
+when every searched move loses separation the ego flies the least bad one.
 """
 from __future__ import annotations
 
