@@ -76,6 +76,7 @@ class _Background:
         self._states = [list(scene.agents)]     # agents at each depth
         self._tracks: list[np.ndarray] = []     # (n, T+1, 3) most likely tracks per depth
         self._likely: np.ndarray | None = None  # (n * k, T+1, 3) at depth 0
+        self._every: np.ndarray | None = None   # every horizontal move of the airborne ones, depth 0
         self._horizontal_only = math.isinf(ctx.params.separation.vertical)
         self._landed: set[int] = set()
 
@@ -92,7 +93,7 @@ class _Background:
                                    scene.wind_en) for a in (agents[i] for i in self.indices)]
             p = self.ctx.social.action_distributions(scene, self.indices,
                                                      np.stack([r[0][0] for r in rolls]))
-            nxt, tr, likely = list(agents), [], []
+            nxt, tr, likely, every = list(agents), [], [], []
             for row, i in enumerate(self.indices):
                 a = int(np.argmax(p[row]))
                 s = agents[i].state
@@ -108,6 +109,7 @@ class _Background:
                 tr.append(track)
                 if not self._tracks:   # first step: what it will most likely fly next
                     if agents[i].airborne:
+                        every.append(pos[0, _every_move(prims, self._horizontal_only)])
                         k_i = self.ctx.progress(agents[i])
                         p_r = self.ctx.reference.action_distribution(
                             self.ctx.reference_path(agents[i]), k_i, pos[0], hdg[0])
@@ -117,6 +119,7 @@ class _Background:
                                                  self.ctx.params.mcts.likely_by_family)])
             if not self._tracks:
                 self._likely = np.concatenate(likely)
+                self._every = np.concatenate(every) if every else None
             self._states.append(nxt)
             self._tracks.append(np.stack(tr))
         return self._tracks[depth]
@@ -127,6 +130,11 @@ class _Background:
         its best pattern-following ones."""
         self.tracks(0)
         return self._likely
+
+    def every_now(self) -> np.ndarray | None:
+        """Every horizontal move of every airborne background agent for the next step."""
+        self.tracks(0)
+        return self._every
 
     def agents_at(self, depth: int) -> list[Agent]:
         self.tracks(depth)
@@ -348,10 +356,30 @@ class SortsPlanner:
         if node.depth == 0 and bg is not None:
             likely.append(self._background.likely_now())
         if likely:
-            clear = ~self._clear_of(pos, np.concatenate(likely))
-            if (valid & clear).any():
-                valid &= clear
+            clear = valid & ~self._clear_of(pos, np.concatenate(likely))
+            robust = clear & self._safe_whatever_they_do(node, pos) if node.depth == 0 else None
+            if robust is not None and robust.any():
+                valid = robust
+            elif clear.any():
+                valid = clear
         return valid
+
+    def _safe_whatever_they_do(self, node: _Node, pos: np.ndarray) -> np.ndarray:
+        """(A,) the ego's first moves that keep separation over the next step
+        against every move of every other airborne aircraft. The move is
+        committed for 20 s and the others choose theirs at the same time, so
+        where such moves exist they are the only ones taken: then no pair of
+        choices can lose separation within the step, whoever misjudges whom."""
+        every = []
+        if node.partner_active:
+            every.append(node.partner_move[0][_every_move(self.ctx.primitives,
+                                                          math.isinf(self.ctx.params.separation.vertical))])
+        bg = self._background.every_now()
+        if bg is not None:
+            every.append(bg)
+        if not every:
+            return np.ones(len(pos), dtype=bool)
+        return ~self._clear_of(pos, np.concatenate(every))
 
     def _flyable(self, pos: np.ndarray, gate: np.ndarray) -> np.ndarray:
         """(A,) primitives that stay above the floor until the threshold and
@@ -460,6 +488,14 @@ class SortsPlanner:
 
 def _history(track, state: AircraftState) -> np.ndarray:
     return track if track is not None else state.position[None, :]
+
+
+def _every_move(prims, horizontal_only: bool) -> np.ndarray:
+    """Indices standing for every move: one per horizontal family when only
+    horizontal separation counts (the others differ only in climb)."""
+    if horizontal_only:
+        return np.unique(prims.family, return_index=True)[1]
+    return np.arange(len(prims.family))
 
 
 def _likely(prims, p_s: np.ndarray, p_r: np.ndarray, k: int, horizontal_only: bool,
