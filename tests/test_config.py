@@ -26,6 +26,8 @@ def edited(tmp_path, name, old, new):
     (r"^sample_interval_s = 1.0", "sample_interval_s = 3.0", r"key 'primitives.sample_interval_s': must divide"),
     (r"^model = \"learned\"", 'model = "oracle"', r"key 'social.model': must be one of"),
     (r"^lambda = 0.3", "lambda = 1.5", r"key 'ablation.lambda': must be <= 1"),
+    (r"^robust_first_move = false", 'robust_first_move = "yes"',
+     r"key 'mcts.robust_first_move': expected true or false"),
 ])
 def test_sorts_toml_errors(tmp_path, old, new, message):
     f = edited(tmp_path, "sorts.toml", old, new)

@@ -193,17 +193,22 @@ def test_when_every_searched_move_loses_separation_the_least_bad_is_flown(ctx, p
         f"flew {closest[d.action]:.0f} m of closest approach; {closest.max():.0f} m was possible"
 
 
-def test_first_move_keeps_separation_whatever_the_other_does(ctx, params):
-    """Crossing at 1.4 km: where some first move keeps 300 m against every
-    move the other aircraft could make in the same 20 s, the planner flies
-    one of those, not one that relies on guessing the other's choice."""
+def test_robust_first_move_keeps_separation_whatever_the_other_does(params, airport, rules, costmap):
+    """`robust_first_move = true`, crossing at 1.4 km: where some first move
+    keeps 300 m against every move the other aircraft could make in the same
+    20 s, the planner flies one of those, not one that relies on guessing the
+    other's choice."""
+    from dataclasses import replace
+    from companion.sorts.planner import PlanningContext
+    robust = replace(params, mcts=replace(params.mcts, robust_first_move=True))
+    ctx = PlanningContext(robust, airport, rules, costmap)
     ego = AircraftState(0, 0, 0, 700, 0.0, 50)                           # north-bound
     other = AircraftState(0, 1000, 1000, 700, math.radians(225), 50)    # south-west-bound, 1.4 km
     scene = Scene(0, Agent("e", ego, "26"), (Agent("o", other, "26"),))
     p = params.primitives
     pos, _ = p.rollout(ego.east, ego.north, ego.alt, ego.heading)
     opos, _ = p.rollout(other.east, other.north, other.alt, other.heading)
-    robust = ~violates(pos[0][:, None], opos[0][None], params.separation).any(axis=1)
-    assert robust.any() and not robust.all(), "the situation must leave some, not all, moves robust"
+    safe = ~violates(pos[0][:, None], opos[0][None], params.separation).any(axis=1)
+    assert safe.any() and not safe.all(), "the situation must leave some, not all, moves robust"
     d = make_planner("sorts", ctx).decide(scene)
-    assert robust[d.action], "flew a move some choice of the other aircraft would lose separation with"
+    assert safe[d.action], "flew a move some choice of the other aircraft would lose separation with"

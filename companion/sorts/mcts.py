@@ -24,6 +24,8 @@ node with no safe move is pruned when alternatives remain; a landing counts
 (+1) only if the partner still has a safe move; the partner keeps clear of
 the background only where it can (their conflict is not the ego's loss); and
 when every searched move loses separation the ego flies the least bad one.
+Optionally (`robust_first_move`) the first move keeps clear of every move of
+every other aircraft, where such moves exist.
 """
 from __future__ import annotations
 
@@ -357,7 +359,8 @@ class SortsPlanner:
             likely.append(self._background.likely_now())
         if likely:
             clear = valid & ~self._clear_of(pos, np.concatenate(likely))
-            robust = clear & self._safe_whatever_they_do(node, pos) if node.depth == 0 else None
+            robust = (clear & self._safe_whatever_they_do(node, pos)
+                      if node.depth == 0 and self.params.robust_first_move else None)
             if robust is not None and robust.any():
                 valid = robust
             elif clear.any():

@@ -38,6 +38,7 @@ class MctsParams:
     tcpa_horizon: float
     likely_actions: int
     likely_by_family: bool = True    # rank other aircraft's likely moves by turn family, not primitive
+    robust_first_move: bool = False  # first move clear of every move of the others, when one is
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,7 @@ class PlannerParams:
             tcpa_horizon=m.number("tcpa_horizon_s", 300.0, min=1),
             likely_actions=m.integer("likely_actions", 5, min=0, max=252),
             likely_by_family=m.string("likely_by", "family", choices=("primitive", "family")) == "family",
+            robust_first_move=m.boolean("robust_first_move", False),
         )
         m.done()
         s = cfg.section("separation")
