@@ -35,6 +35,8 @@ class Landing:
     brake_delay_s: float
     stopped_speed: float       # m/s
     aim_distance: float        # m past the threshold a pilot aims to touch down
+    go_around_speed: float = 38.6      # m/s, the climb-out speed of a missed approach
+    go_around_height: float = 244.0    # m AGL the climb-out reaches before the pilot re-plans
 
 
 @dataclass(frozen=True)
@@ -119,7 +121,9 @@ class AircraftParams:
                           units.deg_to_rad(la.number("flare_pitch_deg", 5.0, min=0, max=15)),
                           la.number("brake_delay_s", 2.0, min=0.0, max=30.0),
                           kt(la.number("stopped_speed_kt", 1.0, min=0.1, max=10)),
-                          la.number("aim_distance_m", 150, min=0, max=1000))
+                          la.number("aim_distance_m", 150, min=0, max=1000),
+                          kt(la.number("go_around_speed_kt", 75, min=20, max=200)),
+                          units.ft_to_m(la.number("go_around_height_ft", 800, min=200, max=5000)))
         la.done()
         cr = cfg.section("crash")
         crash = CrashLimits(fpm(cr.number("max_sink_fpm", 900, min=100, max=5000)),

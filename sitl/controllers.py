@@ -28,6 +28,11 @@ class PlannerController:
             self.next_decision = t + self.interval
         return self.executor.targets(t)
 
+    def missed_approach(self, agent_id: str) -> None:
+        """After a go-around's climb-out: a new pattern from here, decided now."""
+        self.planner.ctx.forget(agent_id)
+        self.next_decision = None
+
 
 class RolloutController:
     """After touchdown: roll along the runway, slowing to taxi speed, on the

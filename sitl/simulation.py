@@ -74,6 +74,7 @@ class TrafficController:
         self.occupancy_s = occupancy_s
         self.next_t = 0.0
         self.landing = False
+        self.climbing_out = False      # a planner's missed approach, flown by this controller
         self.finished = False
         self.stopped_at: float | None = None
         self.events = getattr(inner, "events", [])
@@ -102,13 +103,43 @@ class TrafficController:
             self.hand_over()
             self.events.append((t, "short final: AUTO landing"))
             return None
-        if getattr(self.inner, "leg", None) == "rollout" and hasattr(self.inner, "go_around"):
-            # past the threshold without a handover: too high or not aligned
-            self.inner.go_around(t, own, "not established for the landing")
+        if hasattr(self.inner, "go_around"):          # a pattern pilot flies its own
+            if getattr(self.inner, "leg", None) == "rollout":
+                # past the threshold without a handover: too high or not aligned
+                self.inner.go_around(t, own, "not established for the landing")
+        elif hasattr(self.inner, "missed_approach") and (self.climbing_out or
+                                                         self._missed_approach(own)):
+            return self._climb_out(t, own)
         if t + 1e-9 < self.next_t:
             return None
         self.next_t = t + self.period_s
         return self.inner.update(t, own, view)
+
+    def _missed_approach(self, own: AircraftState) -> bool:
+        """Over the runway, low, and not handed over: whatever the planner had
+        in mind, this is no landing (it would fly on at treetop height)."""
+        u, v = self.runway.to_runway(own.east, own.north)
+        height = own.alt - self.vehicle.airport.field_elevation
+        return 0.0 < u < self.runway.length and abs(v) < 500.0 and \
+            height < self.vehicle.params.landing.go_around_height - units.ft_to_m(300)
+
+    def _climb_out(self, t: float, own: AircraftState) -> GuidedTargets | None:
+        """A go-around as pilots fly it: climb straight out on the runway
+        heading; at the go-around height the planner takes over with a new
+        pattern from there."""
+        lp = self.vehicle.params.landing
+        target = self.vehicle.airport.field_elevation + lp.go_around_height
+        if not self.climbing_out:
+            self.climbing_out = True
+            self.events.append((t, "missed approach: climbing out on the runway heading"))
+        elif own.alt >= target - 15.0:
+            self.climbing_out = False
+            self.inner.missed_approach(self.vehicle.id)
+            self.next_t = t
+            return None
+        limits = self.vehicle.params.limits
+        return GuidedTargets(lp.go_around_speed, limits.max_climb, target, self.runway.heading,
+                             units.G * math.tan(math.radians(10)))
 
 
 @dataclass

@@ -170,3 +170,53 @@ def test_landings_command_stops_on_the_runway_in_every_default_wind():
     assert len(rows) == 10 and all(r["outcome"] == "stopped" for r in rows)
     assert max(r["touchdown_sink_fpm"] for r in rows) < 500
     assert all(abs(r["stop_off_centreline_m"]) < 5 for r in rows)
+
+
+class _DiveAlongTheRunway:
+    """A real, if bad, planner: descends at 500 ft/min on the runway heading,
+    200 m off the centreline, so it is never established for the landing."""
+
+    def __init__(self, runway):
+        self.runway = runway
+        self.replanned_at = []
+
+    def update(self, t, own, view):
+        from companion.types import GuidedTargets
+        return GuidedTargets(units.kt_to_mps(80), 2.5, AIRPORT.field_elevation - 50.0,
+                             self.runway.heading, units.G * math.tan(math.radians(20)))
+
+    def missed_approach(self, agent_id):
+        self.replanned_at.append(agent_id)
+
+
+def test_a_planner_low_over_the_runway_without_a_handover_goes_around():
+    """Past the threshold, low and not handed over to the AUTO landing: the
+    traffic controller climbs out on the runway heading to the go-around
+    height, then gives the planner a new start, instead of letting it fly on
+    into the ground."""
+    from sitl.simulation import TrafficController
+    from sitl.world import World
+    rw = AIRPORT.runway("26")
+    e, n = rw.from_runway(-1500.0, 200.0)
+    v = JSBSimVehicle("G", PARAMS, AIRPORT, seed=4)
+    v.start_air(AircraftState(0, float(e), float(n), AIRPORT.field_elevation + units.ft_to_m(400),
+                              rw.heading, units.kt_to_mps(80)))
+    inner = _DiveAlongTheRunway(rw)
+    ctrl = TrafficController(inner, v, rw, 1.0, 30.0)
+    world = World((0.0, 0.0), 0.05)
+    world.add("G", v, ctrl, "26")
+    lowest, climb_headings = math.inf, []
+    while world.time < 240 and not inner.replanned_at and v.crash is None:
+        world.step()
+        height = v.state.alt - AIRPORT.field_elevation
+        if rw.to_runway(v.state.east, v.state.north)[0] > 0:
+            lowest = min(lowest, height)
+        if ctrl.climbing_out and height > units.ft_to_m(300):
+            climb_headings.append(math.degrees(abs(math.remainder(v.state.heading - rw.heading,
+                                                                  2 * math.pi))))
+    assert v.crash is None, v.crash
+    assert inner.replanned_at == ["G"], "the planner should get its new start after the climb-out"
+    assert v.state.alt - AIRPORT.field_elevation > PARAMS.landing.go_around_height - 20.0
+    assert any("missed approach" in e for _, e in ctrl.events)
+    assert lowest > units.ft_to_m(30), f"sank to {units.m_to_ft(lowest):.0f} ft past the threshold"
+    assert climb_headings and max(climb_headings) < 10.0, "the climb-out holds the runway heading"
