@@ -26,6 +26,7 @@ from companion.sorts.planner import PlannerParams, PlanningContext, make_planner
 from companion.sorts.separation import min_horizontal_distance, violates
 from companion import units
 
+from .aircraft_params import AircraftParams
 from .controllers import PlannerController, RolloutController
 from .ground_contact import touchdown_summary
 from .simulation import TrafficController
@@ -70,7 +71,7 @@ class Setup:
     planner: str
     pilots: PilotConfig | None = None     # for planner "pattern"
     world: str = "kinematic"              # or "jsbsim"
-    aircraft: object = None               # AircraftParams, for the jsbsim world
+    aircraft: AircraftParams | None = None   # for the jsbsim world
 
 
 def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:

@@ -65,6 +65,13 @@ class TrafficController:
     over to the autopilot's AUTO landing, and after the stop it taxis clear
     (leaves the world) when the runway occupancy time is up."""
 
+    # a planner's missed approach: over the runway, within this of the
+    # centreline and this far below the go-around height, without a handover
+    MISSED_LATERAL_M = 500.0
+    MISSED_BELOW_GO_AROUND_M = units.ft_to_m(300)
+    CLIMB_OUT_BANK = math.radians(10)      # heading corrections only, wings nearly level
+    CLIMB_OUT_CAPTURE_M = 15.0             # this near the go-around height: the planner takes over
+
     def __init__(self, inner, vehicle: JSBSimVehicle, runway: Runway, period_s: float,
                  occupancy_s: float):
         self.inner = inner
@@ -120,8 +127,8 @@ class TrafficController:
         in mind, this is no landing (it would fly on at treetop height)."""
         u, v = self.runway.to_runway(own.east, own.north)
         height = own.alt - self.vehicle.airport.field_elevation
-        return 0.0 < u < self.runway.length and abs(v) < 500.0 and \
-            height < self.vehicle.params.landing.go_around_height - units.ft_to_m(300)
+        return 0.0 < u < self.runway.length and abs(v) < self.MISSED_LATERAL_M and \
+            height < self.vehicle.params.landing.go_around_height - self.MISSED_BELOW_GO_AROUND_M
 
     def _climb_out(self, t: float, own: AircraftState) -> GuidedTargets | None:
         """A go-around as pilots fly it: climb straight out on the runway
@@ -132,14 +139,14 @@ class TrafficController:
         if not self.climbing_out:
             self.climbing_out = True
             self.events.append((t, "missed approach: climbing out on the runway heading"))
-        elif own.alt >= target - 15.0:
+        elif own.alt >= target - self.CLIMB_OUT_CAPTURE_M:
             self.climbing_out = False
             self.inner.missed_approach(self.vehicle.id)
             self.next_t = t
             return None
         limits = self.vehicle.params.limits
         return GuidedTargets(lp.go_around_speed, limits.max_climb, target, self.runway.heading,
-                             units.G * math.tan(math.radians(10)))
+                             units.G * math.tan(self.CLIMB_OUT_BANK))
 
 
 @dataclass

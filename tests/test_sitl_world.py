@@ -26,6 +26,18 @@ def feed(rx, seconds, dt=0.05, start=0.0, ident="T1"):
     return t
 
 
+def heard_each_second(rx, seconds, ident="T1"):
+    """Report once a second for `seconds`; (second, when heard, report) for
+    each second the receiver's table holds the target."""
+    out = []
+    for k in range(seconds):
+        rx.observe(float(k), ident, report(float(k)))
+        entry = rx.table(float(k)).get(ident)
+        if entry is not None:
+            out.append((k, *entry))
+    return out
+
+
 def test_adsb_receiver_rate_latency_noise_dropouts_and_staleness():
     # perfect receiver: heard about once a second, 0.5 s late
     rx = AdsbReceiver(AdsbConfig(rate_hz=1.0, latency_s=0.5), np.random.default_rng(1))
@@ -42,22 +54,12 @@ def test_adsb_receiver_rate_latency_noise_dropouts_and_staleness():
         assert abs((when - r.t) - 0.5) < 0.06          # the report is half a second old
     # noise: positions scatter with the configured sigma
     rx = AdsbReceiver(AdsbConfig(position_noise_m=10.0), np.random.default_rng(2))
-    lats = []
-    for k in range(400):
-        rx.observe(float(k), "T1", report(float(k)))
-        tab = rx.table(float(k))
-        if "T1" in tab:
-            lats.append(tab["T1"][1].lat)
+    lats = [r.lat for _, _, r in heard_each_second(rx, 400)]
     sigma_m = np.std(np.array(lats) - 40.8) * 111_000
     assert 7.0 < sigma_m < 13.0
     # dropouts: some squitters are lost, so tslc grows; a silent target goes stale after 5 s
     rx = AdsbReceiver(AdsbConfig(dropout=0.5), np.random.default_rng(3))
-    ages = []
-    for k in range(200):
-        rx.observe(float(k), "T1", report(float(k)))
-        tab = rx.table(float(k))
-        if "T1" in tab:
-            ages.append(k - tab["T1"][0])
+    ages = [k - when for k, when, _ in heard_each_second(rx, 200)]
     assert max(ages) >= 2 and 0.3 < ages.count(0) / len(ages) < 0.7
     t = feed(rx, 1.0, start=300.0)
     assert "T1" in rx.table(t)

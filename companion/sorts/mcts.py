@@ -78,7 +78,7 @@ class _Background:
         self._states = [list(scene.agents)]     # agents at each depth
         self._tracks: list[np.ndarray] = []     # (n, T+1, 3) most likely tracks per depth
         self._likely: np.ndarray | None = None  # (n * k, T+1, 3) at depth 0
-        self._every: np.ndarray | None = None   # every horizontal move of the airborne ones, depth 0
+        self._first_moves: list[np.ndarray] = []   # depth 0: all primitives of each airborne one
         self._horizontal_only = math.isinf(ctx.params.separation.vertical)
         self._landed: set[int] = set()
 
@@ -95,7 +95,7 @@ class _Background:
                                    scene.wind_en) for a in (agents[i] for i in self.indices)]
             p = self.ctx.social.action_distributions(scene, self.indices,
                                                      np.stack([r[0][0] for r in rolls]))
-            nxt, tr, likely, every = list(agents), [], [], []
+            nxt, tr, likely = list(agents), [], []
             for row, i in enumerate(self.indices):
                 a = int(np.argmax(p[row]))
                 s = agents[i].state
@@ -111,7 +111,7 @@ class _Background:
                 tr.append(track)
                 if not self._tracks:   # first step: what it will most likely fly next
                     if agents[i].airborne:
-                        every.append(pos[0, _every_move(prims, self._horizontal_only)])
+                        self._first_moves.append(pos[0])
                         k_i = self.ctx.progress(agents[i])
                         p_r = self.ctx.reference.action_distribution(
                             self.ctx.reference_path(agents[i]), k_i, pos[0], hdg[0])
@@ -121,7 +121,6 @@ class _Background:
                                                  self.ctx.params.mcts.likely_by_family)])
             if not self._tracks:
                 self._likely = np.concatenate(likely)
-                self._every = np.concatenate(every) if every else None
             self._states.append(nxt)
             self._tracks.append(np.stack(tr))
         return self._tracks[depth]
@@ -134,9 +133,13 @@ class _Background:
         return self._likely
 
     def every_now(self) -> np.ndarray | None:
-        """Every horizontal move of every airborne background agent for the next step."""
+        """Every move of every airborne background agent for the next step
+        (one per turn family when separation is horizontal only)."""
         self.tracks(0)
-        return self._every
+        if not self._first_moves:
+            return None
+        pick = _every_move(self.ctx.primitives, self._horizontal_only)
+        return np.concatenate([pos[pick] for pos in self._first_moves])
 
     def agents_at(self, depth: int) -> list[Agent]:
         self.tracks(depth)
@@ -149,6 +152,7 @@ class SortsPlanner:
     def __init__(self, ctx: PlanningContext):
         self.ctx = ctx
         self.params = ctx.params.mcts
+        self._horizontal_only = math.isinf(ctx.params.separation.vertical)
         self._reach_of = (None, None)       # (rollout, its excursion): computed once per node
 
     # -- public -------------------------------------------------------------------
@@ -352,8 +356,7 @@ class SortsPlanner:
         if node.partner_active:
             p_pos, _, p_s, _ = node.partner_move
             likely.append(p_pos[_likely(self.ctx.primitives, p_s, node.partner_move[3],
-                                         self.params.likely_actions,
-                                         math.isinf(self.ctx.params.separation.vertical),
+                                         self.params.likely_actions, self._horizontal_only,
                                          node.states[PARTNER], self.params.likely_by_family)])
         if node.depth == 0 and bg is not None:
             likely.append(self._background.likely_now())
@@ -375,8 +378,7 @@ class SortsPlanner:
         choices can lose separation within the step, whoever misjudges whom."""
         every = []
         if node.partner_active:
-            every.append(node.partner_move[0][_every_move(self.ctx.primitives,
-                                                          math.isinf(self.ctx.params.separation.vertical))])
+            every.append(node.partner_move[0][_every_move(self.ctx.primitives, self._horizontal_only)])
         bg = self._background.every_now()
         if bg is not None:
             every.append(bg)
@@ -496,9 +498,7 @@ def _history(track, state: AircraftState) -> np.ndarray:
 def _every_move(prims, horizontal_only: bool) -> np.ndarray:
     """Indices standing for every move: one per horizontal family when only
     horizontal separation counts (the others differ only in climb)."""
-    if horizontal_only:
-        return np.unique(prims.family, return_index=True)[1]
-    return np.arange(len(prims.family))
+    return prims.family_first if horizontal_only else np.arange(prims.size)
 
 
 def _likely(prims, p_s: np.ndarray, p_r: np.ndarray, k: int, horizontal_only: bool,

@@ -38,12 +38,13 @@ class PrimitiveSet:
         vh = np.sqrt(self.airspeed ** 2 - self.climb_rate ** 2)
         omega = turn_rate(vh, self.bank)
         fwd, right = arc_offsets(vh[:, None], omega[:, None], self.times[None, :])
-        _, family = np.unique(self.horizontal_family(np.arange(len(self.airspeed))),
-                              return_inverse=True)
+        _, family_first, family = np.unique(self.horizontal_family(np.arange(len(self.airspeed))),
+                                            return_index=True, return_inverse=True)
         for name, value in (("horizontal_speed", vh), ("turn_rate", omega), ("forward", fwd),
                             ("right", right), ("up", self.climb_rate[:, None] * self.times[None, :]),
                             ("dheading", omega[:, None] * self.times[None, :]),
-                            ("family", family.astype(int))):
+                            ("family", family.astype(int)),
+                            ("family_first", family_first.astype(int))):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
 
@@ -55,6 +56,7 @@ class PrimitiveSet:
     up: np.ndarray = field(init=False, repr=False)                 # (A, T)
     dheading: np.ndarray = field(init=False, repr=False)           # (A, T) rad
     family: np.ndarray = field(init=False, repr=False)             # (A,) horizontal family 0..F-1
+    family_first: np.ndarray = field(init=False, repr=False)       # (F,) one primitive per family
 
     @property
     def size(self) -> int:
