@@ -14,7 +14,7 @@ import numpy as np
 from .airport import Airport, PatternRules
 from .arrivals import ring_arrival, ring_bearings
 from .sorts.costmap import CostMap
-from .sorts.planner import PlannerParams, PlanningContext, make_planner
+from .sorts import PlannerParams, PlanningContext, make_planner
 from .types import Agent, Scene
 from . import units
 

@@ -54,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _load(args):
     from .sorts.costmap import CostMap
-    from .sorts.planner import PlannerParams
+    from .sorts import PlannerParams
     airport = load_airport(args.airport)
     rules = PatternRules.load(args.pattern_rules)
     params = PlannerParams.load(args.params)

@@ -109,3 +109,16 @@ class GuidedTargets:
         require_finite("GuidedTargets", airspeed=self.airspeed, climb_rate=self.climb_rate,
                        altitude=self.altitude, heading=self.heading,
                        lateral_accel=self.lateral_accel)
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One item of an autopilot mission, as MAVLink's mission protocol carries
+    it: `command` is the MAV_CMD number; item 0 is home (ArduPilot)."""
+
+    seq: int
+    command: int
+    lat: float              # deg
+    lon: float              # deg
+    alt: float              # m MSL
+    params: tuple = ()

@@ -6,9 +6,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from companion import units
-from companion.config import load_toml, params_path
-
-DEFAULT_AIRCRAFT = params_path("aircraft", "c172p.toml")
+from companion.aircraft import DEFAULT_AIRCRAFT, ApproachProfile
+from companion.config import load_toml
 
 
 @dataclass(frozen=True)
@@ -25,8 +24,8 @@ class Limits:
 
 @dataclass(frozen=True)
 class Landing:
-    approach_speed: float      # m/s
-    glide_slope: float         # rad
+    """How the autopilot flies the AUTO landing it is handed (the approach
+    itself is the companion's ApproachProfile)."""
     flaps: float               # 0..1
     flap_speed: float          # m/s
     flare_height: float        # m, wheel height
@@ -34,9 +33,6 @@ class Landing:
     flare_pitch: float         # rad, the flare attitude
     brake_delay_s: float
     stopped_speed: float       # m/s
-    aim_distance: float        # m past the threshold a pilot aims to touch down
-    go_around_speed: float = 38.6      # m/s, the climb-out speed of a missed approach
-    go_around_height: float = 244.0    # m AGL the climb-out reaches before the pilot re-plans
 
 
 @dataclass(frozen=True)
@@ -76,6 +72,7 @@ class AircraftParams:
     autopilot_rate_hz: int
     cg_height: float           # m
     limits: Limits
+    approach: ApproachProfile
     landing: Landing
     crash: CrashLimits
     gains: Gains
@@ -112,18 +109,14 @@ class AircraftParams:
                         units.ft_to_m(li.number("rtl_altitude_ft_agl", 1500, min=100, max=10000)))
         li.done()
         la = cfg.section("landing")
-        landing = Landing(kt(la.number("approach_speed_kt", 65, min=20, max=200)),
-                          units.deg_to_rad(la.number("glide_slope_deg", 3.0, min=1.0, max=8.0)),
-                          la.number("flaps", 0.66, min=0.0, max=1.0),
+        approach = ApproachProfile.from_section(la)
+        landing = Landing(la.number("flaps", 0.66, min=0.0, max=1.0),
                           kt(la.number("flap_speed_kt", 85, min=20, max=200)),
                           units.ft_to_m(la.number("flare_height_ft", 20, min=2, max=100)),
                           units.deg_to_rad(la.number("flare_pitch_rate_dps", 1.5, min=0.2, max=10)),
                           units.deg_to_rad(la.number("flare_pitch_deg", 5.0, min=0, max=15)),
                           la.number("brake_delay_s", 2.0, min=0.0, max=30.0),
-                          kt(la.number("stopped_speed_kt", 1.0, min=0.1, max=10)),
-                          la.number("aim_distance_m", 150, min=0, max=1000),
-                          kt(la.number("go_around_speed_kt", 75, min=20, max=200)),
-                          units.ft_to_m(la.number("go_around_height_ft", 800, min=200, max=5000)))
+                          kt(la.number("stopped_speed_kt", 1.0, min=0.1, max=10)))
         la.done()
         cr = cfg.section("crash")
         crash = CrashLimits(fpm(cr.number("max_sink_fpm", 900, min=100, max=5000)),
@@ -142,5 +135,5 @@ class AircraftParams:
         base_extension = units.nm_to_m(pt.number("base_extension_nm", 0.0, min=0, max=5))
         pt.done()
         cfg.done()
-        return AircraftParams(model, rate, ap_rate, cg, limits, landing, crash, gains,
+        return AircraftParams(model, rate, ap_rate, cg, limits, approach, landing, crash, gains,
                               base_extension, str(path))

@@ -29,14 +29,15 @@ from dataclasses import dataclass, field, replace
 from companion import units
 from companion.geo import flat_offset
 from companion.units import wrap_pi
-from companion.types import GuidedTargets
+from companion.link.mavlink import ML
+from companion.types import GuidedTargets, MissionItem
 
-from .aircraft_params import AircraftParams, Landing
+from .aircraft_params import AircraftParams
 from .jsbsim_fdm import Controls, FdmSample
 
 MODES = ("GUIDED", "LOITER", "CIRCLE", "RTL", "AUTO")
 HEADING_COURSE, HEADING_HEADING = 0, 1        # MAVLink HEADING_TYPE
-NAV_WAYPOINT, NAV_LAND = 16, 21               # MAV_CMD_NAV_*
+NAV_WAYPOINT, NAV_LAND = ML.MAV_CMD_NAV_WAYPOINT, ML.MAV_CMD_NAV_LAND
 WAYPOINT_RADIUS = 150.0                       # m, a waypoint counts as reached
 ROLLOUT_ELEVATOR = 0.0                        # neutral: back stick at speed lifts it off again
 ROLLOUT_BRAKE_FAST = 0.3                      # brake above 12 m/s (full below)
@@ -60,34 +61,6 @@ class PI:
 
     def reset(self):
         self.i = 0.0
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    seq: int
-    command: int
-    lat: float              # deg
-    lon: float              # deg
-    alt: float              # m MSL
-    params: tuple = ()
-
-
-APPROACH_FIX_M = 2000.0     # the landing line starts this far out on the extended centreline
-
-
-def landing_mission(airport, runway, landing: Landing) -> list[MissionItem]:
-    """Home, an approach fix on the extended centreline (on the glide slope),
-    and NAV_LAND on the centreline `landing.aim_distance` past the threshold.
-    Flown from item 2 (the landing), the fix only defines the final course."""
-    fr = airport.frame
-    aim = landing.aim_distance
-    items = [MissionItem(0, NAV_WAYPOINT, fr.lat0_deg, fr.lon0_deg, airport.field_elevation)]
-    for seq, (u, cmd) in enumerate(((-APPROACH_FIX_M, NAV_WAYPOINT), (aim, NAV_LAND)), 1):
-        e, n = runway.from_runway(u, 0.0)
-        lat, lon, _ = fr.to_geodetic(float(e), float(n), airport.field_elevation)
-        alt = airport.field_elevation + max(aim - u, 0.0) * math.tan(landing.glide_slope)
-        items.append(MissionItem(seq, cmd, lat, lon, alt))
-    return items
 
 
 @dataclass
@@ -278,7 +251,7 @@ class GuidedAutopilot:
         return LandingState(start, point, item.alt, course)
 
     def _land(self, s: FdmSample, pos, dt) -> Controls:
-        L, lp, lim = self.nav.landing, self.p.landing, self.p.limits
+        L, lp, lim, ap = self.nav.landing, self.p.landing, self.p.limits, self.p.approach
         along = (math.sin(L.course), math.cos(L.course))
         de, dn = pos[0] - L.point[0], pos[1] - L.point[1]
         to_go = -(de * along[0] + dn * along[1])             # m before the aim point
@@ -292,10 +265,10 @@ class GuidedAutopilot:
             L.phase = "flare"
             self.nav.events.append((s.t, "landing: flare"))
         if L.phase == "approach":
-            path_alt = L.alt + self.p.cg_height + max(to_go, 0.0) * math.tan(lp.glide_slope)
+            path_alt = L.alt + self.p.cg_height + max(to_go, 0.0) * math.tan(ap.glide_slope)
             flaps = lp.flaps if (s.cas < lp.flap_speed and to_go < 6000) else 0.0
-            vs_ff = -s.groundspeed * math.tan(lp.glide_slope)
-            return self._fly(s, dt, lp.approach_speed, path_alt, lim.max_descent, course, True,
+            vs_ff = -s.groundspeed * math.tan(ap.glide_slope)
+            return self._fly(s, dt, ap.approach_speed, path_alt, lim.max_descent, course, True,
                              lim.roll_limit, flaps, climb_ff=vs_ff, capture=0.08)
         if L.phase == "flare":
             if s.wow_mains:
@@ -307,7 +280,7 @@ class GuidedAutopilot:
                     L.flare_pitch = math.degrees(s.pitch)
                 L.flare_pitch = min(L.flare_pitch + math.degrees(lp.flare_pitch_rate) * dt,
                                     math.degrees(lp.flare_pitch))
-                c = self._fly(s, dt, lp.approach_speed, None, lim.max_descent, course, True,
+                c = self._fly(s, dt, ap.approach_speed, None, lim.max_descent, course, True,
                               math.radians(10), lp.flaps, throttle=0.0, pitch_cmd=L.flare_pitch)
                 align = math.degrees(wrap_pi(L.course - s.yaw))
                 c = replace(c, rudder=clip(-0.06 * align, -1, 1))

@@ -14,7 +14,7 @@ from tqdm import tqdm
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.cli_util import run_main, setup_logging
 from companion.sorts.costmap import CostMap
-from companion.sorts.planner import PlannerParams, make_social
+from companion.sorts import PlannerParams, make_social
 from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
 
 from .experiment import DEFAULT_SELFPLAY, SelfPlayConfig

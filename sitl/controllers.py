@@ -1,37 +1,105 @@
-"""Controllers that live inside the simulator process."""
+"""Controllers that live inside the simulator process (see sitl.world.Controller).
+
+Planner-flown aircraft run the companion's own PlannerPilot; these classes
+only connect it (and the rule-based pattern pilots) to a world's aircraft.
+"""
 from __future__ import annotations
 
 import math
 
 from companion.airport import Runway
-from companion.sorts.planner import Decision, Planner
-from companion.sorts.primitives import PrimitiveExecutor, PrimitiveSet
+from companion.autonomy.approach import LANDING_ITEM, landing_mission, short_final
+from companion.autonomy.pilot import PlannerPilot
 from companion.types import AircraftState, GuidedTargets
 
 
-class PlannerController:
-    """An in-process planner: decides every primitive duration on the world
-    clock and flies the chosen primitive as guided targets."""
+class PlannedFlight:
+    """The kinematic world: the pilot's targets, every tick (no handover; the
+    experiment ends the flight at the landing gate)."""
 
-    def __init__(self, planner: Planner, primitives: PrimitiveSet, lead_s: float):
-        self.planner = planner
-        self.executor = PrimitiveExecutor(primitives, lead_s)
-        self.interval = primitives.duration
-        self.next_decision: float | None = None
-        self.decisions: list[Decision] = []
+    def __init__(self, pilot: PlannerPilot):
+        self.pilot = pilot
+        self.decisions = pilot.decisions
+        self.events = pilot.events
 
-    def update(self, t: float, own: AircraftState, view) -> GuidedTargets:
-        if self.next_decision is None or t >= self.next_decision - 1e-9:
-            decision = self.planner.decide(view.scene())
-            self.decisions.append(decision)
-            self.executor.start(decision.action, own)
-            self.next_decision = t + self.interval
-        return self.executor.targets(t)
+    def update(self, t: float, own: AircraftState, view) -> GuidedTargets | None:
+        return self.pilot.step(t, own, view.scene).targets
 
-    def missed_approach(self, agent_id: str) -> None:
-        """After a go-around's climb-out: a new pattern from here, decided now."""
-        self.planner.ctx.forget(agent_id)
-        self.next_decision = None
+
+class MavlinkControlled:
+    """Targets come over MAVLink; the world asks nothing of this controller.
+    After an AUTO landing's stop it taxis clear (leaves the world) when the
+    runway occupancy time is up, as in-process traffic does."""
+
+    def __init__(self, vehicle=None, occupancy_s: float | None = None):
+        self.vehicle = vehicle
+        self.occupancy_s = occupancy_s
+        self.stopped_at: float | None = None
+        self.finished = False
+
+    def update(self, t, own, view):
+        v = self.vehicle
+        if v is not None and self.occupancy_s is not None and v.landed:
+            if self.stopped_at is None:
+                self.stopped_at = t
+            self.finished = t - self.stopped_at >= self.occupancy_s
+        return None
+
+
+class TrafficController:
+    """An in-process pilot (pattern pilot or planner) flying a JSBSim aircraft
+    in GUIDED. It hands over to the autopilot's AUTO landing on a short final
+    (a planner's pilot decides that itself, a pattern pilot is checked here),
+    and after the stop it taxis clear (leaves the world) when the runway
+    occupancy time is up. A pattern pilot is asked every `period_s`."""
+
+    def __init__(self, inner, vehicle, runway: Runway, period_s: float, occupancy_s: float):
+        self.inner = inner
+        self.vehicle = vehicle
+        self.runway = runway
+        self.period_s = period_s
+        self.occupancy_s = occupancy_s
+        self.next_t = 0.0
+        self.landing = False
+        self.finished = False
+        self.stopped_at: float | None = None
+        self.events = getattr(inner, "events", [])
+
+    def hand_over(self) -> None:
+        """Land now, from wherever it is (self-play: the landing gate was crossed)."""
+        if not self.landing:
+            v = self.vehicle
+            v.autopilot.set_mission(landing_mission(v.airport, self.runway, v.params.approach),
+                                    current=LANDING_ITEM)
+            v.autopilot.set_mode("AUTO", v.sample)
+            self.landing = True
+
+    def update(self, t: float, own: AircraftState, view) -> GuidedTargets | None:
+        v = self.vehicle
+        if self.landing:
+            if v.landed and self.stopped_at is None:
+                self.stopped_at = t
+            if self.stopped_at is not None and t - self.stopped_at >= self.occupancy_s:
+                self.finished = True
+            return None
+        if v.crash is not None:
+            return None
+        if isinstance(self.inner, PlannerPilot):
+            step = self.inner.step(t, own, view.scene)
+            if step.hand_over:
+                self.hand_over()
+            return step.targets
+        if short_final(self.runway, own, v.airport.field_elevation, v.params.approach):
+            self.hand_over()
+            self.events.append((t, "short final: AUTO landing"))
+            return None
+        if getattr(self.inner, "leg", None) == "rollout":
+            # past the threshold without a handover: too high or not aligned
+            self.inner.go_around(t, own, "not established for the landing")
+        if t + 1e-9 < self.next_t:
+            return None
+        self.next_t = t + self.period_s
+        return self.inner.update(t, own, view)
 
 
 class RolloutController:

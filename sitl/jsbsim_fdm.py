@@ -212,7 +212,7 @@ class JSBSimFDM:
         last = self._last_controls
         f = self.fdm
         for name, value in zip(_CONTROL_PROPERTIES, (c.aileron, c.elevator, c.rudder, c.throttle,
-                                                      c.flaps, c.brake, c.brake, c.steer)):
+                                                      c.flaps, c.brake, c.brake, c.steer), strict=True):
             if last.get(name) != value:
                 f[name] = value
                 last[name] = value

@@ -2,7 +2,7 @@
 
 For tuning and checking the autopilot's landing: each case starts trimmed on
 the extended centreline on the glide slope, takes the landing mission traffic
-uses (sitl.autopilot.landing_mission), switches to AUTO and flies to a stop
+uses (companion.autonomy.approach.landing_mission), switches to AUTO and flies to a stop
 (or a crash). Winds are given
 relative to the runway: the default set covers calm, headwinds, a tailwind,
 pure and quartering crosswinds from both sides.
@@ -13,11 +13,11 @@ import math
 
 from companion import units
 from companion.airport import Airport
+from companion.autonomy.approach import LANDING_ITEM, landing_mission
 from companion.geo import wind_vector
 from companion.types import AircraftState
 
 from .aircraft_params import AircraftParams
-from .autopilot import landing_mission
 from .jsbsim_fdm import Turbulence
 from .vehicle import JSBSimVehicle
 
@@ -33,13 +33,13 @@ def fly_landing(airport: Airport, params: AircraftParams, runway: str, final_nm:
     wind_from = (rw.heading + math.radians(relative_from_deg)) % (2 * math.pi)
     wind = wind_vector(wind_from, units.kt_to_mps(speed_kt))
     e, n = rw.from_runway(-units.nm_to_m(final_nm), 0.0)
-    aim = params.landing.aim_distance
-    alt = airport.field_elevation + (units.nm_to_m(final_nm) + aim) * math.tan(params.landing.glide_slope)
+    aim = params.approach.aim_distance
+    alt = airport.field_elevation + (units.nm_to_m(final_nm) + aim) * math.tan(params.approach.glide_slope)
     v = JSBSimVehicle("LAND", params, airport, seed=seed,
                       turbulence=Turbulence.named(turbulence, units.kt_to_mps(speed_kt)))
-    v.start_air(AircraftState(0.0, float(e), float(n), alt, rw.heading, params.landing.approach_speed + 5.0),
+    v.start_air(AircraftState(0.0, float(e), float(n), alt, rw.heading, params.approach.approach_speed + 5.0),
                 wind_en=wind)
-    v.autopilot.set_mission(landing_mission(airport, rw, params.landing), current=2)
+    v.autopilot.set_mission(landing_mission(airport, rw, params.approach), current=LANDING_ITEM)
     v.autopilot.set_mode("AUTO", v.sample)
     while v.sample.t < timeout_s and not v.landed and v.crash is None:
         v.step(0.05, wind)

@@ -17,13 +17,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from companion.link.ardupilot import (CMD_GUIDED_CHANGE_ALTITUDE, CMD_GUIDED_CHANGE_HEADING,
-                                      CMD_GUIDED_CHANGE_SPEED, PLANE_MODE_NAMES, PLANE_MODES,
-                                      VEHICLE_COMPONENT)
-from companion.link.mavlink import ML, connect, read_messages
+from companion.link.mavlink import ML, PLANE_MODE_NAMES, PLANE_MODES, connect, read_messages
+from companion.types import MissionItem
 
 from .adsb import EMITTER_LIGHT, SQUAWK_VFR, AdsbConfig, AdsbReceiver, icao_for, report_of
-from .autopilot import NAV_LAND, NAV_WAYPOINT, MissionItem
+from .autopilot import NAV_LAND, NAV_WAYPOINT
 from .vehicle import JSBSimVehicle
 
 log = logging.getLogger(__name__)
@@ -103,7 +101,7 @@ class VehicleEndpoint:
         self.url = url
         self.sysid = sysid
         self.config = config
-        self.conn = connect(url, sysid, VEHICLE_COMPONENT)
+        self.conn = connect(url, sysid, ML.MAV_COMP_ID_AUTOPILOT1)
         self.mav = self.conn.mav
         self.epoch = time.time() if epoch_unix_s is None else epoch_unix_s
         self.stats = Stats()
@@ -209,7 +207,7 @@ class VehicleEndpoint:
         if self._tlog is not None:
             self._tlog.write(self._stamp() + msg.get_msgbuf())
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
-        if peer[0] == self.sysid and peer[1] == VEHICLE_COMPONENT:
+        if peer[0] == self.sysid and peer[1] == ML.MAV_COMP_ID_AUTOPILOT1:
             return                                     # our own echo
         if peer == self._companion:
             self._companion_alive()
@@ -218,7 +216,7 @@ class VehicleEndpoint:
             return
         if hasattr(msg, "target_system") and msg.target_system not in (0, self.sysid):
             return
-        if hasattr(msg, "target_component") and msg.target_component not in (0, VEHICLE_COMPONENT):
+        if hasattr(msg, "target_component") and msg.target_component not in (0, ML.MAV_COMP_ID_AUTOPILOT1):
             return
         try:
             handler(msg, peer)
@@ -625,7 +623,7 @@ class VehicleEndpoint:
                                 PLANE_MODES[ap.mode], state)
 
     def _send_once(self, mid: int) -> bool:
-        v, s = self.vehicle, self.vehicle.sample
+        s = self.vehicle.sample
         mav = self.mav
         if mid == ML.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             mav.global_position_int_send(self.boot_ms, int(round(s.lat * 1e7)), int(round(s.lon * 1e7)),

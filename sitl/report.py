@@ -26,7 +26,9 @@ def table_markdown(summaries: list[dict]) -> str:
     rank = {"pattern": 0, "ablation": 1, "sorts": 2}
     rows = sorted(summaries, key=lambda s: (s["agents"], rank.get(s["planner"], 3),
                                             s.get("social") != "cv"))
-    pct = lambda x: "-" if x is None else f"{100 * x:.1f}"
+
+    def pct(x):
+        return "-" if x is None else f"{100 * x:.1f}"
     lines = [
         "| # Agents | Algorithm | Success (↑%) | LS (↓%) | Timeout (↓%) | Offtrack (↓%) | "
         "Ground (↓%) | RE (km) | NMAC (%) | LoS 0.3 km (%) | Close landings (%) | p50 / p99 ms | "

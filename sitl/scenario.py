@@ -17,7 +17,7 @@ from pathlib import Path
 
 from companion import units
 from companion.airport import Airport, load_airport
-from companion.config import ConfigError, Section, load_toml, params_path
+from companion.config import Section, load_toml, params_path
 from companion.geo import wind_vector
 
 from .adsb import AdsbConfig

@@ -18,19 +18,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from companion import units
 from companion.airport import Airport, PatternRules
 from companion.arrivals import ring_arrival, ring_bearings
+from companion.autonomy.monitor import SeparationMonitor
+from companion.autonomy.pilot import Landing, PlannerPilot
 from companion.geo import wind_vector
+from companion.sorts import PlannerParams, PlanningContext, make_planner
 from companion.sorts.costmap import CostMap
-from companion.sorts.planner import PlannerParams, PlanningContext, make_planner
-from companion.sorts.separation import min_horizontal_distance, violates
-from companion import units
 
 from .aircraft_params import AircraftParams
-from .controllers import PlannerController, RolloutController
-from .ground_contact import touchdown_summary
-from .simulation import TrafficController
+from .controllers import PlannedFlight, RolloutController, TrafficController
 from .experiment import SelfPlayConfig
+from .ground_contact import touchdown_summary
 from .kinematic import KinematicAircraft
 from .pilots import PatternPilot, PilotConfig, PilotStyle
 from .world import World
@@ -46,18 +46,9 @@ class AgentRecord:
     track: list = field(default_factory=list)     # positions at every tick
     end: str | None = None                        # how the flight ended
     end_time: float | None = None
-    los: bool = False
-    los_wide: bool = False
-    nmac: bool = False
-    los_points: list = field(default_factory=list)
     threshold_height_ft: float | None = None      # crossing height of a landing
-    min_separation_m: float = math.inf
     decisions_ms: list = field(default_factory=list)
     go_arounds: int = 0                           # jsbsim world: gate crossings not established to land
-
-    @property
-    def outcome(self) -> str:
-        return "los" if self.los else (self.end or "timeout")
 
 
 @dataclass(frozen=True)
@@ -102,12 +93,15 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         else:
             ctx = PlanningContext(params, ap, rules, setup.costmap)
             ctx.set_reference_path(ident, paths[ident])
-            controllers[ident] = PlannerController(make_planner(setup.planner, ctx),
-                                                   params.primitives, params.executor_lead)
+            landing = Landing(ap, runway, setup.aircraft.approach) if jsbsim else None
+            controllers[ident] = PlannerPilot(ident, make_planner(setup.planner, ctx), params.primitives,
+                                              params.executor_lead, 1.0 if jsbsim else cfg.dt, landing)
         if jsbsim:
             fdm = _jsbsim_aircraft(setup, ident, start, wind, seed, episode, i)
             controller = TrafficController(controllers[ident], fdm, runway, 1.0,
                                            cfg.runway_occupancy_s)
+        elif isinstance(controllers[ident], PlannerPilot):
+            fdm, controller = KinematicAircraft(start), PlannedFlight(controllers[ident])
         else:
             fdm, controller = KinematicAircraft(start), controllers[ident]
         world.add(ident, fdm, controller, runway.ident)
@@ -115,6 +109,8 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         records[ident].track.append(start.position.tolist())
 
     max_time = cfg.max_steps * params.primitives.duration
+    separation = SeparationMonitor((cfg.los, cfg.los_wide, cfg.nmac))
+    separation.start({a.id: a.state.position for a in world.active()})
     before = {a.id: a.state.position for a in world.active()}
     def flying() -> bool:        # in the jsbsim world, landings are flown to the stop too
         return any(a.airborne or (jsbsim and not a.fdm.landed and a.fdm.crash is None)
@@ -127,7 +123,7 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         now = [a for a in world.active() if a.airborne]
         for a in now:
             records[a.id].track.append(a.state.position.tolist())
-        _check_separation(cfg, now, before, records, world.time)
+        separation.update(world.time, {a.id: a.state.position for a in now})
         for a in now:
             seg = np.stack([before[a.id], a.state.position])
             end = None
@@ -175,11 +171,15 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         rec.decisions_ms = [d.elapsed_s * 1000.0 for d in getattr(controllers[ident], "decisions", [])]
         track = np.array(rec.track)
         ref_err = float(np.mean(paths[ident].distance_to(track))) / 1000.0
+        los = separation.entered(ident, cfg.los.name)
+        closest = separation.closest(ident)
         out_agents.append({
-            "id": ident, "outcome": rec.outcome, "end": rec.end, "end_time_s": rec.end_time,
+            "id": ident, "outcome": "los" if los else (rec.end or "timeout"), "end": rec.end,
+            "end_time_s": rec.end_time,
             "spawn_bearing_deg": rec.spawn_bearing_deg, "spawn_height_ft_agl": rec.spawn_height_ft_agl,
-            "los": rec.los, "los_300m": rec.los_wide, "nmac": rec.nmac,
-            "min_separation_m": None if math.isinf(rec.min_separation_m) else round(rec.min_separation_m, 1),
+            "los": los, "los_300m": separation.entered(ident, cfg.los_wide.name),
+            "nmac": separation.entered(ident, cfg.nmac.name),
+            "min_separation_m": None if closest is None else round(closest, 1),
             "steps": len(rec.decisions_ms), "reference_error_km": round(ref_err, 4),
             "threshold_height_ft": rec.threshold_height_ft, "landing_gap_s": gap.get(ident),
             "go_arounds": rec.go_arounds,
@@ -189,33 +189,13 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                           if jsbsim else None),
             "crash": (world.aircraft[ident].fdm.crash.reason
                       if jsbsim and world.aircraft[ident].fdm.crash else None),
-            "los_points": rec.los_points,
+            "los_points": ([separation.first_loss[ident][cfg.los.name]] if los else []),
             "track": [[round(v, 1) for v in p] for p in rec.track[::5]] + [[round(v, 1) for v in rec.track[-1]]],
             "reference": [[round(v, 1) for v in p] for p in paths[ident].points[::5].tolist()],
         })
     return {"episode": episode, "seed": seed, "runway": runway.ident,
             "wind_from_deg": round(math.degrees(wind_from) % 360, 1),
             "wind_kt": round(units.mps_to_kt(wind_speed), 1), "agents": out_agents}
-
-
-def _check_separation(cfg: SelfPlayConfig, now, before, records, t) -> None:
-    for i in range(len(now)):
-        for j in range(i + 1, len(now)):
-            a, b = now[i], now[j]
-            ta = np.stack([before[a.id], a.state.position])
-            tb = np.stack([before[b.id], b.state.position])
-            d = float(min_horizontal_distance(ta, tb))
-            for ra in (records[a.id], records[b.id]):
-                ra.min_separation_m = min(ra.min_separation_m, d)
-            flags = {name: bool(violates(ta, tb, vol)) for name, vol in
-                     (("los", cfg.los), ("los_wide", cfg.los_wide), ("nmac", cfg.nmac))}
-            for rec in (records[a.id], records[b.id]):
-                if flags["los"] and not rec.los:
-                    mid = (0.5 * (a.state.position + b.state.position)).round(1).tolist()
-                    rec.los_points.append({"t": t, "at": mid})
-                rec.los |= flags["los"]
-                rec.los_wide |= flags["los_wide"]
-                rec.nmac |= flags["nmac"]
 
 
 JSBSIM_TICK_S = 0.05
@@ -270,7 +250,9 @@ def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s:
               runway_occupancy_s: float = 30.0, world: str = "kinematic") -> dict:
     recs = [a for ep in results for a in ep["agents"]]
     n = max(len(recs), 1)
-    frac = lambda pred: round(sum(1 for a in recs if pred(a)) / n, 4)
+
+    def frac(pred):
+        return round(sum(1 for a in recs if pred(a)) / n, 4)
     ok = [a["reference_error_km"] for a in recs if a["outcome"] == "success"]
     times = np.array([t for a in recs for t in a["decision_ms"]])
     seps = [a["min_separation_m"] for a in recs if a["min_separation_m"] is not None]

@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from companion import units
-from companion.airport import PatternRules, Runway
-from companion.sorts.separation import violates
+from companion.airport import PatternRules
+from companion.autonomy.monitor import SeparationMonitor
 from companion.trajair import wind_components, write_trajair_file
-from companion.types import AircraftState, GuidedTargets
+from companion.types import AircraftState
 
-from .autopilot import landing_mission
 from .clock import ClockConfig, Pacer
+from .controllers import MavlinkControlled, TrafficController
 from .experiment import SelfPlayConfig
 from .ground_contact import touchdown_summary
 from .jsbsim_fdm import Turbulence
@@ -39,116 +39,6 @@ log = logging.getLogger(__name__)
 TICK_S = 0.05
 
 
-def short_final(runway: Runway, state: AircraftState, field_elevation: float,
-                glide_slope: float, aim_distance: float) -> bool:
-    """Established on a short final, aligned and not far above the glide path
-    to the aim point: where traffic hands over to the AUTO landing."""
-    u, v = runway.to_runway(state.east, state.north)
-    err = abs(math.remainder(state.heading - runway.heading, 2 * math.pi))
-    glide_height = (aim_distance - u) * math.tan(glide_slope)
-    height = state.alt - field_elevation
-    return (-3000.0 < u < -200.0 and abs(v) < 150.0 and err < math.radians(25)
-            and height < glide_height + units.ft_to_m(250))
-
-
-class MavlinkControlled:
-    """Targets come over MAVLink; the world asks nothing of this controller."""
-    finished = False
-
-    def update(self, t, own, view):
-        return None
-
-
-class TrafficController:
-    """An in-process pilot (pattern pilot or planner) flying a JSBSim
-    aircraft in GUIDED, asked every `period_s`; on a short final it hands
-    over to the autopilot's AUTO landing, and after the stop it taxis clear
-    (leaves the world) when the runway occupancy time is up."""
-
-    # a planner's missed approach: over the runway, within this of the
-    # centreline and this far below the go-around height, without a handover
-    MISSED_LATERAL_M = 500.0
-    MISSED_BELOW_GO_AROUND_M = units.ft_to_m(300)
-    CLIMB_OUT_BANK = math.radians(10)      # heading corrections only, wings nearly level
-    CLIMB_OUT_CAPTURE_M = 15.0             # this near the go-around height: the planner takes over
-
-    def __init__(self, inner, vehicle: JSBSimVehicle, runway: Runway, period_s: float,
-                 occupancy_s: float):
-        self.inner = inner
-        self.vehicle = vehicle
-        self.runway = runway
-        self.period_s = period_s
-        self.occupancy_s = occupancy_s
-        self.next_t = 0.0
-        self.landing = False
-        self.climbing_out = False      # a planner's missed approach, flown by this controller
-        self.finished = False
-        self.stopped_at: float | None = None
-        self.events = getattr(inner, "events", [])
-
-    def hand_over(self) -> None:
-        """Land now, from wherever it is (self-play: the landing gate was crossed)."""
-        if not self.landing:
-            v = self.vehicle
-            v.autopilot.set_mission(landing_mission(v.airport, self.runway, v.params.landing),
-                                    current=2)
-            v.autopilot.set_mode("AUTO", v.sample)
-            self.landing = True
-
-    def update(self, t: float, own: AircraftState, view) -> GuidedTargets | None:
-        v = self.vehicle
-        if self.landing:
-            if v.landed and self.stopped_at is None:
-                self.stopped_at = t
-            if self.stopped_at is not None and t - self.stopped_at >= self.occupancy_s:
-                self.finished = True
-            return None
-        if v.crash is not None:
-            return None
-        lp = v.params.landing
-        if short_final(self.runway, own, v.airport.field_elevation, lp.glide_slope, lp.aim_distance):
-            self.hand_over()
-            self.events.append((t, "short final: AUTO landing"))
-            return None
-        if hasattr(self.inner, "go_around"):          # a pattern pilot flies its own
-            if getattr(self.inner, "leg", None) == "rollout":
-                # past the threshold without a handover: too high or not aligned
-                self.inner.go_around(t, own, "not established for the landing")
-        elif hasattr(self.inner, "missed_approach") and (self.climbing_out or
-                                                         self._missed_approach(own)):
-            return self._climb_out(t, own)
-        if t + 1e-9 < self.next_t:
-            return None
-        self.next_t = t + self.period_s
-        return self.inner.update(t, own, view)
-
-    def _missed_approach(self, own: AircraftState) -> bool:
-        """Over the runway, low, and not handed over: whatever the planner had
-        in mind, this is no landing (it would fly on at treetop height)."""
-        u, v = self.runway.to_runway(own.east, own.north)
-        height = own.alt - self.vehicle.airport.field_elevation
-        return 0.0 < u < self.runway.length and abs(v) < self.MISSED_LATERAL_M and \
-            height < self.vehicle.params.landing.go_around_height - self.MISSED_BELOW_GO_AROUND_M
-
-    def _climb_out(self, t: float, own: AircraftState) -> GuidedTargets | None:
-        """A go-around as pilots fly it: climb straight out on the runway
-        heading; at the go-around height the planner takes over with a new
-        pattern from there."""
-        lp = self.vehicle.params.landing
-        target = self.vehicle.airport.field_elevation + lp.go_around_height
-        if not self.climbing_out:
-            self.climbing_out = True
-            self.events.append((t, "missed approach: climbing out on the runway heading"))
-        elif own.alt >= target - self.CLIMB_OUT_CAPTURE_M:
-            self.climbing_out = False
-            self.inner.missed_approach(self.vehicle.id)
-            self.next_t = t
-            return None
-        limits = self.vehicle.params.limits
-        return GuidedTargets(lp.go_around_speed, limits.max_climb, target, self.runway.heading,
-                             units.G * math.tan(self.CLIMB_OUT_BANK))
-
-
 @dataclass
 class Record:
     spec: AircraftSpec
@@ -157,9 +47,6 @@ class Record:
     controller: object
     rows: list = field(default_factory=list)
     left_at: float | None = None
-    los: int = 0
-    nmac: int = 0
-    min_separation_m: float = math.inf
 
 
 class Simulation:
@@ -179,8 +66,8 @@ class Simulation:
         self._planning = None
         self._stop = False
         metrics = SelfPlayConfig.load()          # the experiment's LoS and NMAC volumes, one home
-        self._los, self._nmac = metrics.los, metrics.nmac
-        self._prev_positions: dict[str, np.ndarray] = {}
+        self.separation = SeparationMonitor((metrics.los, metrics.nmac))
+        self._los_name, self._nmac_name = metrics.los.name, metrics.nmac.name
         self._lockstep_off: set[str] = set()
         for k, spec in enumerate(scenario.aircraft):
             self._add(k, spec)
@@ -225,14 +112,15 @@ class Simulation:
             style = style.with_base_extension(sc.aircraft_params.pattern_base_extension)
             return PatternPilot(spec.id, ap, style, cfg, state, self.runway,
                                 entry="straight_in" if spec.entry == "straight_in" else "45")
-        from companion.sorts.planner import PlannerParams, PlanningContext, make_planner
-        from .controllers import PlannerController
+        from companion.autonomy.pilot import Landing, PlannerPilot
+        from companion.sorts import PlannerParams, PlanningContext, make_planner
         if self._planning is None:
             params = PlannerParams.load()
             self._planning = (params, PlanningContext(params, ap, PatternRules.load()))
         params, ctx = self._planning
         ctx.set_reference_path(spec.id, ap.pattern_path(self.runway, state, ctx.rules))
-        return PlannerController(make_planner("sorts", ctx), params.primitives, params.executor_lead)
+        return PlannerPilot(spec.id, make_planner("sorts", ctx), params.primitives, params.executor_lead,
+                            landing=Landing(ap, self.runway, sc.aircraft_params.approach))
 
     # -- running ------------------------------------------------------------------------
     def endpoints(self) -> list[tuple[str, str, int]]:
@@ -349,24 +237,7 @@ class Simulation:
                            v.autopilot.landing_phase or "", int(s.wow)))
             if not s.wow and v.crash is None:
                 live.append(r)
-        positions = {r.spec.id: r.vehicle.state.position for r in live}
-        for i in range(len(live)):
-            for j in range(i + 1, len(live)):
-                a, b = live[i], live[j]
-                pa, pb = positions[a.spec.id], positions[b.spec.id]
-                d = float(np.hypot(*(pa[:2] - pb[:2])))
-                for r in (a, b):
-                    r.min_separation_m = min(r.min_separation_m, d)
-                prev_a = self._prev_positions.get(a.spec.id, pa)
-                prev_b = self._prev_positions.get(b.spec.id, pb)
-                ta, tb = np.stack([prev_a, pa]), np.stack([prev_b, pb])
-                if violates(ta, tb, self._los):
-                    a.los += 1
-                    b.los += 1
-                if violates(ta, tb, self._nmac):
-                    a.nmac += 1
-                    b.nmac += 1
-        self._prev_positions = positions
+        self.separation.update(self.world.time, {r.spec.id: r.vehicle.state.position for r in live})
 
     def outcome(self, r: Record) -> str:
         v = r.vehicle
@@ -388,8 +259,10 @@ class Simulation:
                 "id": r.spec.id, "controller": r.spec.controller, "outcome": self.outcome(r),
                 "mode": v.autopilot.mode, "touchdown": touchdown_summary(v.monitor.last_touchdown),
                 "crash": None if v.crash is None else {"t": round(v.crash.t, 2), "reason": v.crash.reason},
-                "los_s": r.los, "nmac_s": r.nmac,
-                "min_separation_m": None if math.isinf(r.min_separation_m) else round(r.min_separation_m, 1),
+                "los_s": self.separation.seconds[(r.spec.id, self._los_name)],
+                "nmac_s": self.separation.seconds[(r.spec.id, self._nmac_name)],
+                "min_separation_m": (None if self.separation.closest(r.spec.id) is None
+                                     else round(self.separation.closest(r.spec.id), 1)),
                 "events": [[round(t, 1), e] for t, e in
                            list(v.autopilot.nav.events) + list(getattr(r.controller, "events", []))],
                 "mavlink": None if ep is None else {

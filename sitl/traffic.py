@@ -17,8 +17,9 @@ import numpy as np
 from companion import units
 from companion.airport import Airport, PatternRules
 from companion.arrivals import ring_arrival
+from companion.autonomy.monitor import SeparationMonitor
 from companion.geo import wind_vector
-from companion.sorts.separation import SeparationVolume, violates
+from companion.sorts.separation import SeparationVolume
 from companion.types import AircraftState
 
 from .controllers import RolloutController
@@ -76,7 +77,7 @@ def run_scene(airport: Airport, rules: PatternRules, pilots: PilotConfig, spec: 
     los_vol = SeparationVolume("los", 200.0)
     nmac_vol = SeparationVolume("nmac", units.ft_to_m(500), units.ft_to_m(100))
     result = SceneResult(spec, runway.ident, [], np.zeros((0, 2)))
-    in_nmac: set = set()
+    separation = SeparationMonitor((los_vol, nmac_vol))
     while world.time < spec.duration_s:
         # wind: the mean plus a gust that decorrelates over ~30 s
         if spec.gust_std > 0:
@@ -100,20 +101,8 @@ def run_scene(airport: Airport, rules: PatternRules, pilots: PilotConfig, spec: 
             flights[a.id].frames.append(t)
             flights[a.id].points.append(a.state.position.tolist())
         up = [a for a in now if a.airborne]
-        for i in range(len(up)):
-            for j in range(i + 1, len(up)):
-                ta = np.stack([before[up[i].id], up[i].state.position])
-                tb = np.stack([before[up[j].id], up[j].state.position])
-                pair = (up[i].id, up[j].id)
-                if violates(ta, tb, los_vol):
-                    result.los += 1
-                    result.los_pairs.add(pair)
-                if violates(ta, tb, nmac_vol):
-                    if pair not in in_nmac:
-                        result.nmac_events += 1
-                    in_nmac.add(pair)
-                else:
-                    in_nmac.discard(pair)
+        separation.start({a.id: before[a.id] for a in up})
+        separation.update(world.time, {a.id: a.state.position for a in up})
         for a in up:
             f = flights[a.id]
             seg = np.stack([before[a.id], a.state.position])
@@ -131,6 +120,9 @@ def run_scene(airport: Airport, rules: PatternRules, pilots: PilotConfig, spec: 
                 f.end = "ground"
     for f in flights.values():
         f.end = f.end or "in flight"
+    result.los = separation.pair_intervals[los_vol.name]
+    result.los_pairs = separation.pairs.get(los_vol.name, set())
+    result.nmac_events = separation.encounters[nmac_vol.name]
     result.flights = list(flights.values())
     result.wind = np.array(winds)
     result.go_arounds = sum(p.go_arounds for p in pilots_by_id.values())

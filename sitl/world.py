@@ -7,12 +7,10 @@ data generation and the demo watch it from outside.
 """
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import numpy as np
-
+from companion.autonomy.scene import HISTORY_PERIOD_S, TrackHistory, build_scene
 from companion.types import Agent, AircraftState, GuidedTargets, Scene
 
 
@@ -29,7 +27,7 @@ class WorldAircraft:
     goal: str                     # runway ident it lands on
     active: bool = True
     airborne: bool = True
-    history: deque = field(default_factory=lambda: deque(maxlen=21))
+    history: TrackHistory = field(default_factory=TrackHistory)
     icao: int | None = None       # ADS-B address; None = derived from the id
 
     @property
@@ -49,18 +47,15 @@ class WorldView:
         return self.world.wind_en
 
     def scene(self) -> Scene:
-        own = self.world.aircraft[self.own_id]
-        others = tuple(self.world.agent(a.id) for a in self.world.aircraft.values()
-                       if a.active and a.id != self.own_id)
-        return Scene(self.world.time, self.world.agent(own.id), others, self.world.wind_en)
+        others = [self.world.agent(a.id) for a in self.world.aircraft.values()
+                  if a.active and a.id != self.own_id]
+        return build_scene(self.world.time, self.world.agent(self.own_id), others, self.world.wind_en)
 
 
 class World:
     """`dt` is the step the FDMs are advanced by and the controllers asked
     at; the track history the social model reads is kept at 1 Hz whatever
-    the step."""
-
-    HISTORY_PERIOD_S = 1.0
+    the step (companion.autonomy.scene)."""
 
     def __init__(self, wind_en=(0.0, 0.0), dt: float = 1.0):
         self.wind_en = (float(wind_en[0]), float(wind_en[1]))
@@ -68,19 +63,19 @@ class World:
         self.time = 0.0
         self.steps = 0                # time = steps * dt, rounded: no drift over long runs
         self.aircraft: dict[str, WorldAircraft] = {}
-        self._next_history = self.HISTORY_PERIOD_S
+        self._next_history = HISTORY_PERIOD_S
 
     def add(self, ident: str, fdm, controller: Controller, goal: str) -> WorldAircraft:
         if ident in self.aircraft:
             raise ValueError(f"aircraft {ident!r} already in the world")
         ac = WorldAircraft(ident, fdm, controller, goal)
-        ac.history.append(fdm.state.position)
+        ac.history.add(self.time, fdm.state.position)
         self.aircraft[ident] = ac
         return ac
 
     def agent(self, ident: str) -> Agent:
         ac = self.aircraft[ident]
-        return Agent(ac.id, ac.state, ac.goal, np.array(ac.history), ac.airborne)
+        return Agent(ac.id, ac.state, ac.goal, ac.history.samples(), ac.airborne)
 
     def active(self) -> list[WorldAircraft]:
         return [a for a in self.aircraft.values() if a.active]
@@ -97,8 +92,8 @@ class World:
         self.time = round(self.steps * self.dt, 9)
         if self.time >= self._next_history - 1e-9:
             for ac in self.active():
-                ac.history.append(ac.state.position)
-            self._next_history += self.HISTORY_PERIOD_S
+                ac.history.add(self.time, ac.state.position)
+            self._next_history += HISTORY_PERIOD_S
         for ac in self.active():       # a controller may declare its flight over
             if getattr(ac.controller, "finished", False):
                 ac.active = False

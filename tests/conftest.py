@@ -8,7 +8,7 @@ import pytest
 
 from companion.airport import PatternRules, load_airport
 from companion.sorts.costmap import CostMap
-from companion.sorts.planner import PlannerParams, PlanningContext
+from companion.sorts import PlannerParams, PlanningContext
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from companion.link.ardupilot import PLANE_MODES
+from companion.link.mavlink import PLANE_MODES
 from companion.link.mavlink import ML
 from sitl_harness import Client, free_udp_port, scenario_file, start_sitl, stop_sitl
 

@@ -4,7 +4,7 @@ import re
 import pytest
 
 from companion.config import ConfigError, params_path
-from companion.sorts.planner import PlannerParams
+from companion.sorts import PlannerParams
 from sitl.experiment import SelfPlayConfig
 
 

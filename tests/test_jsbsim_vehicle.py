@@ -9,7 +9,8 @@ from companion.airport import load_airport
 from companion.config import ConfigError
 from companion.types import AircraftState
 from sitl.aircraft_params import AircraftParams
-from sitl.autopilot import NAV_LAND, MissionItem
+from companion.types import MissionItem
+from sitl.autopilot import NAV_LAND
 from sitl.jsbsim_fdm import Controls, FdmError
 from sitl.vehicle import JSBSimVehicle
 
@@ -172,51 +173,58 @@ def test_landings_command_stops_on_the_runway_in_every_default_wind():
     assert all(abs(r["stop_off_centreline_m"]) < 5 for r in rows)
 
 
-class _DiveAlongTheRunway:
-    """A real, if bad, planner: descends at 500 ft/min on the runway heading,
-    200 m off the centreline, so it is never established for the landing."""
+class _DivingPlanner:
+    """A real, if bad, planner: always straight ahead descending at 500 ft/min,
+    so an aircraft 200 m off the centreline is never established for the
+    landing and sinks toward the ground."""
+    name = "diving"
 
-    def __init__(self, runway):
-        self.runway = runway
-        self.replanned_at = []
+    def __init__(self, ctx):
+        self.ctx = ctx
+        p = ctx.primitives
+        self.action = p.nearest(units.kt_to_mps(80), 0.0, units.fpm_to_mps(-500))
+        self.calls = []
 
-    def update(self, t, own, view):
-        from companion.types import GuidedTargets
-        return GuidedTargets(units.kt_to_mps(80), 2.5, AIRPORT.field_elevation - 50.0,
-                             self.runway.heading, units.G * math.tan(math.radians(20)))
-
-    def missed_approach(self, agent_id):
-        self.replanned_at.append(agent_id)
+    def decide(self, scene, budget_s=None):
+        from companion.sorts import Decision
+        self.calls.append(scene.time)
+        return Decision(self.action, 0.0)
 
 
-def test_a_planner_low_over_the_runway_without_a_handover_goes_around():
+def test_a_planner_low_over_the_runway_without_a_handover_goes_around(ctx):
     """Past the threshold, low and not handed over to the AUTO landing: the
-    traffic controller climbs out on the runway heading to the go-around
-    height, then gives the planner a new start, instead of letting it fly on
-    into the ground."""
-    from sitl.simulation import TrafficController
+    planner's pilot climbs out on the runway heading to the go-around height,
+    then plans a new pattern, instead of flying on into the ground."""
+    from companion.autonomy.pilot import Landing, PlannerPilot
+    from sitl.controllers import TrafficController
     from sitl.world import World
     rw = AIRPORT.runway("26")
     e, n = rw.from_runway(-1500.0, 200.0)
     v = JSBSimVehicle("G", PARAMS, AIRPORT, seed=4)
     v.start_air(AircraftState(0, float(e), float(n), AIRPORT.field_elevation + units.ft_to_m(400),
                               rw.heading, units.kt_to_mps(80)))
-    inner = _DiveAlongTheRunway(rw)
-    ctrl = TrafficController(inner, v, rw, 1.0, 30.0)
+    planner = _DivingPlanner(ctx)
+    pilot = PlannerPilot("G", planner, ctx.primitives, 5.0, 1.0, Landing(AIRPORT, rw, PARAMS.approach))
+    ctrl = TrafficController(pilot, v, rw, 1.0, 30.0)
     world = World((0.0, 0.0), 0.05)
     world.add("G", v, ctrl, "26")
-    lowest, climb_headings = math.inf, []
-    while world.time < 240 and not inner.replanned_at and v.crash is None:
+    lowest, climb_headings, done_at = math.inf, [], None
+    while world.time < 240 and v.crash is None and done_at is None:
         world.step()
         height = v.state.alt - AIRPORT.field_elevation
         if rw.to_runway(v.state.east, v.state.north)[0] > 0:
             lowest = min(lowest, height)
-        if ctrl.climbing_out and height > units.ft_to_m(300):
+        if pilot.climbing_out and height > units.ft_to_m(300):
             climb_headings.append(math.degrees(abs(math.remainder(v.state.heading - rw.heading,
                                                                   2 * math.pi))))
+        if any("climb-out done" in e for _, e in pilot.events):
+            done_at = world.time
     assert v.crash is None, v.crash
-    assert inner.replanned_at == ["G"], "the planner should get its new start after the climb-out"
-    assert v.state.alt - AIRPORT.field_elevation > PARAMS.landing.go_around_height - 20.0
+    assert done_at is not None, "the climb-out should end at the go-around height"
+    assert v.state.alt - AIRPORT.field_elevation > PARAMS.approach.go_around_height - 20.0
     assert any("missed approach" in e for _, e in ctrl.events)
     assert lowest > units.ft_to_m(30), f"sank to {units.m_to_ft(lowest):.0f} ft past the threshold"
     assert climb_headings and max(climb_headings) < 10.0, "the climb-out holds the runway heading"
+    world.step()
+    assert planner.calls[-1] >= done_at, "a new decision right after the climb-out"
+    assert not pilot.handed_over

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from companion.config import ConfigError
-from companion.link.ardupilot import PLANE_MODES
+from companion.link.mavlink import PLANE_MODES
 from companion.link.mavlink import ML
 from sitl.scenario import DEFAULT_SCENARIO, load_scenario
 from sitl_harness import ROOT, Client, free_udp_port, scenario_file, start_sitl, stop_sitl

@@ -13,7 +13,7 @@ import pytest
 
 from companion import units
 from companion.airport import load_airport
-from companion.link.ardupilot import PLANE_MODES
+from companion.link.mavlink import PLANE_MODES
 from companion.link.mavlink import ML
 from sitl_harness import Client, free_udp_port, scenario_file, start_sitl, stop_sitl
 

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from companion.link.ardupilot import PLANE_MODES
+from companion.link.mavlink import PLANE_MODES
 from companion.link.mavlink import ML
 from sitl_harness import Client, angle_diff_deg, free_udp_port, scenario_file, start_sitl, stop_sitl
 

@@ -6,10 +6,11 @@ import pytest
 
 from companion import units
 from companion.arrivals import ring_arrival
-from companion.sorts.planner import make_planner
+from companion.sorts import make_planner
 from companion.sorts.separation import min_horizontal_distance, violates
 from companion.types import Agent, AircraftState, Scene
-from sitl.controllers import PlannerController
+from companion.autonomy.pilot import PlannerPilot
+from sitl.controllers import PlannedFlight
 from sitl.kinematic import KinematicAircraft
 from sitl.world import World
 
@@ -26,7 +27,7 @@ def test_empty_sky_follows_the_reference_and_lands(ctx, airport, rules, params):
     start = ring_arrival(airport, math.radians(200), 10000, units.ft_to_m(1500), rules.enroute_speed)
     path = airport.pattern_path(rw, start, rules)
     ctx.set_reference_path("A1", path)
-    ctrl = PlannerController(make_planner("sorts", ctx), params.primitives, params.executor_lead)
+    ctrl = PlannedFlight(PlannerPilot("A1", make_planner("sorts", ctx), params.primitives, params.executor_lead))
     world = World()
     ac = world.add("A1", KinematicAircraft(start), ctrl, "26")
     track = [start.position]
@@ -146,7 +147,7 @@ def test_likely_moves_by_family_cover_distinct_turns():
     """`likely_by = "family"`: a p_s concentrated on one turn (its climbs) still
     yields k distinct turn families to keep clear of, not one."""
     from companion.sorts.mcts import _likely
-    from companion.sorts.planner import PlannerParams
+    from companion.sorts import PlannerParams
     prims = PlannerParams.load().primitives
     n = prims.count if hasattr(prims, "count") else len(prims.airspeed)
     fam = prims.family
@@ -199,7 +200,7 @@ def test_robust_first_move_keeps_separation_whatever_the_other_does(params, airp
     20 s, the planner flies one of those, not one that relies on guessing the
     other's choice."""
     from dataclasses import replace
-    from companion.sorts.planner import PlanningContext
+    from companion.sorts import PlanningContext
     robust = replace(params, mcts=replace(params.mcts, robust_first_move=True))
     ctx = PlanningContext(robust, airport, rules, costmap)
     ego = AircraftState(0, 0, 0, 700, 0.0, 50)                           # north-bound

@@ -21,7 +21,9 @@ def test_same_seed_same_episode_other_seed_other_episode(setup_for):
     a = run_episode(s, 2, 11, 0)
     b = run_episode(s, 2, 11, 0)
     c = run_episode(s, 2, 12, 0)
-    strip = lambda ep: [{k: v for k, v in ag.items() if k != "decision_ms"} for ag in ep["agents"]]
+
+    def strip(ep):
+        return [{k: v for k, v in ag.items() if k != "decision_ms"} for ag in ep["agents"]]
     assert strip(a) == strip(b)
     assert [x["spawn_bearing_deg"] for x in a["agents"]] != [x["spawn_bearing_deg"] for x in c["agents"]]
 
@@ -30,7 +32,9 @@ def test_parallel_runs_give_the_same_results(setup_for):
     s = setup_for("ablation")
     serial = run_episodes(s, 3, 3, 5, jobs=1)
     parallel = run_episodes(s, 3, 3, 5, jobs=2)
-    key = lambda eps: [[(a["outcome"], a["track"][-1]) for a in e["agents"]] for e in eps]
+
+    def key(eps):
+        return [[(a["outcome"], a["track"][-1]) for a in e["agents"]] for e in eps]
     assert key(serial) == key(parallel)
 
 

@@ -1,2 +1,3 @@
-"""MAVLink: protocol facts shared by the companion and the SITL's vehicle
-endpoint, and (later) the companion's connection and traffic table."""
+"""MAVLink: the connection (shared with the SITL's vehicle endpoint), the
+decoding of an autopilot's messages into domain types, the ADS-B traffic
+table and the guided commander."""

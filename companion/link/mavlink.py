@@ -18,6 +18,10 @@ from pymavlink import mavutil  # noqa: E402
 mavutil.set_dialect("ardupilotmega")
 ML = mavutil.mavlink
 
+# ArduPlane's flight modes (HEARTBEAT.custom_mode) as the dialect's tools name them
+PLANE_MODES: dict[str, int] = mavutil.mode_mapping_byname(ML.MAV_TYPE_FIXED_WING)
+PLANE_MODE_NAMES: dict[int, str] = mavutil.mode_mapping_bynumber(ML.MAV_TYPE_FIXED_WING)
+
 _SOCK_DGRAM = socket.SOCK_DGRAM
 URL_FORMS = ("udpin:HOST:PORT", "udpout:HOST:PORT", "tcp:HOST:PORT", "tcpin:HOST:PORT",
              "/dev/ttyX,BAUD")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..types import Scene
-from .planner import Decision, PlanningContext, check_scene, timer
+from .base import Decision, PlanningContext, RootSummary, check_scene, timer
 
 
 class AblationPlanner:
@@ -22,12 +22,9 @@ class AblationPlanner:
     def decide(self, scene: Scene, budget_s: float | None = None) -> Decision:
         t0 = timer()
         check_scene(scene, self.ctx)
-        s = scene.ego.state
-        pos, hdg = self.ctx.primitives.rollout(s.east, s.north, s.alt, s.heading, scene.wind_en)
-        k = self.ctx.progress(scene.ego)
-        p_r = self.ctx.reference.action_distribution(self.ctx.reference_path(scene.ego), k,
-                                                     pos[0], hdg[0])
-        p_s = self.ctx.social.action_distributions(scene, [0], pos)[0]
+        pos, _, p_r = self.ctx.reference_prior(scene.ego, scene.wind_en)
+        p_s = self.ctx.social.action_distributions(scene, [0], pos[None])[0]
         score = self.lam * p_r + (1.0 - self.lam) * p_s
         a = int(np.argmax(score))
-        return Decision(a, timer() - t0, 0, float(score[a]))
+        root = RootSummary.of(np.zeros(len(score)), score, p_s, p_r, np.ones(len(score), bool))
+        return Decision(a, timer() - t0, 0, float(score[a]), root=root)

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..types import Agent, AircraftState, Scene
 from ..units import G
-from .planner import Decision, PlanningContext, check_scene, end_state, timer
+from .base import Decision, PlanningContext, RootSummary, check_scene, end_state, timer
 from .separation import excursion, min_horizontal_distance, time_to_closest_approach, violates
 
 EGO, PARTNER = 0, 1
@@ -192,7 +192,8 @@ class SortsPlanner:
                 "background": [scene.agents[i].id for i in others],
                 "valid_actions": int(root.valid.sum()),
                 "visits": int(root.n_sa.max()) if sims else 0}
-        return Decision(action, timer() - t0, sims, value, info)
+        root_summary = RootSummary.of(root.n_sa, root.q, root.p_s, root.p_r, root.valid)
+        return Decision(action, timer() - t0, sims, value, info, root_summary)
 
     def choose_partner(self, scene: Scene) -> int | None:
         """Index (in scene.agents) of the other agent to plan jointly with.

@@ -1,0 +1,143 @@
+"""What a planner-flown aircraft does between two primitives, in one place:
+the companion app and the SITL's in-process SoRTS traffic both fly this.
+
+Every `period_s` it streams guided targets for the primitive being flown;
+when that primitive's 20 s are up (on the vehicle's clock) it asks the
+planner for the next one. With an approach profile it also ends the flight
+as a pilot would: on an established short final it hands over to the AUTO
+landing; over the runway low without a handover it climbs out on the
+runway heading (the missed approach) and then plans a new pattern.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Callable
+
+from ..aircraft import ApproachProfile
+from ..airport import Airport, Runway
+from ..sorts import Decision, Planner, PrimitiveExecutor, PrimitiveSet
+from ..types import AircraftState, GuidedTargets, Scene
+from .approach import climb_out_done, climb_out_targets, missed_approach, short_final
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PilotStep:
+    """What the pilot wants now."""
+    targets: GuidedTargets | None = None   # targets to fly (None: keep the current ones)
+    hand_over: bool = False                # hand over to the AUTO landing now
+    decision: Decision | None = None       # the decision made at this step, if any
+
+
+@dataclass(frozen=True)
+class Landing:
+    """Where and how this aircraft lands (None in a world that ends a flight
+    at the landing gate, such as the kinematic one)."""
+    airport: Airport
+    runway: Runway
+    approach: ApproachProfile
+
+
+class PlannerPilot:
+    def __init__(self, ident: str, planner: Planner, primitives: PrimitiveSet, lead_s: float,
+                 period_s: float = 1.0, landing: Landing | None = None,
+                 deadline_s: float | None = None, planner_errors_fatal: bool = True):
+        self.id = ident
+        self.planner = planner
+        self.executor = PrimitiveExecutor(primitives, lead_s)
+        self.interval = primitives.duration
+        self.period_s = period_s
+        self.landing = landing
+        self.deadline_s = deadline_s
+        self.planner_errors_fatal = planner_errors_fatal
+        self.next_decision: float | None = None
+        self.next_t = 0.0
+        self.handed_over = False
+        self.climbing_out = False
+        self.decisions: list[Decision] = []
+        self.events: list[tuple[float, str]] = []
+
+    # -- the step -----------------------------------------------------------------------
+    def step(self, t: float, own: AircraftState, scene: Callable[[], Scene]) -> PilotStep:
+        if self.handed_over:
+            return PilotStep()
+        if self.landing is not None:
+            L = self.landing
+            elev = L.airport.field_elevation
+            if short_final(L.runway, own, elev, L.approach):
+                self.handed_over = True
+                self._event(t, "short final: AUTO landing")
+                return PilotStep(hand_over=True)
+            if self.climbing_out or missed_approach(L.runway, own, elev, L.approach):
+                return self._climb_out(t, own)
+        if t + 1e-9 < self.next_t:
+            return PilotStep()
+        self.next_t = t + self.period_s
+        decision = None
+        if self.decision_due(t):
+            decision = self._decide(scene())
+            self.decisions.append(decision)
+            self.executor.start(decision.action, own)
+            self.next_decision = t + self.interval
+        return PilotStep(self.executor.targets(t), decision=decision)
+
+    def decision_due(self, t: float) -> bool:
+        return self.next_decision is None or t >= self.next_decision - 1e-9
+
+    def seconds_to_decision(self, t: float) -> float:
+        return 0.0 if self.next_decision is None else max(self.next_decision - t, 0.0)
+
+    def new_pattern(self) -> None:
+        """Forget the reference path (a new pattern is planned from where the
+        aircraft is) and decide at the next step."""
+        self.planner.ctx.forget(self.id)
+        self.next_decision = None
+
+    def resume(self) -> None:
+        """After a pause (the pilot took over, the link dropped): the
+        primitive in flight is stale, decide afresh now."""
+        self.next_decision = None
+        self.next_t = 0.0
+
+    # -- pieces ----------------------------------------------------------------------------
+    def _decide(self, scene: Scene) -> Decision:
+        """The planner's decision, or, when it fails or overruns the deadline
+        (only where errors are not fatal: the app), the primitive that best
+        follows the reference, marked as a fallback."""
+        budget = self.deadline_s / 2.0 if self.deadline_s else None
+        try:
+            d = self.planner.decide(scene, budget)
+        except Exception as exc:      # the app must keep flying whatever the planner does
+            if self.planner_errors_fatal:
+                raise
+            log.error("planner failed: %s: %s", type(exc).__name__, exc)
+            return self._fallback(scene, f"planner error: {type(exc).__name__}: {exc}")
+        if self.deadline_s and d.elapsed_s > self.deadline_s and not self.planner_errors_fatal:
+            return self._fallback(scene, f"planner overran its deadline ({d.elapsed_s:.2f} s > "
+                                         f"{self.deadline_s:.2f} s)", d.elapsed_s)
+        return d
+
+    def _fallback(self, scene: Scene, why: str, elapsed: float = 0.0) -> Decision:
+        self._event(scene.time, f"fallback: {why}")
+        action = self.planner.ctx.reference_action(scene)
+        return Decision(action, elapsed, 0, None, {"fallback": why})
+
+    def _climb_out(self, t: float, own: AircraftState) -> PilotStep:
+        L = self.landing
+        elev = L.airport.field_elevation
+        if not self.climbing_out:
+            self.climbing_out = True
+            self._event(t, "missed approach: climbing out on the runway heading")
+        elif climb_out_done(own, elev, L.approach):
+            self.climbing_out = False
+            self._event(t, "climb-out done: a new pattern")
+            self.new_pattern()
+            self.next_t = t
+            return PilotStep()
+        return PilotStep(climb_out_targets(L.runway, elev, L.approach))
+
+    def _event(self, t: float, what: str) -> None:
+        self.events.append((t, what))
+        log.debug("%s t=%.0f s: %s", self.id, t, what)

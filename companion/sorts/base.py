@@ -1,0 +1,262 @@
+"""The planner's shared types: parameters, the decision and its root
+summary, the planner interface and the context every planner shares.
+
+One planner interface serves SoRTS, the ablation and any later baseline
+(`companion.sorts.planner.make_planner` builds one by name). `PlanningContext`
+holds what they share: the airport and pattern rules, the primitives, the
+three modules (reference, social, cost map), separation rules and each
+agent's reference path.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from .. import units
+from ..airport import Airport, PatternRules, Runway
+from ..config import ConfigError, load_toml, params_path
+from ..refpath import ReferencePath
+from ..types import Agent, AircraftState, Scene
+from .costmap import CostMap, CostMapParams
+from .primitives import DEFAULT_SORTS_PARAMS, PrimitiveSet
+from .reference import ReferenceModule, ReferenceParams
+from .separation import SeparationVolume
+from .social import ConstantVelocityParams, ConstantVelocitySocial, SocialModule
+
+
+@dataclass(frozen=True)
+class MctsParams:
+    simulations: int
+    c1: float
+    c2: float
+    max_depth: int
+    time_budget: float
+    conflict_distance: float
+    tcpa_horizon: float
+    likely_actions: int
+    likely_by_family: bool = True    # rank other aircraft's likely moves by turn family, not primitive
+    robust_first_move: bool = False  # first move clear of every move of the others, when one is
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    primitives: PrimitiveSet
+    mcts: MctsParams
+    separation: SeparationVolume
+    min_height: float            # m AGL
+    offtrack_radius: float       # m
+    executor_lead: float         # s
+    reference: ReferenceParams
+    social_model: str                 # "learned" | "cv"
+    social_weights: Path              # weights of the learned model
+    social_cv: ConstantVelocityParams
+    ablation_lambda: float
+    costmap: CostMapParams
+    source: str
+
+    @staticmethod
+    def load(path: str | Path = DEFAULT_SORTS_PARAMS) -> "PlannerParams":
+        cfg = load_toml(path)
+        prims = PrimitiveSet.from_section(cfg.section("primitives"))
+        m = cfg.section("mcts")
+        mcts = MctsParams(
+            simulations=m.integer("simulations", required=True, min=1),
+            c1=m.number("c1", required=True, min=0),
+            c2=m.number("c2", required=True, min=0),
+            max_depth=m.integer("max_depth", required=True, min=1, max=200),
+            time_budget=m.number("time_budget_s", 0.0, min=0),
+            conflict_distance=m.number("conflict_distance_m", 3000.0, min=0),
+            tcpa_horizon=m.number("tcpa_horizon_s", 300.0, min=1),
+            likely_actions=m.integer("likely_actions", 5, min=0, max=252),
+            likely_by_family=m.string("likely_by", "family", choices=("primitive", "family")) == "family",
+            robust_first_move=m.boolean("robust_first_move", False),
+        )
+        m.done()
+        s = cfg.section("separation")
+        vertical_ft = s.number("vertical_ft", 0.0, min=0)
+        sep = SeparationVolume("planner", s.number("horizontal_m", required=True, min=1),
+                               units.ft_to_m(vertical_ft) if vertical_ft > 0 else math.inf)
+        s.done()
+        p = cfg.section("planner")
+        min_height = units.ft_to_m(p.number("min_height_ft_agl", 100.0, min=0))
+        offtrack = p.number("offtrack_radius_m", 12000.0, min=1000)
+        lead = p.number("executor_lead_s", 5.0, min=0.5)
+        p.done()
+        ref = ReferenceParams.from_section(cfg.section("reference"))
+        so = cfg.section("social")
+        model = so.string("model", "learned", choices=("learned", "cv"))
+        weights = params_path(so.string("weights", "social/pattern-v1.pt"))
+        cv = ConstantVelocityParams.from_section(so)
+        so.done()
+        ab = cfg.section("ablation")
+        lam = ab.number("lambda", required=True, min=0, max=1)
+        ab.done()
+        cm = CostMapParams.from_section(cfg.section("costmap"))
+        cfg.done()
+        return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, weights, cv,
+                             lam, cm, str(path))
+
+
+def _frozen(a, dtype) -> np.ndarray:
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class RootSummary:
+    """What the search knew about each of the root's moves when it chose
+    (mctx's search summary): visit counts, mean values (Q), the social and
+    reference priors, and which moves were still allowed (not pruned)."""
+
+    visits: np.ndarray        # (A,) int
+    value: np.ndarray         # (A,) mean backed-up value, 0 where unvisited
+    p_s: np.ndarray           # (A,) social prior
+    p_r: np.ndarray           # (A,) reference prior
+    valid: np.ndarray         # (A,) bool
+
+    @staticmethod
+    def of(visits, value, p_s, p_r, valid) -> "RootSummary":
+        return RootSummary(_frozen(visits, int), _frozen(value, float), _frozen(p_s, float),
+                           _frozen(p_r, float), _frozen(valid, bool))
+
+    def moves(self, top: int = 5) -> list[dict]:
+        """The moves worth logging: every visited one, and the `top` most
+        likely under each prior, most visited first."""
+        keep = set(np.flatnonzero(self.visits > 0).tolist())
+        keep |= set(np.argsort(-self.p_s)[:top].tolist()) | set(np.argsort(-self.p_r)[:top].tolist())
+        order = sorted(keep, key=lambda a: (-int(self.visits[a]), -float(self.p_r[a]), a))
+        return [{"action": int(a), "visits": int(self.visits[a]),
+                 "value": round(float(self.value[a]), 4), "p_s": round(float(self.p_s[a]), 4),
+                 "p_r": round(float(self.p_r[a]), 4), "valid": bool(self.valid[a])}
+                for a in order]
+
+
+@dataclass(frozen=True)
+class Decision:
+    action: int
+    elapsed_s: float
+    simulations: int = 0
+    value: float | None = None
+    info: dict = field(default_factory=dict)
+    root: RootSummary | None = None
+
+
+class Planner(Protocol):
+    name: str
+    ctx: "PlanningContext"
+
+    def decide(self, scene: Scene, budget_s: float | None = None) -> Decision:
+        """Choose the ego's next primitive."""
+
+
+class PlanningContext:
+    """Everything planners share, built once and reused across decisions."""
+
+    def __init__(self, params: PlannerParams, airport: Airport, rules: PatternRules,
+                 costmap: CostMap | None = None, social: SocialModule | None = None):
+        self.params = params
+        self.airport = airport
+        self.rules = rules
+        self.primitives = params.primitives
+        self.reference = ReferenceModule(params.reference, self.primitives)
+        self.social = social or make_social(params, airport)
+        self.costmap = costmap or CostMap.build(airport, rules, params.costmap)
+        self._paths: dict[str, ReferencePath] = {}
+        self._progress: dict[str, int] = {}
+
+    def runway(self, agent: Agent) -> Runway:
+        try:
+            return self.airport.runway(agent.goal)
+        except KeyError as exc:
+            raise ValueError(f"agent {agent.id}: {exc.args[0]}") from None
+
+    def reference_path(self, agent: Agent) -> ReferencePath:
+        """The agent's reference path: set by the owner of the agent, or the
+        FAA pattern from where the agent was first seen (the planner assumes
+        other pilots fly the published pattern to their runway)."""
+        path = self._paths.get(agent.id)
+        if path is None or path.runway != agent.goal:
+            path = self.airport.pattern_path(self.runway(agent), agent.state, self.rules)
+            self._paths[agent.id] = path
+            self._progress.pop(agent.id, None)
+        return path
+
+    def set_reference_path(self, agent_id: str, path: ReferencePath) -> None:
+        self._paths[agent_id] = path
+        self._progress.pop(agent_id, None)
+
+    def progress(self, agent: Agent) -> int:
+        """Where the agent is along its reference path now, found near where
+        it was last time (see ReferencePath.nearest_index). An aircraft still
+        flying when its path is used up (past the threshold: it did not
+        land) goes around: a new pattern is planned from where it is."""
+        path = self.reference_path(agent)
+        k = self.reference.locate(agent.state, path, self._progress.get(agent.id))
+        if path.leg_at(k) == "rollout":
+            self.forget(agent.id)
+            path = self.reference_path(agent)
+            k = self.reference.locate(agent.state, path, None)
+        self._progress[agent.id] = k
+        return k
+
+    def reference_prior(self, agent: Agent, wind_en=(0.0, 0.0)):
+        """The agent's primitives from its state, (A, T+1, 3) tracks and
+        (A, T+1) headings, with p_r: how well each follows its reference."""
+        s = agent.state
+        pos, hdg = self.primitives.rollout(s.east, s.north, s.alt, s.heading, wind_en)
+        k = self.progress(agent)
+        return pos[0], hdg[0], self.reference.action_distribution(self.reference_path(agent), k,
+                                                                   pos[0], hdg[0])
+
+    def reference_action(self, scene: Scene) -> int:
+        """The primitive that best follows the ego's reference: what an
+        aircraft flies when the planner cannot answer (error or deadline)."""
+        check_scene(scene, self)
+        return int(np.argmax(self.reference_prior(scene.ego, scene.wind_en)[2]))
+
+    def forget(self, agent_id: str) -> None:
+        self._paths.pop(agent_id, None)
+        self._progress.pop(agent_id, None)
+
+    def floor(self) -> float:
+        return self.airport.field_elevation + self.params.min_height
+
+
+def check_scene(scene: Scene, ctx: PlanningContext) -> None:
+    """Refuse scenes the planner cannot plan from, with a clear reason."""
+    if not isinstance(scene, Scene):
+        raise TypeError(f"expected a Scene, got {type(scene).__name__}")
+    for agent in scene.agents:
+        ctx.runway(agent)
+        if agent.state.airspeed <= 0:
+            raise ValueError(f"agent {agent.id}: airspeed must be positive, got {agent.state.airspeed}")
+
+
+def end_state(prims: PrimitiveSet, action: int, start: AircraftState,
+              pos: np.ndarray, hdg: np.ndarray) -> AircraftState:
+    """State at the end of an already rolled-out primitive (pos (T+1,3))."""
+    return AircraftState(start.t + prims.duration, float(pos[-1, 0]), float(pos[-1, 1]),
+                         float(pos[-1, 2]), float(hdg[-1] % (2 * math.pi)),
+                         float(prims.airspeed[action]), float(prims.climb_rate[action]),
+                         float(prims.turn_rate[action]))
+
+
+def make_social(params: PlannerParams, airport: Airport, model: str | None = None) -> SocialModule:
+    """The social module the parameters ask for (`model` overrides them)."""
+    model = model or params.social_model
+    if model == "cv":
+        return ConstantVelocitySocial(params.social_cv, params.primitives)
+    if model == "learned":
+        from .social_model import LearnedSocial
+        return LearnedSocial(params.social_weights, airport, params.primitives)
+    raise ConfigError(f"unknown social model {model!r}; choose 'learned' or 'cv'")
+
+
+def timer() -> float:
+    return time.perf_counter()
