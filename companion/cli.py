@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from .airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
+from .app.config import DEFAULT_COMPANION
 from .cli_util import run_main, setup_logging
 from .sorts.primitives import DEFAULT_SORTS_PARAMS
 
@@ -43,6 +44,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--weights", type=Path, required=True)
     e.add_argument("--split", default="test", choices=("train", "val", "test"))
     e.add_argument("--out", type=Path, help="also write the report here (JSON)")
+
+    r = sub.add_parser("run", help="fly with an autopilot over MAVLink")
+    r.add_argument("--connect", required=True, metavar="URL",
+                   help="udpin:0.0.0.0:14550, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyAMA0,921600")
+    r.add_argument("--config", type=Path, default=DEFAULT_COMPANION, help="companion settings (TOML)")
+    r.add_argument("--log-dir", type=Path, help="this flight's log folder (default: [log] dir/TIME)")
+    r.add_argument("--exit-when-landed", action="store_true", help="stop once stopped on the runway")
+    r.add_argument("--max-wall", type=float, metavar="S", help="stop after this many seconds of wall time")
+    r.add_argument("--params", type=Path, help="planner parameters (default: the config's)")
+    r.add_argument("--costmap", type=Path, help="a saved cost map (default: the config's, or built)")
 
     c = sub.add_parser("costmap", help="build the cost map and save it to a file")
     common(c)
@@ -135,12 +146,23 @@ def cmd_eval_social(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from .app.config import CompanionConfig
+    from .app.run import run
+    if args.max_wall is not None and not args.max_wall > 0:
+        raise ValueError(f"--max-wall must be > 0, got {args.max_wall}")
+    return run(args.connect, CompanionConfig.load(args.config), args.log_dir, args.exit_when_landed,
+               args.max_wall, args.params, args.costmap)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
     commands = {"bench": cmd_bench, "costmap": cmd_costmap, "train-social": cmd_train_social,
-                "eval-social": cmd_eval_social}
-    return run_main("companion", lambda: commands[args.command](args))
+                "eval-social": cmd_eval_social, "run": cmd_run}
+    from .link.mavlink import LinkError
+    from .app.records import RecordsError
+    return run_main("companion", lambda: commands[args.command](args), (LinkError, RecordsError))
 
 
 if __name__ == "__main__":

@@ -160,6 +160,13 @@ class GuidedAutopilot:
             self.nav.mission_index = current
             self.nav.landing = None
 
+    def set_current(self, index: int) -> None:
+        """MISSION_SET_CURRENT: the item AUTO flies next (now, if in AUTO)."""
+        self.start_index = index
+        if self.nav.mode == "AUTO":
+            self.nav.mission_index = index
+            self.nav.landing = None
+
     def set_targets(self, t: GuidedTargets) -> None:
         """All three targets at once (an in-process controller)."""
         g = self.guided

@@ -37,13 +37,14 @@ DEFAULT_INTERVALS = {                    # s; message id -> interval, like ArduP
     ML.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     ML.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5,
     ML.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    ML.MAVLINK_MSG_ID_WIND: 1.0,
 }
 STREAM_GROUPS = {                        # REQUEST_DATA_STREAM ids -> messages
     ML.MAV_DATA_STREAM_EXTENDED_STATUS: (ML.MAVLINK_MSG_ID_SYS_STATUS, ML.MAVLINK_MSG_ID_GPS_RAW_INT),
     ML.MAV_DATA_STREAM_POSITION: (ML.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
     ML.MAV_DATA_STREAM_EXTRA1: (ML.MAVLINK_MSG_ID_ATTITUDE,),
     ML.MAV_DATA_STREAM_EXTRA2: (ML.MAVLINK_MSG_ID_VFR_HUD,),
-    ML.MAV_DATA_STREAM_EXTRA3: (ML.MAVLINK_MSG_ID_SYSTEM_TIME,),
+    ML.MAV_DATA_STREAM_EXTRA3: (ML.MAVLINK_MSG_ID_SYSTEM_TIME, ML.MAVLINK_MSG_ID_WIND),
 }
 SENSORS = (ML.MAV_SYS_STATUS_SENSOR_3D_GYRO | ML.MAV_SYS_STATUS_SENSOR_3D_ACCEL
            | ML.MAV_SYS_STATUS_SENSOR_3D_MAG | ML.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
@@ -95,7 +96,7 @@ class VehicleEndpoint:
 
     def __init__(self, vehicle: JSBSimVehicle, world, url: str, sysid: int = 1,
                  config: EndpointConfig = EndpointConfig(), seed: int = 0,
-                 epoch_unix_s: float | None = None):
+                 epoch_unix_s: float | None = None, icao: int | None = None):
         self.vehicle = vehicle
         self.world = world
         self.url = url
@@ -116,6 +117,7 @@ class VehicleEndpoint:
         self._companion_seen_wall = 0.0
         self._companion_seen_sim = 0.0
         self.companion_heartbeats = 0                  # for the lockstep barrier
+        self.lockstep = False                          # SYSTEM_TIME comes from the barrier only
         self._last_bad_log = -math.inf
         self.now = 0.0
         lim = vehicle.params.limits
@@ -130,6 +132,7 @@ class VehicleEndpoint:
             "ARMING_CHECK": [0, 0, 1 << 20, True],
             "SYSID_THISMAV": [sysid, 1, 255, True],
             "ADSB_TYPE": [1, 0, 10, True],
+            "ADSB_ICAO_ID": [icao or icao_for(vehicle.id), 0, 0xFFFFFF, True],
             "AVD_ENABLE": [0, 0, 1, True],
             "SIM_GUIDED_WDOG": [config.watchdog_s, 0.0, 600.0, False],
         }
@@ -261,7 +264,8 @@ class VehicleEndpoint:
 
     def _command(self, command: int, frame: int, p: list, peer, long_form: bool) -> None:
         self.stats.commands += 1
-        handler = getattr(self, f"_cmd_{command}", None)
+        entry = ML.enums["MAV_CMD"].get(command)
+        handler = getattr(self, "_cmd_" + entry.name.removeprefix("MAV_CMD_"), None) if entry else None
         result = UNSUPPORTED if handler is None else handler(frame, p, peer)
         self.mav.command_ack_send(command, self._result(result), 0, 0, peer[0], peer[1])
 
@@ -277,7 +281,7 @@ class VehicleEndpoint:
         ok = self.vehicle.autopilot.set_mode(name, self.vehicle.sample)
         return ACCEPTED if ok else FAILED
 
-    def _cmd_176(self, frame, p, peer) -> int:                   # DO_SET_MODE
+    def _cmd_DO_SET_MODE(self, frame, p, peer) -> int:
         if not _finite(p[0], p[1]):
             return DENIED
         if not int(p[0]) & ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -297,7 +301,7 @@ class VehicleEndpoint:
         self._companion_alive()
         return self.vehicle.autopilot.guided
 
-    def _cmd_43000(self, frame, p, peer) -> int:                 # GUIDED_CHANGE_SPEED
+    def _cmd_GUIDED_CHANGE_SPEED(self, frame, p, peer) -> int:
         if not _finite(p[0], p[1], p[2]):
             return DENIED
         if self._autopilot_mode() != "GUIDED":
@@ -310,7 +314,7 @@ class VehicleEndpoint:
         g.airspeed, g.airspeed_accel = float(p[1]), float(p[2])
         return ACCEPTED
 
-    def _cmd_43001(self, frame, p, peer) -> int:                 # GUIDED_CHANGE_ALTITUDE
+    def _cmd_GUIDED_CHANGE_ALTITUDE(self, frame, p, peer) -> int:
         if not _finite(p[2], p[6]):
             return DENIED
         if self._autopilot_mode() != "GUIDED":
@@ -328,7 +332,7 @@ class VehicleEndpoint:
         g.altitude, g.climb_rate = alt, rate
         return ACCEPTED
 
-    def _cmd_43002(self, frame, p, peer) -> int:                 # GUIDED_CHANGE_HEADING
+    def _cmd_GUIDED_CHANGE_HEADING(self, frame, p, peer) -> int:
         if not _finite(p[0], p[1], p[2]):
             return DENIED
         if self._autopilot_mode() != "GUIDED":
@@ -346,7 +350,7 @@ class VehicleEndpoint:
         g.lateral_accel = max(float(p[2]), 0.05)
         return ACCEPTED
 
-    def _cmd_178(self, frame, p, peer) -> int:                   # DO_CHANGE_SPEED
+    def _cmd_DO_CHANGE_SPEED(self, frame, p, peer) -> int:
         if not _finite(p[0], p[1]):
             return DENIED
         if self._autopilot_mode() not in ("GUIDED", "AUTO"):
@@ -367,7 +371,7 @@ class VehicleEndpoint:
             self._guided(peer).airspeed = speed
         return ACCEPTED
 
-    def _cmd_400(self, frame, p, peer) -> int:                   # COMPONENT_ARM_DISARM
+    def _cmd_COMPONENT_ARM_DISARM(self, frame, p, peer) -> int:
         if not _finite(p[0], p[1]):
             return DENIED
         ap = self.vehicle.autopilot
@@ -383,7 +387,7 @@ class VehicleEndpoint:
             return ACCEPTED
         return DENIED
 
-    def _cmd_511(self, frame, p, peer) -> int:                   # SET_MESSAGE_INTERVAL
+    def _cmd_SET_MESSAGE_INTERVAL(self, frame, p, peer) -> int:
         if not _finite(p[0], p[1]):
             return DENIED
         msg_id, interval_us = int(p[0]), p[1]
@@ -403,16 +407,16 @@ class VehicleEndpoint:
         self._next_send.pop(msg_id, None)
         return ACCEPTED
 
-    def _cmd_512(self, frame, p, peer) -> int:                   # REQUEST_MESSAGE
+    def _cmd_REQUEST_MESSAGE(self, frame, p, peer) -> int:
         if not _finite(p[0]):
             return DENIED
         return ACCEPTED if self._send_once(int(p[0])) else DENIED
 
-    def _cmd_520(self, frame, p, peer) -> int:                   # REQUEST_AUTOPILOT_CAPABILITIES
+    def _cmd_REQUEST_AUTOPILOT_CAPABILITIES(self, frame, p, peer) -> int:
         self._send_once(ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         return ACCEPTED
 
-    def _cmd_410(self, frame, p, peer) -> int:                   # GET_HOME_POSITION
+    def _cmd_GET_HOME_POSITION(self, frame, p, peer) -> int:
         self._send_once(ML.MAVLINK_MSG_ID_HOME_POSITION)
         return ACCEPTED
 
@@ -583,6 +587,20 @@ class VehicleEndpoint:
 
     _on_MISSION_REQUEST = _on_MISSION_REQUEST_INT
 
+    def _set_current(self, seq) -> int:
+        ap = self.vehicle.autopilot
+        if not _finite(seq) or seq != int(seq) or not 1 <= int(seq) < len(ap.mission):
+            return DENIED
+        ap.set_current(int(seq))
+        return ACCEPTED
+
+    def _cmd_DO_SET_MISSION_CURRENT(self, frame, p, peer) -> int:
+        return self._set_current(p[0])
+
+    def _on_MISSION_SET_CURRENT(self, msg, peer) -> None:
+        if self._set_current(msg.seq) == ACCEPTED:
+            self.mav.mission_current_send(msg.seq)
+
     def _on_MISSION_CLEAR_ALL(self, msg, peer) -> None:
         self.vehicle.autopilot.set_mission([])
         self.mav.mission_ack_send(peer[0], peer[1], ML.MAV_MISSION_ACCEPTED, 0)
@@ -598,7 +616,7 @@ class VehicleEndpoint:
             self._next_heartbeat_sim = self.now + 1.0
             self._next_heartbeat_wall = wall + 1.0
         for mid, interval in self.intervals.items():
-            if interval is None:
+            if interval is None or (self.lockstep and mid == ML.MAVLINK_MSG_ID_SYSTEM_TIME):
                 continue
             due = self._next_send.get(mid, 0.0)
             if self.now + 1e-6 >= due:
@@ -645,6 +663,11 @@ class VehicleEndpoint:
             mav.gps_raw_int_send(int(self.now * 1e6), 3, int(round(s.lat * 1e7)), int(round(s.lon * 1e7)),
                                  int(round(s.alt * 1000)), 80, 120, int(round(s.groundspeed * 100)),
                                  int(round(math.degrees(s.course) * 100)) % 36000, 14)
+        elif mid == ML.MAVLINK_MSG_ID_WIND:
+            # the steady wind the world blows (ArduPilot sends its estimate):
+            # the direction it comes from, deg; vertical speed positive up
+            we, wn = self.world.wind_en
+            mav.wind_send(math.degrees(math.atan2(-we, -wn)) % 360.0, math.hypot(we, wn), 0.0)
         elif mid == ML.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             mav.extended_sys_state_send(ML.MAV_VTOL_STATE_UNDEFINED, self._landed_state())
         elif mid == ML.MAVLINK_MSG_ID_HOME_POSITION:

@@ -93,7 +93,9 @@ class Simulation:
             tlog = str(self.out / f"{spec.id}.tlog") if self.out else None
             endpoint = VehicleEndpoint(vehicle, self.world, spec.url, spec.sysid,
                                        EndpointConfig(sc.watchdog_s, sc.adsb, tlog),
-                                       seed=sc.seed * 1000 + index, epoch_unix_s=self.epoch)
+                                       seed=sc.seed * 1000 + index, epoch_unix_s=self.epoch,
+                                       icao=spec.icao)
+            endpoint.lockstep = self.clock.lockstep
         else:
             controller = TrafficController(self._inner_controller(index, spec, vehicle), vehicle,
                                            self.runway, 1.0, 30.0)

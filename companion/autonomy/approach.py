@@ -9,12 +9,16 @@ traffic.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+
+import numpy as np
 
 from .. import units
 from ..aircraft import ApproachProfile
 from ..airport import Airport, Runway
 from ..link.mavlink import ML
-from ..types import AircraftState, GuidedTargets, MissionItem
+from ..sorts.separation import time_to_closest_approach
+from ..types import Agent, AircraftState, GuidedTargets, MissionItem
 
 APPROACH_FIX_M = 2000.0        # the landing line starts this far out on the extended centreline
 SHORT_FINAL_MIN_M = 200.0      # a handover happens between these distances before the threshold
@@ -82,3 +86,40 @@ def landing_mission(airport: Airport, runway: Runway, approach: ApproachProfile)
 
 
 LANDING_ITEM = 2      # the mission item the handover flies first
+
+
+@dataclass(frozen=True)
+class GoAroundRules:
+    """When an aircraft handed over to the AUTO landing goes around."""
+    horizontal: float = 300.0            # m: another aircraft predicted this close ...
+    vertical: float = units.ft_to_m(300)  # ... and this close in height ...
+    horizon_s: float = 30.0              # ... within this time
+    occupied_eta_s: float = 20.0         # the runway occupied when this close to the threshold
+    lowest: float = units.ft_to_m(50)    # below this above the field: committed to land
+
+
+def landing_conflict(runway: Runway, own: AircraftState, others: list[Agent], field_elevation: float,
+                     rules: GoAroundRules = GoAroundRules(), wind_en=(0.0, 0.0)) -> str | None:
+    """On final in AUTO: why to go around, or None. Straight-line prediction
+    (on final nobody manoeuvres much): another airborne aircraft closer than
+    the rules within their horizon, or an aircraft on the runway when we are
+    about to cross the threshold."""
+    if own.alt - field_elevation < rules.lowest:
+        return None
+    mine = own.ground_velocity(wind_en)
+    u, _ = runway.to_runway(own.east, own.north)
+    eta = -u / max(float(np.hypot(*mine[:2])), 1.0)
+    for o in others:
+        if not o.airborne:
+            ou, ov = runway.to_runway(o.state.east, o.state.north)
+            if 0.0 <= eta < rules.occupied_eta_s and -50.0 <= ou <= runway.length and abs(ov) < runway.width:
+                return f"runway occupied by {o.id}"
+            continue
+        theirs = o.state.ground_velocity(wind_en)
+        t, d = time_to_closest_approach(own.position, mine, o.state.position, theirs)
+        if t > rules.horizon_s:
+            continue
+        dz = abs((o.state.alt + theirs[2] * t) - (own.alt + mine[2] * t))
+        if d < rules.horizontal and dz < rules.vertical:
+            return f"traffic {o.id}: {d:.0f} m, {units.m_to_ft(dz):.0f} ft apart in {t:.0f} s"
+    return None

@@ -95,6 +95,17 @@ class PlannerPilot:
         self.planner.ctx.forget(self.id)
         self.next_decision = None
 
+    def go_around(self, t: float, why: str) -> None:
+        """Abandon the landing handed over (a conflict on final): climb out on
+        the runway heading, then a new pattern."""
+        self.handed_over = False
+        self.climbing_out = True
+        self._event(t, f"go around: {why}")
+
+    def cancel_handover(self) -> None:
+        """The handover could not happen yet (no landing mission on board): fly on."""
+        self.handed_over = False
+
     def resume(self) -> None:
         """After a pause (the pilot took over, the link dropped): the
         primitive in flight is stale, decide afresh now."""

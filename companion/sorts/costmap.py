@@ -214,16 +214,18 @@ class CostMap:
     def save(self, path: str | Path) -> None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        q = np.round(self.grid * 65535).astype(np.uint16)
+        # float32, as built: a loaded map plans exactly as the one it was saved from
         with path.open("wb") as fh:
-            np.savez_compressed(fh, grid=q, meta=np.array(json.dumps(self.meta)))
+            np.savez_compressed(fh, grid=self.grid.astype(np.float32), meta=np.array(json.dumps(self.meta)))
 
     @staticmethod
     def load(path: str | Path, airport: Airport, params: CostMapParams) -> "CostMap":
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as z:
-                grid = z["grid"].astype(np.float32) / 65535.0
+                stored = z["grid"]
+                grid = (stored.astype(np.float32) / 65535.0 if stored.dtype == np.uint16   # older files
+                        else stored.astype(np.float32))
                 meta = json.loads(str(z["meta"]))
         except FileNotFoundError:
             raise CostMapError(f"{path}: cost map file not found "

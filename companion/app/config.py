@@ -1,0 +1,140 @@
+"""params/companion.toml, parsed into typed, validated settings. An error
+names the file and the key."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .. import units
+from ..autonomy.approach import GoAroundRules
+from ..autonomy.loop import LoopConfig
+from ..config import ConfigError, Section, load_toml, params_path
+from ..link.traffic import TrafficConfig
+from ..sorts.planner import PLANNERS
+
+DEFAULT_COMPANION = params_path("companion.toml")
+
+
+def resolve(base: Path, value: str) -> Path:
+    """A path in a config file: absolute, relative to the file, or in params/."""
+    p = Path(value)
+    if p.is_absolute():
+        return p
+    for candidate in (base.parent / p, params_path(value)):
+        if candidate.exists():
+            return candidate
+    return params_path(value)
+
+
+@dataclass(frozen=True)
+class CompanionConfig:
+    source: str
+    system_id: int
+    target_system: int
+    ack_timeout_s: float
+    command_retries: int
+    loop: LoopConfig
+    planner: str
+    planner_params: Path
+    costmap: Path | None
+    deadline_s: float
+    traffic: TrafficConfig
+    airport: Path
+    pattern_rules: Path
+    aircraft: Path
+    go_around: GoAroundRules
+    log_dir: Path
+    status_interval_s: float
+
+    @staticmethod
+    def load(path: str | Path = DEFAULT_COMPANION) -> "CompanionConfig":
+        path = Path(path)
+        cfg = load_toml(path)
+        li = cfg.section("link")
+        system_id = li.integer("system_id", 0, min=0, max=255)
+        target_system = li.integer("target_system", 0, min=0, max=255)
+        hb = li.number("heartbeat_timeout_s", 3.0, min=0.5, max=60)
+        reconnect = li.number("reconnect_after_s", 5.0, min=0.5, max=600)
+        ack = li.number("ack_timeout_s", 1.0, min=0.05, max=30)
+        retries = li.integer("command_retries", 2, min=0, max=20)
+        li.done()
+
+        en = cfg.section("engagement")
+        engage = en.string("engage", "on_guided", choices=("on_guided", "at_start"))
+        after = en.string("after_link_loss", "resume", choices=("resume", "standby"))
+        refusals = en.integer("refusals_to_standby", 3, min=1, max=100)
+        mode_timeout = en.number("mode_change_timeout_s", 5.0, min=0.5, max=120)
+        stale = en.number("ownship_stale_s", 2.0, min=0.2, max=30)
+        wind_wait = en.number("wind_wait_s", 3.0, min=0, max=120)
+        en.done()
+
+        pl = cfg.section("planning")
+        planner = pl.string("planner", "sorts", choices=tuple(PLANNERS))
+        planner_params = _existing(pl, "params", path, "sorts.toml")
+        cm = pl.string("costmap", "")
+        costmap = _existing(pl, "costmap", path, cm) if cm else None
+        deadline = pl.number("deadline_s", 2.0, min=0.05, max=19)
+        pl.done()
+
+        tr = cfg.section("traffic")
+        own = tr.string("own_icao", "")
+        own_icao = None
+        if own:
+            try:
+                own_icao = int(own, 16)
+            except ValueError:
+                raise tr.error("own_icao", f"expected a 24-bit hex address like 'A1B2C3', got {own!r}") from None
+            if not 0 < own_icao <= 0xFFFFFF:
+                raise tr.error("own_icao", f"must be 1..FFFFFF, got {own!r}")
+        traffic = TrafficConfig(
+            nearest=tr.integer("nearest", 4, min=0, max=50),
+            stale_s=tr.number("stale_s", 5.0, min=0.5, max=60),
+            max_range_m=tr.number("max_range_m", 15000, min=500, max=200000),
+            max_tracks=tr.integer("max_tracks", 100, min=1, max=10000),
+            max_speed_mps=units.kt_to_mps(tr.number("max_speed_kt", 290, min=50, max=2000)),
+            max_climb_mps=units.fpm_to_mps(tr.number("max_climb_fpm", 8000, min=500, max=50000)),
+            jump_margin_m=tr.number("jump_margin_m", 300, min=10, max=10000),
+            own_icao=own_icao)
+        tr.done()
+
+        ap = cfg.section("airport")
+        airport = _existing(ap, "file", path, "airports/kbtp.toml")
+        rules = _existing(ap, "pattern_rules", path, "pattern.toml")
+        runway = ap.string("runway", "auto")
+        ap.done()
+        ac = cfg.section("aircraft")
+        aircraft = _existing(ac, "file", path, "aircraft/c172p.toml")
+        ac.done()
+
+        la = cfg.section("landing")
+        go_around = GoAroundRules(
+            horizontal=la.number("go_around_horizontal_m", 300, min=0, max=5000),
+            vertical=units.ft_to_m(la.number("go_around_vertical_ft", 300, min=0, max=5000)),
+            horizon_s=la.number("go_around_horizon_s", 30, min=0, max=300),
+            occupied_eta_s=la.number("runway_occupied_eta_s", 20, min=0, max=300),
+            lowest=units.ft_to_m(la.number("committed_below_ft", 50, min=0, max=1000)))
+        la.done()
+
+        lg = cfg.section("log")
+        log_dir = Path(lg.string("dir", "runs/companion"))
+        status = lg.number("status_interval_s", 10, min=1, max=3600)
+        statustext = lg.number("statustext_interval_s", 5, min=0, max=3600)
+        lg.done()
+        cfg.done()
+
+        loop = LoopConfig(engage=engage, after_link_loss=after, runway=None if runway == "auto" else runway,
+                          heartbeat_timeout_s=hb, reconnect_after_s=reconnect, ownship_stale_s=stale,
+                          wind_wait_s=wind_wait, refusals_to_standby=refusals,
+                          mode_change_timeout_s=mode_timeout, statustext_interval_s=statustext,
+                          status_interval_s=status)
+        return CompanionConfig(str(path), system_id, target_system, ack, retries, loop, planner,
+                               planner_params, costmap, deadline, traffic, airport, rules, aircraft,
+                               go_around, log_dir, status)
+
+
+def _existing(sec: Section, key: str, base: Path, value: str | None = None) -> Path:
+    text = sec.string(key, value)
+    p = resolve(base, text)
+    if not p.is_file():
+        raise ConfigError(f"{sec.file}: key '{sec.key_name(key)}': file not found: {text}")
+    return p

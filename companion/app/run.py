@@ -1,0 +1,178 @@
+"""`companion run --connect URL`: fly with an autopilot until stopped (or,
+with --exit-when-landed, until landed)."""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import platform
+import resource
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..aircraft import ApproachProfile
+from ..airport import Airport, PatternRules, Runway, load_airport
+from ..autonomy.loop import CompanionLoop, State
+from ..autonomy.pilot import Landing, PlannerPilot
+from ..link.vehicle import LinkConfig, MavlinkVehicle
+from ..sorts import PlannerParams, PlanningContext, make_planner
+from ..sorts.costmap import CostMap
+from ..types import AircraftState
+from .config import CompanionConfig
+from .records import SUMMARY, TLOG, DecisionLog
+
+log = logging.getLogger("companion")
+OWN_ID = "OWN"
+
+
+@dataclass
+class Planning:
+    """What a flight plans with, built from the config's files."""
+    airport: Airport
+    rules: PatternRules
+    params: PlannerParams
+    approach: ApproachProfile
+    ctx: PlanningContext
+    planner: object
+
+    @staticmethod
+    def build(cfg: CompanionConfig, planner_params: Path | None = None, costmap: Path | None = None) -> "Planning":
+        airport = load_airport(cfg.airport)
+        rules = PatternRules.load(cfg.pattern_rules)
+        params = PlannerParams.load(planner_params or cfg.planner_params)
+        approach = ApproachProfile.load(cfg.aircraft)
+        path = costmap or cfg.costmap
+        cm = CostMap.load(path, airport, params.costmap) if path else None
+        ctx = PlanningContext(params, airport, rules, cm)
+        return Planning(airport, rules, params, approach, ctx, make_planner(cfg.planner, ctx))
+
+    def start_flight(self, deadline_s: float):
+        def start(runway: Runway, state: AircraftState) -> PlannerPilot:
+            self.ctx.set_reference_path(OWN_ID, self.airport.pattern_path(runway, state, self.rules))
+            return PlannerPilot(OWN_ID, self.planner, self.params.primitives, self.params.executor_lead,
+                                1.0, Landing(self.airport, runway, self.approach), deadline_s=deadline_s,
+                                planner_errors_fatal=False)
+        return start
+
+
+def _rss_mb() -> float:
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
+class StatusLine:
+    """One line per status interval (vehicle clock) and at every change of
+    state, for a person watching the flight."""
+
+    def __init__(self, out=sys.stdout):
+        self.out = out
+        self.last_state = None
+
+    def show(self, s: dict, force: bool = False) -> None:
+        if not force and s["state"] == self.last_state and s.get("_quiet"):
+            return
+        self.last_state = s["state"]
+        near = s.get("nearest")
+        near_txt = (f"nearest {near['id']} {near['distance_m'] / 1000:.1f} km {near['vertical_m']:+.0f} m"
+                    if near else "no traffic")
+        nd = s.get("next_decision_s")
+        t = s.get("t")
+        parts = [f"t={t:6.0f} s" if t is not None else "t=     - s", f"{s['state']:<10}",
+                 f"{s['mode'] or '-':<8}",
+                 f"next decision {nd:4.0f} s" if nd is not None else "next decision    -",
+                 near_txt, f"last ACK {s['last_ack'] or '-'}", f"{s['decisions']} decisions"]
+        if s.get("failsafe"):
+            parts.append(f"FAILSAFE: {s['failsafe']}")
+        print("companion: " + " | ".join(parts), file=self.out, flush=True)
+
+
+def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_landed: bool = False,
+        max_wall_s: float | None = None, planner_params: Path | None = None,
+        costmap: Path | None = None) -> int:
+    folder = log_dir or cfg.log_dir / time.strftime("%Y%m%d-%H%M%S")
+    folder.mkdir(parents=True, exist_ok=True)
+    planning = Planning.build(cfg, planner_params, costmap)
+    airport = planning.airport
+    records = DecisionLog(folder)
+    records.write({"type": "header", "connect": url, "config": cfg.source, "airport": str(cfg.airport),
+                   "pattern_rules": str(cfg.pattern_rules), "planner": cfg.planner,
+                   "planner_params": str(planner_params or cfg.planner_params), "aircraft": str(cfg.aircraft),
+                   "costmap": str(costmap or cfg.costmap) if (costmap or cfg.costmap) else None,
+                   "own_id": OWN_ID, "python": platform.python_version(), "pid": os.getpid(),
+                   "started_unix_s": round(time.time(), 3)})
+    link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,
+                                     cfg.command_retries, folder / TLOG),
+                          airport.frame, airport.field_elevation, cfg.traffic)
+    loop = CompanionLoop(link, time.monotonic, airport, planning.start_flight(cfg.deadline_s),
+                         planning.approach, cfg.loop, records.write, OWN_ID, cfg.go_around)
+    status = StatusLine()
+    stop = {"signal": None}
+
+    def on_signal(signum, frame):
+        stop["signal"] = signum
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    print(f"companion: connecting to {url}; logs in {folder}", flush=True)
+    wall0, cpu0 = time.monotonic(), time.process_time()
+    next_status_t, state_seen, rss_peak = -1.0, None, 0.0
+    latencies = []
+    try:
+        while stop["signal"] is None:
+            loop.step(0.02)
+            s = loop.status()
+            t = s["t"]
+            if s["state"] != state_seen or (t is not None and t >= next_status_t):
+                status.show(s, force=True)
+                state_seen = s["state"]
+                next_status_t = (t or 0.0) + cfg.status_interval_s
+                rss_peak = max(rss_peak, _rss_mb())
+                link.flush()
+            if loop.done and exit_when_landed:
+                break
+            if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:
+                log.warning("stopping after %.0f s of wall time (--max-wall)", max_wall_s)
+                break
+    finally:
+        for s_, h in previous.items():
+            signal.signal(s_, h)
+        wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
+        if loop.pilot is not None:
+            latencies = [d.elapsed_s * 1000.0 for d in loop.pilot.decisions]
+        summary = flight_summary(loop, link, latencies, wall, cpu, max(rss_peak, _rss_mb()))
+        summary["stopped_by"] = (signal.Signals(stop["signal"]).name if stop["signal"] else
+                                 "landed" if loop.done else "time limit")
+        records.write(dict(type="summary", **summary))
+        records.close()
+        link.close()
+        (folder / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"companion: {summary['state']} after {summary['decisions']} decisions "
+          f"({summary['fallbacks']} fallbacks, {summary['failsafes']} failsafes); "
+          f"CPU {summary['cpu_percent']:.0f} %, RSS {summary['rss_mb']:.0f} MB; logs in {folder}", flush=True)
+    return 0
+
+
+def flight_summary(loop: CompanionLoop, link: MavlinkVehicle, latencies: list[float], wall: float,
+                   cpu: float, rss: float) -> dict:
+    lat = np.array(latencies) if latencies else None
+    return {
+        "state": loop.state.value, "landed": loop.state is State.LANDED,
+        "runway": loop.runway.ident if loop.runway else None,
+        "decisions": loop.decisions, "fallbacks": loop.fallbacks, "failsafes": loop.failsafes,
+        "go_arounds": loop.go_arounds,
+        "states": [list(c) for c in loop.changes],
+        "decision_ms_p50": None if lat is None else round(float(np.percentile(lat, 50)), 2),
+        "decision_ms_p99": None if lat is None else round(float(np.percentile(lat, 99)), 2),
+        "decision_ms_max": None if lat is None else round(float(lat.max()), 2),
+        "commands": link.commander.stats.as_dict(),
+        "link": dict(link.stats), "traffic": dict(link.traffic.counts),
+        "wall_s": round(wall, 2), "cpu_s": round(cpu, 2),
+        "cpu_percent": round(100.0 * cpu / wall, 1) if wall > 0 else 0.0,
+        "rss_mb": round(rss, 1), "maxrss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+    }

@@ -1,0 +1,427 @@
+"""The companion's loop: an explicit state machine over a link, a clock and
+a pilot.
+
+    CONNECTING -> WAITING -> FLYING -> LANDING -> LANDED
+                     ^         |  ^       |
+                     |         v  |       v
+                     +------ STANDBY <----+        FAILSAFE (from any state)
+
+* CONNECTING: no heartbeat from the autopilot yet.
+* WAITING: connected; not engaged (engagement: when the vehicle enters
+  GUIDED, or at start, when the companion asks for GUIDED itself).
+* FLYING: engaged and in GUIDED: a decision at the end of every 20-s
+  primitive (vehicle clock), its targets streamed once per vehicle second.
+* LANDING: handed over to the autopilot's AUTO landing on a short final;
+  a conflict on final makes the companion go around (ArduPlane's own ADS-B
+  avoidance does nothing in the landing stage).
+* LANDED: stopped on the runway.
+* STANDBY: someone else changed the mode (a pilot), or commands kept being
+  refused: the companion commands nothing and never takes GUIDED back; it
+  re-engages when the vehicle enters GUIDED again.
+* FAILSAFE: the autopilot's heartbeat is lost (> 3 s), or the ownship is
+  stale: no commands; the link is reopened; when it is back the companion
+  resumes (or stands by, as configured).
+
+The loop acts once per vehicle second (the tick) and then heartbeats, so a
+lockstep SITL waits for it; without ticks it still heartbeats at 1 Hz of
+wall time. Every change of state, failsafe and decision is emitted as a
+record, and failsafes and hand-overs are told to the ground station as
+STATUSTEXT (rate-limited).
+"""
+from __future__ import annotations
+
+import enum
+import logging
+import math
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+
+from ..aircraft import ApproachProfile
+from ..airport import Airport, Runway
+from ..link.mavlink import ML
+from ..types import Agent, AircraftState, GuidedTargets, MissionItem
+from .approach import LANDING_ITEM, GoAroundRules, landing_conflict, landing_mission
+from .pilot import PlannerPilot
+from .records import decision_record, state_record, targets_record
+from .scene import build_scene
+
+log = logging.getLogger(__name__)
+
+HOLDING_MODES = ("LOITER", "CIRCLE", "RTL")     # where a vehicle waits out a lost companion
+
+
+class State(enum.Enum):
+    CONNECTING = "CONNECTING"
+    WAITING = "WAITING"
+    FLYING = "FLYING"
+    LANDING = "LANDING"
+    LANDED = "LANDED"
+    STANDBY = "STANDBY"
+    FAILSAFE = "FAILSAFE"
+
+
+HEARTBEAT_STATUS = {State.CONNECTING: ML.MAV_STATE_STANDBY, State.WAITING: ML.MAV_STATE_STANDBY,
+                    State.FLYING: ML.MAV_STATE_ACTIVE, State.LANDING: ML.MAV_STATE_ACTIVE,
+                    State.LANDED: ML.MAV_STATE_STANDBY, State.STANDBY: ML.MAV_STATE_STANDBY,
+                    State.FAILSAFE: ML.MAV_STATE_CRITICAL}
+
+
+class Link(Protocol):
+    """What the loop needs of the vehicle (companion.link.vehicle.MavlinkVehicle;
+    a test may drive the loop with its own)."""
+    mode: str | None
+    armed: bool
+    landed_state: int | None
+    home_alt: float | None
+    wind_en: tuple[float, float] | None
+    mission_state: str | None
+    traffic: object                  # companion.link.traffic.TrafficTable
+    ownship: object                  # companion.link.ownship.Ownship
+    commander: object                # companion.link.commander.Commander
+
+    def poll(self, timeout_s: float = 0.0) -> int: ...
+    def heartbeat_age(self) -> float | None: ...
+    def take_tick(self) -> float | None: ...
+    def wind(self) -> tuple[float, float]: ...
+    def heartbeat(self, system_status: int) -> None: ...
+    def statustext(self, severity: int, text: str) -> None: ...
+    def request_streams(self) -> None: ...
+    def send_targets(self, targets: GuidedTargets) -> None: ...
+    def set_mode(self, name: str) -> None: ...
+    def set_current_item(self, seq: int) -> None: ...
+    def upload_mission(self, items: list[MissionItem]) -> None: ...
+    def reconnect(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    engage: str = "on_guided"            # "on_guided" | "at_start"
+    after_link_loss: str = "resume"      # "resume" | "standby"
+    runway: str | None = None            # None: the runway the wind favours, chosen at engagement
+    heartbeat_timeout_s: float = 3.0     # wall s without the autopilot's heartbeat: link lost
+    reconnect_after_s: float = 5.0       # ... and the connection reopened every this many s
+    ownship_stale_s: float = 2.0         # vehicle s without a position: stale
+    wind_wait_s: float = 3.0             # wall s to wait for the autopilot's wind before engaging
+    refusals_to_standby: int = 3         # GUIDED targets refused this many times in a row
+    mode_change_timeout_s: float = 5.0   # a mode the companion asked for, not reached
+    statustext_interval_s: float = 5.0   # the same message at most this often
+    status_interval_s: float = 10.0      # vehicle s between status records
+
+
+class CompanionLoop:
+    def __init__(self, link: Link, clock: Callable[[], float], airport: Airport,
+                 start_flight: Callable[[Runway, AircraftState], PlannerPilot],
+                 approach: ApproachProfile, config: LoopConfig = LoopConfig(),
+                 emit: Callable[[dict], None] = lambda record: None, own_id: str = "OWN",
+                 go_around: GoAroundRules = GoAroundRules()):
+        self.link = link
+        self.clock = clock
+        self.airport = airport
+        self.start_flight = start_flight
+        self.approach = approach
+        self.go_around_rules = go_around
+        self.config = config
+        self.emit = emit
+        self.own_id = own_id
+        self.state = State.CONNECTING
+        self.failsafe: str | None = None          # why, while in FAILSAFE
+        self.resume_state: State | None = None    # where FAILSAFE returns to
+        self.pilot: PlannerPilot | None = None
+        self.runway: Runway | None = None
+        self.t: float | None = None               # the latest tick (vehicle s)
+        self.last_targets: GuidedTargets | None = None
+        self.expect_mode: tuple[str, float] | None = None   # a mode we asked for, since (wall)
+        self.changes: list[tuple[float | None, str, str, str]] = []
+        self.failsafes = 0
+        self.decisions = 0
+        self.fallbacks = 0
+        self.go_arounds = 0
+        self._mode_seen: str | None = None
+        self._connected_at: float | None = None
+        self._hb_wall = -math.inf
+        self._last_reconnect = clock()
+        self._said: dict[str, float] = {}
+        self._events_seen = 0
+        self._next_status = 0.0
+        self._asked_guided = False
+        self.done = False
+
+    # -- the loop ------------------------------------------------------------------------
+    def step(self, timeout_s: float = 0.02) -> None:
+        self.link.poll(timeout_s)
+        now = self.clock()
+        self._check_link(now)
+        tick = self.link.take_tick()
+        if tick is not None and self.state is not State.CONNECTING:
+            self.t = tick
+            self._on_tick(tick)
+            self._heartbeat(now)
+        elif now - self._hb_wall >= 1.0:
+            self._heartbeat(now)
+
+    def _heartbeat(self, now: float) -> None:
+        self.link.heartbeat(HEARTBEAT_STATUS[self.state])
+        self._hb_wall = now
+
+    # -- states --------------------------------------------------------------------------
+    def _go(self, state: State, why: str) -> None:
+        if state is self.state:
+            return
+        old = self.state
+        self.state = state
+        self.changes.append((self.t, old.value, state.value, why))
+        log.info("%s -> %s: %s", old.value, state.value, why)
+        self.emit({"type": "state", "t": self.t, "from": old.value, "to": state.value, "why": why,
+                   "mode": self.link.mode})
+        if state in (State.STANDBY, State.FAILSAFE, State.LANDED, State.LANDING) or old is State.FAILSAFE:
+            sev = ML.MAV_SEVERITY_WARNING if state in (State.STANDBY, State.FAILSAFE) else ML.MAV_SEVERITY_INFO
+            self.say(sev, f"SoRTS {state.value}: {why}")
+        if state in (State.STANDBY, State.FAILSAFE, State.LANDED):
+            self.link.commander.cancel()
+            self.last_targets = None
+
+    def _enter_failsafe(self, why: str) -> None:
+        if self.state is State.FAILSAFE:
+            return
+        self.resume_state = self.state
+        self.failsafe = why
+        self.failsafes += 1
+        self.emit({"type": "failsafe", "t": self.t, "what": why, "active": True})
+        self._go(State.FAILSAFE, why)
+
+    def _leave_failsafe(self, state: State, why: str) -> None:
+        self.emit({"type": "failsafe", "t": self.t, "what": self.failsafe, "active": False})
+        self.failsafe = None
+        self._go(state, why)
+
+    def _check_link(self, now: float) -> None:
+        age = self.link.heartbeat_age()
+        cfg = self.config
+        if age is None or age > cfg.heartbeat_timeout_s:
+            if age is not None and self.state not in (State.CONNECTING, State.LANDED):
+                self._enter_failsafe(f"autopilot heartbeat lost ({age:.1f} s)")
+            if (age is None or age > cfg.reconnect_after_s) and now - self._last_reconnect > cfg.reconnect_after_s:
+                self._last_reconnect = now
+                self.link.reconnect()
+            return
+        if self.state is State.CONNECTING:
+            self._connected_at = now
+            self.link.request_streams()
+            self._mode_seen = self.link.mode
+            self._go(State.WAITING, f"autopilot heard, mode {self.link.mode}")
+        elif self.state is State.FAILSAFE and self.failsafe and self.failsafe.startswith("autopilot heartbeat"):
+            self._link_back()
+
+    def _link_back(self) -> None:
+        """The autopilot's heartbeat is back: ask for the streams again (it may
+        have rebooted) and pick up where the flight is now."""
+        self.link.request_streams()
+        mode, was = self.link.mode, self.resume_state
+        self._mode_seen = mode
+        if was is State.FLYING and mode == "GUIDED":
+            self._resume_flying("link back, still in GUIDED")
+        elif was is State.LANDING and mode == "AUTO":
+            self._leave_failsafe(State.LANDING, "link back, still landing")
+        elif was is State.FLYING and mode in HOLDING_MODES and self.config.after_link_loss == "resume":
+            self._ask_mode("GUIDED")
+            self._resume_flying(f"link back; the vehicle held in {mode}: GUIDED again")
+        elif was in (State.FLYING, State.LANDING):
+            self._leave_failsafe(State.STANDBY, f"link back, vehicle in {mode}: standing by")
+        else:
+            self._leave_failsafe(was or State.WAITING, f"link back, mode {mode}")
+
+    def _resume_flying(self, why: str) -> None:
+        if self.pilot is not None:
+            self.pilot.resume()
+        self.link.commander.refusals_in_a_row = 0
+        if self.state is State.FAILSAFE:
+            self._leave_failsafe(State.FLYING, why)
+        else:
+            self._go(State.FLYING, why)
+
+    def _ask_mode(self, name: str) -> None:
+        self.link.set_mode(name)
+        self.expect_mode = (name, self.clock())
+
+    # -- a vehicle second -------------------------------------------------------------------
+    def _on_tick(self, t: float) -> None:
+        mode = self.link.mode
+        if mode != self._mode_seen:
+            old, self._mode_seen = self._mode_seen, mode
+            self._mode_changed(old, mode)
+        if self.expect_mode is not None:
+            name, since = self.expect_mode
+            if mode == name:
+                self.expect_mode = None
+            elif self.clock() - since > self.config.mode_change_timeout_s:
+                self.expect_mode = None
+                if self.state in (State.FLYING, State.LANDING):
+                    self._go(State.STANDBY, f"the vehicle did not enter {name} (still {mode})")
+        if self.state is State.WAITING:
+            self._maybe_engage(t)
+        if self.state is State.FAILSAFE and self.failsafe and self.failsafe.startswith("ownship"):
+            if self._ownship(t) is not None:
+                self._resume_flying("ownship position fresh again")
+        if self.state is State.FLYING:
+            self._fly(t)
+        elif self.state is State.LANDING:
+            self._land(t)
+        if t >= self._next_status:
+            self._next_status = t + self.config.status_interval_s
+            self.emit(dict(type="status", **self.status()))
+
+    def _mode_changed(self, old: str | None, new: str | None) -> None:
+        ours = self.expect_mode is not None and self.expect_mode[0] == new
+        self.emit({"type": "mode", "t": self.t, "from": old, "to": new, "by": "companion" if ours else "vehicle"})
+        if ours:
+            return
+        if self.state in (State.FLYING, State.LANDING):
+            self._go(State.STANDBY, f"mode changed {old} -> {new}, not by the companion")
+        elif self.state is State.STANDBY and new == "GUIDED":
+            if self.pilot is not None:
+                self.pilot.new_pattern()
+            self._resume_flying("re-engaged: the vehicle entered GUIDED")
+
+    def _maybe_engage(self, t: float) -> None:
+        own = self._ownship(t)
+        if own is None:
+            return
+        if self.link.wind_en is None and self.clock() - (self._connected_at or 0.0) < self.config.wind_wait_s:
+            return
+        if self.link.mode == "GUIDED":
+            self._go(State.FLYING, "engaged: the vehicle is in GUIDED")
+        elif self.config.engage == "at_start" and not self._asked_guided:
+            self._asked_guided = True
+            self._ask_mode("GUIDED")
+            self._go(State.FLYING, "engaged at start: GUIDED asked for")
+
+    def _ownship(self, t: float) -> AircraftState | None:
+        age = self.link.ownship.age(t)
+        if age is None or age > self.config.ownship_stale_s:
+            return None
+        return self.link.ownship.state(t, self.link.wind())
+
+    def _fly(self, t: float) -> None:
+        if self.link.mode != "GUIDED":
+            return              # GUIDED asked for and not reached yet: command nothing
+        own = self._ownship(t)
+        if own is None:
+            self._enter_failsafe("ownship position stale")
+            return
+        if self.pilot is None:
+            self._start(t, own)
+        used = []
+
+        def scene():
+            used.append(self._scene(t, own))
+            return used[-1]
+        step = self.pilot.step(t, own, scene)
+        self._pilot_events()
+        if step.decision is not None:
+            self._record_decision(step.decision, used[-1], t)
+        if step.hand_over:
+            self._hand_over(t)
+            return
+        targets = step.targets or self.last_targets
+        if targets is not None:
+            self.link.send_targets(targets)
+            self.last_targets = targets
+        c = self.link.commander
+        if c.refusals_in_a_row >= self.config.refusals_to_standby:
+            self._go(State.STANDBY, f"targets refused {c.refusals_in_a_row} times ({c.last_refusal})")
+
+    def _start(self, t: float, own: AircraftState) -> None:
+        wind = self.link.wind()
+        self.runway = (self.airport.runway(self.config.runway) if self.config.runway
+                       else self.airport.active_runway(wind))
+        self.pilot = self.start_flight(self.runway, own)
+        self.link.upload_mission(landing_mission(self.airport, self.runway, self.approach))
+        self.emit({"type": "reference", "t": t, "runway": self.runway.ident, "start": state_record(own),
+                   "wind_en": [round(w, 3) for w in wind]})
+        self.say(ML.MAV_SEVERITY_INFO, f"SoRTS flying: runway {self.runway.ident}")
+
+    def _scene(self, t: float, own: AircraftState):
+        wind = self.link.wind()
+        ego = Agent(self.own_id, own, self.runway.ident, self.link.ownship.track(t, own))
+        others = self.link.traffic.agents(t, own.position, wind, self.runway.ident)
+        return build_scene(t, ego, others, wind)
+
+    def _record_decision(self, d, scene, t: float) -> None:
+        self.decisions += 1
+        if d.info.get("fallback"):
+            self.fallbacks += 1
+        rec = decision_record(d, scene, self.pilot.executor.primitives)
+        rec["targets"] = targets_record(self.pilot.executor.targets(t))
+        self.emit(rec)
+
+    def _pilot_events(self) -> None:
+        events = self.pilot.events
+        for when, what in events[self._events_seen:]:
+            self.emit({"type": "event", "t": when, "what": what})
+            if what.startswith(("missed approach", "fallback")):
+                self.say(ML.MAV_SEVERITY_WARNING, f"SoRTS: {what}")
+        self._events_seen = len(events)
+
+    def _hand_over(self, t: float) -> None:
+        state = self.link.mission_state
+        if state != "done":
+            if state in (None, "failed"):
+                self.link.upload_mission(landing_mission(self.airport, self.runway, self.approach))
+            self.pilot.cancel_handover()        # ask again next second, once the mission is there
+            if self.last_targets is not None:
+                self.link.send_targets(self.last_targets)
+            return
+        self.link.set_current_item(LANDING_ITEM)
+        self._ask_mode("AUTO")
+        self._go(State.LANDING, f"short final, runway {self.runway.ident}: AUTO landing")
+
+    def _land(self, t: float) -> None:
+        own = self._ownship(t)
+        if own is None:
+            return
+        landed = self.link.landed_state == ML.MAV_LANDED_STATE_ON_GROUND or not self.link.armed
+        speed = self.link.ownship.fix.ve ** 2 + self.link.ownship.fix.vn ** 2
+        if landed and speed < 4.0:
+            self._go(State.LANDED, f"stopped on runway {self.runway.ident}")
+            self.done = True
+            return
+        if self.link.mode != "AUTO" or landed:
+            return
+        agents = self.link.traffic.agents(t, own.position, self.link.wind(), self.runway.ident)
+        why = landing_conflict(self.runway, own, agents, self.airport.field_elevation, self.go_around_rules,
+                               self.link.wind())
+        if why:
+            self.go_arounds += 1
+            self._ask_mode("GUIDED")
+            self.pilot.go_around(t, why)
+            self._pilot_events()
+            self._go(State.FLYING, f"go around: {why}")
+
+    # -- telling --------------------------------------------------------------------------
+    def say(self, severity: int, text: str) -> None:
+        """A STATUSTEXT to the ground station, the same one at most every few seconds."""
+        now = self.clock()
+        if now - self._said.get(text, -math.inf) < self.config.statustext_interval_s:
+            return
+        self._said[text] = now
+        self.link.statustext(severity, text)
+
+    def status(self) -> dict:
+        link, t = self.link, self.t
+        nearest = None
+        fix = link.ownship.fix
+        if fix is not None and t is not None:
+            near = link.traffic.nearest(t, np.array([fix.east, fix.north, fix.alt]), 1)
+            if near:
+                tr, d = near[0]
+                nearest = {"id": tr.callsign or tr.id, "distance_m": round(d, 0),
+                           "vertical_m": round(float(tr.predict(t)[2] - fix.alt), 0)}
+        ack = link.commander.last_ack
+        return {"t": t, "state": self.state.value, "mode": link.mode, "failsafe": self.failsafe,
+                "next_decision_s": (round(self.pilot.seconds_to_decision(t), 1)
+                                    if self.pilot is not None and t is not None and self.state is State.FLYING
+                                    else None),
+                "nearest": nearest, "last_ack": None if ack is None else f"{ack[0]} {ack[1]}",
+                "decisions": self.decisions, "tracks": len(link.traffic.tracks)}

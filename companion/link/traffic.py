@@ -1,0 +1,238 @@
+"""The ADS-B traffic table: what the companion knows of the other aircraft.
+
+Reports arrive as ADSB_VEHICLE, the way ArduPilot forwards its list (up to
+25 targets at a few messages per second, so one target may refresh only
+every 5 s, and the same report may come again with a larger `tslc`) or
+straight from a 1-Hz receiver. Each is checked before it is believed:
+
+* the ICAO address is a 24-bit number, and not our own;
+* VALID_COORDS and VALID_ALTITUDE are set (without VALID_HEADING and
+  VALID_VELOCITY the velocity is derived from successive reports);
+* latitude, longitude, altitude and speeds are plausible for an aircraft
+  in a terminal area, and within range of the ownship;
+* it is fresh: heard `tslc` seconds ago, at most `stale_s` (5 s, as
+  ArduPilot's AP_ADSB);
+* it is consistent with its track: a report far from where the track
+  predicts (a teleporting target) is refused, unless the next ones confirm
+  it (then the track starts again from them).
+
+Every refusal is counted by reason. A track unheard for `stale_s` is
+dropped. A report's time is the receive time minus `tslc` (a whole number
+of seconds, so its midpoint, `tslc` + 0.5). Between reports a track is
+resampled at 1 Hz for the social model and extrapolated to the decision
+time along its velocity.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..autonomy.scene import TrackHistory
+from ..geo import LocalFrame
+from ..types import Agent, AircraftState
+
+ICAO_MAX = 0xFFFFFF
+FLAG_COORDS, FLAG_ALTITUDE, FLAG_HEADING, FLAG_VELOCITY = 1, 2, 4, 8   # ADSB_FLAGS_VALID_*
+FLAG_VERTICAL_VELOCITY = 128                                          # ADSB_FLAGS_VERTICAL_VELOCITY_VALID
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    nearest: int = 4                 # the planner considers this many nearest aircraft
+    stale_s: float = 5.0             # unheard this long: dropped (ArduPilot's AP_ADSB)
+    max_range_m: float = 15000.0     # farther: ignored
+    max_tracks: int = 100            # the table's size; a farther new target is refused when full
+    max_speed_mps: float = 150.0     # faster over the ground: implausible here
+    max_climb_mps: float = 40.0
+    min_alt_m: float = -500.0        # MSL
+    max_alt_m: float = 15000.0
+    jump_margin_m: float = 300.0     # a report this far beyond where its track predicts is a jump
+    tslc_bias_s: float = 0.5         # tslc is floored to whole seconds: its midpoint
+    own_icao: int | None = None
+    ground_height_m: float = 30.0    # below this above the field and ...
+    ground_speed_mps: float = 20.0   # ... slower than this: on the ground (rolling out, taxiing)
+
+
+@dataclass(frozen=True)
+class AdsbReport:
+    """One ADSB_VEHICLE, in SI units (decoded by the link)."""
+    icao: int
+    callsign: str
+    lat: float              # deg
+    lon: float              # deg
+    alt: float              # m (MSL: geometric, or pressure altitude on QNH)
+    geometric: bool         # altitude_type GEOMETRIC
+    course: float           # rad over the ground
+    groundspeed: float      # m/s
+    climb: float            # m/s up
+    flags: int
+    tslc: int               # s since the target was last heard
+    emitter: int = 0
+
+
+@dataclass
+class Track:
+    icao: int
+    callsign: str
+    t: float                # s (vehicle clock) the latest report describes
+    position: np.ndarray    # (3,) east, north, alt MSL
+    velocity: np.ndarray    # (3,) m/s over the ground, up
+    raw: tuple              # (lat, lon, alt) of the latest report, to spot repeats
+    history: TrackHistory = field(default_factory=TrackHistory)
+    turn_rate: float = 0.0
+    reports: int = 1
+    candidate: tuple | None = None    # a jump waiting to be confirmed: (t, position)
+
+    @property
+    def id(self) -> str:
+        return f"{self.icao:06X}"
+
+    def predict(self, t: float) -> np.ndarray:
+        return self.position + self.velocity * (t - self.t)
+
+
+@dataclass
+class TrafficTable:
+    frame: LocalFrame
+    field_elevation: float
+    config: TrafficConfig = TrafficConfig()
+    tracks: dict[int, Track] = field(default_factory=dict)
+    counts: Counter = field(default_factory=Counter)      # accepted / repeat / refusal reasons
+
+    # -- reports in ---------------------------------------------------------------------
+    def ingest(self, r: AdsbReport, t_rx: float, own_position=None) -> str:
+        """Take one report received at vehicle time `t_rx`; returns what became
+        of it ("accepted", "repeat", "new", or the reason it was refused)."""
+        why = self._check(r, t_rx)
+        if why is None:
+            why = self._merge(r, t_rx, own_position)
+        self.counts[why] += 1
+        return why
+
+    def _check(self, r: AdsbReport, t_rx: float) -> str | None:
+        c = self.config
+        if not 0 < r.icao <= ICAO_MAX:
+            return "bad_icao"
+        if c.own_icao is not None and r.icao == c.own_icao:
+            return "own_icao"
+        if (r.flags & (FLAG_COORDS | FLAG_ALTITUDE)) != (FLAG_COORDS | FLAG_ALTITUDE):
+            return "missing_flags"
+        values = (r.lat, r.lon, r.alt, r.course, r.groundspeed, r.climb)
+        if not all(math.isfinite(v) for v in values):
+            return "not_finite"
+        if not (-90 <= r.lat <= 90 and -180 <= r.lon <= 180) or (r.lat == 0 and r.lon == 0):
+            return "bad_position"
+        if not c.min_alt_m <= r.alt <= c.max_alt_m:
+            return "bad_altitude"
+        if r.groundspeed > c.max_speed_mps or abs(r.climb) > c.max_climb_mps:
+            return "bad_velocity"
+        if r.tslc > c.stale_s:
+            return "stale"
+        return None
+
+    def _merge(self, r: AdsbReport, t_rx: float, own_position) -> str:
+        c = self.config
+        t = t_rx - r.tslc - c.tslc_bias_s
+        east, north, _ = self.frame.to_local(r.lat, r.lon, r.alt)
+        pos = np.array([float(east), float(north), r.alt])
+        if own_position is not None and math.hypot(*(pos[:2] - np.asarray(own_position)[:2])) > c.max_range_m:
+            return "out_of_range"
+        track = self.tracks.get(r.icao)
+        raw = (r.lat, r.lon, r.alt)
+        if track is not None and raw == track.raw:
+            return "repeat"               # the same report forwarded again: nothing new
+        velocity = self._velocity(r, track, t, pos)
+        if track is None:
+            if len(self.tracks) >= c.max_tracks and not self._make_room(pos, own_position):
+                return "table_full"
+            self.tracks[r.icao] = self._new(r, t, pos, velocity, raw)
+            return "new"
+        if t <= track.t:
+            return "out_of_order"
+        dt = t - track.t
+        miss = float(np.hypot(*(pos[:2] - track.predict(t)[:2])))
+        allowed = c.jump_margin_m + 0.25 * c.max_speed_mps * dt
+        if miss > allowed:
+            cand = track.candidate
+            if cand is not None and t > cand[0] and \
+                    np.hypot(*(pos[:2] - cand[1][:2])) <= allowed + c.max_speed_mps * (t - cand[0]):
+                self.tracks[r.icao] = self._new(r, t, pos, (pos - cand[1]) / (t - cand[0]), raw)
+                return "restarted"        # two reports agree: the track was wrong, not them
+            track.candidate = (t, pos)
+            return "jump"
+        if r.flags & FLAG_HEADING and r.flags & FLAG_VELOCITY:
+            turn = math.remainder(r.course - math.atan2(track.velocity[0], track.velocity[1]), 2 * math.pi) / dt
+            track.turn_rate = 0.5 * track.turn_rate + 0.5 * max(-0.5, min(0.5, turn))
+        track.t, track.position, track.velocity, track.raw = t, pos, velocity, raw
+        track.callsign = r.callsign or track.callsign
+        track.candidate = None
+        track.reports += 1
+        track.history.add(t, pos)
+        return "accepted"
+
+    def _velocity(self, r: AdsbReport, track: Track | None, t: float, pos: np.ndarray) -> np.ndarray:
+        if r.flags & FLAG_HEADING and r.flags & FLAG_VELOCITY:
+            vu = r.climb if r.flags & FLAG_VERTICAL_VELOCITY else 0.0
+            return np.array([r.groundspeed * math.sin(r.course), r.groundspeed * math.cos(r.course), vu])
+        if track is not None and t > track.t:
+            return (pos - track.position) / (t - track.t)
+        return np.zeros(3)
+
+    @staticmethod
+    def _new(r: AdsbReport, t: float, pos, velocity, raw) -> Track:
+        tr = Track(r.icao, r.callsign, t, pos, np.asarray(velocity, dtype=float), raw)
+        tr.history.add(t, pos)
+        return tr
+
+    def _make_room(self, pos, own_position) -> bool:
+        """Full: a new target nearer than the farthest track takes its place."""
+        if own_position is None:
+            return False
+        own = np.asarray(own_position)[:2]
+        far = max(self.tracks.values(), key=lambda tr: np.hypot(*(tr.position[:2] - own)))
+        if np.hypot(*(far.position[:2] - own)) <= np.hypot(*(pos[:2] - own)):
+            return False
+        del self.tracks[far.icao]
+        self.counts["evicted"] += 1
+        return True
+
+    # -- the picture ------------------------------------------------------------------------
+    def expire(self, now: float) -> list[str]:
+        gone = [icao for icao, tr in self.tracks.items() if now - tr.t > self.config.stale_s]
+        for icao in gone:
+            del self.tracks[icao]
+        self.counts["dropped_stale"] += len(gone)
+        return [f"{i:06X}" for i in gone]
+
+    def fresh(self, now: float) -> list[Track]:
+        return [tr for tr in self.tracks.values() if now - tr.t <= self.config.stale_s]
+
+    def nearest(self, now: float, own_position, k: int | None = None) -> list[tuple[Track, float]]:
+        """(track, horizontal distance now) nearest first, at most k."""
+        own = np.asarray(own_position, dtype=float)
+        out = sorted(((tr, float(np.hypot(*(tr.predict(now)[:2] - own[:2])))) for tr in self.fresh(now)),
+                     key=lambda x: x[1])
+        return out[:k] if k is not None else out
+
+    def agents(self, now: float, own_position, wind_en, goal: str) -> list[Agent]:
+        """The nearest `config.nearest` aircraft as the planner's agents: the
+        state extrapolated to `now` (air-relative), the 1-Hz track ending there."""
+        out = []
+        for tr, _ in self.nearest(now, own_position, self.config.nearest):
+            out.append(self.agent(tr, now, wind_en, goal))
+        return out
+
+    def agent(self, tr: Track, now: float, wind_en, goal: str) -> Agent:
+        p = tr.predict(now)
+        ae, an = tr.velocity[0] - wind_en[0], tr.velocity[1] - wind_en[1]
+        heading = math.atan2(ae, an) % (2 * math.pi) if math.hypot(ae, an) > 1.0 else \
+            math.atan2(tr.velocity[0], tr.velocity[1]) % (2 * math.pi)
+        airspeed = max(math.sqrt(ae * ae + an * an + tr.velocity[2] ** 2), 1.0)
+        state = AircraftState(now, float(p[0]), float(p[1]), float(p[2]), heading, airspeed,
+                              float(tr.velocity[2]), tr.turn_rate)
+        on_ground = (p[2] - self.field_elevation < self.config.ground_height_m
+                     and math.hypot(tr.velocity[0], tr.velocity[1]) < self.config.ground_speed_mps)
+        return Agent(tr.id, state, goal, tr.history.resampled(now, p), airborne=not on_ground)

@@ -1,0 +1,374 @@
+"""The autopilot as the companion sees it over one MAVLink connection.
+
+The companion is an onboard computer: it speaks with the autopilot's
+system id (learned from its first heartbeat unless configured), component
+191 (MAV_COMP_ID_ONBOARD_COMPUTER), and heartbeats as
+MAV_TYPE_ONBOARD_CONTROLLER from the loop that does the work. On
+connection it asks for the streams it needs (SET_MESSAGE_INTERVAL), the
+home position and the autopilot's limits (parameters). Every message is
+decoded into the domain (ownship, traffic, mode, wind, ACKs); malformed
+frames, unknown ids and out-of-range or NaN fields are counted and
+dropped, never fatal. Everything in and out goes to a tlog.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import struct
+import time
+from collections import Counter, deque
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+from ..geo import LocalFrame, wind_vector
+from ..types import GuidedTargets, MissionItem
+from .commander import Commander, MissionUpload
+from .mavlink import ML, PLANE_MODE_NAMES, PLANE_MODES, LinkError, connect, read_messages
+from .ownship import Ownship
+from .traffic import AdsbReport, TrafficConfig, TrafficTable
+
+log = logging.getLogger(__name__)
+
+COMPANION_COMPONENT = ML.MAV_COMP_ID_ONBOARD_COMPUTER
+STREAMS_HZ = {                       # what the companion asks the autopilot for
+    ML.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    ML.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    ML.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    ML.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    ML.MAVLINK_MSG_ID_WIND: 1.0,
+    ML.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    ML.MAVLINK_MSG_ID_ADSB_VEHICLE: 1.0,        # per target, where the autopilot honours it
+}
+LIMIT_PARAMS = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG", "ADSB_ICAO_ID")
+NON_VEHICLES = (ML.MAV_TYPE_GCS, ML.MAV_TYPE_ONBOARD_CONTROLLER, ML.MAV_TYPE_GIMBAL,
+                ML.MAV_TYPE_ADSB, ML.MAV_TYPE_CAMERA)
+CLOCK_REBOOT_S = 5.0                 # the vehicle clock jumping back this far: a reboot
+TICK_FALLBACK_S = 3.0                # no SYSTEM_TIME for this long: tick on the position's time
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    url: str
+    system: int = 0                  # 0 = the autopilot's own system id
+    target_system: int = 0           # 0 = the first autopilot heard
+    ack_timeout_s: float = 1.0
+    retries: int = 2
+    tlog: Path | None = None
+
+
+class MavlinkVehicle:
+    """One autopilot. `clock` is wall time (link timeouts); the vehicle's own
+    clock comes from its messages."""
+
+    def __init__(self, config: LinkConfig, frame: LocalFrame, field_elevation: float,
+                 traffic: TrafficConfig = TrafficConfig(), clock: Callable[[], float] = time.monotonic):
+        self.config = config
+        self.frame = frame
+        self.clock = clock
+        self.stats: Counter = Counter()
+        self.ownship = Ownship(frame)
+        self.traffic = TrafficTable(frame, field_elevation, traffic)
+        self.target: tuple[int, int] | None = None
+        self.mode: str | None = None
+        self.armed = False
+        self.landed_state: int | None = None
+        self.heartbeat_wall: float | None = None
+        self.heartbeats = 0
+        self.home_alt: float | None = None
+        self.wind_en: tuple[float, float] | None = None
+        self.wind_t: float | None = None
+        self.vehicle_time: float | None = None
+        self.params: dict[str, float] = {}
+        self.statustexts: deque = deque(maxlen=20)
+        self.upload: MissionUpload | None = None
+        self._ticks: deque[float] = deque()
+        self._last_tick: float | None = None
+        self._system_time_at: float | None = None
+        self._tlog = None
+        self.conn = None
+        self.commander: Commander | None = None
+        self.open()
+
+    # -- connection ---------------------------------------------------------------------
+    def open(self) -> None:
+        cfg = self.config
+        self.conn = connect(cfg.url, cfg.system or 1, COMPANION_COMPONENT)
+        if self._tlog is None and cfg.tlog is not None:
+            cfg.tlog.parent.mkdir(parents=True, exist_ok=True)
+            self._tlog = open(cfg.tlog, "ab")
+        self.conn.mav.send_callback = self._sent
+        self.conn.mav.send_callback_args, self.conn.mav.send_callback_kwargs = (), {}
+        ts, tc = self.target or (cfg.target_system or 1, ML.MAV_COMP_ID_AUTOPILOT1)
+        limits = self.commander.limits if self.commander else None
+        self.commander = Commander(self.conn.mav, ts, tc, self.clock, cfg.ack_timeout_s, cfg.retries)
+        if limits is not None:
+            self.commander.limits = limits
+
+    def reconnect(self) -> None:
+        """Close and reopen the connection (a serial device that went away, a
+        socket in a bad state); the picture is kept."""
+        log.warning("reconnecting to %s", self.config.url)
+        self.stats["reconnects"] += 1
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+        try:
+            self.open()
+        except LinkError as exc:
+            log.warning("%s", exc)
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+
+    def _stamp(self) -> bytes:
+        return struct.pack(">Q", int(time.time() * 1e6))
+
+    def _sent(self, msg) -> None:
+        self.stats["sent"] += 1
+        if self._tlog is not None:
+            self._tlog.write(self._stamp() + msg.get_msgbuf())
+
+    def flush(self) -> None:
+        if self._tlog is not None:
+            self._tlog.flush()
+
+    # -- the picture ---------------------------------------------------------------------
+    def heartbeat_age(self) -> float | None:
+        return None if self.heartbeat_wall is None else self.clock() - self.heartbeat_wall
+
+    def take_tick(self) -> float | None:
+        """The newest whole second of the vehicle clock not yet acted on (the
+        companion acts once per vehicle second; in a lockstep SITL the sim
+        waits for the heartbeat that follows)."""
+        if not self._ticks:
+            return None
+        t = self._ticks[-1]
+        self._ticks.clear()
+        return t
+
+    def wind(self) -> tuple[float, float]:
+        """The autopilot's wind estimate (calm until one arrives)."""
+        return self.wind_en or (0.0, 0.0)
+
+    # -- receiving -------------------------------------------------------------------------
+    def poll(self, timeout_s: float = 0.0) -> int:
+        """Read and decode everything waiting (after waiting up to `timeout_s`
+        for something to arrive); retry commands that went unanswered."""
+        try:
+            if timeout_s > 0 and hasattr(self.conn, "select"):
+                self.conn.select(timeout_s)
+            messages = read_messages(self.conn)
+        except (OSError, ValueError, struct.error) as exc:
+            self.stats["receive_errors"] += 1
+            log.debug("receive failed: %s", exc)
+            messages = []
+        for msg in messages:
+            self._receive(msg)
+        self.commander.poll()
+        if self.upload is not None:
+            self.upload.poll()
+        return len(messages)
+
+    def _receive(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.stats["bad_frames"] += 1
+            return
+        if kind.startswith("UNKNOWN_"):
+            self.stats["unknown_messages"] += 1
+            return
+        self.stats["received"] += 1
+        if self._tlog is not None:
+            self._tlog.write(self._stamp() + msg.get_msgbuf())
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "HEARTBEAT" and self.target is None:
+            self._adopt(msg, src)
+        if self.target is None or src[0] != self.target[0]:
+            return                          # another system: not our autopilot
+        if hasattr(msg, "target_system") and msg.target_system not in (0, self.conn.mav.srcSystem):
+            return
+        handler = getattr(self, "_on_" + kind, None)
+        if handler is None:
+            return
+        try:
+            handler(msg, src)
+        except (ValueError, TypeError, OverflowError, struct.error) as exc:
+            self.stats["bad_values"] += 1
+            self.stats[f"bad_values.{kind}"] += 1
+            log.debug("%s refused: %s", kind, exc)
+
+    def _adopt(self, msg, src) -> None:
+        """The first autopilot heard (or the configured one) is ours."""
+        cfg = self.config
+        if msg.type in NON_VEHICLES or msg.autopilot == ML.MAV_AUTOPILOT_INVALID:
+            return
+        if cfg.target_system and src[0] != cfg.target_system:
+            return
+        self.target = src
+        if not cfg.system:
+            self.conn.mav.srcSystem = src[0]
+        self.commander.target = src
+        log.info("autopilot: system %d component %d", *src)
+
+    def _on_HEARTBEAT(self, msg, src) -> None:
+        if src != self.target:
+            return
+        self.heartbeat_wall = self.clock()
+        self.heartbeats += 1
+        if msg.type == ML.MAV_TYPE_FIXED_WING and msg.base_mode & ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self.mode = PLANE_MODE_NAMES.get(msg.custom_mode, f"MODE{msg.custom_mode}")
+        else:
+            self.mode = f"MODE{msg.custom_mode}"
+        self.armed = bool(msg.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def _clock(self, time_boot_ms: int) -> float:
+        t = time_boot_ms / 1000.0
+        if self.vehicle_time is not None and t < self.vehicle_time - CLOCK_REBOOT_S:
+            log.warning("the vehicle clock went back from %.0f s to %.0f s: the autopilot rebooted",
+                        self.vehicle_time, t)
+            self.stats["vehicle_reboots"] += 1
+            self.ownship.reset()
+            self.traffic.tracks.clear()
+            self._last_tick, self._system_time_at = None, None
+            self.vehicle_time = t
+        self.vehicle_time = t if self.vehicle_time is None else max(self.vehicle_time, t)
+        return t
+
+    def _tick(self, t: float) -> None:
+        if self._last_tick is None or t >= self._last_tick + 1.0 - 1e-6:
+            self._last_tick = math.floor(t + 1e-6)
+            self._ticks.append(t)
+
+    def _on_SYSTEM_TIME(self, msg, src) -> None:
+        t = self._clock(msg.time_boot_ms)
+        self._system_time_at = t
+        self._tick(t)
+
+    def _on_GLOBAL_POSITION_INT(self, msg, src) -> None:
+        lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180) or (msg.lat == 0 and msg.lon == 0):
+            raise ValueError(f"position out of range ({lat}, {lon})")
+        t = self._clock(msg.time_boot_ms)
+        self.ownship.on_position(t, lat, lon, msg.alt / 1000.0, msg.relative_alt / 1000.0,
+                                 msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)
+        if self.home_alt is None:
+            self.home_alt = self.ownship.fix.home_alt
+        if self._system_time_at is None or t - self._system_time_at > TICK_FALLBACK_S:
+            self._tick(t)
+
+    def _on_ATTITUDE(self, msg, src) -> None:
+        values = (msg.roll, msg.pitch, msg.yaw, msg.pitchspeed, msg.yawspeed)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError("ATTITUDE with a non-finite field")
+        self.ownship.on_attitude(self._clock(msg.time_boot_ms), msg.roll, msg.pitch, msg.yaw,
+                                 msg.pitchspeed, msg.yawspeed)
+
+    def _on_VFR_HUD(self, msg, src) -> None:
+        if not math.isfinite(msg.airspeed) or not 0 <= msg.airspeed < 200:
+            raise ValueError(f"VFR_HUD airspeed {msg.airspeed!r}")
+        self.ownship.airspeed = msg.airspeed
+
+    def _on_WIND(self, msg, src) -> None:
+        if not (math.isfinite(msg.direction) and math.isfinite(msg.speed)) or not 0 <= msg.speed < 80:
+            raise ValueError(f"WIND {msg.direction!r} deg at {msg.speed!r} m/s")
+        self.wind_en = wind_vector(math.radians(msg.direction), msg.speed)
+        self.wind_t = self.vehicle_time
+
+    def _on_HOME_POSITION(self, msg, src) -> None:
+        if not -1000 < msg.altitude / 1000.0 < 10000:
+            raise ValueError(f"home altitude {msg.altitude} mm")
+        self.home_alt = msg.altitude / 1000.0
+
+    def _on_EXTENDED_SYS_STATE(self, msg, src) -> None:
+        self.landed_state = msg.landed_state
+
+    def _on_ADSB_VEHICLE(self, msg, src) -> None:
+        callsign = msg.callsign if isinstance(msg.callsign, str) else msg.callsign.decode("ascii", "replace")
+        r = AdsbReport(int(msg.ICAO_address), callsign.strip("\x00 "), msg.lat * 1e-7, msg.lon * 1e-7,
+                       msg.altitude / 1000.0, msg.altitude_type == ML.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                       math.radians(msg.heading / 100.0), msg.hor_velocity / 100.0, msg.ver_velocity / 100.0,
+                       int(msg.flags), int(msg.tslc), int(msg.emitter_type))
+        t = self.vehicle_time if self.vehicle_time is not None else 0.0
+        own = self.ownship.fix
+        self.traffic.ingest(r, t, None if own is None else (own.east, own.north, own.alt))
+
+    def _on_STATUSTEXT(self, msg, src) -> None:
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
+        self.statustexts.append((self.vehicle_time, int(msg.severity), text.rstrip("\x00")))
+        log.info("autopilot says: %s", text.rstrip("\x00"))
+
+    def _on_COMMAND_ACK(self, msg, src) -> None:
+        if getattr(msg, "target_component", 0) not in (0, COMPANION_COMPONENT):
+            return
+        self.commander.on_ack(msg.command, msg.result)
+
+    def _on_MISSION_REQUEST_INT(self, msg, src) -> None:
+        if self.upload is not None:
+            self.upload.on_request(msg.seq)
+
+    _on_MISSION_REQUEST = _on_MISSION_REQUEST_INT
+
+    def _on_MISSION_ACK(self, msg, src) -> None:
+        if self.upload is not None:
+            self.upload.on_ack(msg.type)
+
+    def _on_PARAM_VALUE(self, msg, src) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+        name = name.rstrip("\x00")
+        if not math.isfinite(msg.param_value):
+            raise ValueError(f"parameter {name} = {msg.param_value!r}")
+        self.params[name] = float(msg.param_value)
+        lim = self.commander.limits
+        if name == "AIRSPEED_MIN":
+            lim.airspeed_min = msg.param_value
+        elif name == "AIRSPEED_MAX":
+            lim.airspeed_max = msg.param_value
+        elif name == "ROLL_LIMIT_DEG" and 5 <= msg.param_value <= 80:
+            lim.roll_limit = math.radians(msg.param_value)
+        elif name == "ADSB_ICAO_ID" and 0 < msg.param_value <= 0xFFFFFF and self.traffic.config.own_icao is None:
+            self.traffic.config = replace(self.traffic.config, own_icao=int(msg.param_value))
+
+    # -- sending ---------------------------------------------------------------------------
+    def heartbeat(self, system_status: int = ML.MAV_STATE_ACTIVE) -> None:
+        self.conn.mav.heartbeat_send(ML.MAV_TYPE_ONBOARD_CONTROLLER, ML.MAV_AUTOPILOT_INVALID, 0, 0,
+                                     system_status)
+
+    def statustext(self, severity: int, text: str) -> None:
+        self.conn.mav.statustext_send(severity, text.encode("ascii", "replace")[:50])
+
+    def request_streams(self) -> None:
+        """Ask for the streams, the home position and the limits (again after
+        a reconnection: an autopilot that rebooted forgets them)."""
+        c = self.commander
+        for msg_id, hz in STREAMS_HZ.items():
+            c.queue_long(ML.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
+        c.queue_long(ML.MAV_CMD_REQUEST_MESSAGE, ML.MAVLINK_MSG_ID_HOME_POSITION)
+        ts, tc = self.target or c.target
+        for name in LIMIT_PARAMS:
+            self.conn.mav.param_request_read_send(ts, tc, name.encode(), -1)
+
+    def send_targets(self, targets: GuidedTargets) -> None:
+        home = self.home_alt if self.home_alt is not None else 0.0
+        self.commander.send_targets(targets, home)
+
+    def set_mode(self, name: str) -> None:
+        self.commander.set_mode(PLANE_MODES[name])
+
+    def set_current_item(self, seq: int) -> None:
+        self.commander.set_current_item(seq)
+
+    def upload_mission(self, items: list[MissionItem]) -> None:
+        ts, tc = self.target or self.commander.target
+        self.upload = MissionUpload(self.conn.mav, ts, tc, items, self.clock)
+
+    @property
+    def mission_state(self) -> str | None:
+        return None if self.upload is None else self.upload.state
