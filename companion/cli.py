@@ -55,6 +55,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--params", type=Path, help="planner parameters (default: the config's)")
     r.add_argument("--costmap", type=Path, help="a saved cost map (default: the config's, or built)")
 
+    pl = sub.add_parser("plot", help="a flight's picture from its log folder (PNG)")
+    pl.add_argument("log_dir", type=Path)
+    pl.add_argument("--out", type=Path, help="the PNG to write (default LOG_DIR/flight.png)")
+    rp = sub.add_parser("replay", help="re-plan a flight's recorded decisions offline; how many match")
+    rp.add_argument("log_dir", type=Path)
+    rp.add_argument("--limit", type=int, help="replay at most this many decisions")
+    dm = sub.add_parser("demo", help="the SITL and a companion over loopback MAVLink, flown to a landing")
+    dm.add_argument("--out", type=Path, default=Path("runs/demo"))
+    dm.add_argument("--scenario", type=Path, help="a SITL scenario (default: the SITL's default)")
+    dm.add_argument("--timeout", type=float, default=600.0, help="wall seconds before giving up")
+
     c = sub.add_parser("costmap", help="build the cost map and save it to a file")
     common(c)
     c.add_argument("--trajair", type=Path, action="append", default=[],
@@ -155,11 +166,32 @@ def cmd_run(args) -> int:
                args.max_wall, args.params, args.costmap)
 
 
+def cmd_plot(args) -> int:
+    from .app.plot import plot_flight
+    print(plot_flight(args.log_dir, args.out))
+    return 0
+
+
+def cmd_replay(args) -> int:
+    from .app.replay import replay
+    if args.limit is not None and args.limit < 1:
+        raise ValueError(f"--limit must be >= 1, got {args.limit}")
+    report = replay(args.log_dir, args.limit)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .app.demo import demo
+    return demo(args.out, args.scenario, args.timeout)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
     commands = {"bench": cmd_bench, "costmap": cmd_costmap, "train-social": cmd_train_social,
-                "eval-social": cmd_eval_social, "run": cmd_run}
+                "eval-social": cmd_eval_social, "run": cmd_run, "plot": cmd_plot, "replay": cmd_replay,
+                "demo": cmd_demo}
     from .link.mavlink import LinkError
     from .app.records import RecordsError
     return run_main("companion", lambda: commands[args.command](args), (LinkError, RecordsError))

@@ -112,6 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     rn.add_argument("--lockstep", action="store_true",
                     help="advance each sim second only after a HEARTBEAT from every companion")
     rn.add_argument("--duration", type=float, help="override the scenario's duration_s")
+    rn.add_argument("--endpoint", action="append", metavar="[ID=]URL",
+                    help="override a MAVLink aircraft's URL (the first one, or ID's); repeatable")
     rn.add_argument("--out", type=Path, help="output folder (default runs/sitl/NAME-TIME)")
     rn.add_argument("--keep-running", action="store_true",
                     help="run for the whole duration even when every aircraft is done")

@@ -3,13 +3,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from companion.airport import Airport  # noqa: E402
+from companion.airport import Airport
+from companion.plotting import draw_runways, plt
 
 PLANNER_LABELS = {"sorts": "SoRTS", "ablation": "Ablation", "pattern": "Human (pattern pilots)"}
 PAPER = {  # the paper's self-play table, success / LS / timeout / offtrack (%) and RE (km)
@@ -65,18 +62,10 @@ def _ms(x) -> str:
     return "-" if x is None else f"{x:.0f}"
 
 
-def _draw_runways(ax, airport: Airport) -> None:
-    for r in airport.runways:
-        far = r.threshold + r.along * r.length
-        ax.plot([r.threshold[0] / 1000, far[0] / 1000], [r.threshold[1] / 1000, far[1] / 1000],
-                color="k", lw=4, solid_capstyle="butt")
-        ax.annotate(r.ident, r.threshold / 1000 - r.along * 0.35, ha="center", va="center", fontsize=8)
-
-
 def plot_tracks(tracks: dict, airport: Airport, path: Path, title: str, notes: dict | None = None) -> None:
     """Tracks (id -> (T, 2) east/north metres) over the airport; `notes` label them."""
     fig, ax = plt.subplots(figsize=(8, 8))
-    _draw_runways(ax, airport)
+    draw_runways(ax, airport)
     colors = plt.cm.tab10.colors
     lim = 3.0
     for k, (ident, pts) in enumerate(tracks.items()):
@@ -103,7 +92,7 @@ def plot_tracks(tracks: dict, airport: Airport, path: Path, title: str, notes: d
 
 def plot_episode(ep: dict, airport: Airport, path: Path, title: str) -> None:
     fig, ax = plt.subplots(figsize=(7.5, 7.5))
-    _draw_runways(ax, airport)
+    draw_runways(ax, airport)
     colors = plt.cm.tab10.colors
     for k, a in enumerate(ep["agents"]):
         c = colors[k % len(colors)]
@@ -143,7 +132,7 @@ def pick_episodes_to_plot(results: list[dict], count: int) -> list[dict]:
 def plot_traffic(result, airport: Airport, path: Path, start_s: float, end_s: float, title: str) -> None:
     """Tracks of a traffic scene between two times (arrivals blue, departures orange)."""
     fig, ax = plt.subplots(figsize=(8, 8))
-    _draw_runways(ax, airport)
+    draw_runways(ax, airport)
     for f in result.flights:
         frames, pts = np.array(f.frames), np.array(f.points)
         if len(pts) == 0:

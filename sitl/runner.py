@@ -26,8 +26,26 @@ def clock_from_args(args) -> ClockConfig:
     return ClockConfig(speedup=speedup, lockstep=args.lockstep)
 
 
+def with_endpoint(scenario, text: str):
+    """`--endpoint URL` (the first MAVLink aircraft) or `--endpoint ID=URL`."""
+    ident, _, url = text.rpartition("=") if "=" in text else ("", "", text)
+    mav = [a for a in scenario.aircraft if a.controller == "mavlink"]
+    if not mav:
+        raise ValueError(f"--endpoint {text!r}: the scenario has no mavlink aircraft")
+    target = mav[0] if not ident else next((a for a in mav if a.id == ident), None)
+    if target is None:
+        raise ValueError(f"--endpoint {text!r}: no mavlink aircraft {ident!r} "
+                         f"(there are {', '.join(a.id for a in mav)})")
+    if any(a.url == url for a in mav if a is not target):
+        raise ValueError(f"--endpoint {text!r}: another aircraft already uses {url}")
+    aircraft = tuple(replace(a, url=url) if a is target else a for a in scenario.aircraft)
+    return replace(scenario, aircraft=aircraft)
+
+
 def run_scenario(args) -> int:
     scenario = load_scenario(args.scenario)
+    for text in args.endpoint or []:
+        scenario = with_endpoint(scenario, text)
     if args.duration is not None:
         if not args.duration > 0:
             raise ValueError(f"--duration must be > 0, got {args.duration}")

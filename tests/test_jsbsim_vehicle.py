@@ -217,7 +217,7 @@ def test_a_planner_low_over_the_runway_without_a_handover_goes_around(ctx):
         if pilot.climbing_out and height > units.ft_to_m(300):
             climb_headings.append(math.degrees(abs(math.remainder(v.state.heading - rw.heading,
                                                                   2 * math.pi))))
-        if any("climb-out done" in e for _, e in pilot.events):
+        if any(e == "climb-out done" for _, e in pilot.events):
             done_at = world.time
     assert v.crash is None, v.crash
     assert done_at is not None, "the climb-out should end at the go-around height"

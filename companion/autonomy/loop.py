@@ -281,7 +281,7 @@ class CompanionLoop:
             self._go(State.STANDBY, f"mode changed {old} -> {new}, not by the companion")
         elif self.state is State.STANDBY and new == "GUIDED":
             if self.pilot is not None:
-                self.pilot.new_pattern()
+                self.pilot.new_pattern(self.t)
             self._resume_flying("re-engaged: the vehicle entered GUIDED")
 
     def _maybe_engage(self, t: float) -> None:

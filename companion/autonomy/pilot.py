@@ -21,6 +21,7 @@ from ..types import AircraftState, GuidedTargets, Scene
 from .approach import climb_out_done, climb_out_targets, missed_approach, short_final
 
 log = logging.getLogger(__name__)
+NEW_PATTERN = "new pattern from here"     # the event replays start a new reference path at
 
 
 @dataclass(frozen=True)
@@ -89,11 +90,12 @@ class PlannerPilot:
     def seconds_to_decision(self, t: float) -> float:
         return 0.0 if self.next_decision is None else max(self.next_decision - t, 0.0)
 
-    def new_pattern(self) -> None:
+    def new_pattern(self, t: float) -> None:
         """Forget the reference path (a new pattern is planned from where the
         aircraft is) and decide at the next step."""
         self.planner.ctx.forget(self.id)
         self.next_decision = None
+        self._event(t, NEW_PATTERN)
 
     def go_around(self, t: float, why: str) -> None:
         """Abandon the landing handed over (a conflict on final): climb out on
@@ -143,8 +145,8 @@ class PlannerPilot:
             self._event(t, "missed approach: climbing out on the runway heading")
         elif climb_out_done(own, elev, L.approach):
             self.climbing_out = False
-            self._event(t, "climb-out done: a new pattern")
-            self.new_pattern()
+            self._event(t, "climb-out done")
+            self.new_pattern(t)
             self.next_t = t
             return PilotStep()
         return PilotStep(climb_out_targets(L.runway, elev, L.approach))

@@ -14,8 +14,9 @@ from .. import units
 
 
 def state_record(s: AircraftState) -> list[float]:
-    return [round(s.t, 3), round(s.east, 2), round(s.north, 2), round(s.alt, 2), round(s.heading, 6),
-            round(s.airspeed, 3), round(s.climb_rate, 3), round(s.turn_rate, 6)]
+    """Full precision (JSON keeps a float's repr): a replayed decision sees
+    exactly the numbers the flight planned with."""
+    return [s.t, s.east, s.north, s.alt, s.heading, s.airspeed, s.climb_rate, s.turn_rate]
 
 
 def state_from_record(r) -> AircraftState:
@@ -24,7 +25,7 @@ def state_from_record(r) -> AircraftState:
 
 def agent_record(a: Agent) -> dict:
     return {"id": a.id, "goal": a.goal, "airborne": a.airborne, "state": state_record(a.state),
-            "history": np.round(np.asarray(a.history, dtype=float), 2).tolist()}
+            "history": np.asarray(a.history, dtype=float).tolist()}
 
 
 def agent_from_record(r: dict) -> Agent:
@@ -33,7 +34,7 @@ def agent_from_record(r: dict) -> Agent:
 
 
 def scene_record(scene: Scene) -> dict:
-    return {"time": round(scene.time, 3), "wind_en": [round(w, 3) for w in scene.wind_en],
+    return {"time": scene.time, "wind_en": list(scene.wind_en),
             "agents": [agent_record(a) for a in scene.agents]}
 
 

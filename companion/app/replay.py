@@ -1,0 +1,60 @@
+"""`companion replay LOG_DIR`: every recorded decision planned again, offline,
+from its recorded scene, with the files the flight flew with; how many
+choose the same primitive.
+
+The planner is deterministic, but it keeps state between decisions (each
+aircraft's reference path and its progress along it): the decisions are
+replayed in order, the reference path set where the flight set it and
+restarted where it started a new pattern. A flight whose decisions were cut
+by a wall-time budget may replay differently on another machine.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..airport import PatternRules, load_airport
+from ..autonomy.pilot import NEW_PATTERN
+from ..autonomy.records import scene_from_record, state_from_record
+from ..sorts import PlannerParams, PlanningContext, make_planner
+from ..sorts.costmap import CostMap
+from .records import RecordsError, read_records
+
+
+def replay(folder: Path, limit: int | None = None) -> dict:
+    records = read_records(folder)
+    h = records[0]
+    try:
+        airport = load_airport(h["airport"])
+        rules = PatternRules.load(h["pattern_rules"])
+        params = PlannerParams.load(h["planner_params"])
+        costmap = CostMap.load(h["costmap"], airport, params.costmap) if h.get("costmap") else None
+        planner_name, own = h["planner"], h["own_id"]
+    except KeyError as exc:
+        raise RecordsError(f"{folder}: the header has no {exc.args[0]!r}") from None
+    ctx = PlanningContext(params, airport, rules, costmap)
+    planner = make_planner(planner_name, ctx)
+    out = {"decisions": 0, "matched": 0, "fallbacks": 0, "mismatches": []}
+    for rec in records:
+        kind = rec.get("type")
+        if kind == "reference":
+            ctx.set_reference_path(own, airport.pattern_path(rec["runway"], state_from_record(rec["start"]),
+                                                             rules))
+        elif kind == "event" and rec.get("what") == NEW_PATTERN:
+            ctx.forget(own)
+        elif kind == "decision":
+            scene = scene_from_record(rec["scene"])
+            if rec.get("fallback"):
+                out["fallbacks"] += 1
+                ctx.reference_action(scene)        # as the flight did: it moves the progress on
+                continue
+            d = planner.decide(scene)
+            out["decisions"] += 1
+            if d.action == rec["action"]:
+                out["matched"] += 1
+            else:
+                out["mismatches"].append({"t": rec["t"], "recorded": rec["primitive"],
+                                          "replayed": params.primitives.describe(d.action)})
+            if limit is not None and out["decisions"] >= limit:
+                break
+    out["match_fraction"] = round(out["matched"] / out["decisions"], 4) if out["decisions"] else None
+    return out

@@ -1,0 +1,19 @@
+"""Pictures for a person: matplotlib on the Agg backend (no screen), and the
+airport drawn once for every plot of the project."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402,F401  (re-exported for the plotting modules)
+
+from .airport import Airport  # noqa: E402
+
+
+def draw_runways(ax, airport: Airport) -> None:
+    """The runways in km of the local frame, each end labelled."""
+    for r in airport.runways:
+        far = r.threshold + r.along * r.length
+        ax.plot([r.threshold[0] / 1000, far[0] / 1000], [r.threshold[1] / 1000, far[1] / 1000],
+                color="k", lw=4, solid_capstyle="butt")
+        ax.annotate(r.ident, r.threshold / 1000 - r.along * 0.35, ha="center", va="center", fontsize=8)
