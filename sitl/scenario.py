@@ -51,6 +51,7 @@ class AircraftSpec:
     mode: str = "GUIDED"           # mavlink: the mode it starts in
     icao: int | None = None
     entry: str = "45"              # pattern: "45" or "straight_in"
+    runway: str | None = None      # traffic: the runway it lands on (None: the one the wind favours)
 
 
 @dataclass(frozen=True)
@@ -159,7 +160,16 @@ def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) 
         if not 0 < icao <= 0xFFFFFF:
             raise s.error("icao", f"must be a 24-bit address (1..FFFFFF), got {text!r}")
     entry = s.string("entry", "45", choices=("45", "straight_in"))
-    return AircraftSpec(ident, controller, spawn, url, sysid, mode, icao, entry)
+    runway = None
+    if s.has("runway"):
+        if controller == "mavlink":
+            raise s.error("runway", "a mavlink aircraft's runway is its companion's choice")
+        runway = s.string("runway")
+        try:
+            airport.runway(runway)
+        except KeyError as exc:
+            raise s.error("runway", exc.args[0]) from None
+    return AircraftSpec(ident, controller, spawn, url, sysid, mode, icao, entry, runway)
 
 
 def _spawn(s: Section, airport: Airport, params: AircraftParams) -> Spawn:

@@ -37,6 +37,7 @@ from .world import World
 
 log = logging.getLogger(__name__)
 TICK_S = 0.05
+LINGER_S = 5.0            # sim seconds run on once every aircraft is done
 
 
 @dataclass
@@ -98,10 +99,14 @@ class Simulation:
             endpoint.lockstep = self.clock.lockstep
         else:
             controller = TrafficController(self._inner_controller(index, spec, vehicle), vehicle,
-                                           self.runway, 1.0, 30.0)
-        wa = self.world.add(spec.id, vehicle, controller, self.runway.ident)
+                                           self.runway_of(spec), 1.0, 30.0)
+        wa = self.world.add(spec.id, vehicle, controller, self.runway_of(spec).ident)
         wa.icao = spec.icao
         self.records[spec.id] = Record(spec, vehicle, endpoint, controller)
+
+    def runway_of(self, spec: AircraftSpec):
+        """The runway an aircraft lands on: its own, or the one the wind favours."""
+        return self.airport.runway(spec.runway) if spec.runway else self.runway
 
     def _inner_controller(self, index: int, spec: AircraftSpec, vehicle: JSBSimVehicle):
         sc, ap = self.scenario, self.airport
@@ -112,7 +117,7 @@ class Simulation:
             cfg = PilotConfig.load()
             style = PilotStyle.draw(np.random.default_rng([sc.seed, index, 7]), rules, cfg)
             style = style.with_base_extension(sc.aircraft_params.pattern_base_extension)
-            return PatternPilot(spec.id, ap, style, cfg, state, self.runway,
+            return PatternPilot(spec.id, ap, style, cfg, state, self.runway_of(spec),
                                 entry="straight_in" if spec.entry == "straight_in" else "45")
         from companion.autonomy.pilot import Landing, PlannerPilot
         from companion.sorts import PlannerParams, PlanningContext, make_planner
@@ -120,9 +125,9 @@ class Simulation:
             params = PlannerParams.load()
             self._planning = (params, PlanningContext(params, ap, PatternRules.load()))
         params, ctx = self._planning
-        ctx.set_reference_path(spec.id, ap.pattern_path(self.runway, state, ctx.rules))
+        ctx.set_reference_path(spec.id, ap.pattern_path(self.runway_of(spec), state, ctx.rules))
         return PlannerPilot(spec.id, make_planner("sorts", ctx), params.primitives, params.executor_lead,
-                            landing=Landing(ap, self.runway, sc.aircraft_params.approach))
+                            landing=Landing(ap, self.runway_of(spec), sc.aircraft_params.approach))
 
     # -- running ------------------------------------------------------------------------
     def endpoints(self) -> list[tuple[str, str, int]]:
@@ -154,6 +159,7 @@ class Simulation:
             pacer.rebase(self.world.time)
         self._record_second()
         next_second = 1.0
+        done_at = None
         try:
             while not self._stop and self.world.time < self.scenario.duration_s - 1e-9:
                 self.poll_endpoints()
@@ -170,7 +176,10 @@ class Simulation:
                     if self.clock.lockstep and self._barrier():
                         pacer.rebase(self.world.time)
                     if stop_when_done and self.done():
-                        break
+                        # linger a few seconds: companions see the landing (stopped, disarmed)
+                        done_at = self.world.time if done_at is None else done_at
+                        if self.world.time >= done_at + LINGER_S - 1e-9:
+                            break
                 pacer.wait(self.world.time)
         finally:
             self.poll_endpoints()

@@ -182,3 +182,24 @@ class Client:
 def angle_diff_deg(a: float, b: float) -> float:
     return abs((a - b + 180.0) % 360.0 - 180.0)
 
+
+
+def fuzz_frames(rng, good: list[bytes], n: int) -> list[bytes]:
+    """n hostile datagrams, in turn: random bytes, a good frame with one bit
+    flipped, a good frame cut short, a valid MAVLink 2 header with garbage."""
+    frames = []
+    for i in range(n):
+        kind = i % 4
+        if kind == 0:
+            frames.append(bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 280))))
+        elif kind == 1:
+            f = bytearray(rng.choice(good))
+            f[rng.randrange(len(f))] ^= 1 << rng.randrange(8)
+            frames.append(bytes(f))
+        elif kind == 2:
+            f = rng.choice(good)
+            frames.append(f[:rng.randrange(1, len(f))])
+        else:
+            frames.append(bytes([0xFD, rng.randint(0, 255), 0, 0, 0, 1, 1])
+                          + bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 60))))
+    return frames

@@ -15,7 +15,7 @@ from companion import units
 from companion.airport import load_airport
 from companion.link.mavlink import PLANE_MODES
 from companion.link.mavlink import ML
-from sitl_harness import Client, free_udp_port, scenario_file, start_sitl, stop_sitl
+from sitl_harness import Client, free_udp_port, fuzz_frames, scenario_file, start_sitl, stop_sitl
 
 AIRPORT = load_airport()
 
@@ -172,21 +172,7 @@ def test_ten_thousand_random_and_mutated_frames_do_not_break_it(tmp_path):
         c.heartbeat()
         mav.command_int_send(1, 1, 0, 43000, 0, 0, 0, 40.0, 0, 0, 0, 0, 0)
         mav.param_request_read_send(1, 1, b"AIRSPEED_MIN", -1)
-        frames = []
-        for i in range(10000):
-            kind = i % 4
-            if kind == 0:                                   # random bytes
-                frames.append(bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 280))))
-            elif kind == 1:                                 # a good frame with a flipped byte
-                f = bytearray(rng.choice(good))
-                f[rng.randrange(len(f))] ^= 1 << rng.randrange(8)
-                frames.append(bytes(f))
-            elif kind == 2:                                 # truncated
-                f = rng.choice(good)
-                frames.append(f[:rng.randrange(1, len(f))])
-            else:                                           # a valid header with garbage behind it
-                frames.append(bytes([0xFD, rng.randint(0, 255), 0, 0, 0, 1, 1])
-                              + bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 60))))
+        frames = fuzz_frames(rng, good, 10000)
         sock, vehicle = c.conn.port, next(iter(c.conn.clients))
         for k, f in enumerate(frames):
             sock.sendto(f, vehicle)

@@ -34,7 +34,7 @@ class SeparationMonitor:
     volumes: tuple[SeparationVolume, ...]
     min_separation: dict[str, float] = field(default_factory=dict)   # per aircraft, m
     ever: dict[str, set[str]] = field(default_factory=dict)          # per aircraft: volumes ever entered
-    seconds: Counter = field(default_factory=Counter)                # (aircraft, volume) -> intervals inside
+    seconds: Counter = field(default_factory=Counter)                # (aircraft, volume) -> intervals inside (any intruder)
     pair_intervals: Counter = field(default_factory=Counter)         # volume -> pair-intervals inside
     pairs: dict[str, set[tuple[str, str]]] = field(default_factory=dict)   # volume -> pairs that entered it
     encounters: Counter = field(default_factory=Counter)             # volume -> distinct entries
@@ -53,6 +53,7 @@ class SeparationMonitor:
         now = {k: np.asarray(v, dtype=float) for k, v in positions.items()}
         ids = list(now)
         out = []
+        inside: dict[str, set[str]] = {}          # this interval, per aircraft
         for i in range(len(ids)):
             for j in range(i + 1, len(ids)):
                 a, b = ids[i], ids[j]
@@ -81,10 +82,13 @@ class SeparationMonitor:
                 for x in (a, b):
                     seen = self.ever.setdefault(x, set())
                     for name in hit:
-                        self.seconds[(x, name)] += 1
                         if name not in seen:
                             self.first_loss.setdefault(x, {})[name] = {"t": t, "at": list(mid)}
                     seen |= hit
+                    inside.setdefault(x, set()).update(hit)
+        for x, names in inside.items():        # an interval counts once, whatever the intruders
+            for name in names:
+                self.seconds[(x, name)] += 1
         self._previous = now
         return out
 

@@ -67,11 +67,13 @@ class PlannerPilot:
         if self.landing is not None:
             L = self.landing
             elev = L.airport.field_elevation
+            if self.climbing_out:         # a go-around is flown to its end, whatever lies below
+                return self._climb_out(t, own)
             if short_final(L.runway, own, elev, L.approach):
                 self.handed_over = True
                 self._event(t, "short final: AUTO landing")
                 return PilotStep(hand_over=True)
-            if self.climbing_out or missed_approach(L.runway, own, elev, L.approach):
+            if missed_approach(L.runway, own, elev, L.approach):
                 return self._climb_out(t, own)
         if t + 1e-9 < self.next_t:
             return PilotStep()

@@ -85,7 +85,7 @@ def build_scene(time: float, ego: Agent, others: Iterable[Agent], wind_en=(0.0, 
     """The scene of one decision: the ego, the other aircraft (only the
     `nearest` closest to the ego when given, nearest first), the wind."""
     others = list(others)
-    if nearest is not None and len(others) > nearest:
+    if nearest is not None:
         e, n = ego.state.east, ego.state.north
         others.sort(key=lambda a: (a.state.east - e) ** 2 + (a.state.north - n) ** 2)
         others = others[:nearest]

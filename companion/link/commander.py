@@ -162,9 +162,9 @@ class Commander:
         name, res = command_name(command), result_name(result)
         self.stats.results[(name, res)] += 1
         self.last_ack = (name, res, self.clock())
-        self.pending.pop(command, None)
+        answered = self.pending.pop(command, None) is not None
         self._send_queued()
-        if command in GUIDED_COMMANDS:
+        if command in GUIDED_COMMANDS and answered:      # a second answer to one command counts once
             if result in REFUSED:
                 self.refusals_in_a_row += 1
                 self.last_refusal = f"{name} {res}"

@@ -37,6 +37,7 @@ from ..types import Agent, AircraftState
 ICAO_MAX = 0xFFFFFF
 FLAG_COORDS, FLAG_ALTITUDE, FLAG_HEADING, FLAG_VELOCITY = 1, 2, 4, 8   # ADSB_FLAGS_VALID_*
 FLAG_VERTICAL_VELOCITY = 128                                          # ADSB_FLAGS_VERTICAL_VELOCITY_VALID
+REPEAT_WINDOW_S = 1.0     # the same position this soon again: the same report forwarded again
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,7 @@ class Track:
     position: np.ndarray    # (3,) east, north, alt MSL
     velocity: np.ndarray    # (3,) m/s over the ground, up
     raw: tuple              # (lat, lon, alt) of the latest report, to spot repeats
+    velocity_known: bool = True        # from the report's velocity, or from two reports
     history: TrackHistory = field(default_factory=TrackHistory)
     turn_rate: float = 0.0
     reports: int = 1
@@ -142,7 +144,7 @@ class TrafficTable:
             return "out_of_range"
         track = self.tracks.get(r.icao)
         raw = (r.lat, r.lon, r.alt)
-        if track is not None and raw == track.raw:
+        if track is not None and raw == track.raw and t < track.t + REPEAT_WINDOW_S:
             return "repeat"               # the same report forwarded again: nothing new
         velocity = self._velocity(r, track, t, pos)
         if track is None:
@@ -154,12 +156,13 @@ class TrafficTable:
             return "out_of_order"
         dt = t - track.t
         miss = float(np.hypot(*(pos[:2] - track.predict(t)[:2])))
-        allowed = c.jump_margin_m + 0.25 * c.max_speed_mps * dt
+        # a known velocity predicts well; an unknown one (no velocity flags yet) allows any speed
+        allowed = c.jump_margin_m + (0.25 if track.velocity_known else 1.0) * c.max_speed_mps * dt
         if miss > allowed:
             cand = track.candidate
             if cand is not None and t > cand[0] and \
                     np.hypot(*(pos[:2] - cand[1][:2])) <= allowed + c.max_speed_mps * (t - cand[0]):
-                self.tracks[r.icao] = self._new(r, t, pos, (pos - cand[1]) / (t - cand[0]), raw)
+                self.tracks[r.icao] = self._new(r, t, pos, (pos - cand[1]) / (t - cand[0]), raw, True)
                 return "restarted"        # two reports agree: the track was wrong, not them
             track.candidate = (t, pos)
             return "jump"
@@ -167,6 +170,7 @@ class TrafficTable:
             turn = math.remainder(r.course - math.atan2(track.velocity[0], track.velocity[1]), 2 * math.pi) / dt
             track.turn_rate = 0.5 * track.turn_rate + 0.5 * max(-0.5, min(0.5, turn))
         track.t, track.position, track.velocity, track.raw = t, pos, velocity, raw
+        track.velocity_known = bool(r.flags & FLAG_HEADING and r.flags & FLAG_VELOCITY) or track.reports >= 1
         track.callsign = r.callsign or track.callsign
         track.candidate = None
         track.reports += 1
@@ -182,8 +186,10 @@ class TrafficTable:
         return np.zeros(3)
 
     @staticmethod
-    def _new(r: AdsbReport, t: float, pos, velocity, raw) -> Track:
-        tr = Track(r.icao, r.callsign, t, pos, np.asarray(velocity, dtype=float), raw)
+    def _new(r: AdsbReport, t: float, pos, velocity, raw, known: bool | None = None) -> Track:
+        if known is None:
+            known = bool(r.flags & FLAG_HEADING and r.flags & FLAG_VELOCITY)
+        tr = Track(r.icao, r.callsign, t, pos, np.asarray(velocity, dtype=float), raw, known)
         tr.history.add(t, pos)
         return tr
 

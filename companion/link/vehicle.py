@@ -145,12 +145,12 @@ class MavlinkVehicle:
         return None if self.heartbeat_wall is None else self.clock() - self.heartbeat_wall
 
     def take_tick(self) -> float | None:
-        """The newest whole second of the vehicle clock not yet acted on (the
-        companion acts once per vehicle second; in a lockstep SITL the sim
-        waits for the heartbeat that follows)."""
+        """The vehicle time to act at, once per vehicle second (in a lockstep
+        SITL the sim waits for the heartbeat that follows): the newest tick,
+        or the newest vehicle time when the companion fell behind."""
         if not self._ticks:
             return None
-        t = self._ticks[-1]
+        t = max(self._ticks[-1], self.vehicle_time or 0.0)
         self._ticks.clear()
         return t
 

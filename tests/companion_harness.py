@@ -1,0 +1,223 @@
+"""Named companion flights, ArduPilot-autotest style: `sitl run` and
+`companion run` as separate processes over loopback UDP (optionally through
+a relay or MAVProxy), every wait on the vehicle's clock as the companion's
+records report it, failure an exception saying what was not reached."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sitl_harness import ROOT, free_udp_port
+
+TRAFFIC_FLAGS_OK = ("GUIDED_CHANGE_SPEED", "GUIDED_CHANGE_ALTITUDE", "GUIDED_CHANGE_HEADING")
+
+
+class FlightFailed(AssertionError):
+    """A named flight did not reach what it had to."""
+
+
+@dataclass
+class Aircraft:
+    id: str
+    controller: str                      # pattern | sorts
+    bearing_deg: float
+    distance_nm: float
+    altitude_ft: float
+    airspeed_kt: float = 90.0
+    heading_deg: float | None = None
+    runway: str | None = None
+    entry: str = "45"
+
+    def toml(self) -> str:
+        text = f'\n[[aircraft]]\nid = "{self.id}"\ncontroller = "{self.controller}"\n'
+        if self.runway:
+            text += f'runway = "{self.runway}"\n'
+        if self.entry != "45":
+            text += f'entry = "{self.entry}"\n'
+        text += (f"[aircraft.spawn]\nbearing_deg = {self.bearing_deg}\ndistance_nm = {self.distance_nm}\n"
+                 f"altitude_ft = {self.altitude_ft}\nairspeed_kt = {self.airspeed_kt}\n")
+        if self.heading_deg is not None:
+            text += f"heading_deg = {self.heading_deg}\n"
+        return text
+
+
+@dataclass
+class Scenario:
+    """The ownship (a companion flies it) and its traffic."""
+    own_spawn: tuple[float, float, float] = (70.0, 5.0, 3000.0)     # bearing deg, distance nm, altitude ft
+    own_mode: str = "GUIDED"
+    traffic: list[Aircraft] = field(default_factory=list)
+    wind: str = 'from_deg = 250\nspeed_kt = 8\nturbulence = "light"'
+    adsb: str = "rate_hz = 1.0\nposition_noise_m = 5.0\naltitude_noise_m = 3.0\nlatency_s = 0.5\ndropout = 0.05"
+    duration_s: float = 1500
+    seed: int = 1
+
+    def write(self, path: Path, url: str) -> Path:
+        b, d, alt = self.own_spawn
+        text = (f'name = "{path.stem}"\nduration_s = {self.duration_s}\nseed = {self.seed}\n'
+                f"[wind]\n{self.wind}\n[adsb]\n{self.adsb}\n"
+                f'[[aircraft]]\nid = "N172SC"\ncontroller = "mavlink"\nurl = "{url}"\nicao = "A1B2C3"\n'
+                f'mode = "{self.own_mode}"\n'
+                f"[aircraft.spawn]\nbearing_deg = {b}\ndistance_nm = {d}\naltitude_ft = {alt}\nairspeed_kt = 90\n")
+        for a in self.traffic:
+            text += a.toml()
+        path.write_text(text)
+        return path
+
+
+@dataclass
+class Result:
+    sitl: dict
+    companion: dict
+    records: list[dict]
+    folder: Path
+
+    @property
+    def own(self) -> dict:
+        return next(a for a in self.sitl["aircraft"] if a["controller"] == "mavlink")
+
+    def states(self) -> list[str]:
+        return [r["to"] for r in self.records if r["type"] == "state"]
+
+    def of_type(self, kind: str) -> list[dict]:
+        return [r for r in self.records if r["type"] == kind]
+
+    def assert_landed_safely(self) -> None:
+        own = self.own
+        if own["outcome"] != "landed" or not self.companion["landed"]:
+            raise FlightFailed(f"not landed: SITL says {own['outcome']}, companion {self.companion['state']} "
+                               f"(states {self.states()})")
+        if own["los_s"] or own["nmac_s"]:
+            raise FlightFailed(f"lost separation: {own['los_s']} s inside 0.2 km, {own['nmac_s']} s NMAC, "
+                               f"closest {own['min_separation_m']} m")
+
+    def assert_flew_to_landing(self, between: tuple[str, ...] = ()) -> None:
+        """WAITING, FLYING, ..., LANDING, LANDED: in between only go-arounds
+        (LANDING back to FLYING) and the states `between` names."""
+        s = self.states()
+        if s[:2] != ["WAITING", "FLYING"] or s[-2:] != ["LANDING", "LANDED"]:
+            raise FlightFailed(f"states {s}: expected WAITING, FLYING ... LANDING, LANDED")
+        odd = [x for x in s[2:-2] if x not in ("FLYING", "LANDING") + between]
+        if odd:
+            raise FlightFailed(f"states {s}: unexpected {odd}")
+        missing = [x for x in between if x not in s]
+        if missing:
+            raise FlightFailed(f"states {s}: expected {missing} on the way")
+
+    def assert_commands_acked(self, allow_refused: int = 0) -> None:
+        results = self.companion["commands"]["results"]
+        for name in TRAFFIC_FLAGS_OK:
+            if results.get(f"{name} ACCEPTED", 0) < 10:
+                raise FlightFailed(f"{name}: {results.get(f'{name} ACCEPTED', 0)} ACCEPTED ({results})")
+        refused = sum(n for k, n in results.items() if not k.endswith("ACCEPTED"))
+        if refused > allow_refused:
+            raise FlightFailed(f"{refused} commands refused: {results}")
+
+
+def read_records(folder: Path) -> list[dict]:
+    path = folder / "decisions.jsonl"
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            pass                                    # the line being written
+    return out
+
+
+class Flight:
+    """One flight: start the companion, then the SITL pointing at it
+    (directly, or at `vehicle_port` where a relay or MAVProxy forwards)."""
+
+    def __init__(self, tmp: Path, scenario: Scenario, costmap: Path, pace=("--fast", "--lockstep"),
+                 config: Path | None = None):
+        self.tmp, self.scenario, self.costmap, self.pace, self.config = tmp, scenario, costmap, pace, config
+        self.companion_port = free_udp_port()
+        self.vehicle_port = self.companion_port          # the SITL sends straight to the companion ...
+        self.procs: list[subprocess.Popen] = []
+        self.log_dir = tmp / "companion"
+
+    def via(self, port: int) -> None:
+        """... unless something in between listens on `port`."""
+        self.vehicle_port = port
+
+    def start(self) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        cmd = [sys.executable, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{self.companion_port}",
+               "--log-dir", str(self.log_dir), "--exit-when-landed", "--max-wall", "400",
+               "--costmap", str(self.costmap)]
+        if self.config:
+            cmd += ["--config", str(self.config)]
+        self.companion = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=(self.tmp / "companion.out").open("w"),
+                                          stderr=subprocess.STDOUT)
+        scen = self.scenario.write(self.tmp / "scenario.toml", f"udpout:127.0.0.1:{self.vehicle_port}")
+        self.sitl = subprocess.Popen([sys.executable, "-m", "sitl.cli", "run", "--scenario", str(scen),
+                                      "--out", str(self.tmp / "sitl"), *self.pace], cwd=ROOT, env=env,
+                                     stdout=(self.tmp / "sitl.out").open("w"), stderr=subprocess.STDOUT)
+        self.procs = [self.companion, self.sitl]
+
+    def records(self) -> list[dict]:
+        return read_records(self.log_dir)
+
+    def vehicle_time(self) -> float:
+        ts = [r["t"] for r in self.records() if isinstance(r.get("t"), (int, float))]
+        return max(ts) if ts else 0.0
+
+    def wait_for(self, what: str, cond, timeout: float = 240.0) -> dict:
+        """The first record `cond` accepts, waiting on the companion's records."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for r in self.records():
+                if cond(r):
+                    return r
+            if self.companion.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise FlightFailed(f"never reached: {what} (vehicle clock at {self.vehicle_time():.0f} s)\n"
+                           + self.tail())
+
+    def wait_vehicle_time(self, t: float, timeout: float = 240.0) -> None:
+        self.wait_for(f"vehicle time {t:.0f} s", lambda r: isinstance(r.get("t"), (int, float)) and r["t"] >= t,
+                      timeout)
+
+    def tail(self) -> str:
+        out = []
+        for name in ("companion.out", "sitl.out"):
+            p = self.tmp / name
+            if p.exists():
+                out.append(f"--- {name}:\n" + "\n".join(p.read_text().splitlines()[-12:]))
+        return "\n".join(out)
+
+    def finish(self, timeout: float = 300.0) -> Result:
+        """Wait for the companion to end (landed, or its wall limit), stop the
+        SITL, and read both summaries."""
+        try:
+            self.companion.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.companion.terminate()
+            self.companion.wait(30)
+        self.stop()
+        try:
+            sitl = json.loads((self.tmp / "sitl" / "summary.json").read_text())
+            comp = json.loads((self.log_dir / "summary.json").read_text())
+        except FileNotFoundError as exc:
+            raise FlightFailed(f"no summary: {exc}\n" + self.tail()) from None
+        return Result(sitl, comp, self.records(), self.log_dir)
+
+    def stop(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in self.procs:
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()

@@ -1,0 +1,305 @@
+"""Headless CI flights of the companion app against the SITL, each a named
+flight: the companion process (`companion run`) flies the ownship over
+loopback MAVLink among the scenario's traffic, seen only as ADS-B. Each
+asserts the landing (or the expected standby), no loss of separation at
+0.2 km and no NMAC (the SITL's truth), ACKed commands, and the state
+changes in the companion's log."""
+from __future__ import annotations
+
+import math
+import os
+import random
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+
+from companion.link.mavlink import ML, PLANE_MODES
+from companion_harness import Aircraft, Flight, Scenario
+from sitl.relay import UdpRelay
+from sitl_harness import free_udp_port, fuzz_frames
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="session")
+def costmap_file(tmp_path_factory, costmap):
+    path = tmp_path_factory.mktemp("costmap") / "costmap.npz"
+    costmap.save(path)
+    return path
+
+
+def fly(tmp_path, costmap_file, scenario, **kw):
+    f = Flight(tmp_path, scenario, costmap_file, **kw)
+    f.start()
+    return f
+
+
+def test_a_default_scenario(tmp_path, costmap_file):
+    """The SITL's default scenario: 5 nm east-north-east at 3000 ft, two
+    pattern-pilot arrivals from the south-west and the north."""
+    f = fly(tmp_path, costmap_file, Scenario(traffic=[
+        Aircraft("T1", "pattern", 230, 5, 2800, 95), Aircraft("T2", "pattern", 350, 4.5, 3200, 95)]))
+    r = f.finish()
+    r.assert_landed_safely()
+    r.assert_commands_acked()
+    r.assert_flew_to_landing()
+    assert r.companion["failsafes"] == 0 and r.companion["fallbacks"] == 0
+    assert r.companion["traffic"].get("new", 0) == 2, "both traffic aircraft tracked"
+    assert len(r.of_type("decision")) >= 5
+
+
+def test_b_traffic_converging_on_the_downwind_from_two_sides(tmp_path, costmap_file):
+    """Runway 26, left traffic (downwind south of the field): one arrival on
+    the 45 from the south-east, one crossing midfield from the north, both
+    timed for the downwind the ownship joins from the east."""
+    f = fly(tmp_path, costmap_file, Scenario(own_spawn=(100, 4.0, 2800), traffic=[
+        Aircraft("T1", "pattern", 150, 3.5, 2600, 90), Aircraft("T2", "pattern", 10, 3.5, 3000, 90)]))
+    r = f.finish()
+    r.assert_landed_safely()
+    r.assert_commands_acked()
+    r.assert_flew_to_landing()
+
+
+def test_c_opposite_direction_aircraft_on_final(tmp_path, costmap_file):
+    """A pilot landing straight in on runway 08 while the wind favours 26:
+    head-on on the same centreline."""
+    f = fly(tmp_path, costmap_file, Scenario(own_spawn=(80, 4.0, 2500), traffic=[
+        Aircraft("T1", "pattern", 245, 4.0, 2200, 85, runway="08", entry="straight_in")]))
+    r = f.finish()
+    r.assert_landed_safely()
+    r.assert_commands_acked()
+    r.assert_flew_to_landing()
+
+
+def test_d_wind_favouring_runway_08(tmp_path, costmap_file):
+    f = fly(tmp_path, costmap_file, Scenario(wind='from_deg = 80\nspeed_kt = 10\nturbulence = "light"',
+                                             traffic=[Aircraft("T1", "pattern", 300, 4.5, 2800, 95)]))
+    r = f.finish()
+    r.assert_landed_safely()
+    r.assert_commands_acked()
+    assert r.companion["runway"] == "08" and r.sitl["runway"] == "08"
+    r.assert_flew_to_landing()
+
+
+def test_e_degraded_adsb(tmp_path, costmap_file):
+    """ADS-B as a poor receiver and a busy autopilot give it: 30 m position
+    noise, 1.5 s latency, a fifth of the squitters lost, each target
+    refreshed only every 5 s."""
+    f = fly(tmp_path, costmap_file, Scenario(
+        adsb="rate_hz = 0.2\nposition_noise_m = 30.0\naltitude_noise_m = 10.0\nlatency_s = 1.5\ndropout = 0.2",
+        traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95), Aircraft("T2", "pattern", 350, 4.5, 3200, 95)]))
+    r = f.finish()
+    r.assert_landed_safely()
+    r.assert_commands_acked()
+    r.assert_flew_to_landing()
+    assert r.companion["traffic"].get("new", 0) == 2
+
+
+def _mavproxy() -> list[str]:
+    exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable)) or shutil.which("mavproxy.py")
+    if exe is None:
+        pytest.fail("mavproxy.py is not installed: pip install -e '.[test]'")
+    return [sys.executable, exe]
+
+
+def test_f_through_headless_mavproxy(tmp_path, costmap_file, monkeypatch):
+    """The companion behind MAVProxy (a ground station's router we did not
+    write): every message and command goes through it."""
+    home = tmp_path / "home"
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.setenv("MPLCONFIGDIR", str(home / ".mpl"))
+    f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), costmap_file)
+    port = free_udp_port()
+    f.via(port)
+    mp = subprocess.Popen(_mavproxy() + [f"--master=udpin:127.0.0.1:{port}", "--daemon", "--no-state",
+                                         f"--out=udp:127.0.0.1:{f.companion_port}"],
+                          stdin=subprocess.DEVNULL, stdout=(tmp_path / "mavproxy.out").open("w"),
+                          stderr=subprocess.STDOUT, cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        f.start()
+        r = f.finish()
+    finally:
+        mp.terminate()
+        try:
+            mp.wait(15)
+        except subprocess.TimeoutExpired:
+            mp.kill()
+    r.assert_landed_safely()
+    r.assert_commands_acked()
+    r.assert_flew_to_landing()
+    assert r.own["mavlink"]["results"].get("ACCEPTED", 0) > 100, "the commands crossed MAVProxy"
+
+
+def test_g_link_cut_for_10_s_mid_flight(tmp_path, costmap_file):
+    """Ten seconds of silence both ways while flying (real-time-ish pace, so
+    the vehicle flies on through it): the companion fails safe, the
+    vehicle's guided watchdog holds it in LOITER, and when the link is back
+    the companion resumes and lands."""
+    f = Flight(tmp_path, Scenario(own_spawn=(70, 3.0, 2500), traffic=[Aircraft("T1", "pattern", 230, 4, 2800, 95)]),
+               costmap_file, pace=("--speedup", "8"))
+    relay = UdpRelay(free_udp_port(), f.companion_port).start()
+    f.via(relay.listen_port)
+    try:
+        f.start()
+        f.wait_for("three decisions", lambda r: r["type"] == "decision" and r["t"] >= 40)
+        relay.cut(10.0)
+        f.wait_for("failsafe", lambda r: r["type"] == "failsafe" and r["active"], timeout=30)
+        f.wait_for("back to FLYING", lambda r: r["type"] == "state" and r["from"] == "FAILSAFE"
+                   and r["to"] == "FLYING", timeout=60)
+        r = f.finish()
+        stats = relay.stats
+    finally:
+        relay.stop()
+    r.assert_landed_safely()
+    assert stats.dropped_to_companion > 50 and stats.dropped_to_vehicle >= 2
+    assert r.companion["failsafes"] == 1
+    assert r.own["mavlink"]["watchdog_trips"] == 1, "the vehicle held in LOITER meanwhile"
+    r.assert_flew_to_landing(between=("FAILSAFE",))
+    back = [x for x in r.of_type("state") if x["from"] == "FAILSAFE"][0]
+    assert "LOITER" in back["why"], back
+    assert r.companion["commands"]["results"].get("DO_SET_MODE ACCEPTED", 0) >= 2   # GUIDED again, then AUTO
+
+
+def _gcs_mode(mode: str) -> bytes:
+    """A ground station's DO_SET_MODE (system 255, component 190)."""
+    class Sink:
+        def write(self, b):
+            self.data = bytes(b)
+    sink = Sink()
+    mav = ML.MAVLink(sink, srcSystem=255, srcComponent=ML.MAV_COMP_ID_MISSIONPLANNER)
+    mav.command_long_send(1, 1, ML.MAV_CMD_DO_SET_MODE, 0, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                          PLANE_MODES[mode], 0, 0, 0, 0, 0)
+    return sink.data
+
+
+def test_h_pilot_switches_to_loiter_and_back(tmp_path, costmap_file):
+    """A pilot takes over (LOITER) mid-flight: the companion stands by and
+    commands nothing; the pilot hands back (GUIDED): it re-engages with a
+    new pattern and lands."""
+    f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), costmap_file)
+    relay = UdpRelay(free_udp_port(), f.companion_port).start()
+    f.via(relay.listen_port)
+    try:
+        f.start()
+        f.wait_vehicle_time(60)
+        assert relay.inject_to_vehicle(_gcs_mode("LOITER"))
+        standby = f.wait_for("STANDBY", lambda r: r["type"] == "state" and r["to"] == "STANDBY")
+        f.wait_vehicle_time(standby["t"] + 40)
+        assert relay.inject_to_vehicle(_gcs_mode("GUIDED"))
+        back = f.wait_for("re-engaged", lambda r: r["type"] == "state" and r["from"] == "STANDBY")
+        r = f.finish()
+    finally:
+        relay.stop()
+    r.assert_landed_safely()
+    r.assert_flew_to_landing(between=("STANDBY",))
+    assert "LOITER" in standby["why"] and "not by the companion" in standby["why"]
+    assert "re-engaged" in back["why"]
+    # nothing commanded while standing by, and GUIDED was never taken back by the companion
+    decisions = [d["t"] for d in r.of_type("decision")]
+    assert not any(standby["t"] < t < back["t"] for t in decisions)
+    handed_back = [m for m in r.of_type("mode") if m["to"] == "GUIDED" and m["t"] >= standby["t"]][0]
+    assert handed_back["by"] == "vehicle" and handed_back["t"] == back["t"]
+
+
+
+class _Frames:
+    """MAVLink frames as the vehicle (system 1, component 1) would send them."""
+
+    def __init__(self):
+        self.out = []
+        self.mav = ML.MAVLink(self, srcSystem=1, srcComponent=1)
+
+    def write(self, data):
+        self.out.append(bytes(data))
+
+    def adsb(self, icao, lat, lon, alt_m, tslc=0, callsign=b"HOSTILE"):
+        self.mav.adsb_vehicle_send(icao, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                   ML.ADSB_ALTITUDE_TYPE_GEOMETRIC, int(alt_m * 1000), 9000, 5000, 0, callsign,
+                                   1, tslc, 0x1FF, 1200)
+        return self.out.pop()
+
+
+def _inject(relay, frames, burst=200):
+    for k, f in enumerate(frames):
+        relay.inject_to_companion(f)
+        if k % burst == burst - 1:
+            time.sleep(0.02)            # bursts a socket buffer can hold
+
+
+def test_i_ten_thousand_garbage_frames_at_the_companions_link(tmp_path, costmap_file):
+    """Random bytes, bit-flipped and truncated vehicle frames and garbage
+    behind valid headers, 10,000 of them mid-flight: all counted, none a
+    crash, and the flight goes on to land."""
+    f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), costmap_file)
+    relay = UdpRelay(free_udp_port(), f.companion_port).start()
+    f.via(relay.listen_port)
+    v = _Frames()
+    v.mav.heartbeat_send(ML.MAV_TYPE_FIXED_WING, ML.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, 15, ML.MAV_STATE_ACTIVE)
+    v.mav.global_position_int_send(1000, 407765890, -799510200, 600000, 300000, 100, 100, 0, 9000)
+    v.mav.attitude_send(1000, 0.1, 0.05, 1.0, 0.0, 0.0, 0.0)
+    good = list(v.out)
+    try:
+        f.start()
+        f.wait_vehicle_time(60)
+        _inject(relay, fuzz_frames(random.Random(11), good, 10000))
+        r = f.finish()
+        injected = relay.stats.injected_to_companion
+    finally:
+        relay.stop()
+    assert injected == 10000
+    r.assert_landed_safely()
+    r.assert_flew_to_landing()
+    link = r.companion["link"]
+    assert link.get("bad_frames", 0) + link.get("unknown_messages", 0) >= 9000, link
+    assert "Traceback" not in (tmp_path / "companion.out").read_text()
+
+
+def test_j_hostile_adsb_is_refused_and_counted(tmp_path, costmap_file):
+    """Mid-flight: 200 targets at once, addresses beyond 24 bits, our own
+    address on top of us, a target that teleports, stale reports, NaN and
+    out-of-range telemetry: each refused or bounded, counted in the
+    summary, and the flight lands."""
+    from companion.airport import load_airport
+    frame = load_airport().frame
+    f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), costmap_file)
+    relay = UdpRelay(free_udp_port(), f.companion_port).start()
+    f.via(relay.listen_port)
+    v = _Frames()
+    frames = [v.adsb(0x400001, *frame.to_geodetic(0.0, 6000.0, 1500.0))]   # to teleport later
+    for i in range(200):                                   # a crowded sky, 11-14 km out
+        b = 2 * math.pi * i / 200
+        d = 11000 + 15 * i
+        frames.append(v.adsb(0x300000 + i, *frame.to_geodetic(d * math.sin(b), d * math.cos(b), 1500.0)))
+    for i in range(20):
+        frames.append(v.adsb(0x1000000 + i, *frame.to_geodetic(12000.0, 0.0, 1500.0)))   # > 24 bits
+        frames.append(v.adsb(0xA1B2C3, *frame.to_geodetic(0.0, 0.0, 700.0)))          # our own address
+        frames.append(v.adsb(0x500000 + i, *frame.to_geodetic(-12000.0, 0.0, 1500.0), tslc=9))   # stale
+    for _ in range(10):
+        v.mav.attitude_send(60000, float("nan"), 0.0, 1.0, 0.0, 0.0, 0.0)
+        v.mav.vfr_hud_send(float("nan"), 40.0, 90, 50, 700.0, 0.0)
+        v.mav.global_position_int_send(60000, 950000000, -799510200, 600000, 300000, 0, 0, 0, 9000)
+    frames += v.out
+    try:
+        f.start()
+        f.wait_vehicle_time(60)
+        _inject(relay, frames)
+        f.wait_vehicle_time(62)
+        # the teleport: the same address 4 km away two seconds later
+        _inject(relay, [v.adsb(0x400001, *frame.to_geodetic(-4000.0, 6000.0, 1500.0))])
+        r = f.finish()
+    finally:
+        relay.stop()
+    r.assert_landed_safely()
+    r.assert_flew_to_landing()
+    tr, link = r.companion["traffic"], r.companion["link"]
+    assert tr["bad_icao"] == 20 and tr["own_icao"] == 20 and tr["stale"] == 20, tr
+    assert tr["jump"] >= 1, tr
+    # 100 tracks at most: the rest out of range (15 km) or refused for room
+    assert tr["new"] <= 101 and tr.get("evicted", 0) + tr.get("table_full", 0) + tr["out_of_range"] >= 100, tr
+    assert link.get("bad_values", 0) >= 30, link
+    status = [s for s in r.of_type("status") if s["t"] > 60]
+    assert max(s["tracks"] for s in status) <= 100

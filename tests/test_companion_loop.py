@@ -1,0 +1,380 @@
+"""The companion's state machine driven through every state and failsafe by a
+vehicle without sockets: the real loop, pilot, planner, ownship and traffic
+table, over a link whose mode, heartbeat and answers the test controls (the
+aircraft itself flies the targets with the kinematic model)."""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+import pytest
+
+from companion import units
+from companion.aircraft import ApproachProfile
+from companion.autonomy.loop import CompanionLoop, LoopConfig, State
+from companion.autonomy.pilot import Landing, PlannerPilot
+from companion.link.commander import AutopilotLimits
+from companion.link.mavlink import ML
+from companion.link.ownship import Ownship
+from companion.link.traffic import AdsbReport, TrafficTable
+from companion.sorts import make_planner
+from companion.types import AircraftState
+from sitl.kinematic import KinematicAircraft
+
+APPROACH = ApproachProfile.load()
+FLAGS = 1 | 2 | 4 | 8 | 128
+
+
+class Clock:
+    def __init__(self):
+        self.now = 1000.0
+
+    def __call__(self):
+        return self.now
+
+
+class FakeCommander:
+    def __init__(self):
+        self.limits = AutopilotLimits()
+        self.refusals_in_a_row = 0
+        self.last_refusal = None
+        self.last_ack = None
+        self.cancels = 0
+
+    def cancel(self):
+        self.cancels += 1
+
+
+class FakeLink:
+    """A vehicle the test steers: `advance()` flies one vehicle second (the
+    aircraft follows GUIDED targets), reports the position, and ticks."""
+
+    def __init__(self, airport, clock, start: AircraftState, mode="GUIDED"):
+        self.airport, self.clock = airport, clock
+        self.mode, self.armed = mode, True
+        self.landed_state = ML.MAV_LANDED_STATE_IN_AIR
+        self.home_alt = airport.field_elevation
+        self.wind_en = (0.0, 0.0)
+        self.mission_state = None
+        self.ownship = Ownship(airport.frame)
+        self.traffic = TrafficTable(airport.frame, airport.field_elevation)
+        self.commander = FakeCommander()
+        self.aircraft = KinematicAircraft(start)
+        self.t = start.t
+        self.alive = True              # heartbeats arriving
+        self.positions = True          # positions arriving
+        self.refuse = False            # every GUIDED target refused
+        self.obey_modes = True
+        self.hb_wall = None
+        self.ticks = deque()
+        self.sent, self.modes_asked, self.items, self.texts, self.heartbeats = [], [], [], [], []
+        self.reconnects = self.stream_requests = 0
+        self._report()
+
+    def _report(self):
+        s = self.aircraft.state
+        lat, lon, alt = self.airport.frame.to_geodetic(s.east, s.north, s.alt)
+        ve, vn, vu = s.ground_velocity(self.wind_en)
+        if self.positions:
+            self.ownship.on_position(self.t, lat, lon, alt, alt - self.home_alt, vn, ve, -vu)
+        if self.alive:
+            self.hb_wall = self.clock()
+            self.ticks.append(self.t)
+
+    def advance(self, seconds=1.0):
+        for _ in range(int(round(seconds))):
+            self.aircraft.step(1.0, self.wind_en)
+            self.t += 1.0
+            self.clock.now += 1.0
+            self._report()
+
+    def add_traffic(self, icao, state: AircraftState, tslc=0):
+        lat, lon, alt = self.airport.frame.to_geodetic(state.east, state.north, state.alt)
+        ve, vn, vu = state.ground_velocity(self.wind_en)
+        r = AdsbReport(icao, f"T{icao % 100}", lat, lon, alt, True, math.atan2(ve, vn) % (2 * math.pi),
+                       math.hypot(ve, vn), vu, FLAGS, tslc)
+        fix = self.ownship.fix
+        return self.traffic.ingest(r, self.t, (fix.east, fix.north, fix.alt))
+
+    # the Link protocol
+    def poll(self, timeout_s=0.0):
+        return 0
+
+    def heartbeat_age(self):
+        return None if self.hb_wall is None else self.clock() - self.hb_wall
+
+    def take_tick(self):
+        if not self.ticks:
+            return None
+        t = self.ticks[-1]
+        self.ticks.clear()
+        return t
+
+    def wind(self):
+        return self.wind_en or (0.0, 0.0)
+
+    def heartbeat(self, system_status):
+        self.heartbeats.append(system_status)
+
+    def statustext(self, severity, text):
+        self.texts.append(text)
+
+    def request_streams(self):
+        self.stream_requests += 1
+
+    def send_targets(self, targets):
+        self.sent.append((self.t, self.mode, targets))
+        if self.refuse or self.mode != "GUIDED":
+            self.commander.refusals_in_a_row += 1
+            self.commander.last_refusal = "GUIDED_CHANGE_SPEED FAILED"
+            return
+        self.commander.refusals_in_a_row = 0
+        self.aircraft.set_targets(targets)
+
+    def set_mode(self, name):
+        self.modes_asked.append(name)
+        if self.obey_modes:
+            self.mode = name
+
+    def set_current_item(self, seq):
+        self.items.append(seq)
+
+    def upload_mission(self, items):
+        self.mission = items
+        self.mission_state = "done"
+
+    def reconnect(self):
+        self.reconnects += 1
+
+
+def arrival(airport, bearing_deg=70.0, distance=5000.0, height_ft=1500.0, t=0.0):
+    b = math.radians(bearing_deg)
+    return AircraftState(t, distance * math.sin(b), distance * math.cos(b),
+                         airport.field_elevation + units.ft_to_m(height_ft), (b + math.pi) % (2 * math.pi),
+                         units.kt_to_mps(90))
+
+
+def on_final(airport, runway="26", distance=1500.0, height_ft=None):
+    rw = airport.runway(runway)
+    e, n = rw.from_runway(-distance, 0.0)
+    h = height_ft if height_ft is not None else units.m_to_ft((distance + 150) * math.tan(math.radians(3)))
+    return AircraftState(0.0, float(e), float(n), airport.field_elevation + units.ft_to_m(h), rw.heading,
+                         units.kt_to_mps(70))
+
+
+def make(airport, rules, ctx, start, config=LoopConfig(), mode="GUIDED", planner=None):
+    clock = Clock()
+    link = FakeLink(airport, clock, start, mode)
+    records = []
+    planner = planner or make_planner("sorts", ctx)
+
+    def start_flight(runway, state):
+        ctx.set_reference_path("OWN", airport.pattern_path(runway, state, rules))
+        return PlannerPilot("OWN", planner, ctx.primitives, ctx.params.executor_lead, 1.0,
+                            Landing(airport, runway, APPROACH), deadline_s=2.0, planner_errors_fatal=False)
+    loop = CompanionLoop(link, clock, airport, start_flight, APPROACH, config, records.append)
+    return loop, link, records
+
+
+def fly(loop, link, seconds):
+    loop.step(0)
+    for _ in range(int(seconds)):
+        link.advance(1.0)
+        loop.step(0)
+
+
+def states(records):
+    return [r["to"] for r in records if r["type"] == "state"]
+
+
+def test_connects_engages_in_guided_and_plans_every_20_s(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 45)
+    assert states(records)[:2] == ["WAITING", "FLYING"]
+    assert link.stream_requests == 1
+    decisions = [r for r in records if r["type"] == "decision"]
+    assert [r["t"] for r in decisions] == [0.0, 20.0, 40.0]
+    # targets streamed once per vehicle second, only in GUIDED
+    times = [t for t, mode, _ in link.sent]
+    assert times == list(np.arange(0.0, 46.0)) and all(m == "GUIDED" for _, m, _ in link.sent)
+    assert decisions[0]["scene"]["agents"][0]["id"] == "OWN" and decisions[0]["root"]
+    assert link.mission and link.mission[-1].command == ML.MAV_CMD_NAV_LAND
+    assert all(h == ML.MAV_STATE_ACTIVE for h in link.heartbeats[-40:])
+
+
+def test_waits_outside_guided_and_engages_when_the_pilot_selects_it(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport), mode="LOITER")
+    fly(loop, link, 10)
+    assert loop.state is State.WAITING and not link.sent and not link.modes_asked
+    link.mode = "GUIDED"
+    fly(loop, link, 3)
+    assert loop.state is State.FLYING and link.sent
+
+
+def test_engagement_at_start_asks_for_guided(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport), LoopConfig(engage="at_start"),
+                               mode="LOITER")
+    fly(loop, link, 5)
+    assert link.modes_asked == ["GUIDED"] and loop.state is State.FLYING and link.sent
+    mode_records = [r for r in records if r["type"] == "mode"]
+    assert mode_records[-1]["by"] == "companion"
+
+
+def test_a_pilots_mode_change_is_never_fought(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 25)
+    link.mode = "LOITER"                       # the pilot takes over
+    n = len(link.sent)
+    fly(loop, link, 30)
+    assert loop.state is State.STANDBY
+    assert len(link.sent) == n, "no targets while standing by"
+    assert "GUIDED" not in link.modes_asked, "the companion must not take GUIDED back"
+    assert any("STANDBY" in t for t in link.texts)
+    link.mode = "GUIDED"                       # re-engaged by the pilot
+    fly(loop, link, 3)
+    assert loop.state is State.FLYING and len(link.sent) > n
+    assert any(r["type"] == "event" and r["what"] == "new pattern from here" for r in records)
+    assert states(records)[-2:] == ["STANDBY", "FLYING"]
+
+
+def test_heartbeat_lost_stops_commands_reconnects_and_resumes(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 10)
+    link.alive = False
+    for _ in range(12):                        # the wall clock runs on, nothing arrives
+        link.clock.now += 1.0
+        loop.step(0)
+    assert loop.state is State.FAILSAFE and "heartbeat lost" in loop.failsafe
+    assert link.reconnects >= 1 and link.commander.cancels >= 1
+    n = len(link.sent)
+    assert all(h == ML.MAV_STATE_CRITICAL for h in link.heartbeats[-5:])
+    link.alive = True
+    fly(loop, link, 3)
+    assert loop.state is State.FLYING and len(link.sent) > n
+    assert link.stream_requests == 2, "streams asked for again (the autopilot may have rebooted)"
+    fs = [r for r in records if r["type"] == "failsafe"]
+    assert [r["active"] for r in fs] == [True, False]
+
+
+@pytest.mark.parametrize("policy, expect", [("resume", State.FLYING), ("standby", State.STANDBY)])
+def test_after_a_link_loss_in_loiter_resumes_or_stands_by(airport, rules, ctx, policy, expect):
+    loop, link, records = make(airport, rules, ctx, arrival(airport), LoopConfig(after_link_loss=policy))
+    fly(loop, link, 10)
+    link.alive = False
+    for _ in range(8):
+        link.clock.now += 1.0
+        loop.step(0)
+    link.mode = "LOITER"                       # the vehicle's own failsafe held it meanwhile
+    link.alive = True
+    fly(loop, link, 3)
+    assert loop.state is expect
+    assert ("GUIDED" in link.modes_asked) == (policy == "resume")
+
+
+def test_stale_ownship_means_no_commands_until_fresh(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 5)
+    link.positions = False
+    fly(loop, link, 4)
+    assert loop.state is State.FAILSAFE and "ownship" in loop.failsafe
+    n = len(link.sent)
+    fly(loop, link, 3)
+    assert len(link.sent) == n
+    link.positions = True
+    fly(loop, link, 2)
+    assert loop.state is State.FLYING and len(link.sent) > n
+
+
+class _Broken:
+    name = "broken"
+
+    def __init__(self, ctx, slow=False):
+        self.ctx, self.slow = ctx, slow
+
+    def decide(self, scene, budget_s=None):
+        from companion.sorts import Decision
+        if self.slow:
+            return Decision(0, 5.0)           # took 5 s: past the 2-s deadline
+        raise RuntimeError("the planner broke")
+
+
+@pytest.mark.parametrize("slow", [False, True])
+def test_a_failing_or_late_planner_falls_back_to_the_reference(airport, rules, ctx, slow):
+    loop, link, records = make(airport, rules, ctx, arrival(airport), planner=_Broken(ctx, slow))
+    fly(loop, link, 25)
+    decisions = [r for r in records if r["type"] == "decision"]
+    assert len(decisions) == 2 and all(r["fallback"] for r in decisions)
+    assert ("deadline" in decisions[0]["fallback"]) == slow
+    assert loop.state is State.FLYING and loop.fallbacks == 2 and link.sent
+    assert any("fallback" in t for t in link.texts)
+    # the fallback is the primitive that best follows the reference (from the
+    # latest progress along it, which the context keeps)
+    from companion.autonomy.records import scene_from_record
+    scene = scene_from_record(decisions[-1]["scene"])
+    assert decisions[-1]["action"] == int(np.argmax(ctx.reference_prior(scene.ego, scene.wind_en)[2]))
+
+
+def test_refused_commands_lead_to_standby_with_a_message(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 3)
+    link.refuse = True
+    fly(loop, link, 5)
+    assert loop.state is State.STANDBY
+    assert any("refused" in r["why"] for r in records if r["type"] == "state")
+    assert any("refused" in t for t in link.texts)
+
+
+def test_short_final_hands_over_to_the_auto_landing_then_landed(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, on_final(airport, distance=2500))
+    fly(loop, link, 3)
+    assert loop.state is State.LANDING
+    assert link.items == [2] and link.modes_asked == ["AUTO"] and link.mode == "AUTO"
+    assert [r for r in records if r["type"] == "mode"][-1]["by"] == "companion"
+    link.landed_state = ML.MAV_LANDED_STATE_ON_GROUND
+    link.aircraft.state = AircraftState(link.t, link.aircraft.state.east, link.aircraft.state.north,
+                                        airport.field_elevation, link.aircraft.state.heading, 0.5)
+    link.aircraft.targets = None
+    link.aircraft.step = lambda dt, wind: link.aircraft.state      # stopped
+    fly(loop, link, 2)
+    assert loop.state is State.LANDED and loop.done
+    assert states(records) == ["WAITING", "FLYING", "LANDING", "LANDED"]
+
+
+def test_traffic_on_final_makes_the_companion_go_around(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, on_final(airport, distance=2500))
+    fly(loop, link, 3)
+    assert loop.state is State.LANDING
+    rw = airport.runway("26")
+    e, n = rw.from_runway(-200.0, 0.0)           # opposite direction, on the centreline, same height
+    own = link.aircraft.state
+    intruder = AircraftState(link.t, float(e), float(n), own.alt, (rw.heading + math.pi) % (2 * math.pi),
+                             units.kt_to_mps(70))
+    assert link.add_traffic(0xABC123, intruder) == "new"
+    fly(loop, link, 2)
+    assert loop.go_arounds == 1 and "GUIDED" in link.modes_asked
+    assert loop.state is State.FLYING
+    fly(loop, link, 3)
+    assert loop.pilot.climbing_out
+    t = link.sent[-1][2]
+    assert abs(math.remainder(t.heading - rw.heading, 2 * math.pi)) < 1e-6, "climb out on the runway heading"
+    assert t.altitude > own.alt
+    assert any(r["type"] == "event" and r["what"].startswith("go around") for r in records)
+
+
+def test_an_auto_landing_refused_stands_by(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, on_final(airport, distance=2500))
+    link.obey_modes = False
+    fly(loop, link, 12)
+    assert loop.state is State.STANDBY
+    assert any("did not enter AUTO" in r["why"] for r in records if r["type"] == "state")
+
+
+def test_statustext_is_rate_limited(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    for _ in range(10):
+        loop.say(ML.MAV_SEVERITY_INFO, "same words")
+    assert link.texts.count("same words") == 1
+    link.clock.now += 10
+    loop.say(ML.MAV_SEVERITY_INFO, "same words")
+    assert link.texts.count("same words") == 2
