@@ -65,9 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--agents", type=_int_list, default=[2], help="agents per episode: 2, 2-5 or 2,4")
     sp.add_argument("--episodes", type=int, default=100)
     sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--world", choices=("kinematic", "jsbsim"), default="kinematic",
-                    help="kinematic (the primitives flown exactly) or jsbsim (c172p flight dynamics "
-                         "and the guided autopilot; landings handed to the AUTO landing)")
+    sp.add_argument("--world", choices=("kinematic", "jsbsim", "mavlink"), default="kinematic",
+                    help="kinematic (the primitives flown exactly), jsbsim (c172p flight dynamics "
+                         "and the guided autopilot; landings handed to the AUTO landing), or mavlink "
+                         "(jsbsim, with agents A1..An flown by companion processes over loopback MAVLink)")
+    sp.add_argument("--companions", type=int, default=1,
+                    help="mavlink world: how many agents (A1, A2, ...) companion processes fly (default 1)")
     sp.add_argument("--aircraft-params", type=Path, default=DEFAULT_AIRCRAFT,
                     help="the jsbsim world's aircraft file")
     sp.add_argument("--out", type=Path, default=Path("runs/selfplay"))
@@ -137,6 +140,13 @@ def cmd_selfplay(args) -> int:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.world == "mavlink":
+        if args.companions < 1 or args.companions > min(args.agents):
+            raise ValueError(f"--companions must be within 1..{min(args.agents)} (the fewest --agents), "
+                             f"got {args.companions}")
+        if args.social:
+            raise ValueError("--social does not reach the companion processes in the mavlink world: "
+                             "give --params a planner file that sets [social] model")
     airport = load_airport(args.airport)
     rules = PatternRules.load(args.pattern_rules)
     params = PlannerParams.load(args.params)
@@ -155,8 +165,13 @@ def cmd_selfplay(args) -> int:
         tag = planner if planner == "pattern" else f"{planner}-{params.social_model}"
         out = args.out if single else args.out / f"{tag}_{agents}"
         out.mkdir(parents=True, exist_ok=True)
+        costmap_file = None
+        if args.world == "mavlink":          # the companions load the very map the in-process planners use
+            costmap_file = (args.out / "costmap.npz").resolve()
+            costmap.save(costmap_file)
         setup = Setup(airport, rules, params, config, costmap, planner, pilots, args.world,
-                      AircraftParams.load(args.aircraft_params) if args.world == "jsbsim" else None)
+                      AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
+                      args.companions, out.resolve(), costmap_file, args.params.resolve())
         t0 = now()
         with tqdm(total=args.episodes, desc=f"{planner} x{agents}", unit="ep",
                   disable=None, file=sys.stderr) as bar:

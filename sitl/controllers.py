@@ -37,6 +37,11 @@ class MavlinkControlled:
         self.stopped_at: float | None = None
         self.finished = False
 
+    @property
+    def landing(self) -> bool:
+        """Handed over to the AUTO landing (by its companion)."""
+        return self.vehicle is not None and self.vehicle.autopilot.mode == "AUTO"
+
     def update(self, t, own, view):
         v = self.vehicle
         if v is not None and self.occupancy_s is not None and v.landed:

@@ -15,6 +15,7 @@ import math
 import multiprocessing as mp
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -28,9 +29,11 @@ from companion.sorts import PlannerParams, PlanningContext, make_planner
 from companion.sorts.costmap import CostMap
 
 from .aircraft_params import AircraftParams
-from .controllers import PlannedFlight, RolloutController, TrafficController
+from .companions import CompanionProcess, free_udp_port
+from .controllers import MavlinkControlled, PlannedFlight, RolloutController, TrafficController
 from .experiment import SelfPlayConfig
 from .ground_contact import touchdown_summary
+from .lockstep import Lockstep
 from .kinematic import KinematicAircraft
 from .pilots import PatternPilot, PilotConfig, PilotStyle
 from .world import World
@@ -61,8 +64,12 @@ class Setup:
     costmap: CostMap
     planner: str
     pilots: PilotConfig | None = None     # for planner "pattern"
-    world: str = "kinematic"              # or "jsbsim"
-    aircraft: AircraftParams | None = None   # for the jsbsim world
+    world: str = "kinematic"              # or "jsbsim", or "mavlink" (jsbsim, some agents flown by companions)
+    aircraft: AircraftParams | None = None   # for the jsbsim and mavlink worlds
+    companions: int = 1                   # mavlink world: agents A1..An flown by companion processes
+    work_dir: Path | None = None          # mavlink world: the companions' logs (and the cost map file)
+    costmap_file: Path | None = None      # mavlink world: the cost map the companions load
+    params_file: Path | None = None       # mavlink world: the planner parameters they load
 
 
 def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
@@ -72,7 +79,9 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
     wind_from = cfg.wind_from if cfg.wind_from is not None else float(rng.uniform(0, 2 * math.pi))
     wind = wind_vector(wind_from, wind_speed)
     runway = ap.active_runway(wind)
-    jsbsim = setup.world == "jsbsim"
+    jsbsim = setup.world in ("jsbsim", "mavlink")
+    mavlink = setup.world == "mavlink"
+    endpoints, companions = {}, {}
     world = World(wind, JSBSIM_TICK_S if jsbsim else cfg.dt)
     records: dict[str, AgentRecord] = {}
     controllers = {}
@@ -83,7 +92,9 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         start = ring_arrival(ap, b, cfg.spawn_radius, h, cfg.spawn_airspeed)
         ident = f"A{i + 1}"
         paths[ident] = ap.pattern_path(runway, start, rules)
-        if setup.planner == "pattern":
+        if mavlink and i < setup.companions:
+            companions[ident] = None                          # flown over MAVLink (below)
+        elif setup.planner == "pattern":
             if setup.pilots is None:
                 raise ValueError("planner 'pattern' needs the pilots configuration")
             style = PilotStyle.draw(style_rng, rules, setup.pilots)
@@ -96,7 +107,11 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             landing = Landing(ap, runway, setup.aircraft.approach) if jsbsim else None
             controllers[ident] = PlannerPilot(ident, make_planner(setup.planner, ctx), params.primitives,
                                               params.executor_lead, 1.0 if jsbsim else cfg.dt, landing)
-        if jsbsim:
+        if ident in companions:
+            fdm = _jsbsim_aircraft(setup, ident, start, wind, seed, episode, i)
+            controller = MavlinkControlled(fdm, cfg.runway_occupancy_s)
+            endpoints[ident], companions[ident] = _companion_link(setup, ident, fdm, world, i, seed, episode)
+        elif jsbsim:
             fdm = _jsbsim_aircraft(setup, ident, start, wind, seed, episode, i)
             controller = TrafficController(controllers[ident], fdm, runway, 1.0,
                                            cfg.runway_occupancy_s)
@@ -116,10 +131,33 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         return any(a.airborne or (jsbsim and not a.fdm.landed and a.fdm.crash is None)
                    for a in world.active())
 
+    lockstep = Lockstep(endpoints, alive=lambda ident: companions[ident].running)
+    for proc in companions.values():
+        proc.start()
+    lockstep.wait_for_companions(world.time)
+    try:
+        _fly_episode(world, setup, records, separation, before, flying, max_time, runway, jsbsim,
+                     endpoints, companions, lockstep)
+    finally:
+        for proc in companions.values():
+            proc.stop()
+        for ep in endpoints.values():
+            ep.close()
+    return _episode_record(setup, world, records, separation, controllers, companions, paths, runway,
+                           wind_from, wind_speed, seed, episode, jsbsim)
+
+
+def _fly_episode(world, setup, records, separation, before, flying, max_time, runway, jsbsim,
+                 endpoints, companions, lockstep) -> None:
+    cfg, ap, rules = setup.config, setup.airport, setup.rules
     while flying() and world.time < max_time - 1e-9:
+        for ep in endpoints.values():
+            ep.poll(world.time)
         world.step()
         if jsbsim and abs(world.time - round(world.time)) > 1e-6:
             continue              # outcomes and separation once per second, as in the kinematic world
+        if endpoints:
+            lockstep.barrier(world.time)
         now = [a for a in world.active() if a.airborne]
         for a in now:
             records[a.id].track.append(a.state.position.tolist())
@@ -155,10 +193,16 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                 a.active = False
             if end:
                 records[a.id].end, records[a.id].end_time = end, world.time
-        before = {a.id: a.state.position for a in world.active()}
+        before.clear()
+        before.update({a.id: a.state.position for a in world.active()})
     for a in world.active():
         if a.airborne:
             records[a.id].end, records[a.id].end_time = "timeout", world.time
+
+
+def _episode_record(setup, world, records, separation, controllers, companions, paths, runway,
+                    wind_from, wind_speed, seed, episode, jsbsim) -> dict:
+    cfg = setup.config
     if jsbsim:                   # through the gate, then crashed on the landing: not a success
         for ident, rec in records.items():
             if rec.end == "success" and world.aircraft[ident].fdm.crash is not None:
@@ -168,7 +212,10 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
     gap = {ident: (t - landings[k - 1][0] if k else None) for k, (t, ident) in enumerate(landings)}
     out_agents = []
     for ident, rec in records.items():
-        rec.decisions_ms = [d.elapsed_s * 1000.0 for d in getattr(controllers[ident], "decisions", [])]
+        if ident in companions:            # decided in the companion process, over the link
+            rec.decisions_ms = [d["latency_ms"] for d in companions[ident].records("decision")]
+        else:
+            rec.decisions_ms = [d.elapsed_s * 1000.0 for d in getattr(controllers[ident], "decisions", [])]
         track = np.array(rec.track)
         ref_err = float(np.mean(paths[ident].distance_to(track))) / 1000.0
         los = separation.entered(ident, cfg.los.name)
@@ -184,7 +231,9 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             "threshold_height_ft": rec.threshold_height_ft, "landing_gap_s": gap.get(ident),
             "go_arounds": rec.go_arounds,
             "decision_ms": [round(x, 2) for x in rec.decisions_ms],
-            "events": [[t, e] for t, e in getattr(controllers[ident], "events", [])],
+            "events": ([[r["t"], r["what"]] for r in companions[ident].records("event")] if ident in companions
+                       else [[t, e] for t, e in getattr(controllers[ident], "events", [])]),
+            "flown_by": "companion" if ident in companions else "in-process",
             "touchdown": (touchdown_summary(world.aircraft[ident].fdm.monitor.last_touchdown)
                           if jsbsim else None),
             "crash": (world.aircraft[ident].fdm.crash.reason
@@ -199,6 +248,20 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
 
 
 JSBSIM_TICK_S = 0.05
+
+
+def _companion_link(setup: Setup, ident: str, fdm, world, index: int, seed: int, episode: int):
+    """A vehicle endpoint on a free loopback port (its own system id, ADS-B
+    of every other aircraft as ArduPilot forwards it), and the companion
+    process that will fly through it."""
+    from .adsb import icao_for
+    from .mavlink_vehicle import EndpointConfig, VehicleEndpoint
+    port = free_udp_port()
+    ep = VehicleEndpoint(fdm, world, f"udpout:127.0.0.1:{port}", sysid=index + 1,
+                         config=EndpointConfig(), seed=seed * 1000 + episode * 10 + index, icao=icao_for(ident))
+    ep.lockstep = True
+    folder = (setup.work_dir or Path("runs/selfplay")) / "companions" / f"s{seed}_e{episode:03d}_{ident}"
+    return ep, CompanionProcess(port, folder, setup.costmap_file, setup.params_file)
 
 
 def _jsbsim_aircraft(setup: Setup, ident: str, start, wind, seed: int, episode: int, index: int):

@@ -27,6 +27,7 @@ from companion.types import AircraftState
 
 from .clock import ClockConfig, Pacer
 from .controllers import MavlinkControlled, TrafficController
+from .lockstep import Lockstep
 from .experiment import SelfPlayConfig
 from .ground_contact import touchdown_summary
 from .jsbsim_fdm import Turbulence
@@ -69,7 +70,6 @@ class Simulation:
         metrics = SelfPlayConfig.load()          # the experiment's LoS and NMAC volumes, one home
         self.separation = SeparationMonitor((metrics.los, metrics.nmac))
         self._los_name, self._nmac_name = metrics.los.name, metrics.nmac.name
-        self._lockstep_off: set[str] = set()
         for k, spec in enumerate(scenario.aircraft):
             self._add(k, spec)
 
@@ -154,8 +154,10 @@ class Simulation:
     def run(self, stop_when_done: bool = True, progress=None) -> dict:
         pacer = Pacer(self.clock.speedup)
         wall0 = time.monotonic()
+        lockstep = Lockstep({r.spec.id: r.endpoint for r in self.records.values() if r.endpoint},
+                            self.clock.lockstep_timeout_s, self.clock.connect_timeout_s, lambda: self._stop)
         if self.clock.lockstep:
-            self._wait_for_companions()
+            lockstep.wait_for_companions(self.world.time)
             pacer.rebase(self.world.time)
         self._record_second()
         next_second = 1.0
@@ -173,7 +175,7 @@ class Simulation:
                     self._record_second()
                     if progress:
                         progress(self)
-                    if self.clock.lockstep and self._barrier():
+                    if self.clock.lockstep and lockstep.barrier(self.world.time):
                         pacer.rebase(self.world.time)
                     if stop_when_done and self.done():
                         # linger a few seconds: companions see the landing (stopped, disarmed)
@@ -189,47 +191,6 @@ class Simulation:
                 if r.endpoint is not None:
                     r.endpoint.close()
         return summary
-
-    # -- lockstep -------------------------------------------------------------------------
-    def _lockstep_endpoints(self):
-        return [r for r in self.records.values() if r.endpoint is not None
-                and r.spec.id not in self._lockstep_off]
-
-    def _wait_for_companions(self) -> None:
-        deadline = time.monotonic() + self.clock.connect_timeout_s
-        waiting = self._lockstep_endpoints()
-        while waiting and time.monotonic() < deadline and not self._stop:
-            self.poll_endpoints()
-            waiting = [r for r in waiting if r.endpoint.companion_heartbeats == 0]
-            time.sleep(0.002)
-        for r in waiting:
-            log.warning("lockstep: no companion heartbeat for %s within %.0f s; running it free",
-                        r.spec.id, self.clock.connect_timeout_s)
-            self._lockstep_off.add(r.spec.id)
-
-    def _barrier(self) -> bool:
-        """Send each lockstep companion this sim second (SYSTEM_TIME) and wait
-        for its next HEARTBEAT; whatever it sent before that heartbeat (its
-        commands for this second) is handled here, before the sim moves on.
-        Heartbeats already waiting are drained first, so none is banked for
-        a later second. True if the sim waited."""
-        waited = False
-        deadline = time.monotonic() + self.clock.lockstep_timeout_s
-        for r in self._lockstep_endpoints():
-            ep = r.endpoint
-            ep.poll(self.world.time)
-            seen = ep.companion_heartbeats
-            ep.sync_time()
-            while ep.companion_heartbeats <= seen:
-                if time.monotonic() > deadline or self._stop:
-                    log.warning("lockstep: companion of %s silent for %.0f s; running it free",
-                                r.spec.id, self.clock.lockstep_timeout_s)
-                    self._lockstep_off.add(r.spec.id)
-                    break
-                waited = True
-                time.sleep(0.0002)
-                ep.poll(self.world.time)
-        return waited
 
     # -- records ------------------------------------------------------------------------
     def _record_second(self) -> None:

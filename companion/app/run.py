@@ -99,8 +99,12 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
         costmap: Path | None = None) -> int:
     folder = log_dir or cfg.log_dir / time.strftime("%Y%m%d-%H%M%S")
     folder.mkdir(parents=True, exist_ok=True)
+    airport = load_airport(cfg.airport)
+    # the link first: a bad URL is refused before seconds of planning set-up
+    link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,
+                                     cfg.command_retries, folder / TLOG),
+                          airport.frame, airport.field_elevation, cfg.traffic)
     planning = Planning.build(cfg, planner_params, costmap)
-    airport = planning.airport
     records = DecisionLog(folder)
     records.write({"type": "header", "connect": url, "config": cfg.source, "airport": str(cfg.airport),
                    "pattern_rules": str(cfg.pattern_rules), "planner": cfg.planner,
@@ -108,9 +112,6 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
                    "costmap": str(costmap or cfg.costmap) if (costmap or cfg.costmap) else None,
                    "own_id": OWN_ID, "python": platform.python_version(), "pid": os.getpid(),
                    "started_unix_s": round(time.time(), 3)})
-    link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,
-                                     cfg.command_retries, folder / TLOG),
-                          airport.frame, airport.field_elevation, cfg.traffic)
     loop = CompanionLoop(link, time.monotonic, airport, planning.start_flight(cfg.deadline_s),
                          planning.approach, cfg.loop, records.write, OWN_ID, cfg.go_around)
     status = StatusLine()

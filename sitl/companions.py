@@ -1,0 +1,72 @@
+"""Companion processes for the self-play experiment's MAVLink world: each
+flies one agent through that agent's own vehicle endpoint over loopback
+UDP, exactly as `companion run` flies an aircraft (the same process, the
+same records), seeing the others only as ADS-B."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class CompanionProcess:
+    def __init__(self, port: int, log_dir: Path, costmap: Path | None = None, params: Path | None = None,
+                 config: Path | None = None):
+        self.port = port
+        self.log_dir = Path(log_dir)
+        self.cmd = [sys.executable, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{port}",
+                    "--log-dir", str(self.log_dir), "--exit-when-landed"]
+        for flag, value in (("--costmap", costmap), ("--params", params), ("--config", config)):
+            if value is not None:
+                self.cmd += [flag, str(value)]
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> "CompanionProcess":
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        out = (self.log_dir / "companion.out").open("w")
+        self.proc = subprocess.Popen(self.cmd, stdout=out, stderr=subprocess.STDOUT,
+                                     env=dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1"))
+        out.close()
+        return self
+
+    @property
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, timeout: float = 20.0) -> None:
+        if self.running:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+    def records(self, kind: str) -> list[dict]:
+        path = self.log_dir / "decisions.jsonl"
+        out = []
+        if path.exists():
+            for line in path.read_text().splitlines():
+                try:
+                    r = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if r.get("type") == kind:
+                    out.append(r)
+        return out
+
+    def summary(self) -> dict | None:
+        try:
+            return json.loads((self.log_dir / "summary.json").read_text())
+        except (FileNotFoundError, json.JSONDecodeError):
+            return None

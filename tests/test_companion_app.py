@@ -1,0 +1,171 @@
+"""The companion app as a user runs it: `companion demo`, its plot and
+replay, a killed companion's records, a dead link, and bad input (config,
+URL, log folders) refused in one line without a traceback."""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from companion.app.config import CompanionConfig
+from companion.config import ConfigError, params_path
+from companion_harness import Aircraft, Flight, Scenario, read_records
+from sitl_harness import ROOT, free_udp_port
+
+
+def companion(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "companion.cli", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "demo"
+    res = companion("demo", "--out", str(out), timeout=600)
+    return out, res
+
+
+@pytest.mark.slow
+def test_companion_demo_lands_safely_and_writes_its_outputs(demo_run):
+    out, res = demo_run
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "LANDED SAFELY" in res.stdout
+    assert "| N172SC | companion (MAVLink) | landed |" in res.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["landed"] and summary["safe"] and summary["los_s"] == 0 and summary["nmac_s"] == 0
+    assert summary["companion"]["decisions"] >= 5
+    png = out / "flight.png"
+    assert png.is_file() and png.stat().st_size > 20_000
+    for f in ("companion/decisions.jsonl", "companion/flight.tlog", "sitl/summary.json", "sitl/trajectory.csv"):
+        assert (out / f).is_file(), f
+
+
+@pytest.mark.slow
+def test_replay_reproduces_every_decision_of_the_demo(demo_run):
+    out, _ = demo_run
+    res = companion("replay", str(out / "companion"))
+    assert res.returncode == 0, res.stderr
+    report = json.loads(res.stdout)
+    assert report["decisions"] >= 5 and report["matched"] == report["decisions"], report
+
+
+@pytest.mark.slow
+def test_plot_draws_a_flight_from_its_log_folder(demo_run, tmp_path):
+    out, _ = demo_run
+    png = tmp_path / "again.png"
+    res = companion("plot", str(out / "companion"), "--out", str(png))
+    assert res.returncode == 0, res.stderr
+    assert png.is_file() and png.stat().st_size > 20_000
+
+
+@pytest.mark.slow
+def test_pymavlink_log_tools_read_the_companions_tlog(demo_run):
+    out, _ = demo_run
+    res = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "COMMAND_INT",
+                          str(out / "companion" / "flight.tlog")], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.count("COMMAND_INT") > 100 and "command : 43002" in res.stdout
+
+
+@pytest.mark.slow
+def test_a_killed_companion_loses_no_record(tmp_path, costmap):
+    cm = tmp_path / "costmap.npz"
+    costmap.save(cm)
+    f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), cm)
+    f.start()
+    try:
+        f.wait_for("six decisions", lambda r: r["type"] == "decision" and r["t"] >= 100)
+        f.companion.send_signal(signal.SIGKILL)
+        f.companion.wait(10)
+    finally:
+        f.stop()
+    lines = (f.log_dir / "decisions.jsonl").read_text().splitlines()
+    records = [json.loads(line) for line in lines]          # every line whole: nothing cut short
+    decisions = [r for r in records if r["type"] == "decision"]
+    assert len(decisions) >= 6 and all(r["scene"]["agents"] for r in decisions)
+    assert [r["t"] for r in decisions] == sorted(r["t"] for r in decisions)
+    assert records[0]["type"] == "header" and not any(r["type"] == "summary" for r in records)
+
+
+def test_a_dead_link_waits_connecting_and_stops_cleanly(tmp_path):
+    port = free_udp_port()
+    res = companion("run", "--connect", f"udpin:127.0.0.1:{port}", "--log-dir", str(tmp_path / "log"),
+                    "--max-wall", "5")
+    assert res.returncode == 0, res.stderr
+    assert "Traceback" not in res.stdout + res.stderr
+    summary = json.loads((tmp_path / "log" / "summary.json").read_text())
+    assert summary["state"] == "CONNECTING" and summary["decisions"] == 0
+    assert summary["stopped_by"] == "time limit"
+    assert [r["type"] for r in read_records(tmp_path / "log")][:1] == ["header"]
+
+
+def test_sigterm_stops_the_companion_with_its_summary(tmp_path):
+    port = free_udp_port()
+    proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{port}",
+                             "--log-dir", str(tmp_path / "log")], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 60
+    while not (tmp_path / "log" / "decisions.jsonl").exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    proc.terminate()
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out
+    assert json.loads((tmp_path / "log" / "summary.json").read_text())["stopped_by"] == "SIGTERM"
+
+
+@pytest.mark.parametrize("url, why", [("carrier-pigeon:1:2", "unknown MAVLink URL"),
+                                      ("udpout:no-such-host.invalid:14550", "cannot resolve host"),
+                                      ("udpin:127.0.0.1:99999", "HOST:PORT")])
+def test_a_bad_url_is_one_clear_line(tmp_path, url, why):
+    res = companion("run", "--connect", url, "--log-dir", str(tmp_path / "log"), "--max-wall", "5")
+    assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
+
+
+def _config(tmp_path, old: str, new: str):
+    text = params_path("companion.toml").read_text()
+    assert old in text
+    p = tmp_path / "companion.toml"
+    p.write_text(text.replace(old, new, 1))
+    return p
+
+
+@pytest.mark.parametrize("old, new, key", [
+    ('engage = "on_guided"', 'engage = "sometimes"', "engagement.engage"),
+    ("deadline_s = 2.0", "deadline_s = 'soon'", "planning.deadline_s"),
+    ("nearest = 4", "nearest = 4\nclosest = 2", "traffic.closest"),
+    ('own_icao = ""', 'own_icao = "XYZ"', "traffic.own_icao"),
+    ('file = "airports/kbtp.toml"', 'file = "airports/nowhere.toml"', "airport.file"),
+    ("heartbeat_timeout_s = 3.0", "heartbeat_timeout_s = -1", "link.heartbeat_timeout_s"),
+])
+def test_config_errors_name_the_file_and_key(tmp_path, old, new, key):
+    path = _config(tmp_path, old, new)
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")) as exc:
+        CompanionConfig.load(path)
+    assert str(path) in str(exc.value)
+    res = companion("run", "--connect", "udpin:127.0.0.1:14999", "--config", str(path))
+    assert res.returncode == 2 and key in res.stderr and "Traceback" not in res.stderr
+
+
+def test_the_shipped_config_loads():
+    cfg = CompanionConfig.load()
+    assert cfg.loop.engage == "on_guided" and cfg.traffic.nearest == 4 and cfg.planner == "sorts"
+
+
+def test_plot_and_replay_refuse_a_folder_that_is_not_a_flight(tmp_path):
+    for cmd in ("plot", "replay"):
+        res = companion(cmd, str(tmp_path))
+        assert res.returncode == 2 and "no decisions.jsonl" in res.stderr and "Traceback" not in res.stderr
+    (tmp_path / "decisions.jsonl").write_text('{"type": "header"}\nnot json\n{"type": "state"}\n')
+    res = companion("replay", str(tmp_path))
+    assert res.returncode == 2 and "line 2" in res.stderr
+
+
+def test_a_truncated_last_record_is_skipped(tmp_path):
+    from companion.app.records import read_records as read
+    (tmp_path / "decisions.jsonl").write_text('{"type": "header"}\n{"type": "state", "t": 1}\n{"type": "deci')
+    assert [r["type"] for r in read(tmp_path)] == ["header", "state"]
