@@ -162,6 +162,7 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
 def flight_summary(loop: CompanionLoop, link: MavlinkVehicle, latencies: list[float], wall: float,
                    cpu: float, rss: float) -> dict:
     lat = np.array(latencies) if latencies else None
+    link_lat = np.array(loop.tick_to_targets_ms) if loop.tick_to_targets_ms else None
     return {
         "state": loop.state.value, "landed": loop.state is State.LANDED,
         "runway": loop.runway.ident if loop.runway else None,
@@ -171,6 +172,9 @@ def flight_summary(loop: CompanionLoop, link: MavlinkVehicle, latencies: list[fl
         "decision_ms_p50": None if lat is None else round(float(np.percentile(lat, 50)), 2),
         "decision_ms_p99": None if lat is None else round(float(np.percentile(lat, 99)), 2),
         "decision_ms_max": None if lat is None else round(float(lat.max()), 2),
+        # over the link: from the vehicle's second arriving to the decision's targets sent
+        "tick_to_targets_ms_p50": None if link_lat is None else round(float(np.percentile(link_lat, 50)), 2),
+        "tick_to_targets_ms_p99": None if link_lat is None else round(float(np.percentile(link_lat, 99)), 2),
         "commands": link.commander.stats.as_dict(),
         "link": dict(link.stats), "traffic": dict(link.traffic.counts),
         "wall_s": round(wall, 2), "cpu_s": round(cpu, 2),

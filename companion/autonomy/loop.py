@@ -138,6 +138,7 @@ class CompanionLoop:
         self.decisions = 0
         self.fallbacks = 0
         self.go_arounds = 0
+        self.tick_to_targets_ms: list[float] = []   # per decision: vehicle tick in -> its targets out
         self._mode_seen: str | None = None
         self._connected_at: float | None = None
         self._hb_wall = -math.inf
@@ -146,6 +147,7 @@ class CompanionLoop:
         self._events_seen = 0
         self._next_status = 0.0
         self._asked_guided = False
+        self._tick_wall = clock()
         self.done = False
 
     # -- the loop ------------------------------------------------------------------------
@@ -156,6 +158,7 @@ class CompanionLoop:
         tick = self.link.take_tick()
         if tick is not None and self.state is not State.CONNECTING:
             self.t = tick
+            self._tick_wall = now
             self._on_tick(tick)
             self._heartbeat(now)
         elif now - self._hb_wall >= 1.0:
@@ -319,8 +322,6 @@ class CompanionLoop:
             return used[-1]
         step = self.pilot.step(t, own, scene)
         self._pilot_events()
-        if step.decision is not None:
-            self._record_decision(step.decision, used[-1], t)
         if step.hand_over:
             self._hand_over(t)
             return
@@ -328,6 +329,8 @@ class CompanionLoop:
         if targets is not None:
             self.link.send_targets(targets)
             self.last_targets = targets
+        if step.decision is not None:         # with the time from the vehicle's tick to its targets sent
+            self._record_decision(step.decision, used[-1], t, (self.clock() - self._tick_wall) * 1000.0)
         c = self.link.commander
         if c.refusals_in_a_row >= self.config.refusals_to_standby:
             self._go(State.STANDBY, f"targets refused {c.refusals_in_a_row} times ({c.last_refusal})")
@@ -348,12 +351,15 @@ class CompanionLoop:
         others = self.link.traffic.agents(t, own.position, wind, self.runway.ident)
         return build_scene(t, ego, others, wind)
 
-    def _record_decision(self, d, scene, t: float) -> None:
+    def _record_decision(self, d, scene, t: float, tick_to_targets_ms: float | None = None) -> None:
         self.decisions += 1
         if d.info.get("fallback"):
             self.fallbacks += 1
         rec = decision_record(d, scene, self.pilot.executor.primitives)
         rec["targets"] = targets_record(self.pilot.executor.targets(t))
+        rec["tick_to_targets_ms"] = None if tick_to_targets_ms is None else round(tick_to_targets_ms, 2)
+        if tick_to_targets_ms is not None:
+            self.tick_to_targets_ms.append(tick_to_targets_ms)
         self.emit(rec)
 
     def _pilot_events(self) -> None:
@@ -419,7 +425,11 @@ class CompanionLoop:
                 nearest = {"id": tr.callsign or tr.id, "distance_m": round(d, 0),
                            "vertical_m": round(float(tr.predict(t)[2] - fix.alt), 0)}
         ack = link.commander.last_ack
+        refused = {k: n for k, n in link.traffic.counts.items() if k not in ("new", "accepted", "repeat")}
+        bad = {k: n for k, n in getattr(link, "stats", {}).items()
+               if k in ("bad_frames", "unknown_messages", "bad_values")}
         return {"t": t, "state": self.state.value, "mode": link.mode, "failsafe": self.failsafe,
+                "traffic_refused": refused, "link_bad": bad,
                 "next_decision_s": (round(self.pilot.seconds_to_decision(t), 1)
                                     if self.pilot is not None and t is not None and self.state is State.FLYING
                                     else None),
