@@ -17,12 +17,12 @@ from companion.sorts.costmap import CostMap
 from companion.sorts import PlannerParams, make_social
 from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
 
-from .experiment import DEFAULT_SELFPLAY, SelfPlayConfig
-from .aircraft_params import DEFAULT_AIRCRAFT, AircraftParams
-from .scenario import DEFAULT_SCENARIO
-from .pilots import DEFAULT_PILOTS, PilotConfig
-from .report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
-from .selfplay import Setup, now, run_episodes, summarise
+from sitl.experiments.config import DEFAULT_SELFPLAY, SelfPlayConfig
+from sitl.vehicle.aircraft_params import DEFAULT_AIRCRAFT, AircraftParams
+from sitl.scenario import DEFAULT_SCENARIO
+from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig
+from sitl.experiments.report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
+from sitl.experiments.selfplay import Setup, now, run_episodes, summarise
 
 log = logging.getLogger("sitl")
 PLANNERS = ("sorts", "ablation", "pattern")
@@ -209,8 +209,8 @@ def cmd_traffic(args) -> int:
 
     from companion import units
 
-    from .report import plot_traffic
-    from .traffic import SceneSpec, run_scene
+    from sitl.experiments.report import plot_traffic
+    from sitl.traffic.scenes import SceneSpec, run_scene
     if args.aircraft < 1 or args.hours <= 0 or not 0 <= args.departures <= 1:
         raise ValueError("--aircraft must be >= 1, --hours > 0 and --departures in [0, 1]")
     airport = load_airport(args.airport)
@@ -238,7 +238,7 @@ def cmd_traffic(args) -> int:
 
 
 def cmd_gen_data(args) -> int:
-    from .gendata import GenSetup, generate, plan_scenes
+    from sitl.experiments.gendata import GenSetup, generate, plan_scenes
     if args.hours <= 0 or args.jobs < 1:
         raise ValueError("--hours must be > 0 and --jobs >= 1")
     airport = load_airport(args.airport)
@@ -274,12 +274,12 @@ def cmd_table(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from .runner import run_scenario
+    from sitl.runner import run_scenario
     return run_scenario(args)
 
 
 def cmd_landings(args) -> int:
-    from .landings import DEFAULT_WINDS, fly_landing
+    from sitl.experiments.landings import DEFAULT_WINDS, fly_landing
     if not 0.5 <= args.final_nm <= 10:
         raise ValueError(f"--final-nm must be within 0.5..10, got {args.final_nm}")
     airport, params = load_airport(args.airport), AircraftParams.load(args.aircraft_params)
@@ -294,7 +294,7 @@ def cmd_landings(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import bench
+    from sitl.experiments.bench import bench
     print(json.dumps(bench(args.aircraft, args.sim_seconds), indent=2))
     return 0
 
@@ -306,7 +306,7 @@ def main(argv=None) -> int:
                 "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench,
                 "landings": cmd_landings}
     from companion.link.mavlink import LinkError
-    from .jsbsim_fdm import FdmError
+    from sitl.vehicle.jsbsim_fdm import FdmError
     return run_main("sitl", lambda: commands[args.command](args), (LinkError, FdmError))
 
 

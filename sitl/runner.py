@@ -7,9 +7,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from .clock import ClockConfig
-from .scenario import load_scenario
-from .simulation import Simulation
+from sitl.clock import ClockConfig
+from sitl.scenario import load_scenario
+from sitl.simulation import Simulation
 
 log = logging.getLogger("sitl")
 

@@ -5,7 +5,7 @@ the ADS-B receiver's imperfections, the duration, and one [[aircraft]] table
 per aircraft: its spawn (in the air by bearing/distance/altitude from the
 airport, or on a runway) and its controller:
   mavlink  an outside companion commands it over MAVLink (`url` or `port`)
-  pattern  a rule-based pattern pilot (sitl.pilots)
+  pattern  a rule-based pattern pilot (sitl.traffic.pilots)
   sorts    the SoRTS planner in-process (params/sorts.toml)
 Every error names the file and the key.
 """
@@ -20,8 +20,8 @@ from companion.airport import Airport, load_airport
 from companion.config import Section, load_toml, params_path
 from companion.geo import wind_vector
 
-from .adsb import AdsbConfig
-from .aircraft_params import AircraftParams
+from sitl.mavlink.adsb import AdsbConfig
+from sitl.vehicle.aircraft_params import AircraftParams
 
 CONTROLLERS = ("mavlink", "pattern", "sorts")
 TURBULENCE = ("none", "light", "moderate", "severe")

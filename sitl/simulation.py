@@ -25,16 +25,16 @@ from companion.autonomy.monitor import SeparationMonitor
 from companion.trajair import wind_components, write_trajair_file
 from companion.types import AircraftState
 
-from .clock import ClockConfig, Pacer
-from .controllers import MavlinkControlled, TrafficController
-from .lockstep import Lockstep
-from .experiment import SelfPlayConfig
-from .ground_contact import touchdown_summary
-from .jsbsim_fdm import Turbulence
-from .mavlink_vehicle import EndpointConfig, VehicleEndpoint
-from .scenario import AircraftSpec, Scenario
-from .vehicle import JSBSimVehicle
-from .world import World
+from sitl.clock import ClockConfig, Pacer
+from sitl.traffic.controllers import MavlinkControlled, TrafficController
+from sitl.mavlink.lockstep import Lockstep
+from sitl.experiments.config import SelfPlayConfig
+from sitl.vehicle.ground_contact import touchdown_summary
+from sitl.vehicle.jsbsim_fdm import Turbulence
+from sitl.mavlink.endpoint import EndpointConfig, VehicleEndpoint
+from sitl.scenario import AircraftSpec, Scenario
+from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
+from sitl.world import World
 
 log = logging.getLogger(__name__)
 TICK_S = 0.05
@@ -112,7 +112,7 @@ class Simulation:
         sc, ap = self.scenario, self.airport
         state = vehicle.state
         if spec.controller == "pattern":
-            from .pilots import PatternPilot, PilotConfig, PilotStyle
+            from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle
             rules = PatternRules.load()
             cfg = PilotConfig.load()
             style = PilotStyle.draw(np.random.default_rng([sc.seed, index, 7]), rules, cfg)
@@ -273,7 +273,7 @@ class Simulation:
                 x, y, z = frame.from_local(row[5], row[6], row[4])
                 traj.append((row[0], numbers[r.spec.id], float(x), float(y), float(z), hw, cw))
         write_trajair_file(self.out / "trajair" / f"{self.scenario.name}.txt", traj)
-        from .report import plot_tracks        # matplotlib only when writing outputs
+        from sitl.experiments.report import plot_tracks        # matplotlib only when writing outputs
         tracks = {r.spec.id: [(row[5], row[6]) for row in r.rows] for r in self.records.values()}
         notes = {a["id"]: a["outcome"] for a in summary["aircraft"]}
         plot_tracks(tracks, self.airport, self.out / "tracks.png",

@@ -10,7 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from companion.autonomy.scene import HISTORY_PERIOD_S, TrackHistory, build_scene
+from companion.autonomy.scene import build_scene
+from companion.track import HISTORY_PERIOD_S, TrackHistory
 from companion.types import Agent, AircraftState, GuidedTargets, Scene
 
 

@@ -18,7 +18,7 @@ import pytest
 
 from companion.link.mavlink import ML, PLANE_MODES
 from companion_harness import Aircraft, Flight, Scenario
-from sitl.relay import UdpRelay
+from sitl.mavlink.relay import UdpRelay
 from sitl_harness import free_udp_port, fuzz_frames
 
 pytestmark = pytest.mark.slow

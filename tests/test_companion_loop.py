@@ -20,7 +20,7 @@ from companion.link.ownship import Ownship
 from companion.link.traffic import AdsbReport, TrafficTable
 from companion.sorts import make_planner
 from companion.types import AircraftState
-from sitl.kinematic import KinematicAircraft
+from sitl.vehicle.kinematic import KinematicAircraft
 
 APPROACH = ApproachProfile.load()
 FLAGS = 1 | 2 | 4 | 8 | 128

@@ -5,7 +5,7 @@ import pytest
 
 from companion.config import ConfigError, params_path
 from companion.sorts import PlannerParams
-from sitl.experiment import SelfPlayConfig
+from sitl.experiments.config import SelfPlayConfig
 
 
 def edited(tmp_path, name, old, new):

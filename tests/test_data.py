@@ -7,8 +7,8 @@ import pytest
 
 from companion.trajair import (TrajAirError, load_scenes, read_trajair_file, split_scenes,
                                to_local_track, wind_components, write_trajair_file)
-from sitl.gendata import GenSetup, generate, plan_scenes
-from sitl.pilots import PilotConfig
+from sitl.experiments.gendata import GenSetup, generate, plan_scenes
+from sitl.traffic.pilots import PilotConfig
 
 
 def test_scenes_split_at_frame_gaps(tmp_path):

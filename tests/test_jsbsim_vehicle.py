@@ -8,11 +8,11 @@ from companion import units
 from companion.airport import load_airport
 from companion.config import ConfigError
 from companion.types import AircraftState
-from sitl.aircraft_params import AircraftParams
+from sitl.vehicle.aircraft_params import AircraftParams
 from companion.types import MissionItem
-from sitl.autopilot import NAV_LAND
-from sitl.jsbsim_fdm import Controls, FdmError
-from sitl.vehicle import JSBSimVehicle
+from sitl.vehicle.autopilot import NAV_LAND
+from sitl.vehicle.jsbsim_fdm import Controls, FdmError
+from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
 
 AIRPORT = load_airport()
 PARAMS = AircraftParams.load()
@@ -196,7 +196,7 @@ def test_a_planner_low_over_the_runway_without_a_handover_goes_around(ctx):
     planner's pilot climbs out on the runway heading to the go-around height,
     then plans a new pattern, instead of flying on into the ground."""
     from companion.autonomy.pilot import Landing, PlannerPilot
-    from sitl.controllers import TrafficController
+    from sitl.traffic.controllers import TrafficController
     from sitl.world import World
     rw = AIRPORT.runway("26")
     e, n = rw.from_runway(-1500.0, 200.0)

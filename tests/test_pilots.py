@@ -8,9 +8,9 @@ from companion import units
 from companion.arrivals import ring_arrival
 from companion.config import ConfigError, params_path
 from companion.types import AircraftState
-from sitl.controllers import RolloutController
-from sitl.kinematic import KinematicAircraft
-from sitl.pilots import PatternPilot, PilotConfig, PilotStyle, Traffic
+from sitl.traffic.controllers import RolloutController
+from sitl.vehicle.kinematic import KinematicAircraft
+from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle, Traffic
 from sitl.world import World
 
 
@@ -155,7 +155,7 @@ def test_see_and_avoid_turns_right_and_separates_vertically(airport, rules, pilo
 
 
 def test_continuous_traffic_lands_and_departs_without_nmac(airport, rules, pilots):
-    from sitl.traffic import SceneSpec, run_scene
+    from sitl.traffic.scenes import SceneSpec, run_scene
     spec = SceneSpec(4, 1800.0, 0.3, math.radians(80), 4.0, 1.5)
     r = run_scene(airport, rules, pilots, spec, np.random.default_rng(11))
     ends = [f.end for f in r.flights]

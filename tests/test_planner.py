@@ -10,8 +10,8 @@ from companion.sorts import make_planner
 from companion.sorts.separation import min_horizontal_distance, violates
 from companion.types import Agent, AircraftState, Scene
 from companion.autonomy.pilot import PlannerPilot
-from sitl.controllers import PlannedFlight
-from sitl.kinematic import KinematicAircraft
+from sitl.traffic.controllers import PlannedFlight
+from sitl.vehicle.kinematic import KinematicAircraft
 from sitl.world import World
 
 

@@ -7,7 +7,7 @@ import pytest
 from companion import units
 from companion.sorts.primitives import PrimitiveExecutor
 from companion.types import AircraftState
-from sitl.kinematic import KinematicAircraft
+from sitl.vehicle.kinematic import KinematicAircraft
 
 
 def test_the_paper_grid_of_252(params):

@@ -1,4 +1,4 @@
-"""sitl/relay.py: the UDP relay for bad-link experiments, with plain loopback
+"""sitl/mavlink/relay.py: the UDP relay for bad-link experiments, with plain loopback
 sockets (no SITL) and one real pymavlink HEARTBEAT each way."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import time
 import pytest
 
 from companion.link.mavlink import ML, connect
-from sitl.relay import RelayStats, UdpRelay
+from sitl.mavlink.relay import RelayStats, UdpRelay
 
 HOST = "127.0.0.1"
 DEADLINE_S = 5.0        # generous: only a broken relay ever waits this long

@@ -6,8 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from sitl.experiment import SelfPlayConfig
-from sitl.selfplay import OUTCOMES, Setup, run_episode, run_episodes, summarise
+from sitl.experiments.config import SelfPlayConfig
+from sitl.experiments.selfplay import OUTCOMES, Setup, run_episode, run_episodes, summarise
 
 
 @pytest.fixture(scope="module")

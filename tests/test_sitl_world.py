@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from companion.trajair import read_trajair_file, to_local_track
-from sitl.adsb import AdsbConfig, AdsbReceiver, TrafficReport
+from sitl.mavlink.adsb import AdsbConfig, AdsbReceiver, TrafficReport
 from sitl.clock import ClockConfig
 from sitl.scenario import load_scenario
 from sitl.simulation import Simulation

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from companion.autonomy.scene import HISTORY_PERIOD_S, HISTORY_SPAN_S, TrackHistory, build_scene
+from companion.autonomy.scene import build_scene
+from companion.track import HISTORY_PERIOD_S, HISTORY_SPAN_S, TrackHistory
 from companion.types import Agent, AircraftState
 
 VELOCITY = np.array([30.0, -40.0, 2.0])     # m/s

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..autonomy.scene import TrackHistory
+from ..track import TrackHistory
 from ..geo import LocalFrame
 from ..types import AircraftState
 

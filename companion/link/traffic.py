@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..autonomy.scene import TrackHistory
+from ..track import TrackHistory
 from ..geo import LocalFrame
 from ..types import Agent, AircraftState
 

@@ -17,9 +17,9 @@ from companion.autonomy.approach import LANDING_ITEM, landing_mission
 from companion.geo import wind_vector
 from companion.types import AircraftState
 
-from .aircraft_params import AircraftParams
-from .jsbsim_fdm import Turbulence
-from .vehicle import JSBSimVehicle
+from sitl.vehicle.aircraft_params import AircraftParams
+from sitl.vehicle.jsbsim_fdm import Turbulence
+from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
 
 # (wind direction relative to the runway heading, deg from the right; speed, kt)
 DEFAULT_WINDS = ((0, 0), (0, 10), (0, 15), (180, 5), (90, 10), (-90, 10), (45, 13), (-45, 13),

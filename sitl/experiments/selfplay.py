@@ -28,15 +28,15 @@ from companion.geo import wind_vector
 from companion.sorts import PlannerParams, PlanningContext, make_planner
 from companion.sorts.costmap import CostMap
 
-from .aircraft_params import AircraftParams
-from .companions import CompanionProcess, free_udp_port
-from .controllers import MavlinkControlled, PlannedFlight, RolloutController, TrafficController
-from .experiment import SelfPlayConfig
-from .ground_contact import touchdown_summary
-from .lockstep import Lockstep
-from .kinematic import KinematicAircraft
-from .pilots import PatternPilot, PilotConfig, PilotStyle
-from .world import World
+from sitl.vehicle.aircraft_params import AircraftParams
+from sitl.experiments.companions import CompanionProcess, free_udp_port
+from sitl.traffic.controllers import MavlinkControlled, PlannedFlight, RolloutController, TrafficController
+from sitl.experiments.config import SelfPlayConfig
+from sitl.vehicle.ground_contact import touchdown_summary
+from sitl.mavlink.lockstep import Lockstep
+from sitl.vehicle.kinematic import KinematicAircraft
+from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle
+from sitl.world import World
 
 OUTCOMES = ("success", "los", "timeout", "offtrack", "ground")
 
@@ -254,8 +254,8 @@ def _companion_link(setup: Setup, ident: str, fdm, world, index: int, seed: int,
     """A vehicle endpoint on a free loopback port (its own system id, ADS-B
     of every other aircraft as ArduPilot forwards it), and the companion
     process that will fly through it."""
-    from .adsb import icao_for
-    from .mavlink_vehicle import EndpointConfig, VehicleEndpoint
+    from sitl.mavlink.adsb import icao_for
+    from sitl.mavlink.endpoint import EndpointConfig, VehicleEndpoint
     port = free_udp_port()
     ep = VehicleEndpoint(fdm, world, f"udpout:127.0.0.1:{port}", sysid=index + 1,
                          config=EndpointConfig(), seed=seed * 1000 + episode * 10 + index, icao=icao_for(ident))
@@ -267,7 +267,7 @@ def _companion_link(setup: Setup, ident: str, fdm, world, index: int, seed: int,
 def _jsbsim_aircraft(setup: Setup, ident: str, start, wind, seed: int, episode: int, index: int):
     """A c172p trimmed at the spawn (its airspeed taken as calibrated), with its
     own turbulence seed; steady air, as in the kinematic world."""
-    from .vehicle import JSBSimVehicle
+    from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
     v = JSBSimVehicle(ident, setup.aircraft, setup.airport,
                       seed=int(np.random.default_rng([seed, episode, 2, index]).integers(1, 2**31)))
     v.start_air(start, wind)

@@ -20,9 +20,9 @@ import numpy as np
 from companion.link.mavlink import ML, PLANE_MODE_NAMES, PLANE_MODES, connect, read_messages
 from companion.types import MissionItem
 
-from .adsb import EMITTER_LIGHT, SQUAWK_VFR, AdsbConfig, AdsbReceiver, icao_for, report_of
-from .autopilot import NAV_LAND, NAV_WAYPOINT
-from .vehicle import JSBSimVehicle
+from sitl.mavlink.adsb import EMITTER_LIGHT, SQUAWK_VFR, AdsbConfig, AdsbReceiver, icao_for, report_of
+from sitl.vehicle.autopilot import NAV_LAND, NAV_WAYPOINT
+from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
 
 log = logging.getLogger(__name__)
 

@@ -2,7 +2,7 @@
 
 Each scene draws 1-6 aircraft at most, a share of departures, a wind from
 either runway end (calm, steady or gusty) and a duration, runs the traffic
-(sitl.traffic) and writes one TrajAir file: `Frame ID x y z Headwind
+(sitl.traffic.scenes) and writes one TrajAir file: `Frame ID x y z Headwind
 Crosswind`, 1 Hz, km in the airport's TrajAir frame. Scenes are split
 train/val/test by scene, and a manifest records every scene.
 """
@@ -20,8 +20,8 @@ from companion import units
 from companion.airport import Airport, PatternRules
 from companion.trajair import from_local_track, wind_components, write_trajair_file
 
-from .pilots import PilotConfig
-from .traffic import SceneSpec, run_scene
+from sitl.traffic.pilots import PilotConfig
+from sitl.traffic.scenes import SceneSpec, run_scene
 
 SPLITS = (("train", 0.8), ("val", 0.1), ("test", 0.1))
 

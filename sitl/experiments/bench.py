@@ -13,10 +13,10 @@ from dataclasses import replace
 from companion import units
 from companion.types import AircraftState
 
-from .clock import ClockConfig
-from .scenario import AircraftSpec, Spawn, load_scenario
-from .simulation import Simulation
-from .vehicle import JSBSimVehicle
+from sitl.clock import ClockConfig
+from sitl.scenario import AircraftSpec, Spawn, load_scenario
+from sitl.simulation import Simulation
+from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
 
 
 def _free_udp_port() -> int:

@@ -1,6 +1,6 @@
 """One JSBSim c172p flight-dynamics model: start, wind, turbulence, controls
 in, SI state out. Nothing here decides anything; the autopilot flies it and
-sitl.ground_contact judges its contacts with the ground.
+sitl.vehicle.ground_contact judges its contacts with the ground.
 
 The facts this relies on are in research/jsbsim.md: silence JSBSim before
 the first FGFDMExec; trim in calm air, then add the wind by re-running the
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from companion import units
 from companion.geo import LocalFrame
 
-from .aircraft_params import AircraftParams
+from sitl.vehicle.aircraft_params import AircraftParams
 
 log = logging.getLogger(__name__)
 FPS = units.FT_M          # ft/s -> m/s

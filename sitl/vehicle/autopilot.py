@@ -32,8 +32,8 @@ from companion.units import wrap_pi
 from companion.link.mavlink import ML
 from companion.types import GuidedTargets, MissionItem
 
-from .aircraft_params import AircraftParams
-from .jsbsim_fdm import Controls, FdmSample
+from sitl.vehicle.aircraft_params import AircraftParams
+from sitl.vehicle.jsbsim_fdm import Controls, FdmSample
 
 MODES = ("GUIDED", "LOITER", "CIRCLE", "RTL", "AUTO")
 HEADING_COURSE, HEADING_HEADING = 0, 1        # MAVLink HEADING_TYPE

@@ -22,10 +22,10 @@ from companion.geo import wind_vector
 from companion.sorts.separation import SeparationVolume
 from companion.types import AircraftState
 
-from .controllers import RolloutController
-from .kinematic import KinematicAircraft
-from .pilots import PatternPilot, PilotConfig, PilotStyle
-from .world import World
+from sitl.traffic.controllers import RolloutController
+from sitl.vehicle.kinematic import KinematicAircraft
+from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle
+from sitl.world import World
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,10 @@ from companion.types import AircraftState, GuidedTargets
 from companion.units import FT_M
 from companion.units import wrap_2pi
 
-from .aircraft_params import AircraftParams
-from .autopilot import GuidedAutopilot
-from .ground_contact import Crash, GroundMonitor
-from .jsbsim_fdm import FdmSample, JSBSimFDM, Turbulence
+from sitl.vehicle.aircraft_params import AircraftParams
+from sitl.vehicle.autopilot import GuidedAutopilot
+from sitl.vehicle.ground_contact import Crash, GroundMonitor
+from sitl.vehicle.jsbsim_fdm import FdmSample, JSBSimFDM, Turbulence
 
 log = logging.getLogger(__name__)
 NEAR_GROUND_M = 15.0          # below this the ground monitor checks every FDM step

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from companion import units
 from companion.airport import Runway
 
-from .aircraft_params import CrashLimits
-from .jsbsim_fdm import FdmSample
+from sitl.vehicle.aircraft_params import CrashLimits
+from sitl.vehicle.jsbsim_fdm import FdmSample
 
 
 @dataclass(frozen=True)
