@@ -23,6 +23,17 @@ def params_path(*parts: str) -> Path:
     return PARAMS_DIR.joinpath(*parts)
 
 
+def resolve(base: Path, value: str) -> Path:
+    """A path named in a config file: absolute, relative to that file, or in params/."""
+    p = Path(value)
+    if p.is_absolute():
+        return p
+    for candidate in (Path(base).parent / p, params_path(value)):
+        if candidate.exists():
+            return candidate
+    return params_path(value)
+
+
 def load_toml(path: str | Path) -> "Section":
     path = Path(path)
     try:

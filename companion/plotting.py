@@ -10,6 +10,22 @@ import matplotlib.pyplot as plt  # noqa: E402,F401  (re-exported for the plottin
 from .airport import Airport  # noqa: E402
 
 
+def finish_map(fig, ax, lim_km: float, title: str, path) -> None:
+    """A square map of the local frame (km) around the airport, labelled,
+    with its legend, saved as PNG and closed."""
+    ax.set_aspect("equal")
+    ax.set_xlim(-lim_km, lim_km)
+    ax.set_ylim(-lim_km, lim_km)
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("east (km)")
+    ax.set_ylabel("north (km)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def draw_runways(ax, airport: Airport) -> None:
     """The runways in km of the local frame, each end labelled."""
     for r in airport.runways:

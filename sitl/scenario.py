@@ -17,7 +17,7 @@ from pathlib import Path
 
 from companion import units
 from companion.airport import Airport, load_airport
-from companion.config import Section, load_toml, params_path
+from companion.config import Section, load_toml, params_path, resolve
 from companion.geo import wind_vector
 
 from sitl.mavlink.adsb import AdsbConfig
@@ -75,23 +75,12 @@ class Scenario:
         return self.airport.active_runway(self.wind_en)
 
 
-def _resolve(base: Path, value: str) -> Path:
-    """A path in a scenario: absolute, relative to the scenario file, or in params/."""
-    p = Path(value)
-    if p.is_absolute():
-        return p
-    for candidate in (base.parent / p, params_path(value)):
-        if candidate.exists():
-            return candidate
-    return params_path(value)
-
-
 def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     path = Path(path)
     cfg = load_toml(path)
     name = cfg.string("name", path.stem)
-    airport = load_airport(_resolve(path, cfg.string("airport", "airports/kbtp.toml")))
-    params = AircraftParams.load(_resolve(path, cfg.string("aircraft_params", "aircraft/c172p.toml")))
+    airport = load_airport(resolve(path, cfg.string("airport", "airports/kbtp.toml")))
+    params = AircraftParams.load(resolve(path, cfg.string("aircraft_params", "aircraft/c172p.toml")))
     duration = cfg.number("duration_s", 900, min=1, max=24 * 3600)
     seed = cfg.integer("seed", 0, min=0)
 

@@ -8,22 +8,11 @@ from pathlib import Path
 from .. import units
 from ..autonomy.approach import GoAroundRules
 from ..autonomy.loop import LoopConfig
-from ..config import ConfigError, Section, load_toml, params_path
+from ..config import ConfigError, Section, load_toml, params_path, resolve
 from ..link.traffic import TrafficConfig
 from ..sorts.planner import PLANNERS
 
 DEFAULT_COMPANION = params_path("companion.toml")
-
-
-def resolve(base: Path, value: str) -> Path:
-    """A path in a config file: absolute, relative to the file, or in params/."""
-    p = Path(value)
-    if p.is_absolute():
-        return p
-    for candidate in (base.parent / p, params_path(value)):
-        if candidate.exists():
-            return candidate
-    return params_path(value)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..autonomy.records import state_from_record
-from ..plotting import draw_runways, plt
+from ..plotting import draw_runways, finish_map, plt
 from .flightlog import FlightLog
 
 STATE_COLOURS = {"WAITING": "0.6", "FLYING": "tab:blue", "LANDING": "tab:green", "LANDED": "tab:green",
@@ -64,15 +64,5 @@ def plot_flight(folder: Path, out: Path | None = None) -> Path:
     title = (f"{airport.icao} runway {s.get('runway', '?')}: {s.get('state', 'in flight')}, "
              f"{len(log.of_type('decision'))} decisions, {s.get('failsafes', 0)} failsafes"
              + (f"; closest traffic {near[0]} {near[1]:.0f} m (ADS-B)" if near else ""))
-    ax.set_title(title, fontsize=9)
-    ax.set_aspect("equal")
-    ax.set_xlim(-lim, lim)
-    ax.set_ylim(-lim, lim)
-    ax.grid(alpha=0.3)
-    ax.set_xlabel("east (km)")
-    ax.set_ylabel("north (km)")
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
+    finish_map(fig, ax, lim, title, out)
     return out

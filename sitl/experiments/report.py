@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.airport import Airport
-from companion.plotting import draw_runways, plt
+from companion.plotting import draw_runways, finish_map, plt
 
 PLANNER_LABELS = {"sorts": "SoRTS", "ablation": "Ablation", "pattern": "Human (pattern pilots)"}
 PAPER = {  # the paper's self-play table, success / LS / timeout / offtrack (%) and RE (km)
@@ -77,17 +77,7 @@ def plot_tracks(tracks: dict, airport: Airport, path: Path, title: str, notes: d
         ax.plot(pts[:, 0], pts[:, 1], "-", color=c, lw=1.4, label=label)
         ax.plot(pts[0, 0], pts[0, 1], "o", color=c)
         lim = max(lim, float(np.abs(pts).max()) + 0.5)
-    ax.set_aspect("equal")
-    ax.set_xlim(-lim, lim)
-    ax.set_ylim(-lim, lim)
-    ax.grid(alpha=0.3)
-    ax.set_xlabel("east (km)")
-    ax.set_ylabel("north (km)")
-    ax.set_title(title, fontsize=9)
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    finish_map(fig, ax, lim, title, path)
 
 
 def plot_episode(ep: dict, airport: Airport, path: Path, title: str) -> None:
