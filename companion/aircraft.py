@@ -7,7 +7,7 @@ keys read here are this module's, the rest are the SITL's.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from . import units
@@ -24,6 +24,7 @@ class ApproachProfile:
     go_around_speed: float     # m/s, the climb-out speed of a missed approach
     go_around_height: float    # m AGL the climb-out reaches before a new pattern is planned
     go_around_climb: float     # m/s, the climb-out's climb rate
+    base_extension: float = 0.0  # m this type extends the downwind before base (a wider, longer final)
 
     @staticmethod
     def from_section(la: Section) -> "ApproachProfile":
@@ -41,4 +42,12 @@ class ApproachProfile:
 
     @staticmethod
     def load(path: str | Path = DEFAULT_AIRCRAFT) -> "ApproachProfile":
-        return ApproachProfile.from_section(load_toml(path).section("landing"))
+        cfg = load_toml(path)
+        profile = ApproachProfile.from_section(cfg.section("landing"))
+        pattern = cfg.section("pattern", required=False)
+        return replace(profile, base_extension=pattern_extension(pattern))
+
+
+def pattern_extension(pattern: Section) -> float:
+    """[pattern] base_extension_nm of an aircraft file, m."""
+    return units.nm_to_m(pattern.number("base_extension_nm", 0.0, min=0, max=5))

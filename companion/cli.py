@@ -54,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-wall", type=float, metavar="S", help="stop after this many seconds of wall time")
     r.add_argument("--params", type=Path, help="planner parameters (default: the config's)")
     r.add_argument("--costmap", type=Path, help="a saved cost map (default: the config's, or built)")
+    r.add_argument("--planner", choices=("sorts", "ablation"), help="the planner (default: the config's)")
 
     pl = sub.add_parser("plot", help="a flight's picture from its log folder (PNG)")
     pl.add_argument("log_dir", type=Path)
@@ -162,8 +163,11 @@ def cmd_run(args) -> int:
     from .app.run import run
     if args.max_wall is not None and not args.max_wall > 0:
         raise ValueError(f"--max-wall must be > 0, got {args.max_wall}")
-    return run(args.connect, CompanionConfig.load(args.config), args.log_dir, args.exit_when_landed,
-               args.max_wall, args.params, args.costmap)
+    cfg = CompanionConfig.load(args.config)
+    if args.planner:
+        from dataclasses import replace
+        cfg = replace(cfg, planner=args.planner)
+    return run(args.connect, cfg, args.log_dir, args.exit_when_landed, args.max_wall, args.params, args.costmap)
 
 
 def cmd_plot(args) -> int:

@@ -116,6 +116,16 @@ class Section:
             raise self.error(key, f"must be one of {sorted(choices)}, got {value!r}")
         return value
 
+    def strings(self, key: str, default: Any = None, *, choices: Iterable[str] | None = None,
+                required: bool = False) -> list[str]:
+        value = self._get(key, _REQUIRED if required or default is None else default)
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise self.error(key, f"expected a list of strings, got {value!r}")
+        bad = [v for v in value if choices is not None and v not in set(choices)]
+        if bad:
+            raise self.error(key, f"{bad[0]!r} is not one of {sorted(choices)}")
+        return list(value)
+
     def boolean(self, key: str, default: Any = None, *, required: bool = False) -> bool:
         value = self._get(key, _REQUIRED if required or default is None else default)
         if not isinstance(value, bool):

@@ -51,7 +51,7 @@ class TrackHistory:
         """(k, 3) the samples kept, oldest first."""
         return np.array(self._p) if self._p else np.zeros((0, 3))
 
-    def resampled(self, now: float, position_now, velocity=None) -> np.ndarray:
+    def resampled(self, now: float, position_now) -> np.ndarray:
         """(k, 3) positions at now - span, ..., now - 1 s, now (only the
         instants the samples cover, or after them), ending at `position_now`.
         Instants after the last sample lie on the line from it to

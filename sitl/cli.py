@@ -141,6 +141,8 @@ def cmd_selfplay(args) -> int:
     if args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     if args.world == "mavlink":
+        if "pattern" in args.planner:
+            raise ValueError("--world mavlink: a companion flies a planner (sorts or ablation), not 'pattern'")
         if args.companions < 1 or args.companions > min(args.agents):
             raise ValueError(f"--companions must be within 1..{min(args.agents)} (the fewest --agents), "
                              f"got {args.companions}")

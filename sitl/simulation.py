@@ -14,7 +14,7 @@ import json
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -116,7 +116,7 @@ class Simulation:
             rules = PatternRules.load()
             cfg = PilotConfig.load()
             style = PilotStyle.draw(np.random.default_rng([sc.seed, index, 7]), rules, cfg)
-            style = style.with_base_extension(sc.aircraft_params.pattern_base_extension)
+            style = style.with_base_extension(sc.aircraft_params.approach.base_extension)
             return PatternPilot(spec.id, ap, style, cfg, state, self.runway_of(spec),
                                 entry="straight_in" if spec.entry == "straight_in" else "45")
         from companion.autonomy.pilot import Landing, PlannerPilot
@@ -125,7 +125,9 @@ class Simulation:
             params = PlannerParams.load()
             self._planning = (params, PlanningContext(params, ap, PatternRules.load()))
         params, ctx = self._planning
-        ctx.set_reference_path(spec.id, ap.pattern_path(self.runway_of(spec), state, ctx.rules))
+        # the type's pattern (the downwind extended), also after a go-around
+        ctx.set_rules(spec.id, replace(ctx.rules, base_extension=sc.aircraft_params.approach.base_extension))
+        ctx.set_reference_path(spec.id, ap.pattern_path(self.runway_of(spec), state, ctx.rules_of(spec.id)))
         return PlannerPilot(spec.id, make_planner("sorts", ctx), params.primitives, params.executor_lead,
                             landing=Landing(ap, self.runway_of(spec), sc.aircraft_params.approach))
 

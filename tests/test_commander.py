@@ -230,13 +230,22 @@ def test_a_newer_command_of_the_same_number_supersedes_the_pending_one(cmd, link
     assert resent[SPEED].param2 == pytest.approx(28.0, **FLOAT32)
 
 
-def test_refusals_in_a_row_count_refused_guided_targets_and_reset_on_accepted(cmd, link):
+def test_refusals_in_a_row_count_each_guided_target_and_reset_on_its_accepted(cmd, link):
+    for k in range(3):
+        cmd.send_targets(targets(), HOME_ALT)
+        cmd.on_ack(SPEED, DENIED)              # always refused (an airspeed out of range, say) ...
+        cmd.on_ack(ALTITUDE, FAILED if k == 0 else ACCEPTED)
+        cmd.on_ack(HEADING, ACCEPTED)          # ... while the others are accepted: it still counts
+    assert cmd.refusals_in_a_row == 3
+    assert cmd.last_refusal == "GUIDED_CHANGE_SPEED DENIED"
     cmd.send_targets(targets(), HOME_ALT)
-    cmd.on_ack(SPEED, DENIED)
-    cmd.on_ack(ALTITUDE, FAILED)
-    assert cmd.refusals_in_a_row == 2
-    assert cmd.last_refusal == "GUIDED_CHANGE_ALTITUDE FAILED"
-    cmd.on_ack(HEADING, ACCEPTED)
+    cmd.on_ack(SPEED, ACCEPTED)
+    assert cmd.refusals_in_a_row == 0
+    cmd.send_targets(targets(), HOME_ALT)
+    cmd.on_ack(HEADING, DENIED)
+    cmd.on_ack(HEADING, DENIED)                # a second answer to one command counts once
+    assert cmd.refusals_in_a_row == 1
+    cmd.reset_refusals()
     assert cmd.refusals_in_a_row == 0
 
 
@@ -284,17 +293,18 @@ def test_a_queued_command_goes_once_the_previous_one_is_given_up(cmd, link):
     assert [(m.param1, m.confirmation) for m in link.sent()] == [(30, 0)]
 
 
-def test_cancel_clears_pending_and_queue(cmd, link):
+def test_cancel_stops_the_guided_targets_but_not_the_set_up(cmd, link):
     cmd.send_targets(targets(), HOME_ALT)
     cmd.queue_long(INTERVAL, 33, 100000)
     cmd.queue_long(INTERVAL, 30, 200000)
     link.sent()
     cmd.cancel()
-    assert cmd.pending == {} and len(cmd.queue) == 0
+    assert set(cmd.pending) == {INTERVAL} and len(cmd.queue) == 1
     link.now += 10.0
     cmd.poll()
+    assert [m.command for m in link.sent()] == [INTERVAL], "no GUIDED target is retried after a cancel"
     cmd.on_ack(INTERVAL, ACCEPTED)
-    assert link.sent() == []
+    assert [m.param1 for m in link.sent()] == [30], "the stream requests carry on"
 
 
 def test_stats_count_every_transmission(cmd, link):

@@ -141,6 +141,9 @@ def _config(tmp_path, old: str, new: str):
     ('own_icao = ""', 'own_icao = "XYZ"', "traffic.own_icao"),
     ('file = "airports/kbtp.toml"', 'file = "airports/nowhere.toml"', "airport.file"),
     ("heartbeat_timeout_s = 3.0", "heartbeat_timeout_s = -1", "link.heartbeat_timeout_s"),
+    ('runway = "auto"', 'runway = "27"', "airport.runway"),
+    ("nearest = 4", "nearest = 0", "traffic.nearest"),
+    ('resume_from_modes = ["LOITER"]', 'resume_from_modes = ["HOVER"]', "engagement.resume_from_modes"),
 ])
 def test_config_errors_name_the_file_and_key(tmp_path, old, new, key):
     path = _config(tmp_path, old, new)
@@ -154,6 +157,22 @@ def test_config_errors_name_the_file_and_key(tmp_path, old, new, key):
 def test_the_shipped_config_loads():
     cfg = CompanionConfig.load()
     assert cfg.loop.engage == "on_guided" and cfg.traffic.nearest == 4 and cfg.planner == "sorts"
+
+
+def test_a_log_folder_holding_a_flight_or_a_file_is_refused(tmp_path):
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "decisions.jsonl").write_text('{"type": "header"}\n')
+    (tmp_path / "afile").write_text("x")
+    for folder, why in (("old", "already holds a flight"), ("afile", "is a file")):
+        res = companion("run", "--connect", "udpin:127.0.0.1:14999", "--log-dir", str(tmp_path / folder))
+        assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
+
+
+def test_demo_will_not_empty_a_folder_it_did_not_write(tmp_path):
+    (tmp_path / "precious.txt").write_text("keep me")
+    res = companion("demo", "--out", str(tmp_path))
+    assert res.returncode == 2 and "not empty" in res.stderr
+    assert (tmp_path / "precious.txt").read_text() == "keep me"
 
 
 def test_plot_and_replay_refuse_a_folder_that_is_not_a_flight(tmp_path):

@@ -6,7 +6,6 @@ asserts the landing (or the expected standby), no loss of separation at
 changes in the companion's log."""
 from __future__ import annotations
 
-import math
 import os
 import random
 import shutil
@@ -95,7 +94,8 @@ def test_e_degraded_adsb(tmp_path, costmap_file):
     r.assert_landed_safely()
     r.assert_commands_acked()
     r.assert_flew_to_landing()
-    assert r.companion["traffic"].get("new", 0) == 2
+    tr = r.companion["traffic"]
+    assert tr.get("new", 0) >= 2 and tr.get("new", 0) <= 2 + tr.get("dropped_stale", 0), tr
 
 
 def _mavproxy() -> list[str]:
@@ -259,25 +259,32 @@ def test_i_ten_thousand_garbage_frames_at_the_companions_link(tmp_path, costmap_
 
 
 def test_j_hostile_adsb_is_refused_and_counted(tmp_path, costmap_file):
-    """Mid-flight: 200 targets at once, addresses beyond 24 bits, our own
-    address on top of us, a target that teleports, stale reports, NaN and
-    out-of-range telemetry: each refused or bounded, counted in the
-    summary, and the flight lands."""
+    """Mid-flight: a crowd of 120 targets into a table of 50, addresses
+    beyond 24 bits, our own address on top of the field, stale reports, a
+    target that teleports, NaN and out-of-range telemetry: each refused or
+    bounded, counted in the summary, and the flight lands. (The crowd is far
+    west, out of the way: the test is about the picture, not about dodging.)"""
     from companion.airport import load_airport
+    from companion.config import params_path
     frame = load_airport().frame
-    f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), costmap_file)
+    config = tmp_path / "companion.toml"
+    config.write_text(params_path("companion.toml").read_text()
+                      .replace("max_range_m = 15000", "max_range_m = 40000")
+                      .replace("max_tracks = 100", "max_tracks = 50"))
+    f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), costmap_file,
+               config=config)
     relay = UdpRelay(free_udp_port(), f.companion_port).start()
     f.via(relay.listen_port)
     v = _Frames()
-    frames = [v.adsb(0x400001, *frame.to_geodetic(0.0, 6000.0, 1500.0))]   # to teleport later
-    for i in range(200):                                   # a crowded sky, 11-14 km out
-        b = 2 * math.pi * i / 200
-        d = 11000 + 15 * i
-        frames.append(v.adsb(0x300000 + i, *frame.to_geodetic(d * math.sin(b), d * math.cos(b), 1500.0)))
+    # the teleport: heard 3 s ago here, and just now 4 km away (sent together, their tslc tells the times)
+    frames = [v.adsb(0x400001, *frame.to_geodetic(-15000.0, 0.0, 1500.0), tslc=3),
+              v.adsb(0x400001, *frame.to_geodetic(-15000.0, 4000.0, 1500.0), tslc=0)]
+    for i in range(120):                                   # a crowd, 14-16 km west
+        frames.append(v.adsb(0x300000 + i, *frame.to_geodetic(-14000.0 - 17 * i, -3000.0 + 50 * i, 1500.0)))
     for i in range(20):
-        frames.append(v.adsb(0x1000000 + i, *frame.to_geodetic(12000.0, 0.0, 1500.0)))   # > 24 bits
-        frames.append(v.adsb(0xA1B2C3, *frame.to_geodetic(0.0, 0.0, 700.0)))          # our own address
-        frames.append(v.adsb(0x500000 + i, *frame.to_geodetic(-12000.0, 0.0, 1500.0), tslc=9))   # stale
+        frames.append(v.adsb(0x1000000 + i, *frame.to_geodetic(-15000.0, 0.0, 1500.0)))  # > 24 bits
+        frames.append(v.adsb(0xA1B2C3, *frame.to_geodetic(0.0, 0.0, 700.0)))           # our own address
+        frames.append(v.adsb(0x500000 + i, *frame.to_geodetic(-15000.0, 0.0, 1500.0), tslc=9))   # stale
     for _ in range(10):
         v.mav.attitude_send(60000, float("nan"), 0.0, 1.0, 0.0, 0.0, 0.0)
         v.mav.vfr_hud_send(float("nan"), 40.0, 90, 50, 700.0, 0.0)
@@ -287,9 +294,6 @@ def test_j_hostile_adsb_is_refused_and_counted(tmp_path, costmap_file):
         f.start()
         f.wait_vehicle_time(60)
         _inject(relay, frames)
-        f.wait_vehicle_time(62)
-        # the teleport: the same address 4 km away two seconds later
-        _inject(relay, [v.adsb(0x400001, *frame.to_geodetic(-4000.0, 6000.0, 1500.0))])
         r = f.finish()
     finally:
         relay.stop()
@@ -298,8 +302,9 @@ def test_j_hostile_adsb_is_refused_and_counted(tmp_path, costmap_file):
     tr, link = r.companion["traffic"], r.companion["link"]
     assert tr["bad_icao"] == 20 and tr["own_icao"] == 20 and tr["stale"] == 20, tr
     assert tr["jump"] >= 1, tr
-    # 100 tracks at most: the rest out of range (15 km) or refused for room
-    assert tr["new"] <= 101 and tr.get("evicted", 0) + tr.get("table_full", 0) + tr["out_of_range"] >= 100, tr
+    # 50 tracks at most: the rest of the crowd refused for room (or taking a farther one's place)
+    assert tr.get("table_full", 0) + tr.get("evicted", 0) >= 70, tr
     assert link.get("bad_values", 0) >= 30, link
     status = [s for s in r.of_type("status") if s["t"] > 60]
-    assert max(s["tracks"] for s in status) <= 100
+    assert max(s["tracks"] for s in status) <= 50
+    assert status[-1]["traffic_refused"]["bad_icao"] == 20, "the refusals are in the log as they happen"

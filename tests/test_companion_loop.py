@@ -40,10 +40,14 @@ class FakeCommander:
         self.refusals_in_a_row = 0
         self.last_refusal = None
         self.last_ack = None
+        self.acks = {}
         self.cancels = 0
 
     def cancel(self):
         self.cancels += 1
+
+    def reset_refusals(self):
+        self.refusals_in_a_row = 0
 
 
 class FakeLink:
@@ -57,6 +61,8 @@ class FakeLink:
         self.home_alt = airport.field_elevation
         self.wind_en = (0.0, 0.0)
         self.mission_state = None
+        self.reboots = 0
+        self.current_item = None
         self.ownship = Ownship(airport.frame)
         self.traffic = TrafficTable(airport.frame, airport.field_elevation)
         self.commander = FakeCommander()
@@ -139,6 +145,10 @@ class FakeLink:
 
     def set_current_item(self, seq):
         self.items.append(seq)
+        self.current_item = seq
+
+    def mission_current(self):
+        return self.current_item
 
     def upload_mission(self, items):
         self.mission = items
@@ -323,6 +333,7 @@ def test_refused_commands_lead_to_standby_with_a_message(airport, rules, ctx):
     assert loop.state is State.STANDBY
     assert any("refused" in r["why"] for r in records if r["type"] == "state")
     assert any("refused" in t for t in link.texts)
+    assert link.modes_asked[-1] == "LOITER", "not left in GUIDED on its last targets"
 
 
 def test_short_final_hands_over_to_the_auto_landing_then_landed(airport, rules, ctx):
@@ -362,12 +373,83 @@ def test_traffic_on_final_makes_the_companion_go_around(airport, rules, ctx):
     assert any(r["type"] == "event" and r["what"].startswith("go around") for r in records)
 
 
-def test_an_auto_landing_refused_stands_by(airport, rules, ctx):
+def test_an_auto_landing_refused_goes_around_then_stands_by_the_second_time(airport, rules, ctx):
     loop, link, records = make(airport, rules, ctx, on_final(airport, distance=2500))
     link.obey_modes = False
     fly(loop, link, 12)
-    assert loop.state is State.STANDBY
+    # still in GUIDED on a short final: flying on would hold the last targets, so go around
+    assert loop.state is State.FLYING and loop.pilot.climbing_out and loop.go_arounds == 1
     assert any("did not enter AUTO" in r["why"] for r in records if r["type"] == "state")
+    assert link.sent[-1][2].altitude > link.aircraft.state.alt, "climbing out"
+    # a second failed handover: stand by, and hand the aircraft to LOITER
+    loop.handover_failures = 1
+    loop.pilot.climbing_out = False
+    loop._go_around(link.t, "the vehicle did not enter AUTO (still GUIDED)")
+    assert loop.state is State.STANDBY and link.modes_asked[-1] == "LOITER"
+
+
+def test_a_pilot_taking_over_the_landing_and_handing_back_is_flown_again(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, on_final(airport, distance=2500))
+    fly(loop, link, 3)
+    assert loop.state is State.LANDING and loop.pilot.handed_over
+    link.mode = "LOITER"                     # the pilot takes the landing over ...
+    fly(loop, link, 5)
+    assert loop.state is State.STANDBY
+    link.mode = "GUIDED"                     # ... and gives the aircraft back
+    link.items.clear()
+    fly(loop, link, 3)
+    # the pilot flies again: still on the short final, it hands over anew
+    assert states(records)[-3:] == ["STANDBY", "FLYING", "LANDING"]
+    assert link.items == [2] and link.modes_asked[-1] == "AUTO"
+
+
+def test_a_mode_change_during_a_failsafe_is_not_overridden(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 5)
+    link.positions = False
+    fly(loop, link, 4)
+    assert loop.state is State.FAILSAFE
+    link.mode = "FBWA"                       # the pilot took over while the position was stale
+    fly(loop, link, 2)
+    link.positions = True
+    fly(loop, link, 2)
+    assert loop.state is State.STANDBY and "GUIDED" not in link.modes_asked
+
+
+def test_no_vehicle_time_while_heartbeats_go_on_is_a_failsafe_and_asks_for_streams(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 5)
+    requests = link.stream_requests
+    for _ in range(6):                       # heartbeats arrive, positions and SYSTEM_TIME do not
+        link.clock.now += 1.0
+        link.hb_wall = link.clock()
+        loop.step(0)
+    assert loop.state is State.FAILSAFE and "no position or time" in loop.failsafe
+    assert link.stream_requests > requests
+    fly(loop, link, 2)
+    assert loop.state is State.FLYING
+
+
+def test_no_engagement_on_the_ground(airport, rules, ctx):
+    rw = airport.runway("26")
+    e, n = rw.from_runway(300.0, 0.0)
+    ground = AircraftState(0.0, float(e), float(n), airport.field_elevation + 1.0, rw.heading, 1.0)
+    loop, link, records = make(airport, rules, ctx, ground)
+    link.landed_state = ML.MAV_LANDED_STATE_ON_GROUND
+    link.aircraft.step = lambda dt, wind: link.aircraft.state
+    fly(loop, link, 5)
+    assert loop.state is State.WAITING and not link.sent
+
+
+def test_stale_traffic_leaves_the_table_in_flight(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 2)
+    far = arrival(airport, bearing_deg=250.0, distance=7000.0, t=link.t)
+    assert link.add_traffic(0x123456, far) == "new"
+    fly(loop, link, 8)
+    assert 0x123456 in link.traffic.tracks, "kept between refreshes"
+    fly(loop, link, 4)
+    assert 0x123456 not in link.traffic.tracks and link.traffic.counts["dropped_stale"] == 1
 
 
 def test_statustext_is_rate_limited(airport, rules, ctx):

@@ -229,19 +229,28 @@ def test_a_report_describes_receive_time_minus_tslc_minus_the_bias(tslc, bias):
     assert tab.tracks[ICAO].t == pytest.approx(100.0 - tslc - bias)
 
 
-def test_expire_drops_a_track_unheard_for_more_than_stale_s_and_counts_it():
-    tab = table(stale_s=5.0)
+def test_expire_drops_a_track_last_heard_more_than_drop_after_s_ago_and_counts_it():
+    tab = table(stale_s=5.0, drop_after_s=10.0)
     tab.ingest(report(), 10.0, OWN)                 # t = 9.5
     tab.ingest(report(icao=0x000001, east=-500.0), 14.0, OWN)   # t = 13.5
-    assert tab.expire(14.5) == []
-    assert len(tab.fresh(14.6)) == 1
-    assert tab.expire(14.6) == ["ABC123"]
+    assert tab.expire(19.5) == []
+    assert len(tab.fresh(19.6)) == 1
+    assert tab.expire(19.6) == ["ABC123"]
     assert list(tab.tracks) == [0x000001]
     assert tab.counts["dropped_stale"] == 1
 
 
-def test_fresh_leaves_out_stale_tracks_without_dropping_them():
-    tab = table(stale_s=5.0)
+def test_a_target_forwarded_every_5_s_stays_in_the_picture_between_refreshes():
+    tab = table(stale_s=5.0, drop_after_s=10.0)
+    for k in range(6):                              # ArduPilot's long list: once every 5 s, 1 s old
+        tab.ingest(report(north=2000.0 + 250.0 * k, tslc=1), 10.0 + 5 * k, OWN)
+        for dt in range(5):
+            assert tab.expire(10.0 + 5 * k + dt) == []
+            assert len(tab.fresh(10.0 + 5 * k + dt)) == 1
+
+
+def test_fresh_leaves_out_old_tracks_without_dropping_them():
+    tab = table(stale_s=5.0, drop_after_s=10.0)
     tab.ingest(report(), 10.0, OWN)
     assert tab.fresh(20.0) == []
     assert ICAO in tab.tracks
@@ -451,3 +460,19 @@ def test_forwarded_traffic_is_all_tracked_and_extrapolated_to_the_truth(refresh_
         assert err <= 20.0 + 1e-6, f"target {i}: {err:.1f} m from the truth"
         steps = np.linalg.norm(np.diff(a.history, axis=0), axis=1)
         np.testing.assert_allclose(steps, SPEED, atol=1e-3)     # 1-Hz points, straight at 50 m/s
+
+
+def test_agents_put_airborne_aircraft_before_those_on_the_runway():
+    """An aircraft rolling out near the ownship must not push an airborne one,
+    farther away, out of the planner's nearest few."""
+    tab = table(nearest=2)
+    rw = AP.runway("26")
+    for k in range(3):                     # three on the runway, slow, near
+        e, n = rw.from_runway(200.0 + 100 * k, 0.0)
+        tab.ingest(report(float(e), float(n), AP.field_elevation + 2.0, icao=0x100 + k, speed=8.0), 0.0)
+    tab.ingest(report(3000.0, 3000.0, AP.field_elevation + 300.0, icao=0x200), 0.0)   # airborne, farther
+    own = (0.0, 0.0, AP.field_elevation + 300.0)
+    agents = tab.agents(0.0, own, NO_WIND, "26")
+    assert len(agents) == 2 and agents[0].id == "000200" and agents[0].airborne
+    assert not agents[1].airborne
+    assert len(tab.agents(0.0, own, NO_WIND, "26", nearest=None)) == 4

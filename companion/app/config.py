@@ -10,6 +10,8 @@ from ..autonomy.approach import GoAroundRules
 from ..autonomy.loop import LoopConfig
 from ..config import ConfigError, Section, load_toml, params_path, resolve
 from ..link.traffic import TrafficConfig
+from ..airport import load_airport
+from ..link.mavlink import PLANE_MODES
 from ..sorts.planner import PLANNERS
 
 DEFAULT_COMPANION = params_path("companion.toml")
@@ -51,6 +53,7 @@ class CompanionConfig:
         en = cfg.section("engagement")
         engage = en.string("engage", "on_guided", choices=("on_guided", "at_start"))
         after = en.string("after_link_loss", "resume", choices=("resume", "standby"))
+        resume_from = tuple(en.strings("resume_from_modes", ["LOITER"], choices=tuple(PLANE_MODES)))
         refusals = en.integer("refusals_to_standby", 3, min=1, max=100)
         mode_timeout = en.number("mode_change_timeout_s", 5.0, min=0.5, max=120)
         stale = en.number("ownship_stale_s", 2.0, min=0.2, max=30)
@@ -76,8 +79,9 @@ class CompanionConfig:
             if not 0 < own_icao <= 0xFFFFFF:
                 raise tr.error("own_icao", f"must be 1..FFFFFF, got {own!r}")
         traffic = TrafficConfig(
-            nearest=tr.integer("nearest", 4, min=0, max=50),
+            nearest=tr.integer("nearest", 4, min=1, max=50),
             stale_s=tr.number("stale_s", 5.0, min=0.5, max=60),
+            drop_after_s=tr.number("drop_after_s", 10.0, min=1.0, max=120),
             max_range_m=tr.number("max_range_m", 15000, min=500, max=200000),
             max_tracks=tr.integer("max_tracks", 100, min=1, max=10000),
             max_speed_mps=units.kt_to_mps(tr.number("max_speed_kt", 290, min=50, max=2000)),
@@ -90,6 +94,11 @@ class CompanionConfig:
         airport = _existing(ap, "file", path, "airports/kbtp.toml")
         rules = _existing(ap, "pattern_rules", path, "pattern.toml")
         runway = ap.string("runway", "auto")
+        if runway != "auto":           # checked now, not when the pilot first selects GUIDED
+            try:
+                load_airport(airport).runway(runway)
+            except KeyError as exc:
+                raise ap.error("runway", exc.args[0]) from None
         ap.done()
         ac = cfg.section("aircraft")
         aircraft = _existing(ac, "file", path, "aircraft/c172p.toml")
@@ -111,7 +120,8 @@ class CompanionConfig:
         lg.done()
         cfg.done()
 
-        loop = LoopConfig(engage=engage, after_link_loss=after, runway=None if runway == "auto" else runway,
+        loop = LoopConfig(engage=engage, after_link_loss=after, resume_from=resume_from,
+                          runway=None if runway == "auto" else runway,
                           heartbeat_timeout_s=hb, reconnect_after_s=reconnect, ownship_stale_s=stale,
                           wind_wait_s=wind_wait, refusals_to_standby=refusals,
                           mode_change_timeout_s=mode_timeout, statustext_interval_s=statustext,

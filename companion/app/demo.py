@@ -12,7 +12,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -22,7 +21,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..airport import DEFAULT_PATTERN_RULES, PatternRules, load_airport
-from ..config import params_path
+from ..config import ConfigError, params_path
+from ..link.mavlink import free_udp_port
 from ..sorts import DEFAULT_SORTS_PARAMS, PlannerParams
 from ..sorts.costmap import CostMap
 from .plot import plot_flight
@@ -30,12 +30,7 @@ from .records import SUMMARY
 
 STATUS = re.compile(r"companion: t=\s*(\d+) s \| (\w+)\s*\| (\S+)")
 CACHE = Path("runs") / "cache"
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+MARKER = ".companion-demo"
 
 
 def cached_costmap(airport_file: Path, rules_file: Path = DEFAULT_PATTERN_RULES,
@@ -73,8 +68,14 @@ def _stop(proc: subprocess.Popen, timeout: float = 30.0) -> None:
 def demo(out: Path, scenario: Path | None = None, timeout_s: float = 600.0) -> int:
     out = Path(out).resolve()
     if out.exists():
-        shutil.rmtree(out)
+        if not out.is_dir():
+            raise ConfigError(f"--out {out}: is a file, expected a folder")
+        if any(out.iterdir()) and not (out / MARKER).exists():
+            raise ConfigError(f"--out {out}: not empty and not a previous demo's folder; "
+                              "give a new or empty folder")
+        shutil.rmtree(out)                # a previous demo's outputs: replaced
     out.mkdir(parents=True)
+    (out / MARKER).write_text("written by companion demo; the next demo into this folder replaces it\n")
     scenario = Path(scenario or params_path("scenarios", "kbtp_arrival.toml")).resolve()
     wall0 = time.monotonic()
     costmap = cached_costmap(params_path("airports", "kbtp.toml")).resolve()

@@ -11,6 +11,8 @@ import numpy as np
 
 from ..airport import Airport, PatternRules, load_airport
 from ..link.mavlink import ML, mavutil
+from ..link.traffic import ICAO_MAX
+from ..link.vehicle import adsb_report
 from .records import TLOG, RecordsError, read_records
 
 
@@ -78,14 +80,12 @@ class FlightLog:
                 e, n, alt = airport.frame.to_local(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt / 1000.0)
                 own.append((t_now, e, n, alt))
             else:
-                lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
-                if not (-90 <= lat <= 90 and -180 <= lon <= 180) or not 0 < msg.ICAO_address <= 0xFFFFFF:
+                r = adsb_report(msg)
+                if not (-90 <= r.lat <= 90 and -180 <= r.lon <= 180) or not 0 < r.icao <= ICAO_MAX:
                     continue
-                cs = msg.callsign if isinstance(msg.callsign, str) else msg.callsign.decode("ascii", "replace")
-                name = cs.strip("\x00 ") or f"{msg.ICAO_address:06X}"
-                e, n, alt = airport.frame.to_local(lat, lon, msg.altitude / 1000.0)
+                e, n, alt = airport.frame.to_local(r.lat, r.lon, r.alt)
                 if math.isfinite(e) and math.hypot(e, n) < 50000:
-                    traffic.setdefault(name, []).append((t_now, e, n, alt))
+                    traffic.setdefault(r.callsign or f"{r.icao:06X}", []).append((t_now, e, n, alt))
         m.close()
         self.own = np.array(own) if own else np.zeros((0, 4))
         self.traffic = {k: np.array(v) for k, v in traffic.items()}

@@ -3,6 +3,7 @@ coloured by what the companion was doing, the traffic as ADS-B reported it,
 the reference pattern, every decision, and the changes of state."""
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,8 @@ def plot_flight(folder: Path, out: Path | None = None) -> Path:
         lim = max(lim, float(np.abs(tr[:, 1:3]).max()) / 1000 + 0.5)
     for ref in log.of_type("reference"):
         start = state_from_record(ref["start"])
-        path = airport.pattern_path(ref["runway"], start, log.rules())
+        rules = replace(log.rules(), base_extension=float(ref.get("base_extension_m", 0.0)))
+        path = airport.pattern_path(ref["runway"], start, rules)
         ax.plot(path.points[:, 0] / 1000, path.points[:, 1] / 1000, "--", color="tab:blue", lw=0.8, alpha=0.5)
     own = log.own
     if len(own):

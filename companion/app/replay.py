@@ -10,35 +10,33 @@ by a wall-time budget may replay differently on another machine.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
-from ..airport import PatternRules, load_airport
 from ..autonomy.pilot import NEW_PATTERN
 from ..autonomy.records import scene_from_record, state_from_record
-from ..sorts import PlannerParams, PlanningContext, make_planner
-from ..sorts.costmap import CostMap
 from .records import RecordsError, read_records
+from .run import Planning
 
 
 def replay(folder: Path, limit: int | None = None) -> dict:
     records = read_records(folder)
     h = records[0]
     try:
-        airport = load_airport(h["airport"])
-        rules = PatternRules.load(h["pattern_rules"])
-        params = PlannerParams.load(h["planner_params"])
-        costmap = CostMap.load(h["costmap"], airport, params.costmap) if h.get("costmap") else None
-        planner_name, own = h["planner"], h["own_id"]
+        planning = Planning.from_files(h["airport"], h["pattern_rules"], h["planner_params"], h["aircraft"],
+                                       h.get("costmap"), h["planner"])
+        own = h["own_id"]
     except KeyError as exc:
         raise RecordsError(f"{folder}: the header has no {exc.args[0]!r}") from None
-    ctx = PlanningContext(params, airport, rules, costmap)
-    planner = make_planner(planner_name, ctx)
+    airport, rules, params, ctx, planner = (planning.airport, planning.rules, planning.params, planning.ctx,
+                                            planning.planner)
     out = {"decisions": 0, "matched": 0, "fallbacks": 0, "mismatches": []}
     for rec in records:
         kind = rec.get("type")
         if kind == "reference":
+            ctx.set_rules(own, replace(rules, base_extension=float(rec.get("base_extension_m", 0.0))))
             ctx.set_reference_path(own, airport.pattern_path(rec["runway"], state_from_record(rec["start"]),
-                                                             rules))
+                                                             ctx.rules_of(own)))
         elif kind == "event" and rec.get("what") == NEW_PATTERN:
             ctx.forget(own)
         elif kind == "decision":

@@ -10,7 +10,7 @@ import resource
 import signal
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +24,8 @@ from ..sorts import PlannerParams, PlanningContext, make_planner
 from ..sorts.costmap import CostMap
 from ..types import AircraftState
 from .config import CompanionConfig
-from .records import SUMMARY, TLOG, DecisionLog
+from ..config import ConfigError
+from .records import DECISIONS, SUMMARY, TLOG, DecisionLog
 
 log = logging.getLogger("companion")
 OWN_ID = "OWN"
@@ -41,19 +42,25 @@ class Planning:
     planner: object
 
     @staticmethod
+    def from_files(airport: Path, rules: Path, params: Path, aircraft: Path, costmap: Path | None,
+                   planner: str) -> "Planning":
+        ap = load_airport(airport)
+        pr = PlannerParams.load(params)
+        cm = CostMap.load(costmap, ap, pr.costmap) if costmap else None
+        ctx = PlanningContext(pr, ap, PatternRules.load(rules), cm)
+        return Planning(ap, ctx.rules, pr, ApproachProfile.load(aircraft), ctx, make_planner(planner, ctx))
+
+    @staticmethod
     def build(cfg: CompanionConfig, planner_params: Path | None = None, costmap: Path | None = None) -> "Planning":
-        airport = load_airport(cfg.airport)
-        rules = PatternRules.load(cfg.pattern_rules)
-        params = PlannerParams.load(planner_params or cfg.planner_params)
-        approach = ApproachProfile.load(cfg.aircraft)
-        path = costmap or cfg.costmap
-        cm = CostMap.load(path, airport, params.costmap) if path else None
-        ctx = PlanningContext(params, airport, rules, cm)
-        return Planning(airport, rules, params, approach, ctx, make_planner(cfg.planner, ctx))
+        return Planning.from_files(cfg.airport, cfg.pattern_rules, planner_params or cfg.planner_params,
+                                   cfg.aircraft, costmap or cfg.costmap, cfg.planner)
 
     def start_flight(self, deadline_s: float):
+        # the pattern this type flies (its downwind extended as the aircraft file says), also after a go-around
+        self.ctx.set_rules(OWN_ID, replace(self.rules, base_extension=self.approach.base_extension))
+
         def start(runway: Runway, state: AircraftState) -> PlannerPilot:
-            self.ctx.set_reference_path(OWN_ID, self.airport.pattern_path(runway, state, self.rules))
+            self.ctx.set_reference_path(OWN_ID, self.airport.pattern_path(runway, state, self.ctx.rules_of(OWN_ID)))
             return PlannerPilot(OWN_ID, self.planner, self.params.primitives, self.params.executor_lead,
                                 1.0, Landing(self.airport, runway, self.approach), deadline_s=deadline_s,
                                 planner_errors_fatal=False)
@@ -94,11 +101,23 @@ class StatusLine:
         print("companion: " + " | ".join(parts), file=self.out, flush=True)
 
 
+def log_folder(folder: Path) -> Path:
+    """A flight's own folder: new, or empty (two flights must not mix in one)."""
+    try:
+        if folder.exists() and not folder.is_dir():
+            raise ConfigError(f"--log-dir {folder}: is a file, expected a folder")
+        if (folder / DECISIONS).exists():
+            raise ConfigError(f"--log-dir {folder}: already holds a flight ({DECISIONS}); give a new folder")
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--log-dir {folder}: cannot create it ({exc.strerror or exc})") from None
+    return folder
+
+
 def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_landed: bool = False,
         max_wall_s: float | None = None, planner_params: Path | None = None,
         costmap: Path | None = None) -> int:
-    folder = log_dir or cfg.log_dir / time.strftime("%Y%m%d-%H%M%S")
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = log_folder(log_dir or cfg.log_dir / time.strftime("%Y%m%d-%H%M%S"))
     airport = load_airport(cfg.airport)
     # the link first: a bad URL is refused before seconds of planning set-up
     link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,

@@ -15,12 +15,18 @@ a pilot.
   a conflict on final makes the companion go around (ArduPlane's own ADS-B
   avoidance does nothing in the landing stage).
 * LANDED: stopped on the runway.
-* STANDBY: someone else changed the mode (a pilot), or commands kept being
-  refused: the companion commands nothing and never takes GUIDED back; it
+* STANDBY: someone else changed the mode (a pilot), or the companion could
+  not fly (commands kept being refused, a mode it asked for was not
+  reached): it commands nothing and never takes GUIDED back; if it gave up
+  while the vehicle was still in GUIDED it asks for LOITER, so the aircraft
+  is not left on its last targets (ArduPlane keeps them for ever). It
   re-engages when the vehicle enters GUIDED again.
-* FAILSAFE: the autopilot's heartbeat is lost (> 3 s), or the ownship is
-  stale: no commands; the link is reopened; when it is back the companion
-  resumes (or stands by, as configured).
+* FAILSAFE: the autopilot's heartbeat is lost (> 3 s), or its position or
+  clock stopped: no commands; the link is reopened, the streams asked for
+  again; when it is back the companion picks up from the vehicle's mode:
+  still GUIDED (or AUTO), it carries on; held in LOITER while the link was
+  down, it asks for GUIDED again (`after_link_loss = "resume"`) or stands
+  by; in any other mode someone else took over: it stands by.
 
 The loop acts once per vehicle second (the tick) and then heartbeats, so a
 lockstep SITL waits for it; without ticks it still heartbeats at 1 Hz of
@@ -49,7 +55,6 @@ from .scene import build_scene
 
 log = logging.getLogger(__name__)
 
-HOLDING_MODES = ("LOITER", "CIRCLE", "RTL")     # where a vehicle waits out a lost companion
 
 
 class State(enum.Enum):
@@ -77,6 +82,7 @@ class Link(Protocol):
     home_alt: float | None
     wind_en: tuple[float, float] | None
     mission_state: str | None
+    reboots: int                     # times the vehicle's clock went back (the autopilot rebooted)
     traffic: object                  # companion.link.traffic.TrafficTable
     ownship: object                  # companion.link.ownship.Ownship
     commander: object                # companion.link.commander.Commander
@@ -91,6 +97,7 @@ class Link(Protocol):
     def send_targets(self, targets: GuidedTargets) -> None: ...
     def set_mode(self, name: str) -> None: ...
     def set_current_item(self, seq: int) -> None: ...
+    def mission_current(self) -> int | None: ...
     def upload_mission(self, items: list[MissionItem]) -> None: ...
     def reconnect(self) -> None: ...
 
@@ -99,13 +106,15 @@ class Link(Protocol):
 class LoopConfig:
     engage: str = "on_guided"            # "on_guided" | "at_start"
     after_link_loss: str = "resume"      # "resume" | "standby"
+    resume_from: tuple[str, ...] = ("LOITER",)   # the holding mode a companion-loss watchdog uses
     runway: str | None = None            # None: the runway the wind favours, chosen at engagement
     heartbeat_timeout_s: float = 3.0     # wall s without the autopilot's heartbeat: link lost
     reconnect_after_s: float = 5.0       # ... and the connection reopened every this many s
     ownship_stale_s: float = 2.0         # vehicle s without a position: stale
     wind_wait_s: float = 3.0             # wall s to wait for the autopilot's wind before engaging
     refusals_to_standby: int = 3         # GUIDED targets refused this many times in a row
-    mode_change_timeout_s: float = 5.0   # a mode the companion asked for, not reached
+    mode_change_timeout_s: float = 5.0   # vehicle s: a mode the companion asked for, not reached
+    min_engage_height: float = 30.0      # m above the field: no engagement on (or near) the ground
     statustext_interval_s: float = 5.0   # the same message at most this often
     status_interval_s: float = 10.0      # vehicle s between status records
 
@@ -127,27 +136,32 @@ class CompanionLoop:
         self.own_id = own_id
         self.state = State.CONNECTING
         self.failsafe: str | None = None          # why, while in FAILSAFE
+        self.failsafe_kind: str | None = None     # "link" | "ownship" | "clock"
         self.resume_state: State | None = None    # where FAILSAFE returns to
         self.pilot: PlannerPilot | None = None
         self.runway: Runway | None = None
         self.t: float | None = None               # the latest tick (vehicle s)
         self.last_targets: GuidedTargets | None = None
-        self.expect_mode: tuple[str, float] | None = None   # a mode we asked for, since (wall)
+        self.expect_mode: tuple[str, float] | None = None   # a mode we asked for, since (vehicle s)
+        self.handover: dict | None = None         # the handover under way: its stage and start
         self.changes: list[tuple[float | None, str, str, str]] = []
         self.failsafes = 0
         self.decisions = 0
         self.fallbacks = 0
         self.go_arounds = 0
+        self.handover_failures = 0
         self.tick_to_targets_ms: list[float] = []   # per decision: vehicle tick in -> its targets out
         self._mode_seen: str | None = None
         self._connected_at: float | None = None
         self._hb_wall = -math.inf
         self._last_reconnect = clock()
+        self._last_stream_request = -math.inf
         self._said: dict[str, float] = {}
         self._events_seen = 0
         self._next_status = 0.0
         self._asked_guided = False
         self._tick_wall = clock()
+        self._reboots = 0
         self.done = False
 
     # -- the loop ------------------------------------------------------------------------
@@ -161,8 +175,10 @@ class CompanionLoop:
             self._tick_wall = now
             self._on_tick(tick)
             self._heartbeat(now)
-        elif now - self._hb_wall >= 1.0:
-            self._heartbeat(now)
+        else:
+            self._check_clock(now)
+            if now - self._hb_wall >= 1.0:
+                self._heartbeat(now)
 
     def _heartbeat(self, now: float) -> None:
         self.link.heartbeat(HEARTBEAT_STATUS[self.state])
@@ -181,75 +197,106 @@ class CompanionLoop:
         if state in (State.STANDBY, State.FAILSAFE, State.LANDED, State.LANDING) or old is State.FAILSAFE:
             sev = ML.MAV_SEVERITY_WARNING if state in (State.STANDBY, State.FAILSAFE) else ML.MAV_SEVERITY_INFO
             self.say(sev, f"SoRTS {state.value}: {why}")
-        if state in (State.STANDBY, State.FAILSAFE, State.LANDED):
-            self.link.commander.cancel()
+        if state in (State.STANDBY, State.FAILSAFE, State.LANDED, State.LANDING):
+            self.link.commander.cancel()        # no more targets (set-up requests carry on)
             self.last_targets = None
+        if state is not State.LANDING:
+            self.handover = None
 
-    def _enter_failsafe(self, why: str) -> None:
+    def _stand_by(self, why: str) -> None:
+        """The companion gives up flying for now. If the vehicle is still in
+        GUIDED it would hold the last targets for ever: hand it to LOITER."""
+        self._go(State.STANDBY, why)
+        if self.link.mode == "GUIDED":
+            self._ask_mode("LOITER")
+            self.say(ML.MAV_SEVERITY_WARNING, "SoRTS: LOITER asked for, standing by")
+
+    def _enter_failsafe(self, kind: str, why: str) -> None:
         if self.state is State.FAILSAFE:
+            if kind == "link" and self.failsafe_kind != "link":     # the link outranks the rest
+                self.emit({"type": "failsafe", "t": self.t, "what": why, "active": True})
+                self.failsafe, self.failsafe_kind = why, kind
             return
         self.resume_state = self.state
-        self.failsafe = why
+        self.failsafe, self.failsafe_kind = why, kind
         self.failsafes += 1
         self.emit({"type": "failsafe", "t": self.t, "what": why, "active": True})
         self._go(State.FAILSAFE, why)
 
-    def _leave_failsafe(self, state: State, why: str) -> None:
+    def _recover(self, why: str) -> None:
+        """Leave FAILSAFE for wherever the vehicle's mode says the flight is now."""
+        mode, was, kind = self.link.mode, self.resume_state, self.failsafe_kind
+        if mode != self._mode_seen:                 # a change made while we could not see it
+            self.emit({"type": "mode", "t": self.t, "from": self._mode_seen, "to": mode, "by": "vehicle"})
+            self._mode_seen = mode
         self.emit({"type": "failsafe", "t": self.t, "what": self.failsafe, "active": False})
-        self.failsafe = None
-        self._go(state, why)
+        self.failsafe = self.failsafe_kind = None
+        if was is State.FLYING and mode == "GUIDED":
+            self._resume_flying(f"{why}, still in GUIDED")
+        elif was is State.LANDING and mode == "AUTO":
+            self._go(State.LANDING, f"{why}, still landing")
+        elif (was is State.FLYING and kind == "link" and mode in self.config.resume_from
+              and self.config.after_link_loss == "resume"):
+            self._ask_mode("GUIDED")
+            self._resume_flying(f"{why}; the vehicle held in {mode} meanwhile: GUIDED again")
+        elif was in (State.FLYING, State.LANDING):
+            self._go(State.STANDBY, f"{why}, the vehicle in {mode}: standing by")
+        else:
+            self._go(was or State.WAITING, f"{why}, mode {mode}")
 
     def _check_link(self, now: float) -> None:
         age = self.link.heartbeat_age()
         cfg = self.config
         if age is None or age > cfg.heartbeat_timeout_s:
             if age is not None and self.state not in (State.CONNECTING, State.LANDED):
-                self._enter_failsafe(f"autopilot heartbeat lost ({age:.1f} s)")
+                self._enter_failsafe("link", f"autopilot heartbeat lost ({age:.1f} s)")
             if (age is None or age > cfg.reconnect_after_s) and now - self._last_reconnect > cfg.reconnect_after_s:
                 self._last_reconnect = now
                 self.link.reconnect()
             return
         if self.state is State.CONNECTING:
             self._connected_at = now
-            self.link.request_streams()
+            self._request_streams(now)
             self._mode_seen = self.link.mode
             self._go(State.WAITING, f"autopilot heard, mode {self.link.mode}")
-        elif self.state is State.FAILSAFE and self.failsafe and self.failsafe.startswith("autopilot heartbeat"):
-            self._link_back()
+        elif self.state is State.FAILSAFE and self.failsafe_kind == "link":
+            self._request_streams(now)              # it may have rebooted and forgotten them
+            self._recover("link back")
 
-    def _link_back(self) -> None:
-        """The autopilot's heartbeat is back: ask for the streams again (it may
-        have rebooted) and pick up where the flight is now."""
+    def _check_clock(self, now: float) -> None:
+        """Heartbeats but no vehicle time (positions, SYSTEM_TIME): the streams
+        stopped (someone reset them, the autopilot rebooted): ask again."""
+        if self.state in (State.CONNECTING, State.LANDED) or now - self._tick_wall <= self.config.heartbeat_timeout_s:
+            return
+        if self.link.heartbeat_age() is None or self.link.heartbeat_age() > self.config.heartbeat_timeout_s:
+            return
+        if now - self._last_stream_request > self.config.reconnect_after_s:
+            self._request_streams(now)
+        if self.state in (State.FLYING, State.LANDING):
+            self._enter_failsafe("clock", f"no position or time from the vehicle for {now - self._tick_wall:.0f} s")
+
+    def _request_streams(self, now: float) -> None:
+        self._last_stream_request = now
         self.link.request_streams()
-        mode, was = self.link.mode, self.resume_state
-        self._mode_seen = mode
-        if was is State.FLYING and mode == "GUIDED":
-            self._resume_flying("link back, still in GUIDED")
-        elif was is State.LANDING and mode == "AUTO":
-            self._leave_failsafe(State.LANDING, "link back, still landing")
-        elif was is State.FLYING and mode in HOLDING_MODES and self.config.after_link_loss == "resume":
-            self._ask_mode("GUIDED")
-            self._resume_flying(f"link back; the vehicle held in {mode}: GUIDED again")
-        elif was in (State.FLYING, State.LANDING):
-            self._leave_failsafe(State.STANDBY, f"link back, vehicle in {mode}: standing by")
-        else:
-            self._leave_failsafe(was or State.WAITING, f"link back, mode {mode}")
 
     def _resume_flying(self, why: str) -> None:
         if self.pilot is not None:
             self.pilot.resume()
-        self.link.commander.refusals_in_a_row = 0
-        if self.state is State.FAILSAFE:
-            self._leave_failsafe(State.FLYING, why)
-        else:
-            self._go(State.FLYING, why)
+        self.link.commander.reset_refusals()
+        self._go(State.FLYING, why)
 
     def _ask_mode(self, name: str) -> None:
         self.link.set_mode(name)
-        self.expect_mode = (name, self.clock())
+        self.expect_mode = (name, self.t if self.t is not None else 0.0)
 
     # -- a vehicle second -------------------------------------------------------------------
     def _on_tick(self, t: float) -> None:
+        if self.link.reboots != self._reboots:       # the vehicle's clock started again
+            self._reboots = self.link.reboots
+            self._next_status = 0.0
+            if self.pilot is not None:
+                self.pilot.resume()
+        self.link.traffic.expire(t)
         mode = self.link.mode
         if mode != self._mode_seen:
             old, self._mode_seen = self._mode_seen, mode
@@ -258,15 +305,14 @@ class CompanionLoop:
             name, since = self.expect_mode
             if mode == name:
                 self.expect_mode = None
-            elif self.clock() - since > self.config.mode_change_timeout_s:
+            elif t - since > self.config.mode_change_timeout_s:
                 self.expect_mode = None
-                if self.state in (State.FLYING, State.LANDING):
-                    self._go(State.STANDBY, f"the vehicle did not enter {name} (still {mode})")
+                self._mode_not_reached(name, mode, t)
         if self.state is State.WAITING:
             self._maybe_engage(t)
-        if self.state is State.FAILSAFE and self.failsafe and self.failsafe.startswith("ownship"):
+        if self.state is State.FAILSAFE and self.failsafe_kind in ("ownship", "clock"):
             if self._ownship(t) is not None:
-                self._resume_flying("ownship position fresh again")
+                self._recover("position fresh again")
         if self.state is State.FLYING:
             self._fly(t)
         elif self.state is State.LANDING:
@@ -275,6 +321,12 @@ class CompanionLoop:
             self._next_status = t + self.config.status_interval_s
             self.emit(dict(type="status", **self.status()))
 
+    def _mode_not_reached(self, name: str, mode: str | None, t: float) -> None:
+        if name == "AUTO" and self.state is State.LANDING and mode == "GUIDED":
+            self._go_around(t, f"the vehicle did not enter AUTO (still {mode})")
+        elif self.state in (State.FLYING, State.LANDING):
+            self._stand_by(f"the vehicle did not enter {name} (still {mode})")
+
     def _mode_changed(self, old: str | None, new: str | None) -> None:
         ours = self.expect_mode is not None and self.expect_mode[0] == new
         self.emit({"type": "mode", "t": self.t, "from": old, "to": new, "by": "companion" if ours else "vehicle"})
@@ -282,6 +334,8 @@ class CompanionLoop:
             return
         if self.state in (State.FLYING, State.LANDING):
             self._go(State.STANDBY, f"mode changed {old} -> {new}, not by the companion")
+        elif self.state is State.FAILSAFE and self.resume_state in (State.FLYING, State.LANDING):
+            self.resume_state = State.STANDBY        # someone took over meanwhile: do not resume
         elif self.state is State.STANDBY and new == "GUIDED":
             if self.pilot is not None:
                 self.pilot.new_pattern(self.t)
@@ -289,8 +343,10 @@ class CompanionLoop:
 
     def _maybe_engage(self, t: float) -> None:
         own = self._ownship(t)
-        if own is None:
+        if own is None or not self.link.armed or self.link.landed_state == ML.MAV_LANDED_STATE_ON_GROUND:
             return
+        if own.alt - self.airport.field_elevation < self.config.min_engage_height:
+            return                                   # on the runway, or just lifting off
         if self.link.wind_en is None and self.clock() - (self._connected_at or 0.0) < self.config.wind_wait_s:
             return
         if self.link.mode == "GUIDED":
@@ -304,14 +360,14 @@ class CompanionLoop:
         age = self.link.ownship.age(t)
         if age is None or age > self.config.ownship_stale_s:
             return None
-        return self.link.ownship.state(t, self.link.wind())
+        return self.link.ownship.state(t, self.link.wind(), self.config.ownship_stale_s)
 
     def _fly(self, t: float) -> None:
         if self.link.mode != "GUIDED":
             return              # GUIDED asked for and not reached yet: command nothing
         own = self._ownship(t)
         if own is None:
-            self._enter_failsafe("ownship position stale")
+            self._enter_failsafe("ownship", "ownship position stale")
             return
         if self.pilot is None:
             self._start(t, own)
@@ -333,7 +389,7 @@ class CompanionLoop:
             self._record_decision(step.decision, used[-1], t, (self.clock() - self._tick_wall) * 1000.0)
         c = self.link.commander
         if c.refusals_in_a_row >= self.config.refusals_to_standby:
-            self._go(State.STANDBY, f"targets refused {c.refusals_in_a_row} times ({c.last_refusal})")
+            self._stand_by(f"targets refused {c.refusals_in_a_row} times ({c.last_refusal})")
 
     def _start(self, t: float, own: AircraftState) -> None:
         wind = self.link.wind()
@@ -341,8 +397,9 @@ class CompanionLoop:
                        else self.airport.active_runway(wind))
         self.pilot = self.start_flight(self.runway, own)
         self.link.upload_mission(landing_mission(self.airport, self.runway, self.approach))
+        rules = self.pilot.planner.ctx.rules_of(self.own_id)
         self.emit({"type": "reference", "t": t, "runway": self.runway.ident, "start": state_record(own),
-                   "wind_en": [round(w, 3) for w in wind]})
+                   "wind_en": [round(w, 3) for w in wind], "base_extension_m": rules.base_extension})
         self.say(ML.MAV_SEVERITY_INFO, f"SoRTS flying: runway {self.runway.ident}")
 
     def _scene(self, t: float, own: AircraftState):
@@ -370,7 +427,10 @@ class CompanionLoop:
                 self.say(ML.MAV_SEVERITY_WARNING, f"SoRTS: {what}")
         self._events_seen = len(events)
 
+    # -- the landing ----------------------------------------------------------------------
     def _hand_over(self, t: float) -> None:
+        """Short final: the landing item made current (and confirmed: AUTO from
+        any other item would fly back out to the approach fix), then AUTO."""
         state = self.link.mission_state
         if state != "done":
             if state in (None, "failed"):
@@ -379,11 +439,45 @@ class CompanionLoop:
             if self.last_targets is not None:
                 self.link.send_targets(self.last_targets)
             return
-        self.link.set_current_item(LANDING_ITEM)
-        self._ask_mode("AUTO")
         self._go(State.LANDING, f"short final, runway {self.runway.ident}: AUTO landing")
+        self.handover = {"stage": "current", "since": t, "wall": self.clock()}
+        self.link.set_current_item(LANDING_ITEM)
+
+    def _advance_handover(self, t: float) -> None:
+        h, c = self.handover, self.link.commander
+        if h is None or h["stage"] != "current":
+            return
+        ack = c.acks.get(ML.MAV_CMD_DO_SET_MISSION_CURRENT)
+        answered = ack is not None and ack[1] >= h["wall"]
+        if self.link.mission_current() == LANDING_ITEM or (answered and ack[0] == ML.MAV_RESULT_ACCEPTED):
+            h["stage"] = "auto"
+            self._ask_mode("AUTO")
+        elif (answered and ack[0] != ML.MAV_RESULT_ACCEPTED) or t - h["since"] > self.config.mode_change_timeout_s:
+            self._go_around(t, "the landing item could not be made current")
+        elif self.last_targets is not None:
+            self.link.send_targets(self.last_targets)     # still GUIDED: keep flying the final
+
+    def _go_around(self, t: float, why: str) -> None:
+        """Abandon the landing: GUIDED (if not there), the climb-out on the
+        runway heading, then a new pattern. A handover that fails twice
+        stands by instead."""
+        self.go_arounds += 1
+        if why.startswith(("the vehicle did not enter AUTO", "the landing item")):
+            self.handover_failures += 1
+            if self.handover_failures >= 2:
+                self._stand_by(f"handover failed twice ({why})")
+                return
+        if self.link.mode != "GUIDED":
+            self._ask_mode("GUIDED")
+        self.pilot.go_around(t, why)
+        self._pilot_events()
+        self.link.commander.reset_refusals()
+        self._go(State.FLYING, f"go around: {why}")
 
     def _land(self, t: float) -> None:
+        self._advance_handover(t)
+        if self.state is not State.LANDING:
+            return
         own = self._ownship(t)
         if own is None:
             return
@@ -395,15 +489,12 @@ class CompanionLoop:
             return
         if self.link.mode != "AUTO" or landed:
             return
-        agents = self.link.traffic.agents(t, own.position, self.link.wind(), self.runway.ident)
+        # every aircraft heard, not only the planner's nearest: nothing on final goes unseen
+        agents = self.link.traffic.agents(t, own.position, self.link.wind(), self.runway.ident, nearest=None)
         why = landing_conflict(self.runway, own, agents, self.airport.field_elevation, self.go_around_rules,
                                self.link.wind())
         if why:
-            self.go_arounds += 1
-            self._ask_mode("GUIDED")
-            self.pilot.go_around(t, why)
-            self._pilot_events()
-            self._go(State.FLYING, f"go around: {why}")
+            self._go_around(t, why)
 
     # -- telling --------------------------------------------------------------------------
     def say(self, severity: int, text: str) -> None:

@@ -97,6 +97,7 @@ class PlannerPilot:
         aircraft is) and decide at the next step."""
         self.planner.ctx.forget(self.id)
         self.next_decision = None
+        self.handed_over = self.climbing_out = False
         self._event(t, NEW_PATTERN)
 
     def go_around(self, t: float, why: str) -> None:
@@ -112,9 +113,11 @@ class PlannerPilot:
 
     def resume(self) -> None:
         """After a pause (the pilot took over, the link dropped): the
-        primitive in flight is stale, decide afresh now."""
+        primitive in flight is stale, decide afresh now; a handover that was
+        under way is over (the vehicle is back in GUIDED)."""
         self.next_decision = None
         self.next_t = 0.0
+        self.handed_over = False
 
     # -- pieces ----------------------------------------------------------------------------
     def _decide(self, scene: Scene) -> Decision:

@@ -84,7 +84,8 @@ class Commander:
         self.stats = CommandStats()
         self.pending: dict[int, _Pending] = {}
         self.last_ack: tuple[str, str, float] | None = None
-        self.refusals_in_a_row = 0          # GUIDED targets refused since the last one accepted
+        self.acks: dict[int, tuple[int, float]] = {}     # command -> (latest result, wall time)
+        self.refused: dict[int, int] = {}   # GUIDED target command -> refusals since it was last accepted
         self.last_refusal: str | None = None
         self.queue: deque[tuple[int, tuple]] = deque()   # set-up commands, one at a time
 
@@ -151,9 +152,20 @@ class Commander:
         self.command_long(ML.MAV_CMD_DO_SET_MISSION_CURRENT, seq)
 
     def cancel(self) -> None:
-        """Stop retrying (the link is gone, or the companion stands by)."""
-        self.pending.clear()
-        self.queue.clear()
+        """Stop retrying GUIDED targets (the link is gone, the companion stands
+        by, or it handed over); set-up requests and mode changes carry on."""
+        for command in GUIDED_COMMANDS:
+            self.pending.pop(command, None)
+
+    @property
+    def refusals_in_a_row(self) -> int:
+        """The most refusals in a row of any one GUIDED target command (one
+        always refused, an airspeed out of range say, counts even while the
+        other two are accepted)."""
+        return max(self.refused.values(), default=0)
+
+    def reset_refusals(self) -> None:
+        self.refused.clear()
 
     # -- answers ------------------------------------------------------------------------
     def on_ack(self, command: int, result: int) -> None:
@@ -162,14 +174,15 @@ class Commander:
         name, res = command_name(command), result_name(result)
         self.stats.results[(name, res)] += 1
         self.last_ack = (name, res, self.clock())
+        self.acks[command] = (result, self.clock())
         answered = self.pending.pop(command, None) is not None
         self._send_queued()
         if command in GUIDED_COMMANDS and answered:      # a second answer to one command counts once
             if result in REFUSED:
-                self.refusals_in_a_row += 1
+                self.refused[command] = self.refused.get(command, 0) + 1
                 self.last_refusal = f"{name} {res}"
             elif result == ML.MAV_RESULT_ACCEPTED:
-                self.refusals_in_a_row = 0
+                self.refused[command] = 0
 
     def poll(self) -> None:
         """Retry what has waited too long for its ACK; give up after `retries`."""

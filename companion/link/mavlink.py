@@ -31,6 +31,13 @@ class LinkError(RuntimeError):
     """A MAVLink connection could not be opened."""
 
 
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port nobody uses now on `host` (for loopback links)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
 def connect(url: str, source_system: int, source_component: int, **kwargs):
     """Open a pymavlink connection for a URL (see URL_FORMS). Malformed input
     becomes BAD_DATA messages instead of exceptions."""

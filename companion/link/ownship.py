@@ -18,7 +18,7 @@ from ..track import TrackHistory
 from ..geo import LocalFrame
 from ..types import AircraftState
 
-MAX_EXTRAPOLATION_S = 2.0       # a fix older than this gives no state (the ownship is stale)
+MAX_EXTRAPOLATION_S = 2.0       # by default a fix older than this gives no state (the ownship is stale)
 
 
 @dataclass(frozen=True)
@@ -71,11 +71,12 @@ class Ownship:
     def age(self, t: float) -> float | None:
         return None if self.fix is None else t - self.fix.t
 
-    def state(self, t: float, wind_en=(0.0, 0.0)) -> AircraftState | None:
+    def state(self, t: float, wind_en=(0.0, 0.0), max_age_s: float = MAX_EXTRAPOLATION_S) -> AircraftState | None:
         """The ownship at vehicle time `t`: the latest fix moved on along its
-        ground velocity, with the air-relative heading and airspeed."""
+        ground velocity, with the air-relative heading and airspeed (None
+        when the fix is older than `max_age_s`)."""
         f = self.fix
-        if f is None or not -0.5 <= t - f.t <= MAX_EXTRAPOLATION_S:
+        if f is None or not -0.5 <= t - f.t <= max_age_s:
             return None
         dt = t - f.t
         ae, an = f.ve - wind_en[0], f.vn - wind_en[1]

@@ -11,13 +11,14 @@ straight from a 1-Hz receiver. Each is checked before it is believed:
 * latitude, longitude, altitude and speeds are plausible for an aircraft
   in a terminal area, and within range of the ownship;
 * it is fresh: heard `tslc` seconds ago, at most `stale_s` (5 s, as
-  ArduPilot's AP_ADSB);
+  ArduPilot's AP_ADSB refuses older ones);
 * it is consistent with its track: a report far from where the track
   predicts (a teleporting target) is refused, unless the next ones confirm
   it (then the track starts again from them).
 
-Every refusal is counted by reason. A track unheard for `stale_s` is
-dropped. A report's time is the receive time minus `tslc` (a whole number
+Every refusal is counted by reason. A track last heard `drop_after_s` (10 s)
+ago is dropped: ArduPilot forwards a target as rarely as every 5 s when its
+list is long, and what it forwards may itself be up to 5 s old. A report's time is the receive time minus `tslc` (a whole number
 of seconds, so its midpoint, `tslc` + 0.5). Between reports a track is
 resampled at 1 Hz for the social model and extrapolated to the decision
 time along its velocity.
@@ -43,7 +44,9 @@ REPEAT_WINDOW_S = 1.0     # the same position this soon again: the same report f
 @dataclass(frozen=True)
 class TrafficConfig:
     nearest: int = 4                 # the planner considers this many nearest aircraft
-    stale_s: float = 5.0             # unheard this long: dropped (ArduPilot's AP_ADSB)
+    stale_s: float = 5.0             # a report heard longer ago than this (its tslc) is refused, as AP_ADSB does
+    drop_after_s: float = 10.0       # a track last heard this long ago is dropped: ArduPilot may refresh
+                                     # a target only every 5 s, and what it forwards may be 5 s old
     max_range_m: float = 15000.0     # farther: ignored
     max_tracks: int = 100            # the table's size; a farther new target is refused when full
     max_speed_mps: float = 150.0     # faster over the ground: implausible here
@@ -207,14 +210,14 @@ class TrafficTable:
 
     # -- the picture ------------------------------------------------------------------------
     def expire(self, now: float) -> list[str]:
-        gone = [icao for icao, tr in self.tracks.items() if now - tr.t > self.config.stale_s]
+        gone = [icao for icao, tr in self.tracks.items() if now - tr.t > self.config.drop_after_s]
         for icao in gone:
             del self.tracks[icao]
         self.counts["dropped_stale"] += len(gone)
         return [f"{i:06X}" for i in gone]
 
     def fresh(self, now: float) -> list[Track]:
-        return [tr for tr in self.tracks.values() if now - tr.t <= self.config.stale_s]
+        return [tr for tr in self.tracks.values() if now - tr.t <= self.config.drop_after_s]
 
     def nearest(self, now: float, own_position, k: int | None = None) -> list[tuple[Track, float]]:
         """(track, horizontal distance now) nearest first, at most k."""
@@ -223,13 +226,15 @@ class TrafficTable:
                      key=lambda x: x[1])
         return out[:k] if k is not None else out
 
-    def agents(self, now: float, own_position, wind_en, goal: str) -> list[Agent]:
-        """The nearest `config.nearest` aircraft as the planner's agents: the
-        state extrapolated to `now` (air-relative), the 1-Hz track ending there."""
-        out = []
-        for tr, _ in self.nearest(now, own_position, self.config.nearest):
-            out.append(self.agent(tr, now, wind_en, goal))
-        return out
+    def agents(self, now: float, own_position, wind_en, goal: str, nearest: int | None = -1) -> list[Agent]:
+        """The planner's agents: the state extrapolated to `now` (air-relative),
+        the 1-Hz track ending there; airborne aircraft first, nearest first,
+        at most `nearest` (default `config.nearest`, None: all), so that
+        aircraft rolling out on the runway do not push a threat out of view."""
+        k = self.config.nearest if nearest == -1 else nearest
+        everyone = [self.agent(tr, now, wind_en, goal) for tr, _ in self.nearest(now, own_position)]
+        everyone.sort(key=lambda a: not a.airborne)          # stable: nearest first within each
+        return everyone if k is None else everyone[:k]
 
     def agent(self, tr: Track, now: float, wind_en, goal: str) -> Agent:
         p = tr.predict(now)

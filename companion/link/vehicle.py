@@ -38,9 +38,15 @@ STREAMS_HZ = {                       # what the companion asks the autopilot for
     ML.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     ML.MAVLINK_MSG_ID_WIND: 1.0,
     ML.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
-    ML.MAVLINK_MSG_ID_ADSB_VEHICLE: 1.0,        # per target, where the autopilot honours it
+    # ArduPilot forwards one target per message and starts a new pass over its list at most once
+    # a second: this interval is the total rate, so ask for plenty (each target still <= 1 Hz)
+    ML.MAVLINK_MSG_ID_ADSB_VEHICLE: 20.0,
 }
-LIMIT_PARAMS = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG", "ADSB_ICAO_ID")
+# the limits, by their names since ArduPlane 4.5 and before (ARSPD_FBW_*, LIM_ROLL_CD in cdeg)
+LIMIT_PARAMS = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG", "ARSPD_FBW_MIN", "ARSPD_FBW_MAX",
+                "LIM_ROLL_CD", "ADSB_ICAO_ID")
+# ArduPlane's heartbeat types (a QuadPlane reports one of the VTOL types), whichever this dialect names
+PLANE_TYPES = (ML.MAV_TYPE_FIXED_WING,) + tuple(getattr(ML, n) for n in dir(ML) if n.startswith("MAV_TYPE_VTOL_"))
 NON_VEHICLES = (ML.MAV_TYPE_GCS, ML.MAV_TYPE_ONBOARD_CONTROLLER, ML.MAV_TYPE_GIMBAL,
                 ML.MAV_TYPE_ADSB, ML.MAV_TYPE_CAMERA)
 CLOCK_REBOOT_S = 5.0                 # the vehicle clock jumping back this far: a reboot
@@ -85,6 +91,7 @@ class MavlinkVehicle:
         self._ticks: deque[float] = deque()
         self._last_tick: float | None = None
         self._system_time_at: float | None = None
+        self._mission_current: int | None = None
         self._tlog = None
         self.conn = None
         self.commander: Commander | None = None
@@ -99,11 +106,15 @@ class MavlinkVehicle:
             self._tlog = open(cfg.tlog, "ab")
         self.conn.mav.send_callback = self._sent
         self.conn.mav.send_callback_args, self.conn.mav.send_callback_kwargs = (), {}
-        ts, tc = self.target or (cfg.target_system or 1, ML.MAV_COMP_ID_AUTOPILOT1)
-        limits = self.commander.limits if self.commander else None
-        self.commander = Commander(self.conn.mav, ts, tc, self.clock, cfg.ack_timeout_s, cfg.retries)
-        if limits is not None:
-            self.commander.limits = limits
+        if self.target is not None and not cfg.system:
+            self.conn.mav.srcSystem = self.target[0]     # the id learned from the autopilot, kept
+        if self.commander is None:
+            ts, tc = self.target or (cfg.target_system or 1, ML.MAV_COMP_ID_AUTOPILOT1)
+            self.commander = Commander(self.conn.mav, ts, tc, self.clock, cfg.ack_timeout_s, cfg.retries)
+        else:                    # a reconnection keeps the counts, the limits and what is pending
+            self.commander.mav = self.conn.mav
+        if self.upload is not None:
+            self.upload.mav = self.conn.mav
 
     def reconnect(self) -> None:
         """Close and reopen the connection (a serial device that went away, a
@@ -141,6 +152,14 @@ class MavlinkVehicle:
             self._tlog.flush()
 
     # -- the picture ---------------------------------------------------------------------
+    @property
+    def reboots(self) -> int:
+        return self.stats["vehicle_reboots"]
+
+    def mission_current(self) -> int | None:
+        """The item AUTO flies (MISSION_CURRENT), as the vehicle last said."""
+        return self._mission_current
+
     def heartbeat_age(self) -> float | None:
         return None if self.heartbeat_wall is None else self.clock() - self.heartbeat_wall
 
@@ -223,7 +242,7 @@ class MavlinkVehicle:
             return
         self.heartbeat_wall = self.clock()
         self.heartbeats += 1
-        if msg.type == ML.MAV_TYPE_FIXED_WING and msg.base_mode & ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        if msg.type in PLANE_TYPES and msg.base_mode & ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self.mode = PLANE_MODE_NAMES.get(msg.custom_mode, f"MODE{msg.custom_mode}")
         else:
             self.mode = f"MODE{msg.custom_mode}"
@@ -259,8 +278,8 @@ class MavlinkVehicle:
         t = self._clock(msg.time_boot_ms)
         self.ownship.on_position(t, lat, lon, msg.alt / 1000.0, msg.relative_alt / 1000.0,
                                  msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)
-        if self.home_alt is None:
-            self.home_alt = self.ownship.fix.home_alt
+        # relative_alt is above home as the autopilot has it now (home moves when it re-arms or reboots)
+        self.home_alt = self.ownship.fix.home_alt
         if self._system_time_at is None or t - self._system_time_at > TICK_FALLBACK_S:
             self._tick(t)
 
@@ -285,17 +304,17 @@ class MavlinkVehicle:
     def _on_HOME_POSITION(self, msg, src) -> None:
         if not -1000 < msg.altitude / 1000.0 < 10000:
             raise ValueError(f"home altitude {msg.altitude} mm")
-        self.home_alt = msg.altitude / 1000.0
+        if self.ownship.fix is None:              # until positions arrive (they carry home too)
+            self.home_alt = msg.altitude / 1000.0
+
+    def _on_MISSION_CURRENT(self, msg, src) -> None:
+        self._mission_current = int(msg.seq)
 
     def _on_EXTENDED_SYS_STATE(self, msg, src) -> None:
         self.landed_state = msg.landed_state
 
     def _on_ADSB_VEHICLE(self, msg, src) -> None:
-        callsign = msg.callsign if isinstance(msg.callsign, str) else msg.callsign.decode("ascii", "replace")
-        r = AdsbReport(int(msg.ICAO_address), callsign.strip("\x00 "), msg.lat * 1e-7, msg.lon * 1e-7,
-                       msg.altitude / 1000.0, msg.altitude_type == ML.ADSB_ALTITUDE_TYPE_GEOMETRIC,
-                       math.radians(msg.heading / 100.0), msg.hor_velocity / 100.0, msg.ver_velocity / 100.0,
-                       int(msg.flags), int(msg.tslc), int(msg.emitter_type))
+        r = adsb_report(msg)
         t = self.vehicle_time if self.vehicle_time is not None else 0.0
         own = self.ownship.fix
         self.traffic.ingest(r, t, None if own is None else (own.east, own.north, own.alt))
@@ -327,12 +346,14 @@ class MavlinkVehicle:
             raise ValueError(f"parameter {name} = {msg.param_value!r}")
         self.params[name] = float(msg.param_value)
         lim = self.commander.limits
-        if name == "AIRSPEED_MIN":
+        if name in ("AIRSPEED_MIN", "ARSPD_FBW_MIN"):
             lim.airspeed_min = msg.param_value
-        elif name == "AIRSPEED_MAX":
+        elif name in ("AIRSPEED_MAX", "ARSPD_FBW_MAX"):
             lim.airspeed_max = msg.param_value
         elif name == "ROLL_LIMIT_DEG" and 5 <= msg.param_value <= 80:
             lim.roll_limit = math.radians(msg.param_value)
+        elif name == "LIM_ROLL_CD" and 500 <= msg.param_value <= 8000:
+            lim.roll_limit = math.radians(msg.param_value / 100.0)
         elif name == "ADSB_ICAO_ID" and 0 < msg.param_value <= 0xFFFFFF and self.traffic.config.own_icao is None:
             self.traffic.config = replace(self.traffic.config, own_icao=int(msg.param_value))
 
@@ -342,7 +363,15 @@ class MavlinkVehicle:
                                      system_status)
 
     def statustext(self, severity: int, text: str) -> None:
-        self.conn.mav.statustext_send(severity, text.encode("ascii", "replace")[:50])
+        """A STATUSTEXT; a text longer than 50 bytes goes as MAVLink 2 chunks of one id."""
+        data = text.encode("ascii", "replace")
+        chunks = [data[i:i + 50] for i in range(0, len(data), 50)] or [b""]
+        if len(chunks) == 1:
+            self.conn.mav.statustext_send(severity, chunks[0])
+            return
+        self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
+        for seq, chunk in enumerate(chunks):
+            self.conn.mav.statustext_send(severity, chunk, self._text_id, seq)
 
     def request_streams(self) -> None:
         """Ask for the streams, the home position and the limits (again after
@@ -372,3 +401,12 @@ class MavlinkVehicle:
     @property
     def mission_state(self) -> str | None:
         return None if self.upload is None else self.upload.state
+
+
+def adsb_report(msg) -> AdsbReport:
+    """An ADSB_VEHICLE in SI units (deg, m, rad, m/s): validated by the traffic table."""
+    callsign = msg.callsign if isinstance(msg.callsign, str) else msg.callsign.decode("ascii", "replace")
+    return AdsbReport(int(msg.ICAO_address), callsign.strip("\x00 "), msg.lat * 1e-7, msg.lon * 1e-7,
+                      msg.altitude / 1000.0, msg.altitude_type == ML.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                      math.radians(msg.heading / 100.0), msg.hor_velocity / 100.0, msg.ver_velocity / 100.0,
+                      int(msg.flags), int(msg.tslc), int(msg.emitter_type))

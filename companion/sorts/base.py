@@ -169,6 +169,7 @@ class PlanningContext:
         self.costmap = costmap or CostMap.build(airport, rules, params.costmap)
         self._paths: dict[str, ReferencePath] = {}
         self._progress: dict[str, int] = {}
+        self._rules: dict[str, PatternRules] = {}
 
     def runway(self, agent: Agent) -> Runway:
         try:
@@ -182,10 +183,18 @@ class PlanningContext:
         other pilots fly the published pattern to their runway)."""
         path = self._paths.get(agent.id)
         if path is None or path.runway != agent.goal:
-            path = self.airport.pattern_path(self.runway(agent), agent.state, self.rules)
+            path = self.airport.pattern_path(self.runway(agent), agent.state, self.rules_of(agent.id))
             self._paths[agent.id] = path
             self._progress.pop(agent.id, None)
         return path
+
+    def rules_of(self, agent_id: str) -> PatternRules:
+        """The pattern rules an agent's reference is built with: its own (an
+        aircraft type that flies a wider pattern), or the shared ones."""
+        return self._rules.get(agent_id, self.rules)
+
+    def set_rules(self, agent_id: str, rules: PatternRules) -> None:
+        self._rules[agent_id] = rules
 
     def set_reference_path(self, agent_id: str, path: ReferencePath) -> None:
         self._paths[agent_id] = path

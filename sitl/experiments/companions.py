@@ -6,33 +6,35 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from companion.app.records import RecordsError, read_records
+from companion.link.mavlink import free_udp_port  # noqa: F401  (the mavlink world's ports)
 
 
 class CompanionProcess:
+    MAX_WALL_S = 3600          # a companion left behind (its parent killed) ends on its own
+
     def __init__(self, port: int, log_dir: Path, costmap: Path | None = None, params: Path | None = None,
-                 config: Path | None = None):
+                 config: Path | None = None, planner: str | None = None):
         self.port = port
         self.log_dir = Path(log_dir)
         self.cmd = [sys.executable, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{port}",
-                    "--log-dir", str(self.log_dir), "--exit-when-landed"]
-        for flag, value in (("--costmap", costmap), ("--params", params), ("--config", config)):
+                    "--log-dir", str(self.log_dir), "--exit-when-landed", "--max-wall", str(self.MAX_WALL_S)]
+        for flag, value in (("--costmap", costmap), ("--params", params), ("--config", config),
+                            ("--planner", planner)):
             if value is not None:
                 self.cmd += [flag, str(value)]
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> "CompanionProcess":
-        self.log_dir.mkdir(parents=True, exist_ok=True)
+        if self.log_dir.exists():          # an earlier run's episode: its records must not mix in
+            shutil.rmtree(self.log_dir)
+        self.log_dir.mkdir(parents=True)
         out = (self.log_dir / "companion.out").open("w")
         self.proc = subprocess.Popen(self.cmd, stdout=out, stderr=subprocess.STDOUT,
                                      env=dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1"))
@@ -53,17 +55,10 @@ class CompanionProcess:
                 self.proc.wait()
 
     def records(self, kind: str) -> list[dict]:
-        path = self.log_dir / "decisions.jsonl"
-        out = []
-        if path.exists():
-            for line in path.read_text().splitlines():
-                try:
-                    r = json.loads(line)
-                except json.JSONDecodeError:
-                    continue
-                if r.get("type") == kind:
-                    out.append(r)
-        return out
+        try:
+            return [r for r in read_records(self.log_dir) if r.get("type") == kind]
+        except RecordsError:                 # it never got as far as its header
+            return []
 
     def summary(self) -> dict | None:
         try:

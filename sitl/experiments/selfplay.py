@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -91,7 +91,9 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         h = float(rng.uniform(*cfg.spawn_height))
         start = ring_arrival(ap, b, cfg.spawn_radius, h, cfg.spawn_airspeed)
         ident = f"A{i + 1}"
-        paths[ident] = ap.pattern_path(runway, start, rules)
+        # on c172p dynamics every aircraft flies the type's pattern (the downwind extended)
+        own_rules = replace(rules, base_extension=setup.aircraft.approach.base_extension) if jsbsim else rules
+        paths[ident] = ap.pattern_path(runway, start, own_rules)
         if mavlink and i < setup.companions:
             companions[ident] = None                          # flown over MAVLink (below)
         elif setup.planner == "pattern":
@@ -99,10 +101,11 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                 raise ValueError("planner 'pattern' needs the pilots configuration")
             style = PilotStyle.draw(style_rng, rules, setup.pilots)
             if setup.world == "jsbsim":
-                style = style.with_base_extension(setup.aircraft.pattern_base_extension)
+                style = style.with_base_extension(setup.aircraft.approach.base_extension)
             controllers[ident] = PatternPilot(ident, ap, style, setup.pilots, start, runway)
         else:
             ctx = PlanningContext(params, ap, rules, setup.costmap)
+            ctx.set_rules(ident, own_rules)
             ctx.set_reference_path(ident, paths[ident])
             landing = Landing(ap, runway, setup.aircraft.approach) if jsbsim else None
             controllers[ident] = PlannerPilot(ident, make_planner(setup.planner, ctx), params.primitives,
@@ -132,10 +135,10 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                    for a in world.active())
 
     lockstep = Lockstep(endpoints, alive=lambda ident: companions[ident].running)
-    for proc in companions.values():
-        proc.start()
-    lockstep.wait_for_companions(world.time)
     try:
+        for proc in companions.values():
+            proc.start()
+        lockstep.wait_for_companions(world.time)
         _fly_episode(world, setup, records, separation, before, flying, max_time, runway, jsbsim,
                      endpoints, companions, lockstep)
     finally:
@@ -143,8 +146,18 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             proc.stop()
         for ep in endpoints.values():
             ep.close()
-    return _episode_record(setup, world, records, separation, controllers, companions, paths, runway,
-                           wind_from, wind_speed, seed, episode, jsbsim)
+    out = _episode_record(setup, world, records, separation, controllers, companions, paths, runway,
+                          wind_from, wind_speed, seed, episode, jsbsim)
+    for a in out["agents"]:          # a companion the sim stopped waiting for flew out of lockstep
+        if a["id"] in companions:
+            a["lockstep_released"] = a["id"] in lockstep.off and not _landed_first(world, a["id"])
+    return out
+
+
+def _landed_first(world, ident: str) -> bool:
+    """Let go because its companion ended after the landing (that is normal)."""
+    fdm = world.aircraft[ident].fdm
+    return fdm.landed or fdm.crash is not None
 
 
 def _fly_episode(world, setup, records, separation, before, flying, max_time, runway, jsbsim,
@@ -168,6 +181,10 @@ def _fly_episode(world, setup, records, separation, before, flying, max_time, ru
             runway = ap.runway(a.goal)
             if jsbsim and a.fdm.crash is not None:
                 end = "ground"
+            elif jsbsim and a.controller.landing and a.fdm.landed:
+                # handed over, stopped on the runway, no crash, but the threshold was crossed
+                # still turning onto the centreline (not through the gate): landed all the same
+                end = "success"
             elif runway.gate_crossing(seg[None], rules.gate, ap.field_elevation)[0]:
                 end = "success"
                 if jsbsim and not a.controller.landing:
@@ -261,7 +278,7 @@ def _companion_link(setup: Setup, ident: str, fdm, world, index: int, seed: int,
                          config=EndpointConfig(), seed=seed * 1000 + episode * 10 + index, icao=icao_for(ident))
     ep.lockstep = True
     folder = (setup.work_dir or Path("runs/selfplay")) / "companions" / f"s{seed}_e{episode:03d}_{ident}"
-    return ep, CompanionProcess(port, folder, setup.costmap_file, setup.params_file)
+    return ep, CompanionProcess(port, folder, setup.costmap_file, setup.params_file, planner=setup.planner)
 
 
 def _jsbsim_aircraft(setup: Setup, ident: str, start, wind, seed: int, episode: int, index: int):

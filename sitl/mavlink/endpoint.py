@@ -58,6 +58,7 @@ MODES_FLOWN = ("GUIDED", "LOITER", "CIRCLE", "RTL", "AUTO")
 LOCATION_COMMANDS = (179, 201, 195, 192, 43003)   # COMMAND_LONG x/y scaled by 1e7 (>= 4.5)
 VERSION = (4 << 24) | (6 << 16) | (2 << 8) | ML.FIRMWARE_VERSION_TYPE_OFFICIAL
 MAX_MESSAGES_PER_POLL = 2000
+ADSB_INTERVAL_S = 0.2                     # SRx_ADSB = 5: ADSB_VEHICLE messages a second, all targets together
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,10 @@ class VehicleEndpoint:
         self._next_heartbeat_sim = 0.0
         self._next_heartbeat_wall = 0.0
         self._adsb = AdsbReceiver(config.adsb, np.random.default_rng([seed, 246]))
-        self._adsb_next: dict[str, float] = {}
+        self._adsb_seen: set[str] = set()
+        self._adsb_pass: list[str] = []                 # targets still to send in this pass
+        self._adsb_pass_started = -math.inf
+        self._adsb_next_message = 0.0
         self._upload: _Upload | None = None
         self._companion: tuple | None = None           # (sys, comp) that commands us
         self._companion_seen_wall = 0.0
@@ -695,8 +699,11 @@ class VehicleEndpoint:
         return ML.MAV_LANDED_STATE_IN_AIR
 
     def _send_traffic(self) -> None:
-        """Every other aircraft of the world, as this aircraft's receiver hears it."""
-        interval = self.intervals.get(ML.MAVLINK_MSG_ID_ADSB_VEHICLE, 1.0 / self.config.adsb.rate_hz)
+        """Every other aircraft of the world, as this aircraft's receiver hears
+        it, forwarded as ArduPilot's AP_ADSB does: one target per message at
+        the ADSB_VEHICLE interval (SRx_ADSB, 5 a second by default), a new pass
+        over the list at most once a second; so each target at most 1 Hz, and
+        with many targets less often (25 at 5 a second: every 5 s)."""
         world, frame = self.world, self.vehicle.airport.frame
         present = set()
         for ac in world.aircraft.values():
@@ -704,23 +711,31 @@ class VehicleEndpoint:
                 continue
             present.add(ac.id)
             self._adsb.observe(self.now, ac.id, report_of(ac.fdm, frame, world.wind_en))
-        for ident in [i for i in self._adsb_next if i not in present]:
+        for ident in [i for i in self._adsb_seen if i not in present]:
             self._adsb.forget(ident)
-            del self._adsb_next[ident]
-        if interval is None:
+            self._adsb_seen.discard(ident)
+        self._adsb_seen |= present
+        interval = self.intervals.get(ML.MAVLINK_MSG_ID_ADSB_VEHICLE, ADSB_INTERVAL_S)
+        if interval is None or self.now < self._adsb_next_message:
             return
-        for ident, (heard, r) in self._adsb.table(self.now).items():
-            if self.now < self._adsb_next.get(ident, 0.0):
-                continue
-            self._adsb_next[ident] = self.now + interval
-            ac = world.aircraft[ident]
-            icao = getattr(ac, "icao", None) or icao_for(ident)
-            self.mav.adsb_vehicle_send(
-                icao, int(round(r.lat * 1e7)), int(round(r.lon * 1e7)), ML.ADSB_ALTITUDE_TYPE_GEOMETRIC,
-                int(round(r.alt * 1000)), int(round(math.degrees(r.course) * 100)) % 36000,
-                min(int(round(r.groundspeed * 100)), 65535), _i16(r.climb * 100),
-                ident.upper().encode()[:8], EMITTER_LIGHT, min(int(self.now - heard), 255),
-                ADSB_FLAGS, SQUAWK_VFR)
+        table = self._adsb.table(self.now)
+        self._adsb_pass = [i for i in self._adsb_pass if i in table]
+        if not self._adsb_pass and self.now >= self._adsb_pass_started + 1.0 - 1e-6 and table:
+            self._adsb_pass = sorted(table)
+            self._adsb_pass_started = self.now
+        if not self._adsb_pass:
+            return
+        ident = self._adsb_pass.pop(0)
+        heard, r = table[ident]
+        self._adsb_next_message = self.now + interval
+        ac = world.aircraft[ident]
+        icao = getattr(ac, "icao", None) or icao_for(ident)
+        self.mav.adsb_vehicle_send(
+            icao, int(round(r.lat * 1e7)), int(round(r.lon * 1e7)), ML.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+            int(round(r.alt * 1000)), int(round(math.degrees(r.course) * 100)) % 36000,
+            min(int(round(r.groundspeed * 100)), 65535), _i16(r.climb * 100),
+            ident.upper().encode()[:8], EMITTER_LIGHT, min(int(self.now - heard), 255),
+            ADSB_FLAGS, SQUAWK_VFR)
 
 
 def _i16(x: float) -> int:

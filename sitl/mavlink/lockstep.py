@@ -65,5 +65,6 @@ class Lockstep:
                     break
                 waited = True
                 time.sleep(0.0002)
-                ep.poll(now)
+                for _, other in self.active():      # every companion keeps hearing its autopilot
+                    other.poll(now)
         return waited

@@ -2,11 +2,11 @@
 (params/aircraft/*.toml), parsed into typed, validated objects."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from companion import units
-from companion.aircraft import DEFAULT_AIRCRAFT, ApproachProfile
+from companion.aircraft import DEFAULT_AIRCRAFT, ApproachProfile, pattern_extension
 from companion.config import load_toml
 
 
@@ -76,7 +76,6 @@ class AircraftParams:
     landing: Landing
     crash: CrashLimits
     gains: Gains
-    pattern_base_extension: float   # m pattern pilots extend the downwind in this type
     source: str
 
     @property
@@ -132,8 +131,7 @@ class AircraftParams:
         gains = Gains(**{n: g.number(n, required=True) for n in names})
         g.done()
         pt = cfg.section("pattern", required=False)
-        base_extension = units.nm_to_m(pt.number("base_extension_nm", 0.0, min=0, max=5))
+        approach = replace(approach, base_extension=pattern_extension(pt))
         pt.done()
         cfg.done()
-        return AircraftParams(model, rate, ap_rate, cg, limits, approach, landing, crash, gains,
-                              base_extension, str(path))
+        return AircraftParams(model, rate, ap_rate, cg, limits, approach, landing, crash, gains, str(path))
