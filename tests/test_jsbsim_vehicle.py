@@ -228,3 +228,50 @@ def test_a_planner_low_over_the_runway_without_a_handover_goes_around(ctx):
     world.step()
     assert planner.calls[-1] >= done_at, "a new decision right after the climb-out"
     assert not pilot.handed_over
+
+
+class _Straight:
+    """Flies one heading and altitude (an intruder that does not manoeuvre)."""
+
+    def __init__(self, targets):
+        self.targets = targets
+
+    def update(self, t, own, view):
+        return self.targets
+
+
+def test_in_process_sorts_traffic_goes_around_from_the_auto_landing_like_the_app(ctx):
+    """The watch over the final is the pilot's, so SoRTS traffic in the SITL
+    goes around as the companion does: an opposite-direction aircraft on the
+    final, handed over to AUTO, and it climbs out on the runway heading."""
+    from companion.autonomy.pilot import Landing, PlannerPilot
+    from companion.sorts import make_planner
+    from companion.types import GuidedTargets
+    from sitl.traffic.controllers import TrafficController
+    from sitl.world import World
+    rw = AIRPORT.runway("26")
+    e, n = rw.from_runway(-2400.0, 0.0)
+    alt = AIRPORT.field_elevation + 2550 * math.tan(math.radians(3))
+    own = JSBSimVehicle("OWN", PARAMS, AIRPORT, seed=5)
+    own.start_air(AircraftState(0, float(e), float(n), alt, rw.heading, units.kt_to_mps(70)))
+    pilot = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, 5.0, 1.0,
+                         Landing(AIRPORT, rw, PARAMS.approach))
+    ctrl = TrafficController(pilot, own, rw, 1.0, 30.0)
+    ie, inn = rw.from_runway(-300.0, 0.0)
+    back = (rw.heading + math.pi) % (2 * math.pi)
+    intruder = JSBSimVehicle("OPP", PARAMS, AIRPORT, seed=6)
+    intruder.start_air(AircraftState(0, float(ie), float(inn), alt - 60.0, back, units.kt_to_mps(70)))
+    world = World((0.0, 0.0), 0.05)
+    world.add("OWN", own, ctrl, "26")
+    world.add("OPP", intruder, _Straight(GuidedTargets(units.kt_to_mps(70), 0.0, alt - 60.0, back, 2.0)), "08")
+    handed_over = False
+    while world.time < 60 and not any(w.startswith("go around") for _, w in pilot.events):
+        world.step()
+        handed_over |= ctrl.landing
+    assert handed_over, "it handed over on the short final first"
+    assert any(w.startswith("go around: traffic OPP") for _, w in pilot.events), pilot.events
+    assert own.autopilot.mode == "GUIDED" and not ctrl.landing and pilot.climbing_out
+    for _ in range(200):
+        world.step()
+    assert own.state.alt > alt - 20.0, "climbing out, not landing"
+    assert abs(math.remainder(own.state.heading - rw.heading, 2 * math.pi)) < math.radians(15)

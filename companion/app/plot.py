@@ -48,6 +48,10 @@ def plot_flight(folder: Path, out: Path | None = None) -> Path:
             i = min(np.searchsorted(own[:, 0], d["t"]), len(own) - 1)
             marker = "x" if d.get("fallback") else "."
             ax.plot(own[i, 1] / 1000, own[i, 2] / 1000, marker, color="k", ms=5)
+        for r in log.of_type("event"):
+            if r["what"].startswith(("go around", "missed approach")):
+                i = min(np.searchsorted(own[:, 0], r["t"]), len(own) - 1)
+                ax.plot(own[i, 1] / 1000, own[i, 2] / 1000, "^", color="tab:red", ms=8)
         for r in log.of_type("state"):
             if r["t"] is None or r["to"] in ("WAITING", "FLYING"):
                 continue
@@ -61,6 +65,7 @@ def plot_flight(folder: Path, out: Path | None = None) -> Path:
     ax.plot([], [], "-", color="0.55", lw=0.8, label="traffic (ADS-B)")
     ax.plot([], [], "--", color="tab:blue", lw=0.8, label="reference pattern")
     ax.plot([], [], ".", color="k", label="decision (x: fallback)")
+    ax.plot([], [], "^", color="tab:red", label="go-around / missed approach")
     s = log.summary or {}
     near = log.closest_traffic(airport.field_elevation)
     title = (f"{airport.icao} runway {s.get('runway', '?')}: {s.get('state', 'in flight')}, "

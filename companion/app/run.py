@@ -17,6 +17,7 @@ import numpy as np
 
 from ..aircraft import ApproachProfile
 from ..airport import Airport, PatternRules, Runway, load_airport
+from ..autonomy.approach import GoAroundRules
 from ..autonomy.loop import CompanionLoop, State
 from ..autonomy.pilot import Landing, PlannerPilot
 from ..link.vehicle import LinkConfig, MavlinkVehicle
@@ -55,14 +56,14 @@ class Planning:
         return Planning.from_files(cfg.airport, cfg.pattern_rules, planner_params or cfg.planner_params,
                                    cfg.aircraft, costmap or cfg.costmap, cfg.planner)
 
-    def start_flight(self, deadline_s: float):
+    def start_flight(self, deadline_s: float, go_around: GoAroundRules = GoAroundRules()):
         # the pattern this type flies (its downwind extended as the aircraft file says), also after a go-around
         self.ctx.set_rules(OWN_ID, replace(self.rules, base_extension=self.approach.base_extension))
 
         def start(runway: Runway, state: AircraftState) -> PlannerPilot:
             self.ctx.set_reference_path(OWN_ID, self.airport.pattern_path(runway, state, self.ctx.rules_of(OWN_ID)))
             return PlannerPilot(OWN_ID, self.planner, self.params.primitives, self.params.executor_lead,
-                                1.0, Landing(self.airport, runway, self.approach), deadline_s=deadline_s,
+                                1.0, Landing(self.airport, runway, self.approach, go_around), deadline_s=deadline_s,
                                 planner_errors_fatal=False)
         return start
 
@@ -131,8 +132,8 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
                    "costmap": str(costmap or cfg.costmap) if (costmap or cfg.costmap) else None,
                    "own_id": OWN_ID, "python": platform.python_version(), "pid": os.getpid(),
                    "started_unix_s": round(time.time(), 3)})
-    loop = CompanionLoop(link, time.monotonic, airport, planning.start_flight(cfg.deadline_s),
-                         planning.approach, cfg.loop, records.write, OWN_ID, cfg.go_around)
+    loop = CompanionLoop(link, time.monotonic, airport, planning.start_flight(cfg.deadline_s, cfg.go_around),
+                         planning.approach, cfg.loop, records.write, OWN_ID)
     status = StatusLine()
     stop = {"signal": None}
 

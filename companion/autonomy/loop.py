@@ -48,7 +48,7 @@ from ..aircraft import ApproachProfile
 from ..airport import Airport, Runway
 from ..link.mavlink import ML
 from ..types import Agent, AircraftState, GuidedTargets, MissionItem
-from .approach import LANDING_ITEM, GoAroundRules, landing_conflict, landing_mission
+from .approach import LANDING_ITEM, landing_mission
 from .pilot import PlannerPilot
 from .records import decision_record, state_record, targets_record
 from .scene import build_scene
@@ -123,14 +123,12 @@ class CompanionLoop:
     def __init__(self, link: Link, clock: Callable[[], float], airport: Airport,
                  start_flight: Callable[[Runway, AircraftState], PlannerPilot],
                  approach: ApproachProfile, config: LoopConfig = LoopConfig(),
-                 emit: Callable[[dict], None] = lambda record: None, own_id: str = "OWN",
-                 go_around: GoAroundRules = GoAroundRules()):
+                 emit: Callable[[dict], None] = lambda record: None, own_id: str = "OWN"):
         self.link = link
         self.clock = clock
         self.airport = airport
         self.start_flight = start_flight
         self.approach = approach
-        self.go_around_rules = go_around
         self.config = config
         self.emit = emit
         self.own_id = own_id
@@ -458,19 +456,21 @@ class CompanionLoop:
             self.link.send_targets(self.last_targets)     # still GUIDED: keep flying the final
 
     def _go_around(self, t: float, why: str) -> None:
-        """Abandon the landing: GUIDED (if not there), the climb-out on the
-        runway heading, then a new pattern. A handover that fails twice
-        stands by instead."""
-        self.go_arounds += 1
-        if why.startswith(("the vehicle did not enter AUTO", "the landing item")):
-            self.handover_failures += 1
-            if self.handover_failures >= 2:
-                self._stand_by(f"handover failed twice ({why})")
-                return
-        if self.link.mode != "GUIDED":
-            self._ask_mode("GUIDED")
+        """A handover that did not happen: the climb-out on the runway heading,
+        then a new pattern; one that fails twice stands by instead."""
+        self.handover_failures += 1
+        if self.handover_failures >= 2:
+            self._stand_by(f"handover failed twice ({why})")
+            return
         self.pilot.go_around(t, why)
         self._pilot_events()
+        self._leave_landing(t, why)
+
+    def _leave_landing(self, t: float, why: str) -> None:
+        """Back to GUIDED (if not there) and flying: the pilot climbs out."""
+        self.go_arounds += 1
+        if self.link.mode != "GUIDED":
+            self._ask_mode("GUIDED")
         self.link.commander.reset_refusals()
         self._go(State.FLYING, f"go around: {why}")
 
@@ -489,12 +489,14 @@ class CompanionLoop:
             return
         if self.link.mode != "AUTO" or landed:
             return
-        # every aircraft heard, not only the planner's nearest: nothing on final goes unseen
-        agents = self.link.traffic.agents(t, own.position, self.link.wind(), self.runway.ident, nearest=None)
-        why = landing_conflict(self.runway, own, agents, self.airport.field_elevation, self.go_around_rules,
-                               self.link.wind())
-        if why:
-            self._go_around(t, why)
+        wind = self.link.wind()
+        # the pilot watches the final against every aircraft heard, not only the planner's nearest
+        step = self.pilot.step(t, own, lambda: self._scene(t, own),
+                               lambda: self.link.traffic.agents(t, own.position, wind, self.runway.ident,
+                                                                nearest=None), wind)
+        if step.go_around:
+            self._pilot_events()
+            self._leave_landing(t, step.go_around)
 
     # -- telling --------------------------------------------------------------------------
     def say(self, severity: int, text: str) -> None:

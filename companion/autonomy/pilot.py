@@ -17,8 +17,9 @@ from typing import Callable
 from ..aircraft import ApproachProfile
 from ..airport import Airport, Runway
 from ..sorts import Decision, Planner, PrimitiveExecutor, PrimitiveSet
-from ..types import AircraftState, GuidedTargets, Scene
-from .approach import climb_out_done, climb_out_targets, missed_approach, short_final
+from ..types import Agent, AircraftState, GuidedTargets, Scene
+from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_conflict, missed_approach,
+                       short_final)
 
 log = logging.getLogger(__name__)
 NEW_PATTERN = "new pattern from here"     # the event replays start a new reference path at
@@ -29,6 +30,7 @@ class PilotStep:
     """What the pilot wants now."""
     targets: GuidedTargets | None = None   # targets to fly (None: keep the current ones)
     hand_over: bool = False                # hand over to the AUTO landing now
+    go_around: str | None = None           # leave the AUTO landing (why): back to GUIDED, climbing out
     decision: Decision | None = None       # the decision made at this step, if any
 
 
@@ -39,6 +41,7 @@ class Landing:
     airport: Airport
     runway: Runway
     approach: ApproachProfile
+    go_around: GoAroundRules = GoAroundRules()
 
 
 class PlannerPilot:
@@ -61,9 +64,13 @@ class PlannerPilot:
         self.events: list[tuple[float, str]] = []
 
     # -- the step -----------------------------------------------------------------------
-    def step(self, t: float, own: AircraftState, scene: Callable[[], Scene]) -> PilotStep:
+    def step(self, t: float, own: AircraftState, scene: Callable[[], Scene],
+             everyone: Callable[[], list[Agent]] | None = None, wind_en=(0.0, 0.0)) -> PilotStep:
+        """`scene` builds the planner's scene (only when a decision is due);
+        `everyone` (default: the scene's others) is every aircraft known, which
+        the watch over the final looks at."""
         if self.handed_over:
-            return PilotStep()
+            return self._watch_final(t, own, scene, everyone, wind_en)
         if self.landing is not None:
             L = self.landing
             elev = L.airport.field_elevation
@@ -85,6 +92,21 @@ class PlannerPilot:
             self.executor.start(decision.action, own)
             self.next_decision = t + self.interval
         return PilotStep(self.executor.targets(t), decision=decision)
+
+    def _watch_final(self, t, own, scene, everyone, wind_en) -> PilotStep:
+        """Handed over, still in the air: another aircraft closing on the final,
+        or the runway occupied as we arrive, is a go-around (the autopilot's
+        own ADS-B avoidance does nothing in the landing stage)."""
+        L = self.landing
+        if L is None or own.alt - L.airport.field_elevation < L.go_around.lowest or t + 1e-9 < self.next_t:
+            return PilotStep()
+        self.next_t = t + self.period_s
+        others = everyone() if everyone is not None else list(scene().others)
+        why = landing_conflict(L.runway, own, others, L.airport.field_elevation, L.go_around, wind_en)
+        if why is None:
+            return PilotStep()
+        self.go_around(t, why)
+        return PilotStep(climb_out_targets(L.runway, L.airport.field_elevation, L.approach), go_around=why)
 
     def decision_due(self, t: float) -> bool:
         return self.next_decision is None or t >= self.next_decision - 1e-9

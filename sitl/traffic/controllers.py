@@ -81,6 +81,12 @@ class TrafficController:
 
     def update(self, t: float, own: AircraftState, view) -> GuidedTargets | None:
         v = self.vehicle
+        if self.landing and isinstance(self.inner, PlannerPilot) and not v.on_ground and v.crash is None:
+            step = self.inner.step(t, own, view.scene, wind_en=view.wind_en)   # the watch over the final
+            if step.go_around:
+                v.autopilot.set_mode("GUIDED", v.sample)
+                self.landing = False
+                return step.targets
         if self.landing:
             if v.landed and self.stopped_at is None:
                 self.stopped_at = t
