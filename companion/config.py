@@ -126,6 +126,19 @@ class Section:
             raise self.error(key, f"{bad[0]!r} is not one of {sorted(choices)}")
         return list(value)
 
+    def icao(self, key: str) -> int | None:
+        """A 24-bit ICAO address written in hex ('A1B2C3'); None when absent or empty."""
+        text = self.string(key, "")
+        if not text:
+            return None
+        try:
+            value = int(text, 16)
+        except ValueError:
+            raise self.error(key, f"expected a 24-bit hex address like 'A1B2C3', got {text!r}") from None
+        if not 0 < value <= 0xFFFFFF:
+            raise self.error(key, f"must be a 24-bit address (1..FFFFFF), got {text!r}")
+        return value
+
     def boolean(self, key: str, default: Any = None, *, required: bool = False) -> bool:
         value = self._get(key, _REQUIRED if required or default is None else default)
         if not isinstance(value, bool):

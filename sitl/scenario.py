@@ -139,15 +139,7 @@ def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) 
         raise s.error("url" if s.has("url") else "port", f"only a mavlink aircraft has a link (controller is {controller!r})")
     if controller != "mavlink" and spawn.on_runway is not None:
         raise s.error("spawn", f"a {controller} aircraft starts in the air (only mavlink aircraft may wait on the runway)")
-    icao = None
-    if s.has("icao"):
-        text = s.string("icao")
-        try:
-            icao = int(text, 16)
-        except ValueError:
-            raise s.error("icao", f"expected a 24-bit hex address like 'A1B2C3', got {text!r}") from None
-        if not 0 < icao <= 0xFFFFFF:
-            raise s.error("icao", f"must be a 24-bit address (1..FFFFFF), got {text!r}")
+    icao = s.icao("icao")
     entry = s.string("entry", "45", choices=("45", "straight_in"))
     runway = None
     if s.has("runway"):

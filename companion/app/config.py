@@ -69,15 +69,7 @@ class CompanionConfig:
         pl.done()
 
         tr = cfg.section("traffic")
-        own = tr.string("own_icao", "")
-        own_icao = None
-        if own:
-            try:
-                own_icao = int(own, 16)
-            except ValueError:
-                raise tr.error("own_icao", f"expected a 24-bit hex address like 'A1B2C3', got {own!r}") from None
-            if not 0 < own_icao <= 0xFFFFFF:
-                raise tr.error("own_icao", f"must be 1..FFFFFF, got {own!r}")
+        own_icao = tr.icao("own_icao")
         traffic = TrafficConfig(
             nearest=tr.integer("nearest", 4, min=1, max=50),
             stale_s=tr.number("stale_s", 5.0, min=0.5, max=60),
