@@ -129,6 +129,14 @@ def build_parser() -> argparse.ArgumentParser:
     ld.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"), default="none")
     ld.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     ld.add_argument("--aircraft-params", type=Path, default=DEFAULT_AIRCRAFT)
+    pf = sub.add_parser("primitive-fidelity",
+                        help="fly every primitive through the guided autopilot in JSBSim; errors against the planner")
+    pf.add_argument("--params", type=Path, default=DEFAULT_SORTS_PARAMS, help="planner parameters (the primitives)")
+    pf.add_argument("--aircraft-params", type=Path, default=DEFAULT_AIRCRAFT)
+    pf.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
+    pf.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    pf.add_argument("--out", type=Path, default=Path("runs/fidelity"),
+                    help="folder for runs.jsonl (one line per flown primitive) and summary.json")
     tb = sub.add_parser("table", help="merge summary.json files into the paper-layout table")
     tb.add_argument("summaries", type=Path, nargs="+", help="summary.json files or run folders")
     tb.add_argument("--out", type=Path, help="write the table here (default: print it)")
@@ -295,6 +303,38 @@ def cmd_landings(args) -> int:
     return 0 if len(ok) == len(rows) else 1
 
 
+def cmd_primitive_fidelity(args) -> int:
+    from sitl.experiments.fidelity import cases, summarise, sweep
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    airport, aircraft = load_airport(args.airport), AircraftParams.load(args.aircraft_params)
+    params = PlannerParams.load(args.params)
+    prims = params.primitives
+    work = cases(prims, aircraft.limits.airspeed_cruise)
+    with tqdm(total=len(work), desc="primitives", unit="run", disable=None, file=sys.stderr) as bar:
+        results = sweep(airport, aircraft, prims, params.executor_lead, work, args.jobs, bar.update)
+    summary = summarise(results, prims)
+    args.out.mkdir(parents=True, exist_ok=True)
+    with (args.out / "runs.jsonl").open("w") as fh:
+        for r in results:
+            fh.write(json.dumps(r) + "\n")
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    o = summary["overall"]
+    print(f"{len(results)} runs: end error median {o['all']['end_error_m_median']} m "
+          f"(p90 {o['all']['end_error_m_p90']} m), track error median {o['all']['track_error_m_median']} m; "
+          f"steady air from its own speed: end error median {o['steady']['end_error_m_median']} m; "
+          f"{len(summary['cannot_fly'])} primitives it cannot fly -> {args.out}")
+    print("| family | steady: end error median / p90 (m) | all: end / track median (m) |")
+    print("|---|---|---|")
+    for name, f in summary["families"].items():
+        print(f"| {name} | {f['steady']['end_error_m_median']} / {f['steady']['end_error_m_p90']} | "
+              f"{f['all']['end_error_m_median']} / {f['all']['track_error_m_median']} |")
+    for u in summary["cannot_fly"]:
+        p = u["primitive"]
+        print(f"cannot fly: {p['airspeed_kt']:.0f} kt, bank {p['bank_deg']:+.0f}, {p['climb_rate_fpm']:+.0f} ft/min: {u['why']}")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from sitl.experiments.bench import bench
     print(json.dumps(bench(args.aircraft, args.sim_seconds), indent=2))
@@ -306,7 +346,7 @@ def main(argv=None) -> int:
     setup_logging(args.verbose)
     commands = {"selfplay": cmd_selfplay, "table": cmd_table, "traffic": cmd_traffic,
                 "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench,
-                "landings": cmd_landings}
+                "landings": cmd_landings, "primitive-fidelity": cmd_primitive_fidelity}
     from companion.link.mavlink import LinkError
     from sitl.vehicle.jsbsim_fdm import FdmError
     return run_main("sitl", lambda: commands[args.command](args), (LinkError, FdmError))

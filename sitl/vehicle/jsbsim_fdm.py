@@ -143,6 +143,10 @@ class JSBSimFDM:
                   wind_en=(0.0, 0.0)) -> None:
         """Trimmed, wings-level flight at `cas` (calibrated m/s) and `alt` m MSL."""
         f = self._initial(east, north, alt, heading, cas)
+        for name in _CONTROL_PROPERTIES:     # a new start inherits no controls or wind of a flight before
+            f[name] = 0.0
+        self._last_controls = {}
+        self.set_wind((0.0, 0.0))            # the trim is in still air; the wind is added after it
         f["ic/h-sl-ft"] = units.m_to_ft(alt)
         f.run_ic()
         f["propulsion/set-running"] = -1

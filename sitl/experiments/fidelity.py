@@ -1,0 +1,172 @@
+"""`sitl primitive-fidelity`: how well the aircraft flies the planner's
+primitives.
+
+Each primitive is flown for its 20 s by the c172p through the guided
+autopilot, exactly as in-process traffic flies it (the PrimitiveExecutor's
+targets, asked once a second), from a trimmed, wings-level start, in a few
+winds and from two start speeds: the primitive's own airspeed (steady) and
+cruise (a speed change on top). The flown track is compared, second by
+second, with the one the planner predicted from the same start state:
+
+    end error     distance between the flown and the predicted positions at 20 s
+    track error   the mean of that distance over the 20 one-second samples
+
+and what the aircraft reached against what the primitive asked (climb rate,
+airspeed at the end). A primitive the aircraft cannot fly is one whose climb
+rate it reaches less than `CLIMB_REACHED` of, or whose airspeed it is more
+than `SPEED_MISSED_KT` off at the end, in steady air from its own speed.
+"""
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion import units
+from companion.airport import Airport
+from companion.geo import wind_vector
+from companion.sorts import PrimitiveExecutor, PrimitiveSet
+from companion.types import AircraftState
+
+from sitl.vehicle.aircraft_params import AircraftParams
+from sitl.vehicle.jsbsim_fdm import FdmError
+from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
+
+START_HEIGHT_FT = 3000            # above the field: room for 20 s at 1000 ft/min down
+CLIMB_REACHED = 0.7               # the climb rate reached at least this fraction of the primitive's ...
+SPEED_MISSED_KT = 5.0             # ... and the airspeed within this at the end, or it cannot be flown
+WINDS = ((0.0, 0.0), (0.0, 10.0), (90.0, 10.0))    # (from, relative to the start heading deg; kt)
+
+
+@dataclass(frozen=True)
+class FidelityCase:
+    action: int
+    start_airspeed: float         # m/s (calibrated at the trim)
+    wind_relative_deg: float
+    wind_kt: float
+
+
+def fly_case(vehicle: JSBSimVehicle, airport: Airport, prims: PrimitiveSet, lead_s: float,
+             case: FidelityCase, heading: float = 0.0) -> dict:
+    """Fly one primitive from a trimmed start; compare with its prediction."""
+    wind = wind_vector(heading + math.radians(case.wind_relative_deg), units.kt_to_mps(case.wind_kt))
+    alt0 = airport.field_elevation + units.ft_to_m(START_HEIGHT_FT)
+    vehicle.start_air(AircraftState(0.0, 0.0, 0.0, alt0, heading, case.start_airspeed), wind)
+    s0 = vehicle.state
+    ex = PrimitiveExecutor(prims, lead_s)
+    ex.start(case.action, s0)
+    flown = [s0.position]
+    climbs, speeds = [], []
+    for k in range(int(round(prims.duration))):
+        vehicle.set_targets(ex.targets(s0.t + k))
+        vehicle.step(1.0, wind)
+        s = vehicle.state
+        flown.append(s.position)
+        climbs.append(s.climb_rate)
+        speeds.append(vehicle.sample.cas)
+    flown = np.array(flown)
+    pos, _ = prims.rollout(s0.east, s0.north, s0.alt, s0.heading, wind)
+    t_pred = np.concatenate([[0.0], prims.times])          # the prediction at the flown seconds
+    predicted = np.stack([np.interp(np.arange(len(flown)), t_pred, pos[0, case.action, :, k])
+                          for k in range(3)], axis=1)
+    d = flown - predicted
+    dist = np.sqrt(np.sum(d ** 2, axis=1))
+    commanded_climb = float(prims.climb_rate[case.action])
+    reached_climb = float(np.max(climbs)) if commanded_climb > 0 else float(np.min(climbs))
+    return {
+        "action": case.action, "primitive": prims.describe(case.action),
+        "family": int(prims.family[case.action]),
+        "start_airspeed_kt": round(units.mps_to_kt(case.start_airspeed), 1),
+        "wind_relative_deg": case.wind_relative_deg, "wind_kt": case.wind_kt,
+        "end_error_m": round(float(dist[-1]), 1),
+        "end_error_horizontal_m": round(float(np.hypot(*d[-1, :2])), 1),
+        "end_error_vertical_m": round(float(d[-1, 2]), 1),
+        "track_error_m": round(float(dist[1:].mean()), 1),
+        "climb_fpm_commanded": round(units.mps_to_fpm(commanded_climb)),
+        "climb_fpm_reached": round(units.mps_to_fpm(reached_climb)),
+        "airspeed_kt_commanded": round(units.mps_to_kt(float(prims.airspeed[case.action])), 1),
+        "airspeed_kt_end": round(units.mps_to_kt(speeds[-1]), 1),
+        "crashed": vehicle.crash is not None,
+    }
+
+
+def cannot_fly(r: dict) -> str | None:
+    """Why the aircraft cannot fly this primitive (steady air, from its own speed), or None."""
+    c = r["climb_fpm_commanded"]
+    if c != 0 and abs(r["climb_fpm_reached"]) < CLIMB_REACHED * abs(c):
+        return f"reached {r['climb_fpm_reached']} of {c} ft/min"
+    if abs(r["airspeed_kt_end"] - r["airspeed_kt_commanded"]) > SPEED_MISSED_KT:
+        return f"{r['airspeed_kt_end']} kt at the end, not {r['airspeed_kt_commanded']}"
+    return None
+
+
+def cases(prims: PrimitiveSet, cruise: float, actions=None) -> list[FidelityCase]:
+    actions = range(prims.size) if actions is None else actions
+    out = []
+    for a in actions:
+        for rel, kt in WINDS:
+            for v0 in (float(prims.airspeed[a]), cruise):
+                out.append(FidelityCase(int(a), v0, rel, kt))
+    return out
+
+
+_STATE: dict = {}
+
+
+def _init(airport: Airport, params: AircraftParams, prims: PrimitiveSet, lead_s: float) -> None:
+    _STATE.update(airport=airport, params=params, prims=prims, lead_s=lead_s,
+                  vehicle=JSBSimVehicle("FID", params, airport, seed=1))
+
+
+def _work(case: FidelityCase) -> dict:
+    s = _STATE
+    try:
+        return fly_case(s["vehicle"], s["airport"], s["prims"], s["lead_s"], case)
+    except FdmError:
+        # JSBSim's trim now and then fails on a model that has flown before; a fresh one trims
+        s["vehicle"] = JSBSimVehicle("FID", s["params"], s["airport"], seed=1)
+        return fly_case(s["vehicle"], s["airport"], s["prims"], s["lead_s"], case)
+
+
+def sweep(airport: Airport, params: AircraftParams, prims: PrimitiveSet, lead_s: float,
+          case_list: list[FidelityCase], jobs: int = 1, progress=None) -> list[dict]:
+    if jobs <= 1:
+        _init(airport, params, prims, lead_s)
+        out = []
+        for c in case_list:
+            out.append(_work(c))
+            if progress:
+                progress()
+        return out
+    ctx = mp.get_context("fork")
+    with ctx.Pool(jobs, initializer=_init, initargs=(airport, params, prims, lead_s)) as pool:
+        out = []
+        for r in pool.imap(_work, case_list, chunksize=4):
+            out.append(r)
+            if progress:
+                progress()
+    return out
+
+
+def summarise(results: list[dict], prims: PrimitiveSet) -> dict:
+    """Per turn family (airspeed and bank) and overall: the median and 90th
+    percentile end and track errors, steady air from the primitive's own
+    speed apart from the rest; and the primitives it cannot fly."""
+    def stats(rows):
+        e = np.array([r["end_error_m"] for r in rows])
+        tr = np.array([r["track_error_m"] for r in rows])
+        return {"runs": len(rows), "end_error_m_median": round(float(np.median(e)), 1),
+                "end_error_m_p90": round(float(np.percentile(e, 90)), 1),
+                "track_error_m_median": round(float(np.median(tr)), 1)}
+    steady = [r for r in results if r["wind_kt"] == 0 and r["start_airspeed_kt"] == r["airspeed_kt_commanded"]]
+    families = {}
+    for f in sorted({r["family"] for r in results}):
+        rows = [r for r in results if r["family"] == f]
+        a = rows[0]["primitive"]
+        families[f"{a['airspeed_kt']:.0f} kt, bank {a['bank_deg']:+.0f}"] = {
+            "steady": stats([r for r in rows if r in steady]), "all": stats(rows)}
+    unflyable = sorted({(r["action"], why) for r in steady if (why := cannot_fly(r))})
+    return {"overall": {"steady": stats(steady), "all": stats(results)}, "families": families,
+            "cannot_fly": [{"action": a, "primitive": prims.describe(a), "why": w} for a, w in unflyable]}
