@@ -99,7 +99,7 @@ class GuidedTargets:
     43000 airspeed, 43001 altitude with climb rate, 43002 heading with a
     lateral-acceleration limit)."""
 
-    airspeed: float            # m/s
+    airspeed: float            # m/s, true (an autopilot wants it as EAS/CAS: converted at its door)
     climb_rate: float          # m/s magnitude used to reach `altitude`
     altitude: float            # m MSL
     heading: float             # rad compass

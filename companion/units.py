@@ -80,3 +80,25 @@ def wrap_2pi(angle):
 def heading_deg(rad: float) -> float:
     """Compass heading in degrees [0, 360) for a person to read."""
     return math.degrees(wrap_2pi(rad))
+
+
+# -- the air: ISA troposphere ------------------------------------------------------
+_ISA_LAPSE = 2.25577e-5          # 1/m, (0.0065 K/m) / 288.15 K
+_ISA_EXPONENT = 4.25588          # g / (R * lapse) - 1
+
+
+def density_ratio(alt_m):
+    """sigma = rho / rho0 of the ISA troposphere at `alt_m` m (pressure altitude ~ MSL)."""
+    return (1.0 - _ISA_LAPSE * np.asarray(alt_m, dtype=float)) ** _ISA_EXPONENT
+
+
+def tas_to_eas(tas, alt_m):
+    """True airspeed -> equivalent airspeed (what ArduPlane's airspeed targets and a
+    light aircraft's airspeed indicator mean; EAS ~ CAS below ~200 kt)."""
+    out = tas * np.sqrt(density_ratio(alt_m))
+    return float(out) if np.ndim(out) == 0 else out
+
+
+def eas_to_tas(eas, alt_m):
+    out = eas / np.sqrt(density_ratio(alt_m))
+    return float(out) if np.ndim(out) == 0 else out

@@ -147,6 +147,14 @@ def test_an_airspeed_inside_the_limits_is_sent_as_asked(cmd, link):
     assert sent_targets(cmd, link, airspeed=22.0)[SPEED].param2 == pytest.approx(22.0, **FLOAT32)
 
 
+def test_the_true_airspeed_goes_out_as_equivalent_airspeed_at_the_aircrafts_altitude(cmd, link):
+    """ArduPlane holds EAS: 50 m/s true at 1500 m MSL is 46.5 m/s equivalent (ISA)."""
+    cmd.send_targets(targets(airspeed=50.0), HOME_ALT, altitude=1500.0)
+    speed = {m.command: m for m in link.sent()}[SPEED]
+    assert speed.param2 == pytest.approx(50.0 * math.sqrt((1 - 2.25577e-5 * 1500.0) ** 4.25588), rel=1e-5)
+    assert 46.0 < speed.param2 < 47.0
+
+
 # -- ACKs --------------------------------------------------------------------------------
 
 def test_on_ack_matches_by_command_and_counts_the_result_by_name(cmd, link):

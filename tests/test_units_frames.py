@@ -67,3 +67,12 @@ def test_trajair_runway_frame_round_trip_and_axes():
 def test_wind_vector_uses_the_from_convention():
     we, wn = wind_vector(math.radians(270.0), 10.0)   # a west wind blows toward the east
     assert we == pytest.approx(10.0) and wn == pytest.approx(0.0, abs=1e-9)
+
+
+def test_true_and_equivalent_airspeed_by_the_isa():
+    from companion.units import density_ratio, eas_to_tas, tas_to_eas
+    assert density_ratio(0.0) == pytest.approx(1.0)
+    assert density_ratio(3048.0) == pytest.approx(0.7386, abs=2e-4)        # 10,000 ft: 0.7386 (ISA table)
+    assert tas_to_eas(50.0, 0.0) == pytest.approx(50.0)
+    assert tas_to_eas(50.0, 3048.0) == pytest.approx(50.0 * math.sqrt(0.7386), rel=2e-4)
+    assert eas_to_tas(tas_to_eas(61.7, 1200.0), 1200.0) == pytest.approx(61.7)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from ..types import GuidedTargets, MissionItem
-from ..units import G
+from ..units import G, tas_to_eas
 from .mavlink import ML
 
 log = logging.getLogger(__name__)
@@ -128,10 +128,13 @@ class Commander:
             if self.queue and self.queue[0][0] == command:
                 break
 
-    def send_targets(self, targets: GuidedTargets, home_alt: float) -> None:
-        """The three GUIDED targets (ArduPlane 43000-43002)."""
+    def send_targets(self, targets: GuidedTargets, home_alt: float, altitude: float | None = None) -> None:
+        """The three GUIDED targets (ArduPlane 43000-43002). The airspeed is
+        true; ArduPlane holds equivalent airspeed, so it goes out as EAS at
+        `altitude` (m MSL, the aircraft's now)."""
         lim = self.limits
-        airspeed = min(max(targets.airspeed, lim.airspeed_min + 0.01), lim.airspeed_max - 0.01)
+        eas = tas_to_eas(targets.airspeed, altitude) if altitude is not None else targets.airspeed
+        airspeed = min(max(eas, lim.airspeed_min + 0.01), lim.airspeed_max - 0.01)
         self.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, ML.MAV_FRAME_GLOBAL,
                          ML.SPEED_TYPE_AIRSPEED, airspeed, 0.0)
         self.command_int(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT,

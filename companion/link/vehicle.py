@@ -386,7 +386,8 @@ class MavlinkVehicle:
 
     def send_targets(self, targets: GuidedTargets) -> None:
         home = self.home_alt if self.home_alt is not None else 0.0
-        self.commander.send_targets(targets, home)
+        alt = self.ownship.fix.alt if self.ownship.fix is not None else None
+        self.commander.send_targets(targets, home, alt)
 
     def set_mode(self, name: str) -> None:
         self.commander.set_mode(PLANE_MODES[name])

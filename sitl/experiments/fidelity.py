@@ -31,7 +31,6 @@ from companion.sorts import PrimitiveExecutor, PrimitiveSet
 from companion.types import AircraftState
 
 from sitl.vehicle.aircraft_params import AircraftParams
-from sitl.vehicle.jsbsim_fdm import FdmError
 from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
 
 START_HEIGHT_FT = 3000            # above the field: room for 20 s at 1000 ft/min down
@@ -65,7 +64,7 @@ def fly_case(vehicle: JSBSimVehicle, airport: Airport, prims: PrimitiveSet, lead
         s = vehicle.state
         flown.append(s.position)
         climbs.append(s.climb_rate)
-        speeds.append(vehicle.sample.cas)
+        speeds.append(s.airspeed)              # true, as the primitive's
     flown = np.array(flown)
     pos, _ = prims.rollout(s0.east, s0.north, s0.alt, s0.heading, wind)
     t_pred = np.concatenate([[0.0], prims.times])          # the prediction at the flown seconds
@@ -87,7 +86,7 @@ def fly_case(vehicle: JSBSimVehicle, airport: Airport, prims: PrimitiveSet, lead
         "climb_fpm_commanded": round(units.mps_to_fpm(commanded_climb)),
         "climb_fpm_reached": round(units.mps_to_fpm(reached_climb)),
         "airspeed_kt_commanded": round(units.mps_to_kt(float(prims.airspeed[case.action])), 1),
-        "airspeed_kt_end": round(units.mps_to_kt(speeds[-1]), 1),
+        "airspeed_kt_end": round(units.mps_to_kt(speeds[-1]), 1),      # true airspeed, as the primitive's
         "crashed": vehicle.crash is not None,
     }
 
@@ -116,18 +115,19 @@ _STATE: dict = {}
 
 
 def _init(airport: Airport, params: AircraftParams, prims: PrimitiveSet, lead_s: float) -> None:
-    _STATE.update(airport=airport, params=params, prims=prims, lead_s=lead_s,
-                  vehicle=JSBSimVehicle("FID", params, airport, seed=1))
+    _STATE.update(airport=airport, params=params, prims=prims, lead_s=lead_s)
 
 
 def _work(case: FidelityCase) -> dict:
+    """Each case on a model of its own: a JSBSim model re-trimmed after a
+    flight trims to a slightly different state (and now and then not at
+    all), which would make a run depend on the one before it."""
     s = _STATE
+    vehicle = JSBSimVehicle("FID", s["params"], s["airport"], seed=1)
     try:
-        return fly_case(s["vehicle"], s["airport"], s["prims"], s["lead_s"], case)
-    except FdmError:
-        # JSBSim's trim now and then fails on a model that has flown before; a fresh one trims
-        s["vehicle"] = JSBSimVehicle("FID", s["params"], s["airport"], seed=1)
-        return fly_case(s["vehicle"], s["airport"], s["prims"], s["lead_s"], case)
+        return fly_case(vehicle, s["airport"], s["prims"], s["lead_s"], case)
+    finally:
+        vehicle.close()
 
 
 def sweep(airport: Airport, params: AircraftParams, prims: PrimitiveSet, lead_s: float,

@@ -146,6 +146,9 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             proc.stop()
         for ep in endpoints.values():
             ep.close()
+        for a in world.aircraft.values():
+            if hasattr(a.fdm, "close"):
+                a.fdm.close()
     out = _episode_record(setup, world, records, separation, controllers, companions, paths, runway,
                           wind_from, wind_speed, seed, episode, jsbsim)
     for a in out["agents"]:          # a companion the sim stopped waiting for flew out of lockstep

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import math
+import shutil
 import tempfile
 from dataclasses import dataclass
 
@@ -126,6 +127,10 @@ class JSBSimFDM:
             if not pm.hasNode(name):
                 raise FdmError(f"model {params.model!r} lacks property {name}")
         self.agl_ft_node = pm.get_node("position/h-agl-ft")   # read every step: cached
+
+    def close(self) -> None:
+        """Remove the model's scratch output folder."""
+        shutil.rmtree(self._outdir, ignore_errors=True)
 
     # -- starting ------------------------------------------------------------
     def _initial(self, east, north, alt, heading, cas):

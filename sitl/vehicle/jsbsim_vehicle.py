@@ -4,11 +4,11 @@ and what a MAVLink endpoint commands (modes, targets, mission, arming)."""
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 
 from companion.airport import Airport
 from companion.types import AircraftState, GuidedTargets
-from companion.units import FT_M
-from companion.units import wrap_2pi
+from companion.units import FT_M, tas_to_eas, wrap_2pi
 
 from sitl.vehicle.aircraft_params import AircraftParams
 from sitl.vehicle.autopilot import GuidedAutopilot
@@ -34,6 +34,9 @@ class JSBSimVehicle:
         self._sample: FdmSample | None = None
         self._state: AircraftState | None = None
         self._steps = 0
+
+    def close(self) -> None:
+        self.fdm.close()
 
     # -- starting -------------------------------------------------------------------
     def start_air(self, state: AircraftState, wind_en=(0.0, 0.0), mode: str = "GUIDED") -> None:
@@ -70,8 +73,11 @@ class JSBSimVehicle:
         return self._state
 
     def set_targets(self, targets: GuidedTargets | None) -> None:
+        """Targets from an in-process controller; the airspeed is true, the
+        autopilot holds calibrated (~equivalent) airspeed at this altitude."""
         if targets is not None and self.autopilot.mode == "GUIDED":
-            self.autopilot.set_targets(targets)
+            eas = tas_to_eas(targets.airspeed, self.state.alt)
+            self.autopilot.set_targets(replace(targets, airspeed=eas))
 
     @property
     def on_ground(self) -> bool:
