@@ -1,6 +1,7 @@
 """What the companion must know of its aircraft type (params/aircraft/*.toml):
-the approach it hands over to the autopilot's AUTO landing, and the
-go-around it flies itself.
+the approach it hands over to the autopilot's AUTO landing, the go-around
+it flies itself, and its performance: which primitives it can fly and how
+it (with its autopilot) responds to new targets.
 
 The SITL reads the same file for the flight model and the autopilot; the
 keys read here are this module's, the rest are the SITL's.
@@ -9,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
+
+import numpy as np
 
 from . import units
 from .config import Section, load_toml, params_path
@@ -46,6 +49,59 @@ class ApproachProfile:
         profile = ApproachProfile.from_section(cfg.section("landing"))
         pattern = cfg.section("pattern", required=False)
         return replace(profile, base_extension=pattern_extension(pattern))
+
+
+@dataclass(frozen=True)
+class Response:
+    """How the aircraft, flown by its autopilot, takes up a primitive's new
+    targets: first-order lags of the bank, the airspeed and the climb rate
+    (time constants measured by `sitl primitive-fidelity --fit`)."""
+    bank_tau_s: float
+    speed_tau_s: float
+    climb_tau_s: float
+    substep_s: float = 0.25           # the rollouts' integration step
+
+
+@dataclass(frozen=True)
+class Performance:
+    """What a planner may ask of the type: the climb it makes at each
+    airspeed (interpolated), the descent, and its response."""
+    climb_speeds: tuple[float, ...]   # m/s (true)
+    max_climbs: tuple[float, ...]     # m/s at those speeds
+    max_descent: float                # m/s (positive)
+    response: Response
+
+    def max_climb(self, airspeed):
+        return np.interp(airspeed, self.climb_speeds, self.max_climbs)
+
+    def can_fly(self, airspeed, climb_rate, tolerance: float = 0.05):
+        """Within the envelope (a little slack for the primitives' round numbers)."""
+        return ((climb_rate <= self.max_climb(airspeed) * (1 + tolerance) + 1e-9)
+                & (-climb_rate <= self.max_descent * (1 + tolerance) + 1e-9))
+
+    @staticmethod
+    def from_section(sec: Section) -> "Performance":
+        table = sec.get_list("max_climb_fpm_by_airspeed_kt", required=True)
+        if (not isinstance(table, list) or len(table) < 1
+                or not all(isinstance(r, list) and len(r) == 2 and all(isinstance(x, (int, float)) and not
+                                                                      isinstance(x, bool) for x in r) for r in table)):
+            raise sec.error("max_climb_fpm_by_airspeed_kt", f"expected [[kt, ft/min], ...], got {table!r}")
+        table = sorted((float(k), float(f)) for k, f in table)
+        if any(k <= 0 or f <= 0 for k, f in table):
+            raise sec.error("max_climb_fpm_by_airspeed_kt", "airspeeds and climbs must be positive")
+        response = Response(sec.number("bank_time_constant_s", required=True, min=0.0, max=10.0),
+                            sec.number("speed_time_constant_s", required=True, min=0.0, max=60.0),
+                            sec.number("climb_time_constant_s", required=True, min=0.0, max=30.0))
+        perf = Performance(tuple(units.kt_to_mps(k) for k, _ in table),
+                           tuple(units.fpm_to_mps(f) for _, f in table),
+                           units.fpm_to_mps(sec.number("max_descent_fpm", required=True, min=100, max=10000)),
+                           response)
+        sec.done()
+        return perf
+
+    @staticmethod
+    def load(path: str | Path = DEFAULT_AIRCRAFT) -> "Performance":
+        return Performance.from_section(load_toml(path).section("performance"))
 
 
 def pattern_extension(pattern: Section) -> float:

@@ -126,6 +126,13 @@ class Section:
             raise self.error(key, f"{bad[0]!r} is not one of {sorted(choices)}")
         return list(value)
 
+    def get_list(self, key: str, default: Any = None, *, required: bool = False) -> list:
+        """A raw list (the caller checks its shape and names the key on error)."""
+        value = self._get(key, _REQUIRED if required or default is None else default)
+        if not isinstance(value, list):
+            raise self.error(key, f"expected a list, got {value!r}")
+        return value
+
     def icao(self, key: str) -> int | None:
         """A 24-bit ICAO address written in hex ('A1B2C3'); None when absent or empty."""
         text = self.string(key, "")

@@ -13,6 +13,7 @@ from tqdm import tqdm
 
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.cli_util import run_main, setup_logging
+from companion.aircraft import Performance
 from companion.sorts.costmap import CostMap
 from companion.sorts import PlannerParams, make_social
 from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
@@ -135,6 +136,10 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--aircraft-params", type=Path, default=DEFAULT_AIRCRAFT)
     pf.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     pf.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    pf.add_argument("--ideal", action="store_true",
+                    help="predict with the ideal primitives (no aircraft response, every primitive flyable)")
+    pf.add_argument("--fit", action="store_true",
+                    help="also fit the response's time constants to the flights (for the aircraft file)")
     pf.add_argument("--out", type=Path, default=Path("runs/fidelity"),
                     help="folder for runs.jsonl (one line per flown primitive) and summary.json")
     tb = sub.add_parser("table", help="merge summary.json files into the paper-layout table")
@@ -179,7 +184,10 @@ def cmd_selfplay(args) -> int:
         if args.world == "mavlink":          # the companions load the very map the in-process planners use
             costmap_file = (args.out / "costmap.npz").resolve()
             costmap.save(costmap_file)
-        setup = Setup(airport, rules, params, config, costmap, planner, pilots, args.world,
+        # on c172p dynamics the planners know the type: what it can fly, how it responds
+        run_params = (params if args.world == "kinematic"
+                      else params.for_aircraft(Performance.load(args.aircraft_params)))
+        setup = Setup(airport, rules, run_params, config, costmap, planner, pilots, args.world,
                       AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
                       args.companions, out.resolve(), costmap_file, args.params.resolve())
         t0 = now()
@@ -304,16 +312,26 @@ def cmd_landings(args) -> int:
 
 
 def cmd_primitive_fidelity(args) -> int:
+    import numpy as np
     from sitl.experiments.fidelity import cases, summarise, sweep
     if args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    from companion.aircraft import Performance
     airport, aircraft = load_airport(args.airport), AircraftParams.load(args.aircraft_params)
     params = PlannerParams.load(args.params)
-    prims = params.primitives
-    work = cases(prims, aircraft.limits.airspeed_cruise)
+    performance = Performance.load(args.aircraft_params)
+    ideal = params.primitives
+    prims = ideal if args.ideal else ideal.for_aircraft(performance)
+    work = cases(ideal, aircraft.limits.airspeed_cruise)
     with tqdm(total=len(work), desc="primitives", unit="run", disable=None, file=sys.stderr) as bar:
         results = sweep(airport, aircraft, prims, params.executor_lead, work, args.jobs, bar.update)
     summary = summarise(results, prims)
+    summary["predicted_with"] = "ideal primitives" if args.ideal else f"{args.aircraft_params} [performance]"
+    summary["not_in_the_envelope"] = [prims.describe(int(a)) for a in np.flatnonzero(~prims.flyable)]
+    if args.fit:
+        from sitl.experiments.fidelity import fit_response
+        summary["response_fit"] = fit_response(results, ideal, performance)
+        print(f"response fit: {summary['response_fit']}")
     args.out.mkdir(parents=True, exist_ok=True)
     with (args.out / "runs.jsonl").open("w") as fh:
         for r in results:

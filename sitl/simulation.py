@@ -21,6 +21,7 @@ import numpy as np
 
 from companion import units
 from companion.airport import PatternRules
+from companion.aircraft import Performance
 from companion.autonomy.monitor import SeparationMonitor
 from companion.trajair import wind_components, write_trajair_file
 from companion.types import AircraftState
@@ -122,7 +123,7 @@ class Simulation:
         from companion.autonomy.pilot import Landing, PlannerPilot
         from companion.sorts import PlannerParams, PlanningContext, make_planner
         if self._planning is None:
-            params = PlannerParams.load()
+            params = PlannerParams.load().for_aircraft(Performance.load(sc.aircraft_params.source))
             self._planning = (params, PlanningContext(params, ap, PatternRules.load()))
         params, ctx = self._planning
         # the type's pattern (the downwind extended), also after a go-around

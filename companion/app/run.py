@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..aircraft import ApproachProfile
+from ..aircraft import ApproachProfile, Performance
 from ..airport import Airport, PatternRules, Runway, load_airport
 from ..autonomy.approach import GoAroundRules
 from ..autonomy.loop import CompanionLoop, State
@@ -46,7 +46,7 @@ class Planning:
     def from_files(airport: Path, rules: Path, params: Path, aircraft: Path, costmap: Path | None,
                    planner: str) -> "Planning":
         ap = load_airport(airport)
-        pr = PlannerParams.load(params)
+        pr = PlannerParams.load(params).for_aircraft(Performance.load(aircraft))   # what this type can fly
         cm = CostMap.load(costmap, ap, pr.costmap) if costmap else None
         ctx = PlanningContext(pr, ap, PatternRules.load(rules), cm)
         return Planning(ap, ctx.rules, pr, ApproachProfile.load(aircraft), ctx, make_planner(planner, ctx))

@@ -25,6 +25,6 @@ class AblationPlanner:
         pos, _, p_r = self.ctx.reference_prior(scene.ego, scene.wind_en)
         p_s = self.ctx.social.action_distributions(scene, [0], pos[None])[0]
         score = self.lam * p_r + (1.0 - self.lam) * p_s
-        a = int(np.argmax(score))
+        a = int(np.argmax(np.where(self.ctx.primitives.flyable, score, -np.inf)))
         root = RootSummary.of(np.zeros(len(score)), score, p_s, p_r, np.ones(len(score), bool))
         return Decision(a, timer() - t0, 0, float(score[a]), root=root)

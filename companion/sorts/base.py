@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -58,6 +58,11 @@ class PlannerParams:
     ablation_lambda: float
     costmap: CostMapParams
     source: str
+
+    def for_aircraft(self, performance) -> "PlannerParams":
+        """The same planner for a type: its primitives those it can fly, its
+        rollouts with its response (companion.aircraft.Performance)."""
+        return replace(self, primitives=self.primitives.for_aircraft(performance))
 
     @staticmethod
     def load(path: str | Path = DEFAULT_SORTS_PARAMS) -> "PlannerParams":
@@ -217,17 +222,16 @@ class PlanningContext:
     def reference_prior(self, agent: Agent, wind_en=(0.0, 0.0)):
         """The agent's primitives from its state, (A, T+1, 3) tracks and
         (A, T+1) headings, with p_r: how well each follows its reference."""
-        s = agent.state
-        pos, hdg = self.primitives.rollout(s.east, s.north, s.alt, s.heading, wind_en)
+        pos, hdg = self.primitives.rollout_state(agent.state, wind_en)
         k = self.progress(agent)
-        return pos[0], hdg[0], self.reference.action_distribution(self.reference_path(agent), k,
-                                                                   pos[0], hdg[0])
+        return pos, hdg, self.reference.action_distribution(self.reference_path(agent), k, pos, hdg)
 
     def reference_action(self, scene: Scene) -> int:
         """The primitive that best follows the ego's reference: what an
         aircraft flies when the planner cannot answer (error or deadline)."""
         check_scene(scene, self)
-        return int(np.argmax(self.reference_prior(scene.ego, scene.wind_en)[2]))
+        p_r = self.reference_prior(scene.ego, scene.wind_en)[2]
+        return int(np.argmax(np.where(self.primitives.flyable, p_r, -1.0)))
 
     def forget(self, agent_id: str) -> None:
         self._paths.pop(agent_id, None)

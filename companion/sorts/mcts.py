@@ -91,13 +91,13 @@ class _Background:
             agents = self._states[-1]
             scene = Scene(self.scene.time + prims.duration * len(self._tracks), agents[0],
                           tuple(agents[1:]), self.scene.wind_en)
-            rolls = [prims.rollout(a.state.east, a.state.north, a.state.alt, a.state.heading,
-                                   scene.wind_en) for a in (agents[i] for i in self.indices)]
+            rolls = [tuple(x[None] for x in prims.rollout_state(a.state, scene.wind_en))
+                     for a in (agents[i] for i in self.indices)]
             p = self.ctx.social.action_distributions(scene, self.indices,
                                                      np.stack([r[0][0] for r in rolls]))
             nxt, tr, likely = list(agents), [], []
             for row, i in enumerate(self.indices):
-                a = int(np.argmax(p[row]))
+                a = int(np.argmax(np.where(prims.flyable, p[row], -1.0)))   # what it can fly
                 s = agents[i].state
                 pos, hdg = rolls[row]
                 nxt[i] = Agent(agents[i].id, end_state(prims, a, s, pos[0, a], hdg[0, a]),
@@ -314,8 +314,7 @@ class SortsPlanner:
                                                      self.ctx.airport.field_elevation)[0])
 
     def _rollout(self, s: AircraftState):
-        pos, hdg = self.ctx.primitives.rollout(s.east, s.north, s.alt, s.heading, self._scene.wind_en)
-        return pos[0], hdg[0]
+        return self.ctx.primitives.rollout_state(s, self._scene.wind_en)
 
     def _partner_move(self, node: _Node, pos, hdg, p_s):
         """The partner's primitives from its state at an ego node, with its
@@ -395,7 +394,7 @@ class SortsPlanner:
         before_gate = (gate[:, None] == 0) | (j < gate[:, None])
         low = (pos[:, :, 2] < ctx.floor()) & before_gate
         far = (pos[:, 1:, 0] ** 2 + pos[:, 1:, 1] ** 2).max(axis=1) > ctx.params.offtrack_radius ** 2
-        return ~low[:, 1:].any(axis=1) & ~far
+        return ~low[:, 1:].any(axis=1) & ~far & ctx.primitives.flyable
 
     def _clear_of(self, pos: np.ndarray, others: np.ndarray) -> np.ndarray:
         """(A,) True where primitive tracks lose separation with any of `others`."""

@@ -13,15 +13,17 @@ start states in one call.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from .. import units
+from ..aircraft import Performance, Response
 from ..config import Section, load_toml, params_path
 from ..kinematics import arc_offsets, body_to_local, turn_rate
 from ..types import AircraftState, GuidedTargets
+from ..units import G
 
 DEFAULT_SORTS_PARAMS = params_path("sorts.toml")
 
@@ -33,8 +35,13 @@ class PrimitiveSet:
     climb_rate: np.ndarray    # (A,) m/s
     duration: float           # s
     times: np.ndarray         # (T,) sample times in (0, duration]
+    response: Response | None = None      # an aircraft's lags (None: the ideal, instant kinematic model)
+    flyable: np.ndarray | None = None     # (A,) bool: within the aircraft's envelope (None: all)
 
     def __post_init__(self):
+        object.__setattr__(self, "_cache", {})
+        if self.flyable is None:
+            object.__setattr__(self, "flyable", np.ones(len(self.airspeed), dtype=bool))
         vh = np.sqrt(self.airspeed ** 2 - self.climb_rate ** 2)
         omega = turn_rate(vh, self.bank)
         fwd, right = arc_offsets(vh[:, None], omega[:, None], self.times[None, :])
@@ -91,6 +98,13 @@ class PrimitiveSet:
         times = interval * np.arange(1, int(round(steps)) + 1)
         return PrimitiveSet(v.ravel(), b.ravel(), c.ravel(), duration, times)
 
+    def for_aircraft(self, performance: Performance) -> "PrimitiveSet":
+        """The same primitives for a type: only those in its envelope flyable,
+        and rollouts that include its response (the learned social model's
+        action space stays the same 252)."""
+        mask = performance.can_fly(self.airspeed, self.climb_rate)
+        return replace(self, response=performance.response, flyable=np.asarray(mask, dtype=bool))
+
     @staticmethod
     def load(path: str | Path = DEFAULT_SORTS_PARAMS) -> "PrimitiveSet":
         cfg = load_toml(path)
@@ -120,6 +134,72 @@ class PrimitiveSet:
         hdg[:, :, 1:] = heading[:, None, None] + self.dheading[None]
         return pos, hdg
 
+    def rollout_state(self, s: AircraftState, wind_en=(0.0, 0.0)):
+        """All primitives from one aircraft state: positions (A, T+1, 3) and
+        headings (A, T+1). With a response, each primitive's bank, airspeed
+        and climb rate go from the state's toward the primitive's with the
+        aircraft's lags (a state at the end of a primitive, as in the tree,
+        is looked up in a cache; any other is integrated afresh)."""
+        if self.response is None:
+            pos, hdg = self.rollout(s.east, s.north, s.alt, s.heading, wind_en)
+            return pos[0], hdg[0]
+        fwd, right, up, dh = self._response_offsets(s)
+        de, dn = body_to_local(s.heading, fwd, right)
+        t = self.times[None, :]
+        a, n = self.size, len(self.times)
+        pos = np.empty((a, n + 1, 3))
+        pos[:, 0] = s.position
+        pos[:, 1:, 0] = s.east + de + wind_en[0] * t
+        pos[:, 1:, 1] = s.north + dn + wind_en[1] * t
+        pos[:, 1:, 2] = s.alt + up
+        hdg = np.empty((a, n + 1))
+        hdg[:, 0] = s.heading
+        hdg[:, 1:] = s.heading + dh
+        return pos, hdg
+
+    def _response_offsets(self, s: AircraftState):
+        """Body-frame (forward, right, up, dheading) (A, T) from a start with
+        the state's airspeed, turn rate and climb rate."""
+        key = (round(s.airspeed, 6), round(s.turn_rate, 8), round(s.climb_rate, 6))
+        hit = self._cache.get(key)
+        if hit is None:
+            hit = self._integrate(s.airspeed, s.turn_rate, s.climb_rate)
+            if self._is_steady(key) and len(self._cache) < 2048:
+                self._cache[key] = hit
+        return hit
+
+    def _is_steady(self, key) -> bool:
+        """The end of one of the primitives (the tree's states): worth caching."""
+        if not hasattr(self, "_steady_keys"):
+            keys = {(round(float(v), 6), round(float(w), 8), round(float(c), 6))
+                    for v, w, c in zip(self.airspeed, self.turn_rate, self.climb_rate, strict=True)}
+            object.__setattr__(self, "_steady_keys", keys)
+        return key in self._steady_keys
+
+    def _integrate(self, v0: float, omega0: float, w0: float):
+        r = self.response
+        dt = r.substep_s
+        steps = int(round(self.duration / dt))
+        tm = dt * (np.arange(steps) + 0.5)                      # mid-substep times
+        lag = lambda tau: np.exp(-tm / tau)[None, :] if tau > 0 else np.zeros((1, steps))  # noqa: E731
+        vh0 = math.sqrt(max(v0 * v0 - w0 * w0, 1.0))
+        bank0 = math.atan(omega0 * vh0 / G)
+        v = self.airspeed[:, None] + (v0 - self.airspeed[:, None]) * lag(r.speed_tau_s)
+        w = self.climb_rate[:, None] + (w0 - self.climb_rate[:, None]) * lag(r.climb_tau_s)
+        bank = self.bank[:, None] + (bank0 - self.bank[:, None]) * lag(r.bank_tau_s)
+        vh = np.sqrt(np.maximum(v * v - w * w, 1.0))
+        omega = G * np.tan(bank) / vh
+        psi_end = np.cumsum(omega * dt, axis=1)
+        psi_mid = psi_end - 0.5 * omega * dt
+        fwd = np.cumsum(vh * np.cos(psi_mid) * dt, axis=1)
+        right = np.cumsum(vh * np.sin(psi_mid) * dt, axis=1)
+        up = np.cumsum(w * dt, axis=1)
+        pick = np.round(self.times / dt).astype(int) - 1       # the substep ending at each sample
+        out = tuple(np.ascontiguousarray(x[:, pick]) for x in (fwd, right, up, psi_end))
+        for x in out:
+            x.setflags(write=False)
+        return out
+
     def rollout_motion(self, state: AircraftState, wind_en=(0.0, 0.0)) -> np.ndarray:
         """The track (T+1, 3) of holding a state's own speed, turn rate and
         climb rate for one primitive duration (the constant-velocity /
@@ -135,10 +215,10 @@ class PrimitiveSet:
         return out
 
     def end_state(self, action: int, start: AircraftState, wind_en=(0.0, 0.0)) -> AircraftState:
-        pos, hdg = self.rollout(start.east, start.north, start.alt, start.heading, wind_en)
-        p = pos[0, action, -1]
+        pos, hdg = self.rollout_state(start, wind_en)
+        p = pos[action, -1]
         return AircraftState(start.t + self.duration, float(p[0]), float(p[1]), float(p[2]),
-                             float(hdg[0, action, -1] % (2 * math.pi)),
+                             float(hdg[action, -1] % (2 * math.pi)),
                              float(self.airspeed[action]), float(self.climb_rate[action]),
                              float(self.turn_rate[action]))
 

@@ -57,7 +57,7 @@ class ConstantVelocitySocial:
         for row, i in enumerate(agents):
             s = everyone[i].state
             if tracks is None:
-                mine = self.primitives.rollout(s.east, s.north, s.alt, s.heading, scene.wind_en)[0][0]
+                mine = self.primitives.rollout_state(s, scene.wind_en)[0]
             else:
                 mine = tracks[row]
             predicted = self.primitives.rollout_motion(s, scene.wind_en)[1:]

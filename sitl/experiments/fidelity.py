@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -66,10 +66,7 @@ def fly_case(vehicle: JSBSimVehicle, airport: Airport, prims: PrimitiveSet, lead
         climbs.append(s.climb_rate)
         speeds.append(s.airspeed)              # true, as the primitive's
     flown = np.array(flown)
-    pos, _ = prims.rollout(s0.east, s0.north, s0.alt, s0.heading, wind)
-    t_pred = np.concatenate([[0.0], prims.times])          # the prediction at the flown seconds
-    predicted = np.stack([np.interp(np.arange(len(flown)), t_pred, pos[0, case.action, :, k])
-                          for k in range(3)], axis=1)
+    predicted = predict(prims, s0, wind, case.action, len(flown))
     d = flown - predicted
     dist = np.sqrt(np.sum(d ** 2, axis=1))
     commanded_climb = float(prims.climb_rate[case.action])
@@ -88,7 +85,18 @@ def fly_case(vehicle: JSBSimVehicle, airport: Airport, prims: PrimitiveSet, lead
         "airspeed_kt_commanded": round(units.mps_to_kt(float(prims.airspeed[case.action])), 1),
         "airspeed_kt_end": round(units.mps_to_kt(speeds[-1]), 1),      # true airspeed, as the primitive's
         "crashed": vehicle.crash is not None,
+        # to compare other predictions (or fit a response) without flying again
+        "start": [s0.t, s0.east, s0.north, s0.alt, s0.heading, s0.airspeed, s0.climb_rate, s0.turn_rate],
+        "wind_en": [float(wind[0]), float(wind[1])],
+        "flown": np.round(flown, 2).tolist(),
     }
+
+
+def predict(prims: PrimitiveSet, s0: AircraftState, wind, action: int, samples: int) -> np.ndarray:
+    """The planner's track of a primitive at the flown seconds (samples, 3)."""
+    pos, _ = prims.rollout_state(s0, wind)
+    t_pred = np.concatenate([[0.0], prims.times])
+    return np.stack([np.interp(np.arange(samples), t_pred, pos[action, :, k]) for k in range(3)], axis=1)
 
 
 def cannot_fly(r: dict) -> str | None:
@@ -151,9 +159,12 @@ def sweep(airport: Airport, params: AircraftParams, prims: PrimitiveSet, lead_s:
 
 
 def summarise(results: list[dict], prims: PrimitiveSet) -> dict:
-    """Per turn family (airspeed and bank) and overall: the median and 90th
-    percentile end and track errors, steady air from the primitive's own
-    speed apart from the rest; and the primitives it cannot fly."""
+    """Per turn family (airspeed and bank) and overall, over the primitives
+    the set lets the planner fly: the median and 90th percentile end and
+    track errors, steady air from the primitive's own speed apart from the
+    rest; and the primitives the aircraft cannot fly (all of them)."""
+    everything = results
+    results = [r for r in results if prims.flyable[r["action"]]]
     def stats(rows):
         e = np.array([r["end_error_m"] for r in rows])
         tr = np.array([r["track_error_m"] for r in rows])
@@ -167,6 +178,51 @@ def summarise(results: list[dict], prims: PrimitiveSet) -> dict:
         a = rows[0]["primitive"]
         families[f"{a['airspeed_kt']:.0f} kt, bank {a['bank_deg']:+.0f}"] = {
             "steady": stats([r for r in rows if r in steady]), "all": stats(rows)}
-    unflyable = sorted({(r["action"], why) for r in steady if (why := cannot_fly(r))})
+    steady_all = [r for r in everything if r["wind_kt"] == 0
+                  and r["start_airspeed_kt"] == r["airspeed_kt_commanded"]]
+    unflyable = sorted({(r["action"], why) for r in steady_all if (why := cannot_fly(r))})
     return {"overall": {"steady": stats(steady), "all": stats(results)}, "families": families,
             "cannot_fly": [{"action": a, "primitive": prims.describe(a), "why": w} for a, w in unflyable]}
+
+
+def end_errors(results: list[dict], prims: PrimitiveSet) -> np.ndarray:
+    """The 20-s end-point errors of the flown tracks against `prims`' predictions."""
+    out = []
+    for r in results:
+        flown = np.asarray(r["flown"])
+        pred = predict(prims, AircraftState(*r["start"]), tuple(r["wind_en"]), r["action"], len(flown))
+        out.append(float(np.linalg.norm(flown[-1] - pred[-1])))
+    return np.array(out)
+
+
+def fit_response(results: list[dict], prims: PrimitiveSet, performance, passes: int = 2) -> dict:
+    """The time constants that best predict the flights (median end error),
+    each fitted on the runs only it shapes: level turns from wings level at
+    their own speed (bank), straight climbs and descents at their own speed
+    (climb), straight level flight from cruise (speed); over the primitives
+    in the envelope, in turn, `passes` times."""
+    mask = performance.can_fly(prims.airspeed, prims.climb_rate)
+    results = [r for r in results if mask[r["action"]]]
+    own = [r for r in results if r["start_airspeed_kt"] == r["airspeed_kt_commanded"]]
+    groups = {
+        "bank_tau_s": ([r for r in own if r["climb_fpm_commanded"] == 0 and r["primitive"]["bank_deg"] != 0],
+                       np.arange(0.0, 4.01, 0.25)),
+        "climb_tau_s": ([r for r in own if r["primitive"]["bank_deg"] == 0 and r["climb_fpm_commanded"] != 0],
+                        np.arange(0.0, 8.01, 0.5)),
+        "speed_tau_s": ([r for r in results if r["start_airspeed_kt"] != r["airspeed_kt_commanded"]
+                         and r["primitive"]["bank_deg"] == 0 and r["climb_fpm_commanded"] == 0],
+                        np.arange(0.0, 20.01, 1.0)),
+    }
+    best = dict(bank_tau_s=performance.response.bank_tau_s, climb_tau_s=performance.response.climb_tau_s,
+                speed_tau_s=performance.response.speed_tau_s)
+    report = {}
+    for _ in range(passes):
+        for name, (rows, grid) in groups.items():
+            scores = []
+            for value in grid:
+                resp = replace(performance.response, **{**best, name: float(value)})
+                scores.append(float(np.median(end_errors(rows, replace(prims, response=resp)))))
+            k = int(np.argmin(scores))
+            best[name] = float(grid[k])
+            report[name] = {"value": best[name], "median_end_error_m": round(scores[k], 1), "runs": len(rows)}
+    return {"fit": best, "by_group": report}

@@ -6,7 +6,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from companion import units
-from companion.aircraft import DEFAULT_AIRCRAFT, ApproachProfile, pattern_extension
+from companion.aircraft import DEFAULT_AIRCRAFT, ApproachProfile, Performance, pattern_extension
 from companion.config import load_toml
 
 
@@ -130,6 +130,7 @@ class AircraftParams:
         names = Gains.__dataclass_fields__
         gains = Gains(**{n: g.number(n, required=True) for n in names})
         g.done()
+        Performance.from_section(cfg.section("performance"))   # the planner's, checked here too
         pt = cfg.section("pattern", required=False)
         approach = replace(approach, base_extension=pattern_extension(pt))
         pt.done()
