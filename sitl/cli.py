@@ -29,8 +29,8 @@ log = logging.getLogger("sitl")
 PLANNERS = ("sorts", "ablation", "pattern")
 
 
-def _int_list(text: str) -> list[int]:
-    bad = argparse.ArgumentTypeError(f"expected agent counts like 2 or 2-5 or 2,3, got {text!r}")
+def _int_list(text: str, minimum: int = 1, what: str = "agent counts like 2 or 2-5 or 2,3") -> list[int]:
+    bad = argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
     out = []
     try:
         for part in text.split(","):
@@ -41,9 +41,13 @@ def _int_list(text: str) -> list[int]:
                 out.append(int(part))
     except ValueError:
         raise bad from None
-    if not out or any(n < 1 for n in out):
+    if not out or any(n < minimum for n in out):
         raise bad
     return out
+
+
+def _index_list(text: str) -> list[int]:
+    return _int_list(text, 0, "primitive indices like 0,140 or 0-6")
 
 
 def _planner_list(text: str) -> list[str]:
@@ -138,6 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     pf.add_argument("--ideal", action="store_true",
                     help="predict with the ideal primitives (no aircraft response, every primitive flyable)")
+    pf.add_argument("--actions", type=_index_list, help="only these primitive indices (e.g. 0,140,203)")
     pf.add_argument("--fit", action="store_true",
                     help="also fit the response's time constants to the flights (for the aircraft file)")
     pf.add_argument("--out", type=Path, default=Path("runs/fidelity"),
@@ -322,7 +327,9 @@ def cmd_primitive_fidelity(args) -> int:
     performance = Performance.load(args.aircraft_params)
     ideal = params.primitives
     prims = ideal if args.ideal else ideal.for_aircraft(performance)
-    work = cases(ideal, aircraft.limits.airspeed_cruise)
+    if args.actions and not all(0 <= a < ideal.size for a in args.actions):
+        raise ValueError(f"--actions: primitive indices are 0..{ideal.size - 1}")
+    work = cases(ideal, aircraft.limits.airspeed_cruise, args.actions)
     with tqdm(total=len(work), desc="primitives", unit="run", disable=None, file=sys.stderr) as bar:
         results = sweep(airport, aircraft, prims, params.executor_lead, work, args.jobs, bar.update)
     summary = summarise(results, prims)

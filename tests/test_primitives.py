@@ -89,3 +89,102 @@ def test_executor_refuses_an_unknown_primitive(params):
     ex = PrimitiveExecutor(params.primitives)
     with pytest.raises(ValueError, match="out of range"):
         ex.start(999, AircraftState(0, 0, 0, 500, 0, 50))
+
+
+# -- an aircraft's primitives: its envelope and its response --------------------------
+
+def _c172p(params):
+    from companion.aircraft import Performance
+    return params.primitives.for_aircraft(Performance.load())
+
+
+def test_without_lags_the_response_rollout_is_the_ideal_one(params):
+    from dataclasses import replace
+    from companion.aircraft import Response
+    prims = replace(params.primitives, response=Response(0.0, 0.0, 0.0, substep_s=0.05))
+    p = params.primitives
+    speed = float(p.airspeed[p.nearest(45.0, 0.0, 0.0)])                # a primitive's own airspeed
+    s = AircraftState(0.0, 100.0, -200.0, 800.0, math.radians(40), speed, 0.0, 0.0)
+    ideal, ideal_h = params.primitives.rollout(s.east, s.north, s.alt, s.heading)
+    pos, hdg = prims.rollout_state(s)
+    a = np.arange(params.primitives.size)
+    same_start = np.abs(p.airspeed - speed) < 1e-9      # no speed change to take up
+    assert same_start.any()
+    assert np.abs(pos[a[same_start]] - ideal[0, a[same_start]]).max() < 0.5
+    assert np.abs(hdg[a[same_start]] - ideal_h[0, a[same_start]]).max() < 1e-6
+
+
+def test_the_c172p_cannot_be_asked_for_1000_ft_per_min_up(params):
+    prims = _c172p(params)
+    climbs = prims.climb_rate * 196.85
+    assert not prims.flyable[climbs > 900].any()
+    assert prims.flyable[climbs <= 550].all()
+    assert prims.size == 252 and prims.flyable.sum() == 252 - 36
+
+
+def test_the_response_lags_the_turn_the_climb_and_the_speed(params):
+    prims = _c172p(params)
+    p = params.primitives
+    s = AircraftState(0.0, 0.0, 0.0, 1000.0, 0.0, float(p.airspeed[p.nearest(units.kt_to_mps(80), 0, 0)]))
+    pos, hdg = prims.rollout_state(s)
+    ideal, ideal_h = p.rollout(s.east, s.north, s.alt, s.heading)
+    turn = p.nearest(s.airspeed, math.radians(30), 0.0)
+    assert 0 < hdg[turn, -1] < ideal_h[0, turn, -1], "a roll-in first: less heading than the ideal turn"
+    climb = p.nearest(s.airspeed, 0.0, units.fpm_to_mps(500))
+    assert s.alt < pos[climb, -1, 2] < ideal[0, climb, -1, 2], "the climb builds up"
+    faster = AircraftState(0.0, 0.0, 0.0, 1000.0, 0.0, units.kt_to_mps(100))
+    fpos, _ = prims.rollout_state(faster)
+    straight = p.nearest(s.airspeed, 0.0, 0.0)
+    assert fpos[straight, -1, 1] > pos[straight, -1, 1], "from a faster start it goes farther"
+
+
+def test_the_trees_states_come_from_the_cache(params):
+    prims = _c172p(params)
+    s = AircraftState(0.0, 0.0, 0.0, 1000.0, 0.0, 0.0 + 1.0)
+    end = prims.end_state(150, AircraftState(0.0, 0.0, 0.0, 1000.0, 0.0, 45.0))
+    a1 = prims._response_offsets(end)
+    a2 = prims._response_offsets(end)
+    assert a1[0] is a2[0], "a primitive's end state is looked up, not integrated again"
+    b1 = prims._response_offsets(s)
+    b2 = prims._response_offsets(s)
+    assert b1[0] is not b2[0] and np.array_equal(b1[0], b2[0])
+
+
+def test_a_planner_for_the_c172p_never_chooses_what_it_cannot_fly(params, airport, rules, costmap):
+    from companion.aircraft import Performance
+    from companion.sorts import PlanningContext, make_planner
+    from companion.types import Agent, Scene
+    ctx = PlanningContext(params.for_aircraft(Performance.load()), airport, rules, costmap)
+    rw = airport.runway("26")
+    e, n = rw.from_runway(-6000.0, 0.0)
+    low = AircraftState(0.0, float(e), float(n), airport.field_elevation + 150.0, rw.heading, 45.0)
+    for name in ("sorts", "ablation"):
+        d = make_planner(name, ctx).decide(Scene(0.0, Agent("A", low, "26"), ()))
+        assert ctx.primitives.flyable[d.action], ctx.primitives.describe(d.action)
+    assert ctx.primitives.flyable[ctx.reference_action(Scene(0.0, Agent("A", low, "26"), ()))]
+
+
+def test_primitive_fidelity_flies_the_chosen_primitives_in_jsbsim(tmp_path, params):
+    """The sweep end to end on two primitives: a level straight one the
+    c172p flies well, and a 1000-ft/min climb it cannot fly."""
+    import json
+    import subprocess
+    import sys
+    from sitl_harness import ROOT
+    p = params.primitives
+    level = p.nearest(units.kt_to_mps(80), 0.0, 0.0)
+    steep = p.nearest(units.kt_to_mps(80), 0.0, units.fpm_to_mps(1000))
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "primitive-fidelity", "--actions", f"{level},{steep}",
+                          "--jobs", "1", "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr
+    runs = [json.loads(line) for line in (tmp_path / "runs.jsonl").read_text().splitlines()]
+    assert {r["action"] for r in runs} == {level, steep} and len(runs) == 2 * 2 * 3
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [u["action"] for u in summary["cannot_fly"]] == [steep]
+    steady_level = [r for r in runs if r["action"] == level and r["wind_kt"] == 0
+                    and r["start_airspeed_kt"] == r["primitive"]["airspeed_kt"]]
+    assert steady_level and all(r["end_error_m"] < 30.0 for r in steady_level)
+    bad = subprocess.run([sys.executable, "-m", "sitl.cli", "primitive-fidelity", "--actions", "9999"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode != 0 and "primitive indices are 0..251" in bad.stderr and "Traceback" not in bad.stderr
