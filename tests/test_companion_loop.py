@@ -282,6 +282,43 @@ def test_after_a_link_loss_in_loiter_resumes_or_stands_by(airport, rules, ctx, p
     assert ("GUIDED" in link.modes_asked) == (policy == "resume")
 
 
+def test_guided_asked_after_a_long_outage_is_timed_from_the_vehicle_second_it_was_asked_in(airport, rules, ctx):
+    """The vehicle flew on (80 s) while the link was down: the request for
+    GUIDED is timed from the first second heard again, not from before the
+    outage, so an answer one second later is in time."""
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 10)
+    link.alive = False
+    for _ in range(80):                        # flies on, held in LOITER; nothing arrives
+        link.advance(1)
+        loop.step(0)
+    assert loop.state is State.FAILSAFE
+    link.mode, link.obey_modes = "LOITER", False
+    link.alive = True
+    link.advance(1)
+    loop.step(0)
+    assert loop.state is State.FLYING and link.modes_asked[-1] == "GUIDED"
+    link.mode = "GUIDED"                       # the answer, a second later
+    fly(loop, link, 3)
+    assert loop.state is State.FLYING and "STANDBY" not in states(records)
+    assert [r["by"] for r in records if r["type"] == "mode"][-1] == "companion"
+
+
+def test_a_mode_asked_for_and_never_reached_stands_by_after_vehicle_and_wall_time(airport, rules, ctx):
+    loop, link, records = make(airport, rules, ctx, arrival(airport), LoopConfig(after_link_loss="resume"))
+    fly(loop, link, 10)
+    link.alive = False
+    for _ in range(30):
+        link.advance(1)
+        loop.step(0)
+    link.mode, link.obey_modes = "LOITER", False
+    link.alive = True
+    fly(loop, link, 4)
+    assert loop.state is State.FLYING, "not yet: 5 vehicle seconds have not passed"
+    fly(loop, link, 3)
+    assert loop.state is State.STANDBY and "did not enter GUIDED" in loop.changes[-1][3]
+
+
 def test_stale_ownship_means_no_commands_until_fresh(airport, rules, ctx):
     loop, link, records = make(airport, rules, ctx, arrival(airport))
     fly(loop, link, 5)

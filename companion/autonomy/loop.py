@@ -113,7 +113,8 @@ class LoopConfig:
     ownship_stale_s: float = 2.0         # vehicle s without a position: stale
     wind_wait_s: float = 3.0             # wall s to wait for the autopilot's wind before engaging
     refusals_to_standby: int = 3         # GUIDED targets refused this many times in a row
-    mode_change_timeout_s: float = 5.0   # vehicle s: a mode the companion asked for, not reached
+    mode_change_timeout_s: float = 5.0   # vehicle s: a mode the companion asked for, not reached ...
+    mode_change_timeout_wall_s: float = 2.0  # ... and wall s (the answer is a round trip over the link)
     min_engage_height: float = 30.0      # m above the field: no engagement on (or near) the ground
     statustext_interval_s: float = 5.0   # the same message at most this often
     status_interval_s: float = 10.0      # vehicle s between status records
@@ -140,7 +141,8 @@ class CompanionLoop:
         self.runway: Runway | None = None
         self.t: float | None = None               # the latest tick (vehicle s)
         self.last_targets: GuidedTargets | None = None
-        self.expect_mode: tuple[str, float] | None = None   # a mode we asked for, since (vehicle s)
+        # a mode we asked for: its name, since when (vehicle s: the first tick after asking) and wall s
+        self.expect_mode: tuple[str, float | None, float] | None = None
         self.handover: dict | None = None         # the handover under way: its stage and start
         self.changes: list[tuple[float | None, str, str, str]] = []
         self.failsafes = 0
@@ -285,7 +287,9 @@ class CompanionLoop:
 
     def _ask_mode(self, name: str) -> None:
         self.link.set_mode(name)
-        self.expect_mode = (name, self.t if self.t is not None else 0.0)
+        # timed from the next tick: self.t may be from before a link loss, and the answer
+        # is a round trip over the link, so wall time must pass too (a SITL may run fast)
+        self.expect_mode = (name, None, self.clock())
 
     # -- a vehicle second -------------------------------------------------------------------
     def _on_tick(self, t: float) -> None:
@@ -300,10 +304,14 @@ class CompanionLoop:
             old, self._mode_seen = self._mode_seen, mode
             self._mode_changed(old, mode)
         if self.expect_mode is not None:
-            name, since = self.expect_mode
+            name, since, wall = self.expect_mode
+            if since is None:
+                since = t
+                self.expect_mode = (name, t, wall)
             if mode == name:
                 self.expect_mode = None
-            elif t - since > self.config.mode_change_timeout_s:
+            elif (t - since > self.config.mode_change_timeout_s
+                  and self.clock() - wall > self.config.mode_change_timeout_wall_s):
                 self.expect_mode = None
                 self._mode_not_reached(name, mode, t)
         if self.state is State.WAITING:
