@@ -119,6 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     pace.add_argument("--fast", action="store_true", help="as fast as the CPU allows")
     rn.add_argument("--lockstep", action="store_true",
                     help="advance each sim second only after a HEARTBEAT from every companion")
+    rn.add_argument("--lockstep-timeout", type=float, metavar="S",
+                    help="lockstep: wall s a silent companion is waited for before its aircraft "
+                         "flies on without it (default 10; it is waited for again once heard)")
     rn.add_argument("--duration", type=float, help="override the scenario's duration_s")
     rn.add_argument("--endpoint", action="append", metavar="[ID=]URL",
                     help="override a MAVLink aircraft's URL (the first one, or ID's); repeatable")

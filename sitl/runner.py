@@ -23,7 +23,11 @@ def clock_from_args(args) -> ClockConfig:
         speedup = args.speedup
     else:
         speedup = 1.0
-    return ClockConfig(speedup=speedup, lockstep=args.lockstep)
+    timeout = getattr(args, "lockstep_timeout", None)
+    if timeout is not None and not timeout > 0:
+        raise ValueError(f"--lockstep-timeout must be > 0 s, got {timeout}")
+    return ClockConfig(speedup=speedup, lockstep=args.lockstep,
+                       **({} if timeout is None else {"lockstep_timeout_s": timeout}))
 
 
 def with_endpoint(scenario, text: str):

@@ -68,6 +68,8 @@ class Simulation:
         self.epoch = time.time()
         self._planning = None
         self._stop = False
+        self.ended_by: str | None = None      # duration | all done | stopped | error, once run
+        self.lockstep: Lockstep | None = None
         metrics = SelfPlayConfig.load()          # the experiment's LoS and NMAC volumes, one home
         self.separation = SeparationMonitor((metrics.los, metrics.nmac))
         self._los_name, self._nmac_name = metrics.los.name, metrics.nmac.name
@@ -165,6 +167,8 @@ class Simulation:
         self._record_second()
         next_second = 1.0
         done_at = None
+        self.ended_by = "error"          # until the loop ends as it should
+        self.lockstep = lockstep
         try:
             while not self._stop and self.world.time < self.scenario.duration_s - 1e-9:
                 self.poll_endpoints()
@@ -184,8 +188,13 @@ class Simulation:
                         # linger a few seconds: companions see the landing (stopped, disarmed)
                         done_at = self.world.time if done_at is None else done_at
                         if self.world.time >= done_at + LINGER_S - 1e-9:
+                            self.ended_by = "all done"
                             break
                 pacer.wait(self.world.time)
+            if self._stop:
+                self.ended_by = "stopped"
+            elif self.ended_by == "error":
+                self.ended_by = "duration"
         finally:
             self.poll_endpoints()
             summary = self.summary(time.monotonic() - wall0)
@@ -245,13 +254,16 @@ class Simulation:
                     "sent": ep.stats.sent, "bad_frames": ep.stats.bad_frames,
                     "unknown_messages": ep.stats.unknown_messages,
                     "commands": ep.stats.commands, "results": ep.stats.results,
-                    "watchdog_trips": ep.stats.watchdog_trips},
+                    "watchdog_trips": ep.stats.watchdog_trips,
+                    "lockstep_released": self.lockstep.released.get(r.spec.id, 0) if self.lockstep else 0,
+                    "lockstep_rejoined": self.lockstep.rejoined.get(r.spec.id, 0) if self.lockstep else 0},
             })
         sim_s = self.world.time
         return {"scenario": sc.name, "source": sc.source, "seed": sc.seed, "runway": self.runway.ident,
                 "wind_from_deg": round(math.degrees(sc.wind_from) % 360, 1),
                 "wind_kt": round(units.mps_to_kt(sc.wind_speed), 1), "turbulence": sc.turbulence,
-                "clock": self.clock.describe(), "sim_s": round(sim_s, 2), "wall_s": round(wall_s, 2),
+                "clock": self.clock.describe(), "sim_s": round(sim_s, 2), "duration_s": sc.duration_s,
+                "ended_by": self.ended_by, "wall_s": round(wall_s, 2),
                 "realtime_factor": round(sim_s / wall_s, 1) if wall_s > 0 else None,
                 "aircraft": aircraft}
 

@@ -54,7 +54,7 @@ class Scenario:
     traffic: list[Aircraft] = field(default_factory=list)
     wind: str = 'from_deg = 250\nspeed_kt = 8\nturbulence = "light"'
     adsb: str = "rate_hz = 1.0\nposition_noise_m = 5.0\naltitude_noise_m = 3.0\nlatency_s = 0.5\ndropout = 0.05"
-    duration_s: float = 1500
+    duration_s: float = 2400             # room for a go-around or two on a slow machine
     seed: int = 1
 
     def write(self, path: Path, url: str) -> Path:
@@ -87,11 +87,25 @@ class Result:
     def of_type(self, kind: str) -> list[dict]:
         return [r for r in self.records if r["type"] == kind]
 
+    def story(self) -> str:
+        """What a failed flight's message needs to be understood from a CI log alone."""
+        s, ml = self.sitl, self.own.get("mavlink") or {}
+        lines = [f"SITL: {s['sim_s']:.0f} of {s.get('duration_s')} s, ended by {s.get('ended_by')}, "
+                 f"{s['clock']}, {s['wall_s']:.0f} s wall; lockstep released {ml.get('lockstep_released')} "
+                 f"rejoined {ml.get('lockstep_rejoined')}, watchdog trips {ml.get('watchdog_trips')}",
+                 f"companion: stopped by {self.companion.get('stopped_by')}, decision p99 "
+                 f"{self.companion.get('decision_ms_p99')} ms"]
+        for r in self.records:
+            if r["type"] in ("state", "failsafe", "mode") or (r["type"] == "event" and "go around" in r["what"]):
+                lines.append("  " + " ".join(f"{k}={r[k]}" for k in ("t", "type", "from", "to", "by", "what",
+                                                                       "active", "why") if k in r))
+        return "\n".join(lines)
+
     def assert_landed_safely(self) -> None:
         own = self.own
         if own["outcome"] != "landed" or not self.companion["landed"]:
             raise FlightFailed(f"not landed: SITL says {own['outcome']}, companion {self.companion['state']} "
-                               f"(states {self.states()})")
+                               f"(states {self.states()})\n{self.story()}")
         if own["los_s"] or own["nmac_s"]:
             raise FlightFailed(f"lost separation: {own['los_s']} s inside 0.2 km, {own['nmac_s']} s NMAC, "
                                f"closest {own['min_separation_m']} m")
@@ -101,13 +115,13 @@ class Result:
         (LANDING back to FLYING) and the states `between` names."""
         s = self.states()
         if s[:2] != ["WAITING", "FLYING"] or s[-2:] != ["LANDING", "LANDED"]:
-            raise FlightFailed(f"states {s}: expected WAITING, FLYING ... LANDING, LANDED")
+            raise FlightFailed(f"states {s}: expected WAITING, FLYING ... LANDING, LANDED\n{self.story()}")
         odd = [x for x in s[2:-2] if x not in ("FLYING", "LANDING") + between]
         if odd:
-            raise FlightFailed(f"states {s}: unexpected {odd}")
+            raise FlightFailed(f"states {s}: unexpected {odd}\n{self.story()}")
         missing = [x for x in between if x not in s]
         if missing:
-            raise FlightFailed(f"states {s}: expected {missing} on the way")
+            raise FlightFailed(f"states {s}: expected {missing} on the way\n{self.story()}")
 
     def assert_commands_acked(self, allow_refused: int = 0) -> None:
         results = self.companion["commands"]["results"]

@@ -135,12 +135,14 @@ def test_f_through_headless_mavproxy(tmp_path, costmap_file, monkeypatch):
 
 
 def test_g_link_cut_for_10_s_mid_flight(tmp_path, costmap_file):
-    """Ten seconds of silence both ways while flying (real-time-ish pace, so
-    the vehicle flies on through it): the companion fails safe, the
-    vehicle's guided watchdog holds it in LOITER, and when the link is back
-    the companion resumes and lands."""
+    """Ten seconds of silence both ways while flying: lockstep lets the
+    silent companion go after 2 s and the vehicle flies on (at 8x real time)
+    through the rest; the companion fails safe, the vehicle's guided watchdog
+    holds it in LOITER, and when the link is back the sim waits for the
+    companion again, which resumes and lands. (Lockstep keeps a slow
+    machine's decisions on time in vehicle seconds.)"""
     f = Flight(tmp_path, Scenario(own_spawn=(70, 3.0, 2500), traffic=[Aircraft("T1", "pattern", 230, 4, 2800, 95)]),
-               costmap_file, pace=("--speedup", "8"))
+               costmap_file, pace=("--speedup", "8", "--lockstep", "--lockstep-timeout", "2"))
     relay = UdpRelay(free_udp_port(), f.companion_port).start()
     f.via(relay.listen_port)
     try:
@@ -158,6 +160,8 @@ def test_g_link_cut_for_10_s_mid_flight(tmp_path, costmap_file):
     assert stats.dropped_to_companion > 50 and stats.dropped_to_vehicle >= 2
     assert r.companion["failsafes"] == 1
     assert r.own["mavlink"]["watchdog_trips"] == 1, "the vehicle held in LOITER meanwhile"
+    # let go during the cut (and maybe once more, after the companion ended), waited for again once
+    assert r.own["mavlink"]["lockstep_released"] >= 1 and r.own["mavlink"]["lockstep_rejoined"] == 1
     r.assert_flew_to_landing(between=("FAILSAFE",))
     back = [x for x in r.of_type("state") if x["from"] == "FAILSAFE"][0]
     assert "LOITER" in back["why"], back

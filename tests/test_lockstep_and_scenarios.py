@@ -67,6 +67,49 @@ def test_lockstep_waits_for_the_companion_and_repeats_exactly(tmp_path):
     assert abs(hdg - 120.0) < 5                                 # the turn at second 10 was flown
 
 
+def test_a_companion_silent_too_long_is_let_go_then_waited_for_again_once_heard(tmp_path):
+    """Silent for 3 s (a link outage) with a 1-s lockstep timeout: the
+    aircraft flies on without it; heard again, the sim waits for it again."""
+    import json
+    port = free_udp_port()
+    scen = scenario_file(tmp_path / "s.toml", f"udpout:127.0.0.1:{port}", traffic=0, duration=120)
+    proc = start_sitl(scen, tmp_path / "out", "--speedup", "20", "--lockstep", "--lockstep-timeout", "1")
+    c = Client(f"udpin:127.0.0.1:{port}")
+    seen, hello, silent_run, stall = -1, 0.0, None, None
+    try:
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline and stall is None:
+            c.pump(0.002, heartbeat=False)
+            st = c.latest.get("SYSTEM_TIME")
+            if st is None or st.time_boot_ms // 1000 <= seen:
+                if seen == -1 and time.monotonic() - hello > 0.2:
+                    c.heartbeat()
+                    hello = time.monotonic()
+                continue
+            seen = st.time_boot_ms // 1000
+            if seen == 5:                       # the outage
+                t0 = c.sim_s
+                end = time.monotonic() + 3.0
+                while time.monotonic() < end:
+                    c.pump(0.01, heartbeat=False)
+                silent_run = c.sim_s - t0
+            elif silent_run is not None and seen > 5 + silent_run + 3:
+                t0 = c.sim_s
+                time.sleep(0.5)                 # thinking, back in lockstep: the sim must wait
+                c.pump(0.01, heartbeat=False)
+                stall = c.sim_s - t0
+            c.heartbeat()
+    finally:
+        c.close()
+        stop_sitl(proc)
+    assert silent_run is not None and silent_run > 10, f"the aircraft flew on through the outage ({silent_run})"
+    assert stall is not None and stall <= 1.0, f"waited for again after it was heard ({stall})"
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    ml = summary["aircraft"][0]["mavlink"]
+    assert ml["lockstep_released"] == 1 and ml["lockstep_rejoined"] == 1
+    assert summary["ended_by"] == "stopped"
+
+
 def test_scenario_errors_name_the_key(tmp_path):
     base = DEFAULT_SCENARIO.read_text()
     cases = {

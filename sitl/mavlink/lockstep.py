@@ -3,7 +3,9 @@ lockstep"): at every whole sim second each companion is sent that second
 (SYSTEM_TIME) and the sim waits for its next HEARTBEAT; whatever it sent
 before that heartbeat (its commands for the second) is handled before the
 sim moves on. A companion silent too long is let go and the sim runs on
-free for it; one that has gone (its process ended) is let go at once."""
+free for it (its aircraft flies on, as a real one would through a link
+outage); when it is heard again it is waited for again. One that has gone
+(its process ended) is let go for good."""
 from __future__ import annotations
 
 import logging
@@ -21,15 +23,27 @@ class Lockstep:
         self.connect_timeout_s = connect_timeout_s
         self.stopped = stopped
         self.alive = alive                      # False once a companion's process has ended
-        self.off: set[str] = set()
+        self.off: dict[str, int] = {}           # let go: name -> its heartbeats then
+        self.released = {name: 0 for name in self.endpoints}
+        self.rejoined = {name: 0 for name in self.endpoints}
 
     def active(self):
         return [(name, ep) for name, ep in self.endpoints.items() if name not in self.off]
 
     def release(self, name: str, why: str) -> None:
         if name not in self.off:
-            self.off.add(name)
+            self.off[name] = self.endpoints[name].companion_heartbeats
+            self.released[name] += 1
             log.info("lockstep: %s %s; running it free", name, why)
+
+    def _rejoin(self) -> None:
+        """A companion let go that heartbeats again (the link came back, it
+        caught up) is waited for again; one whose process ended is not."""
+        for name, heartbeats in list(self.off.items()):
+            if self.endpoints[name].companion_heartbeats > heartbeats and self.alive(name):
+                del self.off[name]
+                self.rejoined[name] += 1
+                log.info("lockstep: %s heard again; waiting for it again", name)
 
     def wait_for_companions(self, now: float) -> None:
         """The first heartbeat of every companion (it may still be starting)."""
@@ -41,14 +55,15 @@ class Lockstep:
             waiting = [(n, ep) for n, ep in waiting if ep.companion_heartbeats == 0]
             time.sleep(0.002)
         for name, _ in waiting:
-            log.warning("lockstep: no companion heartbeat for %s within %.0f s; running it free",
-                        name, self.connect_timeout_s)
-            self.off.add(name)
+            self.release(name, f"sent no heartbeat within {self.connect_timeout_s:.0f} s")
 
     def barrier(self, now: float) -> bool:
         """Heartbeats already waiting are drained first, so none is banked for
         a later second. True if the sim waited."""
         waited = False
+        for name in self.off:
+            self.endpoints[name].poll(now)
+        self._rejoin()
         deadline = time.monotonic() + self.timeout_s
         for name, ep in self.active():
             ep.poll(now)
@@ -58,10 +73,10 @@ class Lockstep:
                 if not self.alive(name):
                     self.release(name, "companion ended")
                     break
-                if time.monotonic() > deadline or self.stopped():
-                    log.warning("lockstep: companion of %s silent for %.0f s; running it free",
-                                name, self.timeout_s)
-                    self.off.add(name)
+                if self.stopped():
+                    break
+                if time.monotonic() > deadline:
+                    self.release(name, f"silent for {self.timeout_s:.0f} s")
                     break
                 waited = True
                 time.sleep(0.0002)
