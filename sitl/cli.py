@@ -6,6 +6,7 @@ import json
 import logging
 import os
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -333,9 +334,11 @@ def cmd_primitive_fidelity(args) -> int:
     if args.actions and not all(0 <= a < ideal.size for a in args.actions):
         raise ValueError(f"--actions: primitive indices are 0..{ideal.size - 1}")
     work = cases(ideal, aircraft.limits.airspeed_cruise, args.actions)
+    wall0 = time.monotonic()
     with tqdm(total=len(work), desc="primitives", unit="run", disable=None, file=sys.stderr) as bar:
         results = sweep(airport, aircraft, prims, params.executor_lead, work, args.jobs, bar.update)
     summary = summarise(results, prims)
+    summary["wall_s"], summary["jobs"] = round(time.monotonic() - wall0, 1), args.jobs
     summary["predicted_with"] = "ideal primitives" if args.ideal else f"{args.aircraft_params} [performance]"
     summary["not_in_the_envelope"] = [prims.describe(int(a)) for a in np.flatnonzero(~prims.flyable)]
     if args.fit:
