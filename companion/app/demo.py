@@ -166,6 +166,7 @@ def report(out: Path, wall: float, timed_out: bool, comp_lines, sitl_lines, comp
           f"p99 {comp_summary['decision_ms_p99']} ms; {comp_summary['fallbacks']} fallbacks), "
           f"commands {accepted} ACCEPTED / {refused} refused / {timeouts} unanswered, "
           f"failsafes {comp_summary['failsafes']}, go-arounds {comp_summary['go_arounds']}, "
+          f"re-plans {comp_summary.get('replans', 0)}, escapes {comp_summary.get('escapes', 0)}, "
           f"companion CPU {comp_summary['cpu_percent']:.0f} % RSS {comp_summary['rss_mb']:.0f} MB")
     verdict = ("LANDED SAFELY" if safe else "TIMED OUT" if timed_out else
                "LANDED WITH A LOSS OF SEPARATION" if landed else f"NOT LANDED ({comp_summary['state']})")

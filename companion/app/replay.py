@@ -1,6 +1,8 @@
 """`companion replay LOG_DIR`: every recorded decision planned again, offline,
 from its recorded scene, with the files the flight flew with; how many
-choose the same primitive.
+choose the same primitive (for an escape, the one the planner chose before
+the guard replaced it). Event-triggered decisions replay like the others:
+their scene is recorded.
 
 The planner is deterministic, but it keeps state between decisions (each
 aircraft's reference path and its progress along it): the decisions are
@@ -30,7 +32,7 @@ def replay(folder: Path, limit: int | None = None) -> dict:
         raise RecordsError(f"{folder}: the header has no {exc.args[0]!r}") from None
     airport, rules, params, ctx, planner = (planning.airport, planning.rules, planning.params, planning.ctx,
                                             planning.planner)
-    out = {"decisions": 0, "matched": 0, "fallbacks": 0, "mismatches": []}
+    out = {"decisions": 0, "matched": 0, "fallbacks": 0, "escapes": 0, "mismatches": []}
     for rec in records:
         kind = rec.get("type")
         if kind == "reference":
@@ -47,7 +49,10 @@ def replay(folder: Path, limit: int | None = None) -> dict:
                 continue
             d = planner.decide(scene)
             out["decisions"] += 1
-            if d.action == rec["action"]:
+            info = rec.get("info") or {}
+            if info.get("escape"):          # the guard's escape replaced the planner's choice
+                out["escapes"] += 1
+            if d.action == info.get("planned_action", rec["action"]):
                 out["matched"] += 1
             else:
                 out["mismatches"].append({"t": rec["t"], "recorded": rec["primitive"],

@@ -188,6 +188,8 @@ def flight_summary(loop: CompanionLoop, link: MavlinkVehicle, latencies: list[fl
         "runway": loop.runway.ident if loop.runway else None,
         "decisions": loop.decisions, "fallbacks": loop.fallbacks, "failsafes": loop.failsafes,
         "go_arounds": loop.go_arounds,
+        # the guard between decisions: event-triggered decisions, escape manoeuvres
+        "replans": loop.pilot.replans if loop.pilot else 0, "escapes": loop.pilot.escapes if loop.pilot else 0,
         "states": [list(c) for c in loop.changes],
         "decision_ms_p50": None if lat is None else round(float(np.percentile(lat, 50)), 2),
         "decision_ms_p99": None if lat is None else round(float(np.percentile(lat, 99)), 2),

@@ -7,6 +7,11 @@ planner for the next one. With an approach profile it also ends the flight
 as a pilot would: on an established short final it hands over to the AUTO
 landing; over the runway low without a handover it climbs out on the
 runway heading (the missed approach) and then plans a new pattern.
+
+Between decisions its guard (companion.autonomy.guard) watches every
+second: a conflict the plan did not foresee re-plans at once, and if the
+new plan still loses separation soon, it escapes (counted in `replans`,
+`escapes` and the events).
 """
 from __future__ import annotations
 
@@ -20,6 +25,7 @@ from ..sorts import Decision, Planner, PrimitiveExecutor, PrimitiveSet
 from ..types import Agent, AircraftState, GuidedTargets, Scene
 from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_conflict, missed_approach,
                        short_final)
+from .guard import SeparationGuard
 
 log = logging.getLogger(__name__)
 NEW_PATTERN = "new pattern from here"     # the event replays start a new reference path at
@@ -62,6 +68,14 @@ class PlannerPilot:
         self.climbing_out = False
         self.decisions: list[Decision] = []
         self.events: list[tuple[float, str]] = []
+        ctx = planner.ctx
+        g = ctx.params.guard
+        self.guard = (SeparationGuard(g, ctx.params.separation, primitives, ctx.airport.field_elevation)
+                      if g.enabled else None)
+        self.floor_alt = ctx.airport.field_elevation + ctx.params.min_height
+        self.replans = 0
+        self.escapes = 0
+        self._replanned_at = -float("inf")
 
     # -- the step -----------------------------------------------------------------------
     def step(self, t: float, own: AircraftState, scene: Callable[[], Scene],
@@ -87,11 +101,46 @@ class PlannerPilot:
         self.next_t = t + self.period_s
         decision = None
         if self.decision_due(t):
-            decision = self._decide(scene())
-            self.decisions.append(decision)
-            self.executor.start(decision.action, own)
-            self.next_decision = t + self.interval
+            sc = scene()
+            decision = self._decide(sc)
+            self._fly_decision(t, own, sc, decision)
+        elif self.guard is not None:
+            sc = scene()
+            alarm = self.guard.check(t, own, sc.others, sc.wind_en)
+            if alarm is not None and t - self._replanned_at >= self.guard.rules.replan_interval_s - 1e-9:
+                decision = self._replan(t, own, sc, alarm.why)
         return PilotStep(self.executor.targets(t), decision=decision)
+
+    def _fly_decision(self, t: float, own: AircraftState, sc: Scene, decision: Decision) -> None:
+        self.decisions.append(decision)
+        self.executor.start(decision.action, own)
+        self.next_decision = t + self.interval
+        if self.guard is not None:
+            self.guard.planned(t, own, decision.action, sc.others, sc.wind_en)
+
+    def _replan(self, t: float, own: AircraftState, sc: Scene, why: str) -> Decision:
+        """An event-triggered decision now (the 20-s schedule restarts from
+        it); if even that plan loses separation within `escape_within_s`,
+        the escape manoeuvre instead."""
+        self._replanned_at = t
+        self.replans += 1
+        self._event(t, f"re-plan: {why}")
+        d = self._decide(sc)
+        d.info["trigger"] = why
+        g = self.guard
+        still = g.first_conflict(own, d.action, sc.others, sc.wind_en)
+        if still is not None and still.in_s <= g.rules.escape_within_s:
+            action, clear = g.escape(own, sc.others, sc.wind_en, self.floor_alt)
+            self.escapes += 1
+            p = self.executor.primitives.describe(action)
+            self._event(t, f"escape: {p['airspeed_kt']:.0f} kt, bank {p['bank_deg']:+.0f}, "
+                           f"{p['climb_rate_fpm']:+.0f} ft/min "
+                           f"(separation from {still.who} lost in {still.in_s:.0f} s on the plan; "
+                           f"{clear:.0f} m at worst on the escape)")
+            d = Decision(action, d.elapsed_s, d.simulations, None,
+                         {"trigger": why, "escape": True, "planned_action": int(d.action)}, d.root)
+        self._fly_decision(t, own, sc, d)
+        return d
 
     def _watch_final(self, t, own, scene, everyone, wind_en) -> PilotStep:
         """Handed over, still in the air: another aircraft closing on the final,

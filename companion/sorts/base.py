@@ -44,6 +44,34 @@ class MctsParams:
 
 
 @dataclass(frozen=True)
+class GuardParams:
+    """The 1-Hz conformance and conflict monitor between decisions
+    (companion.autonomy.guard); it keeps clear of the planner's volume."""
+    enabled: bool = True
+    horizon_s: float = 40.0          # how far ahead the conflict probe looks
+    act_within_s: float = 25.0       # a loss predicted this soon re-plans, foreseen or not
+    escape_within_s: float = 15.0    # the new plan still loses separation this soon: escape
+    own_deviation_m: float = 150.0   # the ownship this far off its primitive's track: off the plan
+    replan_interval_s: float = 10.0  # vehicle s between event-triggered decisions, at least
+    ignore_below_m: float = 30.48    # neighbours lower than this above the field: on the runway
+
+    @staticmethod
+    def from_section(g) -> "GuardParams":
+        out = GuardParams(
+            enabled=g.boolean("enabled", True),
+            horizon_s=g.number("horizon_s", 40.0, min=5, max=120),
+            act_within_s=g.number("act_within_s", 25.0, min=0, max=120),
+            escape_within_s=g.number("escape_within_s", 15.0, min=0, max=120),
+            own_deviation_m=g.number("own_deviation_m", 150.0, min=10),
+            replan_interval_s=g.number("replan_interval_s", 10.0, min=1, max=60),
+            ignore_below_m=units.ft_to_m(g.number("ignore_below_ft", 100.0, min=0)))
+        if out.act_within_s > out.horizon_s or out.escape_within_s > out.horizon_s:
+            raise g.error("act_within_s", "act_within_s and escape_within_s must not exceed horizon_s")
+        g.done()
+        return out
+
+
+@dataclass(frozen=True)
 class PlannerParams:
     primitives: PrimitiveSet
     mcts: MctsParams
@@ -58,6 +86,7 @@ class PlannerParams:
     ablation_lambda: float
     costmap: CostMapParams
     source: str
+    guard: GuardParams = GuardParams()
 
     def for_aircraft(self, performance) -> "PlannerParams":
         """The same planner for a type: its primitives those it can fly, its
@@ -102,9 +131,10 @@ class PlannerParams:
         lam = ab.number("lambda", required=True, min=0, max=1)
         ab.done()
         cm = CostMapParams.from_section(cfg.section("costmap"))
+        guard = GuardParams.from_section(cfg.section("guard", required=False))
         cfg.done()
         return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, weights, cv,
-                             lam, cm, str(path))
+                             lam, cm, str(path), guard)
 
 
 def _frozen(a, dtype) -> np.ndarray:

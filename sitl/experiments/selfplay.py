@@ -236,6 +236,8 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
             rec.decisions_ms = [d["latency_ms"] for d in companions[ident].records("decision")]
         else:
             rec.decisions_ms = [d.elapsed_s * 1000.0 for d in getattr(controllers[ident], "decisions", [])]
+        events = ([[r["t"], r["what"]] for r in companions[ident].records("event")] if ident in companions
+                  else [[t, e] for t, e in getattr(controllers[ident], "events", [])])
         track = np.array(rec.track)
         ref_err = float(np.mean(paths[ident].distance_to(track))) / 1000.0
         los = separation.entered(ident, cfg.los.name)
@@ -251,9 +253,9 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
             "threshold_height_ft": rec.threshold_height_ft, "landing_gap_s": gap.get(ident),
             "go_arounds": rec.go_arounds,
             "decision_ms": [round(x, 2) for x in rec.decisions_ms],
-            "events": ([[r["t"], r["what"]] for r in companions[ident].records("event")] if ident in companions
-                       else [[t, e] for t, e in getattr(controllers[ident], "events", [])]),
+            "events": events,
             "flown_by": "companion" if ident in companions else "in-process",
+            "replans": _count_events(events, "re-plan"), "escapes": _count_events(events, "escape"),
             "touchdown": (touchdown_summary(world.aircraft[ident].fdm.monitor.last_touchdown)
                           if jsbsim else None),
             "crash": (world.aircraft[ident].fdm.crash.reason
@@ -265,6 +267,11 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
     return {"episode": episode, "seed": seed, "runway": runway.ident,
             "wind_from_deg": round(math.degrees(wind_from) % 360, 1),
             "wind_kt": round(units.mps_to_kt(wind_speed), 1), "agents": out_agents}
+
+
+def _count_events(events, prefix: str) -> int:
+    """Event-triggered decisions and escapes, from the pilot's events."""
+    return sum(1 for _, what in events if what.startswith(prefix + ":"))
 
 
 JSBSIM_TICK_S = 0.05
@@ -359,6 +366,9 @@ def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s:
         "close_landings": frac(lambda a: a.get("landing_gap_s") is not None
                                and a["landing_gap_s"] < runway_occupancy_s),
         "landing_gap_s_min": float(np.min(gaps)) if gaps else None,
+        # the guard between decisions: event-triggered decisions and escapes, per agent and in all
+        "replans_per_agent": round(sum(a.get("replans", 0) for a in recs) / n, 3),
+        "escapes": int(sum(a.get("escapes", 0) for a in recs)),
         "wall_s": round(wall_s, 1),
     })
     return summary

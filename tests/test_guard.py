@@ -1,0 +1,194 @@
+"""The guard between decisions: the conflict probe, conformance, the
+event-triggered re-plan and the escape manoeuvre."""
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from companion import units
+from companion.autonomy.guard import SeparationGuard
+from companion.autonomy.pilot import PlannerPilot
+from companion.sorts import GuardParams, make_planner
+from companion.types import Agent, AircraftState, Scene
+
+EAST, WEST, NORTH = math.pi / 2, 3 * math.pi / 2, 0.0
+ALT = 600.0          # m MSL, well above KBTP's field
+
+
+def state(e, n, heading, speed=50.0, alt=ALT, t=0.0, turn_rate=0.0):
+    return AircraftState(t, e, n, alt, heading, speed, 0.0, turn_rate)
+
+
+def agent(ident, s, airborne=True):
+    return Agent(ident, s, "26", airborne=airborne)
+
+
+@pytest.fixture
+def guard(params, airport):
+    return SeparationGuard(params.guard, params.separation, params.primitives, airport.field_elevation)
+
+
+def straight(params, speed=50.0):
+    return params.primitives.nearest(speed, 0.0, 0.0)
+
+
+def test_a_head_on_intruder_is_a_conflict_with_its_time(guard, params):
+    own = state(0, 0, EAST)
+    other = agent("T1", state(3000, 0, WEST))
+    c = guard.first_conflict(own, straight(params), [other], (0.0, 0.0))
+    assert c is not None and c.who == "T1"
+    speed = params.primitives.airspeed[straight(params)]
+    assert abs(c.in_s - (3000 - 300) / (speed + 50.0)) <= 1.5
+    assert c.distance_m == pytest.approx(3000, abs=1)
+
+
+def test_parallel_traffic_a_kilometre_away_is_clear(guard, params):
+    own = state(0, 0, EAST)
+    other = agent("T1", state(0, 1000, EAST))
+    assert guard.first_conflict(own, straight(params), [other], (0.0, 0.0)) is None
+
+
+def test_aircraft_on_the_runway_or_not_airborne_are_ignored(guard, params, airport):
+    own = state(0, 0, EAST)
+    low = agent("T1", state(1500, 0, WEST, alt=airport.field_elevation + 5))
+    rolling = agent("T2", state(1500, 0, WEST), airborne=False)
+    assert guard.first_conflict(own, straight(params), [low, rolling], (0.0, 0.0)) is None
+
+
+def test_a_conflict_the_plan_foresaw_waits_one_it_did_not_alarms(guard, params):
+    own = state(0, 0, EAST)
+    far = agent("T1", state(4000, 0, WEST))          # loss in about 36 s: beyond act_within_s
+    guard.planned(0.0, own, straight(params), [far], (0.0, 0.0))
+    assert guard.check(0.0, own, [far], (0.0, 0.0)) is None, "foreseen by the plan"
+    newcomer = agent("T2", state(4000, 50, WEST))    # as far, head-on: not in the plan
+    alarm = guard.check(0.0, own, [newcomer], (0.0, 0.0))
+    assert alarm is not None and "T2 off the plan" in alarm.why
+
+
+def test_a_loss_predicted_soon_alarms_even_when_foreseen(guard, params):
+    own = state(0, 0, EAST)
+    near = agent("T1", state(2000, 0, WEST))         # about 17 s
+    guard.planned(0.0, own, straight(params), [near], (0.0, 0.0))
+    alarm = guard.check(0.0, own, [near], (0.0, 0.0))
+    assert alarm is not None and "lost in" in alarm.why and alarm.conflict.in_s <= params.guard.act_within_s
+
+
+def test_the_ownship_off_its_primitive_alarms_a_foreseen_conflict(guard, params):
+    own = state(0, 0, EAST)
+    far = agent("T1", state(4000, 0, WEST))
+    guard.planned(0.0, own, straight(params), [far], (0.0, 0.0))
+    drifted = state(250, 200, EAST, t=5.0)           # 200 m north of where the primitive has it
+    moved = agent("T1", state(3750, 200, WEST, t=5.0))
+    assert guard.deviation(5.0, drifted) > params.guard.own_deviation_m
+    alarm = guard.check(5.0, drifted, [moved], (0.0, 0.0))
+    assert alarm is not None and "off the primitive" in alarm.why
+
+
+def test_the_escape_keeps_more_separation_than_flying_on(guard, params, airport):
+    own = state(0, 0, EAST)
+    others = [agent("T1", state(1500, 0, WEST))]
+    action, clear = guard.escape(own, others, (0.0, 0.0), airport.field_elevation + 30)
+    ahead = guard.tracks(own, (0.0, 0.0))[straight(params)]
+    flying_on = np.hypot(ahead[:, 0] - (1500 - 50 * guard.times), ahead[:, 1]).min()
+    assert clear > flying_on + 100
+    assert params.primitives.flyable[action]
+    assert abs(params.primitives.bank[action]) > 0, "it turns away"
+
+
+def test_the_guard_reads_its_rules_and_refuses_bad_ones(tmp_path):
+    from companion.config import ConfigError
+    from companion.sorts import DEFAULT_SORTS_PARAMS, PlannerParams
+    text = DEFAULT_SORTS_PARAMS.read_text()
+    p = PlannerParams.load()
+    assert p.guard.enabled and p.guard.horizon_s == 40 and p.guard.act_within_s == 25
+    bad = tmp_path / "sorts.toml"
+    bad.write_text(text.replace("act_within_s = 25", "act_within_s = 90"))
+    with pytest.raises(ConfigError, match="act_within_s"):
+        PlannerParams.load(bad)
+    bad.write_text(text.replace("horizon_s = 40", "horizon_s = 40\nhorizn = 3"))
+    with pytest.raises(ConfigError, match="horizn"):
+        PlannerParams.load(bad)
+
+
+# -- in the pilot ------------------------------------------------------------------------
+
+def _pilot(ctx, airport, rules, own):
+    ctx.set_reference_path("OWN", airport.pattern_path("26", own, rules))
+    return PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead)
+
+
+def _scene(t, own, others):
+    return Scene(t, Agent("OWN", own, "26"), tuple(others))
+
+
+def _arrival(airport, t=0.0):
+    e, n = 5000 * math.sin(math.radians(70)), 5000 * math.cos(math.radians(70))
+    return AircraftState(t, e, n, airport.field_elevation + units.ft_to_m(1500), math.radians(250),
+                         units.kt_to_mps(90))
+
+
+def test_an_intruder_mid_primitive_re_plans_at_once_and_restarts_the_schedule(ctx, airport, rules):
+    own = _arrival(airport)
+    pilot = _pilot(ctx, airport, rules, own)
+    step = pilot.step(0.0, own, lambda: _scene(0.0, own, []))
+    assert step.decision is not None and pilot.replans == 0
+    for t in range(1, 6):
+        assert pilot.step(float(t), own, lambda t=t: _scene(float(t), own, [])).decision is None
+    # out of nowhere (a target ADS-B just heard), 3 km ahead and head-on, 30 s from a loss
+    ahead = own.heading
+    e, n = own.east + 3000 * math.sin(ahead), own.north + 3000 * math.cos(ahead)
+    intruder = Agent("T9", AircraftState(6.0, e, n, own.alt, (ahead + math.pi) % (2 * math.pi), 45.0), "26")
+    own6 = replace(own, t=6.0)
+    step = pilot.step(6.0, own6, lambda: _scene(6.0, own6, [intruder]))
+    assert step.decision is not None and pilot.replans == 1
+    assert "trigger" in step.decision.info
+    assert pilot.next_decision == pytest.approx(26.0), "the 20-s schedule starts again from the re-plan"
+    assert any(what.startswith("re-plan:") for _, what in pilot.events)
+    # the same alarm does not re-plan again before replan_interval_s
+    own7 = replace(own, t=7.0)
+    assert pilot.step(7.0, own7, lambda: _scene(7.0, own7, [intruder])).decision is None
+
+
+class FlyOn:
+    """A planner that always flies straight on, whatever is ahead."""
+    name = "fly-on"
+
+    def __init__(self, ctx):
+        self.ctx = ctx
+
+    def decide(self, scene, budget_s=None):
+        from companion.sorts import Decision
+        return Decision(self.ctx.primitives.nearest(scene.ego.state.airspeed, 0.0, 0.0), 0.001)
+
+
+def test_a_loss_the_new_plan_does_not_avoid_soon_is_an_escape(ctx, airport, rules):
+    own = _arrival(airport)
+    ctx.set_reference_path("OWN", airport.pattern_path("26", own, rules))
+    pilot = PlannerPilot("OWN", FlyOn(ctx), ctx.primitives, ctx.params.executor_lead)
+    pilot.step(0.0, own, lambda: _scene(0.0, own, []))
+    ahead = own.heading
+    e, n = own.east + 1500 * math.sin(ahead), own.north + 1500 * math.cos(ahead)
+    intruder = Agent("T9", AircraftState(1.0, e, n, own.alt, (ahead + math.pi) % (2 * math.pi), 45.0), "26")
+    own1 = replace(own, t=1.0)
+    step = pilot.step(1.0, own1, lambda: _scene(1.0, own1, [intruder]))
+    d = step.decision
+    assert d is not None and pilot.replans == 1 and pilot.escapes == 1
+    assert d.info["escape"] and d.info["planned_action"] != d.action
+    assert any(what.startswith("escape:") for _, what in pilot.events)
+    g = pilot.guard
+    tracks = g.tracks(own1, (0.0, 0.0))
+    other = np.asarray(intruder.state.position)[None, :] + g.times[:, None] * intruder.state.ground_velocity()[None, :]
+
+    def worst(a):
+        return np.hypot(tracks[a, :, 0] - other[:, 0], tracks[a, :, 1] - other[:, 1]).min()
+    assert worst(d.action) > worst(d.info["planned_action"]) + 200
+    assert pilot.executor.action == d.action, "the escape is what is flown"
+
+
+def test_a_disabled_guard_watches_nothing(ctx, airport, rules):
+    from dataclasses import replace as rep
+    ctx.params = rep(ctx.params, guard=GuardParams(enabled=False))
+    own = _arrival(airport)
+    pilot = _pilot(ctx, airport, rules, own)
+    assert pilot.guard is None
