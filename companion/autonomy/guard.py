@@ -30,6 +30,9 @@ from ..sorts import GuardParams, PrimitiveSet, SeparationVolume
 from ..types import AircraftState
 
 
+ESCAPE_TIE_M = 25.0         # escapes this close in separation are as good: prefer level, gentle ones
+
+
 @dataclass(frozen=True)
 class Conflict:
     who: str                 # the neighbour
@@ -113,7 +116,11 @@ class SeparationGuard:
         if not ok.any():
             ok = self.prims.flyable
         score = np.where(ok, worst, -np.inf)
-        best = int(np.argmax(score))
+        top = score.max()
+        # near-equals (the volume is often horizontal only, and climbs hardly change the track):
+        # the least climb or descent, then the gentlest bank
+        near = np.flatnonzero(score >= top - ESCAPE_TIE_M) if np.isfinite(top) else np.flatnonzero(score == top)
+        best = int(min(near, key=lambda a: (abs(self.prims.climb_rate[a]), abs(self.prims.bank[a]), -score[a])))
         return best, float(worst[best])
 
     # -- pieces -------------------------------------------------------------------------------
