@@ -213,3 +213,27 @@ def test_robust_first_move_keeps_separation_whatever_the_other_does(params, airp
     assert safe.any() and not safe.all(), "the situation must leave some, not all, moves robust"
     d = make_planner("sorts", ctx).decide(scene)
     assert safe[d.action], "flew a move some choice of the other aircraft would lose separation with"
+
+
+@pytest.mark.parametrize("ahead", ["rolling out", "crossing the threshold"])
+def test_no_landing_on_an_occupied_runway(ctx, airport, rules, params, ahead):
+    """A goal in reach is not taken while the aircraft ahead is on the
+    runway (or crosses its threshold seconds before): the planner flies on
+    instead; with the rule off (landing_gap_s = 0) it lands."""
+    from dataclasses import replace as rep
+    rw = airport.runway("08")
+    ego = on_final(airport, rw, 600, 110, speed_kt=80)
+    if ahead == "rolling out":
+        e, n = rw.from_runway(400.0, 0.0)
+        other = Agent("lead", AircraftState(0.0, float(e), float(n), airport.field_elevation, rw.heading, 20.0),
+                      "08", airborne=False)
+    else:
+        other = Agent("lead", on_final(airport, rw, 60, 15, speed_kt=60), "08")    # crosses in 2 s
+    scene = Scene(0.0, Agent("ego", ego, "08"), (other,))
+    pos, _ = params.primitives.rollout(ego.east, ego.north, ego.alt, ego.heading)
+
+    def lands(d):
+        return rw.gate_crossing(pos[0, d.action][None], rules.gate, airport.field_elevation)[0] > 0
+    assert not lands(make_planner("sorts", ctx).decide(scene)), "runway occupied: no landing"
+    ctx.params = rep(ctx.params, landing_gap_s=0.0)
+    assert lands(make_planner("sorts", ctx).decide(scene)), "without the rule it lands"

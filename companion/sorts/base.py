@@ -87,6 +87,7 @@ class PlannerParams:
     costmap: CostMapParams
     source: str
     guard: GuardParams = GuardParams()
+    landing_gap_s: float = 30.0  # no landing sooner than this after another aircraft crossed the threshold
 
     def for_aircraft(self, performance) -> "PlannerParams":
         """The same planner for a type: its primitives those it can fly, its
@@ -120,6 +121,7 @@ class PlannerParams:
         min_height = units.ft_to_m(p.number("min_height_ft_agl", 100.0, min=0))
         offtrack = p.number("offtrack_radius_m", 12000.0, min=1000)
         lead = p.number("executor_lead_s", 5.0, min=0.5)
+        landing_gap = p.number("landing_gap_s", 30.0, min=0, max=300)
         p.done()
         ref = ReferenceParams.from_section(cfg.section("reference"))
         so = cfg.section("social")
@@ -134,7 +136,7 @@ class PlannerParams:
         guard = GuardParams.from_section(cfg.section("guard", required=False))
         cfg.done()
         return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, weights, cv,
-                             lam, cm, str(path), guard)
+                             lam, cm, str(path), guard, landing_gap)
 
 
 def _frozen(a, dtype) -> np.ndarray:

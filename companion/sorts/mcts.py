@@ -42,11 +42,19 @@ EGO, PARTNER = 0, 1
 _NEG = -np.inf
 
 
+def same_strip(a, b) -> bool:
+    """Two landing directions of one strip of concrete (or the same one)."""
+    if a.ident == b.ident:
+        return True
+    far = a.threshold + a.along * a.length
+    return bool(np.hypot(*(far - b.threshold)) < 150.0)
+
+
 class _Node:
     __slots__ = ("depth", "mover", "states", "tracks", "headings", "partner_active", "pending",
                  "pending_track", "pending_heading", "terminal", "expanded", "pos", "hdg",
                  "valid", "p_s", "p_r", "n_s", "n_sa", "q", "pr", "children", "value",
-                 "partner_move", "gate", "progress")
+                 "partner_move", "gate", "progress", "busy")
 
     def __init__(self, depth, mover, states, tracks, headings, partner_active,
                  pending=None, pending_track=None, pending_heading=None, terminal=None):
@@ -65,6 +73,7 @@ class _Node:
         self.n_s = 0
         self.partner_move = None          # partner's (pos, hdg, p_s, p_r) at this state
         self.progress = None              # (ego, partner) index along their reference paths
+        self.busy = ()                    # times the partner crossed the ego's strip's threshold, this branch
 
 
 class _Background:
@@ -81,6 +90,12 @@ class _Background:
         self._first_moves: list[np.ndarray] = []   # depth 0: all primitives of each airborne one
         self._horizontal_only = math.isinf(ctx.params.separation.vertical)
         self._landed: set[int] = set()
+        self.crossings: list[float] = []        # when background aircraft cross the ego's strip's threshold
+        rw = ctx.runway(scene.ego)
+        for a in scene.others:                  # on the ego's runway now (rolling out): it occupies it
+            u, v = rw.to_runway(a.state.east, a.state.north)
+            if not a.airborne and -50.0 <= u <= rw.length + 50.0 and abs(v) <= 3 * rw.width:
+                self.crossings.append(scene.time)
 
     def tracks(self, depth: int) -> np.ndarray | None:
         if not self.indices:
@@ -105,9 +120,13 @@ class _Background:
                 track = pos[0, a]
                 if i in self._landed:      # on the runway: no longer traffic
                     track = np.full_like(track, 1e9)
-                elif self.ctx.runway(agents[i]).gate_crossing(
-                        track[None], self.ctx.rules.gate, self.ctx.airport.field_elevation)[0]:
-                    self._landed.add(i)
+                else:
+                    j = int(self.ctx.runway(agents[i]).gate_crossing(
+                        track[None], self.ctx.rules.gate, self.ctx.airport.field_elevation)[0])
+                    if j:
+                        self._landed.add(i)
+                        if self.strip(agents[i]):
+                            self.crossings.append(s.t + float(prims.times[j - 1]))
                 tr.append(track)
                 if not self._tracks:   # first step: what it will most likely fly next
                     if agents[i].airborne:
@@ -124,6 +143,10 @@ class _Background:
             self._states.append(nxt)
             self._tracks.append(np.stack(tr))
         return self._tracks[depth]
+
+    def strip(self, agent: Agent) -> bool:
+        """Lands on the ego's strip (either direction)."""
+        return same_strip(self.ctx.runway(agent), self.ctx.runway(self.scene.ego))
 
     def likely_now(self) -> np.ndarray | None:
         """The most likely primitives of every background agent for the next
@@ -169,6 +192,7 @@ class SortsPlanner:
         self._runways = [self.ctx.runway(scene.ego),
                          self.ctx.runway(self._partner) if self._partner else None]
         self._background = _Background(self.ctx, scene, others)
+        self._partner_strip = self._partner is not None and self._background.strip(self._partner)
         progress = (self.ctx.progress(scene.ego),
                     self.ctx.progress(self._partner) if self._partner else None)
         self._paths = [self.ctx.reference_path(scene.ego),
@@ -360,6 +384,7 @@ class SortsPlanner:
                                          node.states[PARTNER], self.params.likely_by_family)])
         if node.depth == 0 and bg is not None:
             likely.append(self._background.likely_now())
+        valid = self._runway_free(node, gate, valid)
         if likely:
             clear = valid & ~self._clear_of(pos, np.concatenate(likely))
             robust = (clear & self._safe_whatever_they_do(node, pos)
@@ -368,6 +393,33 @@ class SortsPlanner:
                 valid = robust
             elif clear.any():
                 valid = clear
+        return valid
+
+    def _runway_free(self, node: _Node, gate: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """No landing on a runway another aircraft crossed the threshold of
+        (or rolls out on) less than `landing_gap_s` before: the ego extends,
+        turns or goes around instead. Where every safe move would land, it
+        lands (that is the autopilot's watch over the final to refuse)."""
+        gap = self.ctx.params.landing_gap_s
+        landing = (gate > 0) & valid
+        if gap <= 0 or not landing.any():
+            return valid
+        others = list(self._background.crossings) + list(node.busy)
+        if node.partner_active and self._partner_strip:      # the partner's likeliest move this step
+            p_pos, _, p_s, _ = node.partner_move
+            best = int(np.argmax(np.where(self.ctx.primitives.flyable, p_s, -1.0)))
+            j = int(self._runways[PARTNER].gate_crossing(p_pos[best][None], self.ctx.rules.gate,
+                                                         self.ctx.airport.field_elevation)[0])
+            if j:
+                others.append(node.states[PARTNER].t + float(self.ctx.primitives.times[j - 1]))
+        others = np.array(others)
+        if not len(others):
+            return valid
+        t = node.states[EGO].t + self.ctx.primitives.times[np.maximum(gate, 1) - 1]
+        since = t[:, None] - others[None, :]
+        occupied = landing & ((since >= 0) & (since < gap)).any(axis=1)
+        if occupied.any() and (valid & ~occupied).any():
+            return valid & ~occupied
         return valid
 
     def _safe_whatever_they_do(self, node: _Node, pos: np.ndarray) -> np.ndarray:
@@ -415,6 +467,7 @@ class SortsPlanner:
                               pending=a, pending_track=pos, pending_heading=hdg)
                 child.partner_move = node.partner_move
                 child.progress = node.progress
+                child.busy = node.busy
                 return child
             ego = end_state(prims, a, node.states[EGO], pos, hdg)
             child = _Node(node.depth + 1, EGO, (ego, None), (pos, None), (hdg, None), False)
@@ -426,6 +479,9 @@ class SortsPlanner:
             child = _Node(node.depth + 1, EGO, (ego, None if landed else partner),
                           (node.pending_track, None if landed else pos),
                           (node.pending_heading, None if landed else hdg), not landed)
+            if landed and self._partner_strip:
+                child.busy = node.busy + (node.states[PARTNER].t + float(prims.times[node.gate[a] - 1]),)
+        child.busy = child.busy or node.busy
         child.progress = node.progress      # a hint; the child finds its own on expansion
         if child.depth >= self.params.max_depth:
             child.terminal = self._leaf_value(child)
