@@ -237,3 +237,27 @@ def test_no_landing_on_an_occupied_runway(ctx, airport, rules, params, ahead):
     assert not lands(make_planner("sorts", ctx).decide(scene)), "runway occupied: no landing"
     ctx.params = rep(ctx.params, landing_gap_s=0.0)
     assert lands(make_planner("sorts", ctx).decide(scene)), "without the rule it lands"
+
+
+def test_the_background_s_likely_moves_at_every_depth_leave_the_context_alone(ctx, airport, rules):
+    """With likely_every_depth the tree keeps the ego clear of every other
+    aircraft's likely moves at each depth; finding where they are on their
+    patterns deeper in the tree does not move the context's own progress."""
+    from dataclasses import replace as rep
+    from companion.sorts.mcts import _Background
+    a = Agent("a", ring_arrival(airport, math.radians(60), 8000.0, 500.0, 50.0), "26")
+    b = Agent("b", ring_arrival(airport, math.radians(200), 8000.0, 500.0, 50.0), "26")
+    c = Agent("c", ring_arrival(airport, math.radians(300), 8000.0, 500.0, 50.0), "26")
+    scene = Scene(0.0, a, (b, c))
+    off = _Background(ctx, scene, [1, 2])
+    assert off.likely_at(0) is not None and off.likely_at(2) is None
+    ctx.params = rep(ctx.params, mcts=rep(ctx.params.mcts, likely_every_depth=True))
+    before = dict(ctx._progress)
+    assert {"b", "c"} <= set(before)
+    on = _Background(ctx, scene, [1, 2])
+    assert np.array_equal(on.likely_at(0), off.likely_at(0))
+    deep = on.likely_at(2)
+    assert deep is not None and deep.shape[1:] == off.likely_at(0).shape[1:]
+    assert {k: v for k, v in ctx._progress.items() if k in before} == before
+    d = make_planner("sorts", ctx).decide(scene)
+    assert 0 <= d.action < ctx.primitives.size

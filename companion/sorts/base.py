@@ -41,6 +41,7 @@ class MctsParams:
     likely_actions: int
     likely_by_family: bool = True    # rank other aircraft's likely moves by turn family, not primitive
     robust_first_move: bool = False  # first move clear of every move of the others, when one is
+    likely_every_depth: bool = False  # the ego clear of the background's likely moves at every depth
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,7 @@ class PlannerParams:
             likely_actions=m.integer("likely_actions", 5, min=0, max=252),
             likely_by_family=m.string("likely_by", "family", choices=("primitive", "family")) == "family",
             robust_first_move=m.boolean("robust_first_move", False),
+            likely_every_depth=m.boolean("likely_every_depth", False),
         )
         m.done()
         s = cfg.section("separation")

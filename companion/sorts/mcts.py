@@ -86,7 +86,8 @@ class _Background:
         self.scene = scene
         self._states = [list(scene.agents)]     # agents at each depth
         self._tracks: list[np.ndarray] = []     # (n, T+1, 3) most likely tracks per depth
-        self._likely: np.ndarray | None = None  # (n * k, T+1, 3) at depth 0
+        self._likely: list[np.ndarray | None] = []   # per depth: (n * k, T+1, 3) likely tracks
+        self._hint: dict[int, int] = {}              # each one's progress along its path, last depth
         self._first_moves: list[np.ndarray] = []   # depth 0: all primitives of each airborne one
         self._horizontal_only = math.isinf(ctx.params.separation.vertical)
         self._landed: set[int] = set()
@@ -112,6 +113,7 @@ class _Background:
                                                      np.stack([r[0][0] for r in rolls]))
             nxt, tr, likely = list(agents), [], []
             for row, i in enumerate(self.indices):
+                gone = i in self._landed           # landed at an earlier depth
                 a = int(np.argmax(np.where(prims.flyable, p[row], -1.0)))   # what it can fly
                 s = agents[i].state
                 pos, hdg = rolls[row]
@@ -128,18 +130,23 @@ class _Background:
                         if self.strip(agents[i]):
                             self.crossings.append(s.t + float(prims.times[j - 1]))
                 tr.append(track)
-                if not self._tracks:   # first step: what it will most likely fly next
-                    if agents[i].airborne:
+                if agents[i].airborne and not gone:   # what it will most likely fly next
+                    if not self._tracks:
                         self._first_moves.append(pos[0])
-                        k_i = self.ctx.progress(agents[i])
-                        p_r = self.ctx.reference.action_distribution(
-                            self.ctx.reference_path(agents[i]), k_i, pos[0], hdg[0])
-                    else:                  # rolling out: no pattern to follow
-                        p_r = p[row]
-                    likely.append(pos[0, _likely(prims, p[row], p_r, k, self._horizontal_only, s,
+                    if not self._tracks or self.ctx.params.mcts.likely_every_depth:
+                        path = self.ctx.reference_path(agents[i])
+                        if not self._tracks:
+                            k_i = self.ctx.progress(agents[i])
+                        else:        # further on: found near the last, the context's own left alone
+                            k_i = self.ctx.reference.locate(s, path, self._hint.get(i))
+                        self._hint[i] = k_i
+                        p_r = self.ctx.reference.action_distribution(path, k_i, pos[0], hdg[0])
+                        likely.append(pos[0, _likely(prims, p[row], p_r, k, self._horizontal_only, s,
+                                                     self.ctx.params.mcts.likely_by_family)])
+                elif not self._tracks:     # rolling out: no pattern to follow
+                    likely.append(pos[0, _likely(prims, p[row], p[row], k, self._horizontal_only, s,
                                                  self.ctx.params.mcts.likely_by_family)])
-            if not self._tracks:
-                self._likely = np.concatenate(likely)
+            self._likely.append(np.concatenate(likely) if likely else None)
             self._states.append(nxt)
             self._tracks.append(np.stack(tr))
         return self._tracks[depth]
@@ -148,12 +155,14 @@ class _Background:
         """Lands on the ego's strip (either direction)."""
         return same_strip(self.ctx.runway(agent), self.ctx.runway(self.scene.ego))
 
-    def likely_now(self) -> np.ndarray | None:
-        """The most likely primitives of every background agent for the next
-        step (the first level of the tree): its social module's top few and
-        its best pattern-following ones."""
-        self.tracks(0)
-        return self._likely
+    def likely_at(self, depth: int) -> np.ndarray | None:
+        """The most likely primitives of every background agent at a depth
+        (from where its likeliest moves put it): its social module's top few
+        and its best pattern-following ones. Beyond the first level only with
+        `likely_every_depth`."""
+        if self.tracks(depth) is None:
+            return None
+        return self._likely[depth]
 
     def every_now(self) -> np.ndarray | None:
         """Every move of every airborne background agent for the next step
@@ -382,8 +391,10 @@ class SortsPlanner:
             likely.append(p_pos[_likely(self.ctx.primitives, p_s, node.partner_move[3],
                                          self.params.likely_actions, self._horizontal_only,
                                          node.states[PARTNER], self.params.likely_by_family)])
-        if node.depth == 0 and bg is not None:
-            likely.append(self._background.likely_now())
+        if bg is not None and (node.depth == 0 or self.params.likely_every_depth):
+            more = self._background.likely_at(node.depth)
+            if more is not None:
+                likely.append(more)
         valid = self._runway_free(node, gate, valid)
         if likely:
             clear = valid & ~self._clear_of(pos, np.concatenate(likely))
