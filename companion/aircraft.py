@@ -28,7 +28,6 @@ class ApproachProfile:
     go_around_height: float    # m AGL the climb-out reaches before a new pattern is planned
     go_around_climb: float     # m/s, the climb-out's climb rate
     base_extension: float = 0.0  # m this type extends the downwind before base (a wider, longer final)
-    stabilised_height: float = 152.4  # m AGL: below it on final, established or go around
 
     @staticmethod
     def from_section(la: Section) -> "ApproachProfile":
@@ -42,7 +41,6 @@ class ApproachProfile:
             go_around_speed=kt(la.number("go_around_speed_kt", 75, min=20, max=200)),
             go_around_height=units.ft_to_m(la.number("go_around_height_ft", 800, min=200, max=5000)),
             go_around_climb=units.fpm_to_mps(la.number("go_around_climb_fpm", 700, min=100, max=5000)),
-            stabilised_height=units.ft_to_m(la.number("stabilised_by_ft", 500, min=0, max=3000)),
         )
 
     @staticmethod

@@ -46,37 +46,6 @@ def short_final(runway: Runway, state: AircraftState, field_elevation: float,
             and err < SHORT_FINAL_HEADING and height < glide_height + SHORT_FINAL_ABOVE_PATH_M)
 
 
-STABLE_SPEED_MARGIN = units.kt_to_mps(25)     # faster than the approach speed by this: not stabilised
-STABLE_BELOW_PATH_M = units.ft_to_m(150)      # lower than the glide path by this: not stabilised
-FINAL_AREA_LATERAL_M = 600.0                  # the final, for the gate: this near the centreline ...
-FINAL_AREA_FROM_M = SHORT_FINAL_MAX_M + 1000.0  # ... and this far before the threshold
-
-
-def unstabilised(runway: Runway, state: AircraftState, field_elevation: float,
-                 approach: ApproachProfile) -> str | None:
-    """The stabilised-approach gate: on the final below `stabilised_height`,
-    an aircraft not aligned, off the glide path or fast goes around (why),
-    rather than press on to a missed approach over the runway. None: no gate
-    here, or stabilised."""
-    height = state.alt - field_elevation
-    if height >= approach.stabilised_height:
-        return None
-    u, v = runway.to_runway(state.east, state.north)
-    err = abs(math.remainder(state.heading - runway.heading, 2 * math.pi))
-    if not (-FINAL_AREA_FROM_M < u < 0.0 and abs(v) < FINAL_AREA_LATERAL_M and err < math.pi / 2):
-        return None                              # not on a final (a base leg, the far end, a departure)
-    ft = units.m_to_ft(height)
-    if not short_final(runway, state, field_elevation, approach):
-        return f"not established at {ft:.0f} ft AGL ({abs(v):.0f} m off the centreline, " \
-               f"{math.degrees(err):.0f} deg off its heading)"
-    if state.airspeed > approach.approach_speed + STABLE_SPEED_MARGIN:
-        return f"fast at {ft:.0f} ft AGL ({units.mps_to_kt(state.airspeed):.0f} kt)"
-    glide_height = (approach.aim_distance - u) * math.tan(approach.glide_slope)
-    if height < glide_height - STABLE_BELOW_PATH_M:
-        return f"low at {ft:.0f} ft AGL ({units.m_to_ft(glide_height - height):.0f} ft below the glide path)"
-    return None
-
-
 def missed_approach(runway: Runway, state: AircraftState, field_elevation: float,
                     approach: ApproachProfile) -> bool:
     """Over the runway, low, and not handed over: whatever the planner had in

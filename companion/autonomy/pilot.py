@@ -24,7 +24,7 @@ from ..airport import Airport, Runway
 from ..sorts import Decision, Planner, PrimitiveExecutor, PrimitiveSet
 from ..types import Agent, AircraftState, GuidedTargets, Scene
 from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_conflict, missed_approach,
-                       short_final, unstabilised)
+                       short_final)
 from .guard import SeparationGuard
 
 log = logging.getLogger(__name__)
@@ -89,10 +89,6 @@ class PlannerPilot:
             L = self.landing
             elev = L.airport.field_elevation
             if self.climbing_out:         # a go-around is flown to its end, whatever lies below
-                return self._climb_out(t, own)
-            why = unstabilised(L.runway, own, elev, L.approach)
-            if why is not None:
-                self._event(t, f"unstabilised: {why}")
                 return self._climb_out(t, own)
             if short_final(L.runway, own, elev, L.approach):
                 self.handed_over = True
