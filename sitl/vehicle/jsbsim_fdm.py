@@ -14,6 +14,7 @@ import logging
 import math
 import shutil
 import tempfile
+import weakref
 from dataclasses import dataclass
 
 from companion import units
@@ -108,6 +109,8 @@ class JSBSimFDM:
         self.frame = frame
         self.field_elevation = field_elevation
         self._outdir = tempfile.mkdtemp(prefix="sitl-jsbsim-")
+        # removed by close(), or when the model is collected or the process exits without it
+        self._cleanup = weakref.finalize(self, shutil.rmtree, self._outdir, True)
         f = jsbsim.FGFDMExec(None)            # the package's own data root
         f.set_output_path(self._outdir)        # models that declare CSV output write there
         f.set_debug_level(0)
@@ -130,7 +133,7 @@ class JSBSimFDM:
 
     def close(self) -> None:
         """Remove the model's scratch output folder."""
-        shutil.rmtree(self._outdir, ignore_errors=True)
+        self._cleanup()
 
     # -- starting ------------------------------------------------------------
     def _initial(self, east, north, alt, heading, cas):
