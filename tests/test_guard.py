@@ -192,3 +192,12 @@ def test_a_disabled_guard_watches_nothing(ctx, airport, rules):
     own = _arrival(airport)
     pilot = _pilot(ctx, airport, rules, own)
     assert pilot.guard is None
+
+
+def test_a_neighbour_turning_toward_the_ownship_is_seen_before_a_straight_line_would(guard, params):
+    own = state(0, 0, EAST)
+    parallel = state(1000, 1000, EAST)                       # 1 km north, the same way: clear if straight
+    assert guard.first_conflict(own, straight(params), [agent("T1", parallel)], (0.0, 0.0)) is None
+    turning = replace(parallel, turn_rate=math.radians(3.0))  # a standard-rate right turn, across our track
+    c = guard.first_conflict(own, straight(params), [agent("T1", turning)], (0.0, 0.0))
+    assert c is not None and c.who == "T1" and 25 <= c.in_s <= 40

@@ -30,6 +30,8 @@ from ..sorts import GuardParams, PrimitiveSet, SeparationVolume
 from ..types import AircraftState
 
 
+STANDARD_RATE = math.radians(3.0)   # rad/s: the fastest turn a neighbour is predicted to keep up
+TURNING = math.radians(0.5)         # rad/s: slower than this, a neighbour flies straight
 ESCAPE_TIE_M = 25.0         # escapes this close in separation are as good: prefer level, gentle ones
 
 
@@ -144,6 +146,10 @@ class SeparationGuard:
         return out
 
     def _neighbours(self, others, wind_en) -> list[tuple[str, np.ndarray]]:
+        """Each airborne neighbour's predicted tracks (H+1, 3): at constant
+        velocity and, when it is turning, also carrying on its turn (at most
+        standard rate, for at most half a circle): a pattern turn seen as a
+        straight line would show a conflict too late."""
         out = []
         for a in others:
             s = a.state
@@ -151,7 +157,21 @@ class SeparationGuard:
                 continue
             v = s.ground_velocity(wind_en)
             out.append((a.id, s.position[None, :] + self.times[:, None] * v[None, :]))
+            omega = max(-STANDARD_RATE, min(STANDARD_RATE, s.turn_rate))
+            if abs(omega) > TURNING:
+                out.append((a.id, self._turning(s, omega, wind_en)))
         return out
+
+    def _turning(self, s: AircraftState, omega: float, wind_en) -> np.ndarray:
+        t = np.minimum(self.times, math.pi / abs(omega))           # half a circle, then straight on
+        vh = s.horizontal_speed
+        h = s.heading + omega * t
+        e = s.east + vh * (np.cos(s.heading) - np.cos(h)) / omega
+        n = s.north + vh * (np.sin(h) - np.sin(s.heading)) / omega
+        after = self.times - t                                      # straight on past the half circle
+        e = e + vh * np.sin(h) * after + wind_en[0] * self.times
+        n = n + vh * np.cos(h) * after + wind_en[1] * self.times
+        return np.stack([e, n, s.alt + s.climb_rate * self.times], axis=1)
 
     def _conflicts(self, track: np.ndarray, others, wind_en) -> list[Conflict]:
         out = []
