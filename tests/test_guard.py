@@ -142,7 +142,7 @@ def test_an_intruder_mid_primitive_re_plans_at_once_and_restarts_the_schedule(ct
     own6 = replace(own, t=6.0)
     step = pilot.step(6.0, own6, lambda: _scene(6.0, own6, [intruder]))
     assert step.decision is not None and pilot.replans == 1
-    assert "trigger" in step.decision.info
+    assert step.decision.info["trigger"].startswith("T9 off the plan")
     assert pilot.next_decision == pytest.approx(26.0), "the 20-s schedule starts again from the re-plan"
     assert any(what.startswith("re-plan:") for _, what in pilot.events)
     # the same alarm does not re-plan again before replan_interval_s
@@ -192,6 +192,13 @@ def test_a_disabled_guard_watches_nothing(ctx, airport, rules):
     own = _arrival(airport)
     pilot = _pilot(ctx, airport, rules, own)
     assert pilot.guard is None
+    pilot.step(0.0, own, lambda: _scene(0.0, own, []))
+    ahead = own.heading
+    e, n = own.east + 1500 * math.sin(ahead), own.north + 1500 * math.cos(ahead)
+    intruder = Agent("T9", AircraftState(1.0, e, n, own.alt, (ahead + math.pi) % (2 * math.pi), 45.0), "26")
+    own1 = replace(own, t=1.0)
+    assert pilot.step(1.0, own1, lambda: _scene(1.0, own1, [intruder])).decision is None, "nothing between decisions"
+    assert pilot.replans == 0 and pilot.escapes == 0
 
 
 def test_a_neighbour_turning_toward_the_ownship_is_seen_before_a_straight_line_would(guard, params):

@@ -60,6 +60,7 @@ class SeparationGuard:
         self._track: np.ndarray | None = None       # the plan: the primitive's track from its start
         self._t0 = 0.0
         self._foreseen: set[str] = set()
+        self._last_tracks: tuple | None = None
 
     # -- the plan -------------------------------------------------------------------------
     def planned(self, t: float, own: AircraftState, action: int, others, wind_en) -> None:
@@ -87,11 +88,11 @@ class SeparationGuard:
         c = self.first_conflict(own, self._action, others, wind_en)
         if c is None:
             return None
-        dev = self.deviation(t, own)
         if c.in_s <= self.rules.act_within_s:
             return Alarm(c, f"separation from {c.who} lost in {c.in_s:.0f} s")
         if c.who not in self._foreseen:
             return Alarm(c, f"{c.who} off the plan: separation lost in {c.in_s:.0f} s")
+        dev = self.deviation(t, own)
         if dev is not None and dev > self.rules.own_deviation_m:
             return Alarm(c, f"off the primitive by {dev:.0f} m: separation from {c.who} lost in {c.in_s:.0f} s")
         return None
@@ -128,7 +129,16 @@ class SeparationGuard:
     # -- pieces -------------------------------------------------------------------------------
     def tracks(self, own: AircraftState, wind_en) -> np.ndarray:
         """Every primitive from `own` at 1 Hz over the horizon (A, H+1, 3): the
-        aircraft's rollout for the primitive's duration, straight on after."""
+        aircraft's rollout for the primitive's duration, straight on after.
+        The last one is kept: a second that alarms asks for it up to three times."""
+        key = (own, tuple(wind_en))
+        if self._last_tracks is not None and self._last_tracks[0] == key:
+            return self._last_tracks[1]
+        out = self._tracks(own, wind_en)
+        self._last_tracks = (key, out)
+        return out
+
+    def _tracks(self, own: AircraftState, wind_en) -> np.ndarray:
         pos, hdg = self.prims.rollout_state(own, wind_en)
         rollout_t = np.concatenate([[0.0], self.prims.times])
         n = len(self.times)

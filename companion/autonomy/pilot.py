@@ -104,10 +104,10 @@ class PlannerPilot:
             sc = scene()
             decision = self._decide(sc)
             self._fly_decision(t, own, sc, decision)
-        elif self.guard is not None:
+        elif self.guard is not None and t - self._replanned_at >= self.guard.rules.replan_interval_s - 1e-9:
             sc = scene()
             alarm = self.guard.check(t, own, sc.others, sc.wind_en)
-            if alarm is not None and t - self._replanned_at >= self.guard.rules.replan_interval_s - 1e-9:
+            if alarm is not None:
                 decision = self._replan(t, own, sc, alarm.why)
         return PilotStep(self.executor.targets(t), decision=decision)
 
