@@ -13,13 +13,19 @@ from .types import AircraftState
 def ring_bearings(rng: np.random.Generator, n: int, min_separation: float) -> list[float]:
     """n distinct bearings (rad), at least `min_separation` apart, random order."""
     if n * min_separation > 2 * math.pi:
-        raise ValueError(f"cannot place {n} agents {math.degrees(min_separation):.0f} deg apart")
-    for _ in range(10000):
+        raise ValueError(f"cannot place {n} agents {math.degrees(min_separation):.0f} deg apart "
+                         f"(at most {int(2 * math.pi // min_separation)} fit on the ring)")
+    for _ in range(200):
         b = np.sort(rng.uniform(0, 2 * math.pi, n))
         gaps = np.diff(np.concatenate([b, b[:1] + 2 * math.pi]))
         if n < 2 or gaps.min() >= min_separation:
             return [float(x) for x in rng.permutation(b)]
-    raise RuntimeError(f"could not draw {n} bearings {math.degrees(min_separation):.0f} deg apart")
+    # a crowded ring, where uniform draws almost never fit: the gaps are the
+    # minimum plus a random share of the slack, from a random start
+    slack = 2 * math.pi - n * min_separation
+    gaps = min_separation + slack * rng.dirichlet(np.ones(n))
+    b = (rng.uniform(0, 2 * math.pi) + np.concatenate([[0.0], np.cumsum(gaps[:-1])])) % (2 * math.pi)
+    return [float(x) for x in rng.permutation(b)]
 
 
 def ring_arrival(airport: Airport, bearing: float, radius: float, height_agl: float,

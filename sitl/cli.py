@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import sys
 import time
@@ -177,6 +178,10 @@ def cmd_selfplay(args) -> int:
     if args.social:
         params = replace(params, social_model=args.social)
     config = SelfPlayConfig.load(args.config)
+    room = int(2 * math.pi / config.min_bearing_separation + 1e-9) if config.min_bearing_separation > 0 else None
+    if room is not None and max(args.agents) > room:
+        raise ValueError(f"--agents {max(args.agents)}: at most {room} agents fit on the spawn ring "
+                         f"{math.degrees(config.min_bearing_separation):.0f} deg apart ({config.source})")
     pilots = PilotConfig.load(args.pilots)
     costmap = (CostMap.load(args.costmap, airport, params.costmap) if args.costmap
                else CostMap.build(airport, rules, params.costmap))

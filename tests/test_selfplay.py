@@ -88,6 +88,7 @@ def test_selfplay_command_writes_its_outputs(tmp_path):
     (["selfplay", "--planner", "greedy"], "planner must be one of"),
     (["selfplay", "--agents", "two"], "expected agent counts"),
     (["selfplay", "--episodes", "0"], "--episodes must be >= 1"),
+    (["selfplay", "--agents", "13"], "at most 12 agents fit on the spawn ring"),
     (["selfplay", "--config", "/nonexistent/selfplay.toml"], "selfplay.toml: file not found"),
     (["table", "/nonexistent/summary.json"], "no such summary file"),
 ])
