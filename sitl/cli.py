@@ -25,7 +25,7 @@ from sitl.vehicle.aircraft_params import DEFAULT_AIRCRAFT, AircraftParams
 from sitl.scenario import DEFAULT_SCENARIO
 from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig
 from sitl.experiments.report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
-from sitl.experiments.selfplay import Setup, now, run_episodes, summarise
+from sitl.experiments.selfplay import Setup, now, pair_summary, run_episodes, summarise
 
 log = logging.getLogger("sitl")
 PLANNERS = ("sorts", "ablation", "pattern")
@@ -61,15 +61,34 @@ def _planner_list(text: str) -> list[str]:
     return names
 
 
+def _mix(text: str) -> tuple[str, ...]:
+    """'sorts:1,pattern:3' -> ('sorts', 'pattern', 'pattern', 'pattern')."""
+    bad = argparse.ArgumentTypeError(f"expected a mix like sorts:1,pattern:3 (planners {', '.join(PLANNERS)}), "
+                                     f"got {text!r}")
+    roles: list[str] = []
+    for part in text.split(","):
+        name, _, count = part.strip().partition(":")
+        if name not in PLANNERS or not count.strip().isdigit() or int(count) < 1 or name in roles:
+            raise bad
+        roles += [name] * int(count)
+    if len(roles) < 2:
+        raise argparse.ArgumentTypeError(f"a mix needs at least 2 agents, got {text!r}")
+    return tuple(roles)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="sitl", description="SoRTS simulator and experiments")
     ap.add_argument("-v", "--verbose", action="store_true")
     sub = ap.add_subparsers(dest="command", required=True)
     sp = sub.add_parser("selfplay", help="the paper's self-play experiment")
-    sp.add_argument("--planner", type=_planner_list, default=["sorts"],
+    sp.add_argument("--planner", type=_planner_list,
                     help="sorts | ablation | pattern (rule-based pilots: the 'Human' row), "
                          "or several comma-separated (default sorts)")
-    sp.add_argument("--agents", type=_int_list, default=[2], help="agents per episode: 2, 2-5 or 2,4")
+    sp.add_argument("--agents", type=_int_list, help="agents per episode: 2, 2-5 or 2,4 (default 2)")
+    sp.add_argument("--mix", type=_mix, metavar="PLANNER:N,...",
+                    help="mixed traffic in one episode, e.g. sorts:1,pattern:3 (A1 flown by SoRTS, "
+                         "A2-A4 by pattern pilots); reported per planner, losses per pair with who "
+                         "had to give way")
     sp.add_argument("--episodes", type=int, default=100)
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--world", choices=("kinematic", "jsbsim", "mavlink"), default="kinematic",
@@ -80,6 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="mavlink world: how many agents (A1, A2, ...) companion processes fly (default 1)")
     sp.add_argument("--aircraft-params", type=Path, default=DEFAULT_AIRCRAFT,
                     help="the jsbsim world's aircraft file")
+    sp.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"), default="none",
+                    help="jsbsim world: Dryden turbulence (continuous gusts) scaled by each episode's wind")
     sp.add_argument("--out", type=Path, default=Path("runs/selfplay"))
     sp.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                     help="episodes run in parallel processes (default: one per CPU; "
@@ -159,6 +180,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_selfplay(args) -> int:
+    if args.mix and (args.planner or args.agents):
+        raise ValueError("--mix names the planners and the agent count: give it without --planner and --agents")
+    if args.mix and args.world == "mavlink":
+        raise ValueError("--mix flies in the kinematic and jsbsim worlds, not --world mavlink")
+    if args.turbulence != "none" and args.world == "kinematic":
+        raise ValueError("--turbulence needs flight dynamics: add --world jsbsim")
+    args.planner = args.planner or ["sorts"]
+    args.agents = [len(args.mix)] if args.mix else (args.agents or [2])
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.jobs < 1:
@@ -187,10 +216,11 @@ def cmd_selfplay(args) -> int:
                else CostMap.build(airport, rules, params.costmap))
     runs = [(p, n) for n in args.agents for p in args.planner]
     single = len(runs) == 1
-    if any(p in ("sorts", "ablation") for p in args.planner):
+    if any(p in ("sorts", "ablation") for p in (args.mix or args.planner)):
         make_social(params, airport)          # fail now, with a clear message, if weights are missing
     summaries = []
     for planner, agents in runs:
+        mix = args.mix
         tag = planner if planner == "pattern" else f"{planner}-{params.social_model}"
         out = args.out if single else args.out / f"{tag}_{agents}"
         out.mkdir(parents=True, exist_ok=True)
@@ -201,36 +231,59 @@ def cmd_selfplay(args) -> int:
         # on c172p dynamics the planners know the type: what it can fly, how it responds
         run_params = (params if args.world == "kinematic"
                       else params.for_aircraft(Performance.load(args.aircraft_params)))
-        setup = Setup(airport, rules, run_params, config, costmap, planner, pilots, args.world,
-                      AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
-                      args.companions, out.resolve(), costmap_file, args.params.resolve())
+        setup = Setup(airport, rules, run_params, config, costmap, "mix" if mix else planner, pilots,
+                      args.world, AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
+                      args.companions, out.resolve(), costmap_file, args.params.resolve(),
+                      mix=mix, turbulence=args.turbulence)
         t0 = now()
-        with tqdm(total=args.episodes, desc=f"{planner} x{agents}", unit="ep",
+        with tqdm(total=args.episodes, desc=f"{setup.label} x{agents}", unit="ep",
                   disable=None, file=sys.stderr) as bar:
             results = run_episodes(setup, agents, args.episodes, args.seed, args.jobs, bar.update)
-        summary = summarise(results, planner, agents, args.seed, now() - t0,
-                            config.runway_occupancy_s, args.world)
-        summary["jobs"] = args.jobs
-        summary["social"] = params.social_model if planner in ("sorts", "ablation") else None
+        summary = _run_summary(results, setup, agents, args, params, now() - t0)
         summaries.append(summary)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         with (out / "episodes.jsonl").open("w") as fh:
             for ep in results:
                 fh.write(json.dumps(ep) + "\n")
         (out / "table.md").write_text(table_markdown([summary]))
+        title = (f"mixed traffic {setup.label}" if mix else PLANNER_LABELS.get(planner, planner))
         for ep in pick_episodes_to_plot(results, args.plots):
             plot_episode(ep, airport, out / f"episode_{ep['episode']:03d}.png",
-                         f"{PLANNER_LABELS.get(planner, planner)}, {agents} agents, "
-                         f"episode {ep['episode']} (seed {args.seed})")
-        print(f"{planner} x{agents}: success {100 * summary['success']:.1f}%  "
-              f"LoS {100 * summary['los']:.1f}%  timeout {100 * summary['timeout']:.1f}%  "
-              f"offtrack {100 * summary['offtrack']:.1f}%  NMAC {100 * summary['nmac']:.1f}%  "
-              f"decision p50 {summary['decision_ms_p50']} ms p99 {summary['decision_ms_p99']} ms"
-              f"  -> {out}")
+                         f"{title}, {agents} agents, episode {ep['episode']} (seed {args.seed})")
+        for row in summary.get("by_planner", {}).values() or [summary]:
+            who = f"{row['planner']} in {setup.label}" if mix else planner
+            print(f"{who} x{agents}: success {100 * row['success']:.1f}%  "
+                  f"LoS {100 * row['los']:.1f}%  timeout {100 * row['timeout']:.1f}%  "
+                  f"offtrack {100 * row['offtrack']:.1f}%  NMAC {100 * row['nmac']:.1f}%  "
+                  f"decision p50 {row['decision_ms_p50']} ms p99 {row['decision_ms_p99']} ms"
+                  f"  -> {out}")
+        los_pairs = summary["pairs"].get(config.los.name)
+        if mix and los_pairs:
+            print(f"  pairs that lost separation: {los_pairs['by_pair']}; had to give way: "
+                  f"{los_pairs['gives_way']}")
     if not single:
         (args.out / "table.md").write_text(table_markdown(summaries))
         print(f"table: {args.out / 'table.md'}")
     return 0
+
+
+def _run_summary(results, setup, agents: int, args, params, wall_s: float) -> dict:
+    """summary.json of one run; a mixed run also gets one row per planner."""
+    def one(only=None):
+        s = summarise(results, setup.label, agents, args.seed, wall_s,
+                      setup.config.runway_occupancy_s, args.world, only=only)
+        s["jobs"] = args.jobs
+        s["social"] = params.social_model if s["planner"] in ("sorts", "ablation") else None
+        if args.world != "kinematic":
+            s["turbulence"] = args.turbulence
+        if setup.mix:
+            s["mix"] = setup.label
+        return s
+    summary = one()
+    if setup.mix:
+        summary["by_planner"] = {k: one(k) for k in dict.fromkeys(setup.mix)}
+    summary["pairs"] = pair_summary(results)
+    return summary
 
 
 def cmd_traffic(args) -> int:

@@ -89,6 +89,10 @@ def test_selfplay_command_writes_its_outputs(tmp_path):
     (["selfplay", "--agents", "two"], "expected agent counts"),
     (["selfplay", "--episodes", "0"], "--episodes must be >= 1"),
     (["selfplay", "--agents", "13"], "at most 12 agents fit on the spawn ring"),
+    (["selfplay", "--mix", "sorts:1,pattern:3", "--agents", "4"], "without --planner and --agents"),
+    (["selfplay", "--mix", "sorts:1"], "a mix needs at least 2 agents"),
+    (["selfplay", "--mix", "sorts:one"], "expected a mix like sorts:1,pattern:3"),
+    (["selfplay", "--turbulence", "light"], "--turbulence needs flight dynamics"),
     (["selfplay", "--config", "/nonexistent/selfplay.toml"], "selfplay.toml: file not found"),
     (["table", "/nonexistent/summary.json"], "no such summary file"),
 ])
@@ -106,3 +110,76 @@ def test_a_broken_config_file_is_named(tmp_path):
     r = sitl("selfplay", "--config", str(bad), "--out", str(tmp_path / "o"), "--episodes", "1")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "selfplay.toml: key 'spawn.radius_m': expected a number" in r.stderr
+
+
+# -- mixed traffic, pairs, intervals, turbulence --------------------------------------------
+def _mixed(airport, rules, params, costmap, roles, world="kinematic", **kw):
+    from sitl.traffic.pilots import PilotConfig
+    return Setup(airport, rules, params, SelfPlayConfig.load(), costmap, "mix", PilotConfig.load(),
+                 world, mix=roles, **kw)
+
+
+def test_mixed_traffic_flies_each_agent_by_its_own_planner(airport, rules, params, costmap):
+    from sitl.traffic.pilots import PilotConfig
+    mixed = _mixed(airport, rules, params, costmap, ("sorts", "pattern", "pattern"))
+    assert mixed.label == "sorts:1,pattern:2"
+    ep = run_episode(mixed, 3, 31, 0)
+    kinds = {a["id"]: a["planner"] for a in ep["agents"]}
+    assert kinds == {"A1": "sorts", "A2": "pattern", "A3": "pattern"}
+    by_id = {a["id"]: a for a in ep["agents"]}
+    assert by_id["A1"]["steps"] > 0 and by_id["A2"]["steps"] == 0 and by_id["A3"]["steps"] == 0
+    # the pilots are the all-pilot run's pilots: same spawn, same style (same first seconds)
+    pilots = Setup(airport, rules, params, SelfPlayConfig.load(), costmap, "pattern", PilotConfig.load())
+    alone = {a["id"]: a for a in run_episode(pilots, 3, 31, 0)["agents"]}
+    for ident in ("A2", "A3"):
+        assert alone[ident]["spawn_bearing_deg"] == by_id[ident]["spawn_bearing_deg"]
+        assert alone[ident]["track"][:3] == by_id[ident]["track"][:3]
+
+
+def test_a_mixed_summary_has_a_row_per_planner_with_intervals(airport, rules, params, costmap):
+    from sitl.experiments.report import table_markdown
+    results = run_episodes(_mixed(airport, rules, params, costmap, ("sorts", "pattern", "pattern")), 3, 2, 8)
+    sorts = summarise(results, "sorts:1,pattern:2", 3, 8, 1.0, only="sorts")
+    pattern = summarise(results, "sorts:1,pattern:2", 3, 8, 1.0, only="pattern")
+    assert sorts["agent_flights"] == 2 and pattern["agent_flights"] == 4
+    assert sorts["planner"] == "sorts" and pattern["decisions"] == 0
+    lo, hi = pattern["ci95"]["success"]
+    assert 0.0 <= lo <= pattern["success"] <= hi <= 1.0
+    sorts["mix"] = pattern["mix"] = "sorts:1,pattern:2"
+    overall = summarise(results, "sorts:1,pattern:2", 3, 8, 1.0)
+    assert overall["agent_flights"] == 6
+    text = table_markdown([dict(overall, by_planner={"sorts": sorts, "pattern": pattern})])
+    assert "SoRTS, 1 of mix sorts:1,pattern:2" in text and "Human (pattern pilots), 2 of mix" in text
+
+
+def test_pairs_are_counted_per_pair_with_who_gave_way():
+    from sitl.experiments.selfplay import pair_summary
+    ep = {"agents": [{"id": "A1", "planner": "sorts"}, {"id": "A2", "planner": "pattern"},
+                     {"id": "A3", "planner": "pattern"}],
+          "pairs": [{"a": "A1", "b": "A2", "volume": "los", "t": 5.0, "distance_m": 150.0,
+                     "gives_way": ["A2"], "rule": "converging"},
+                    {"a": "A2", "b": "A3", "volume": "los", "t": 9.0, "distance_m": 120.0,
+                     "gives_way": ["A2", "A3"], "rule": "head-on"},
+                    {"a": "A1", "b": "A2", "volume": "nmac", "t": 6.0, "distance_m": 100.0,
+                     "gives_way": ["A1"], "rule": "lower on approach"}]}
+    p = pair_summary([ep, ep])
+    assert p["los"]["pairs"] == 4
+    assert p["los"]["by_pair"] == {"pattern-sorts": 2, "pattern-pattern": 2}
+    assert p["los"]["gives_way"] == {"pattern": 6}
+    assert p["nmac"]["gives_way"] == {"sorts": 2} and p["nmac"]["rules"] == {"lower on approach": 2}
+
+
+def test_turbulence_reaches_every_aircraft_of_a_jsbsim_episode(airport, rules, params, costmap):
+    from companion.arrivals import ring_arrival
+    from sitl.experiments.selfplay import _jsbsim_aircraft
+    from sitl.vehicle.aircraft_params import AircraftParams
+    setup = Setup(airport, rules, params, SelfPlayConfig.load(), costmap, "sorts", world="jsbsim",
+                  aircraft=AircraftParams.load(), turbulence="light")
+    start = ring_arrival(airport, 1.0, 10000.0, 450.0, 45.0)
+    v = _jsbsim_aircraft(setup, "A1", start, (3.0, 4.0), 1, 0, 0)
+    try:
+        f = v.fdm.fdm
+        assert f["atmosphere/turbulence/milspec/severity"] == 2
+        assert f["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] == pytest.approx(5.0 / 0.3048)
+    finally:
+        v.close()

@@ -21,11 +21,17 @@ def table_markdown(summaries: list[dict]) -> str:
     """The paper's self-play table layout, one row per (agents, planner),
     with our extra columns and the paper's figures beside ours."""
     rank = {"pattern": 0, "ablation": 1, "sorts": 2}
-    rows = sorted(summaries, key=lambda s: (s["agents"], rank.get(s["planner"], 3),
-                                            s.get("social") != "cv"))
+    expanded = [r for s in summaries for r in (s.get("by_planner", {}).values() or [s])]
+    rows = sorted(expanded, key=lambda s: (s["agents"], s.get("mix") is not None, s.get("mix") or "",
+                                           rank.get(s["planner"], 3), s.get("social") != "cv",
+                                           s.get("turbulence") or ""))
 
     def pct(x):
         return "-" if x is None else f"{100 * x:.1f}"
+
+    def with_ci(s, name):          # the rate and its 95 % interval (older summaries: the rate)
+        ci = s.get("ci95", {}).get(name)
+        return pct(s[name]) + (f" [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]" if ci else "")
     lines = [
         "| # Agents | Algorithm | Success (↑%) | LS (↓%) | Timeout (↓%) | Offtrack (↓%) | "
         "Ground (↓%) | RE (km) | NMAC (%) | LoS 0.3 km (%) | Close landings (%) | p50 / p99 ms | "
@@ -39,16 +45,23 @@ def table_markdown(summaries: list[dict]) -> str:
         label = PLANNER_LABELS.get(s["planner"], s["planner"])
         if s.get("social"):
             label += f" ({'CV' if s['social'] == 'cv' else s['social']})"
+        if s.get("mix"):
+            label += f", {s['agent_flights'] // max(s['episodes'], 1)} of mix {s['mix']}"
+        if s.get("turbulence") not in (None, "none"):
+            label += f", {s['turbulence']} turbulence"
+        if s.get("mix"):
+            ptxt = "-"
         lines.append(
             f"| {s['agents']} | {label} | "
-            f"{pct(s['success'])} | {pct(s['los'])} | {pct(s['timeout'])} | {pct(s['offtrack'])} | "
-            f"{pct(s['ground'])} | {re} | {pct(s['nmac'])} | {pct(s['los_300m'])} | "
+            f"{with_ci(s, 'success')} | {with_ci(s, 'los')} | {pct(s['timeout'])} | {pct(s['offtrack'])} | "
+            f"{pct(s['ground'])} | {re} | {with_ci(s, 'nmac')} | {pct(s['los_300m'])} | "
             f"{pct(s.get('close_landings'))} | "
             f"{_ms(s['decision_ms_p50'])} / {_ms(s['decision_ms_p99'])} | {ptxt} |")
     episodes = sorted({s["episodes"] for s in summaries})
     lines += ["",
               f"{'/'.join(map(str, episodes))} episodes per row, seed {summaries[0]['seed']}, "
-              f"world {summaries[0]['world']}. LS: loss of separation at 0.2 km horizontal "
+              f"world {summaries[0]['world']}. Rates in %, with the 95 % Wilson interval in "
+              "brackets (over agents). LS: loss of separation at 0.2 km horizontal "
               "(the paper's table), checked between every pair at equal times; an agent that "
               "lost separation counts as LS whatever happened after. NMAC: < 500 ft horizontal "
               "and < 100 ft vertical. Close landings: crossed the threshold less than the runway "
@@ -84,12 +97,14 @@ def plot_episode(ep: dict, airport: Airport, path: Path, title: str) -> None:
     fig, ax = plt.subplots(figsize=(7.5, 7.5))
     draw_runways(ax, airport)
     colors = plt.cm.tab10.colors
+    mixed = len({a.get("planner") for a in ep["agents"]}) > 1
     for k, a in enumerate(ep["agents"]):
         c = colors[k % len(colors)]
         ref = np.array(a["reference"]) / 1000
         trk = np.array(a["track"]) / 1000
+        who = f"{a['id']} ({PLANNER_LABELS.get(a['planner'], a['planner'])})" if mixed else a["id"]
         ax.plot(ref[:, 0], ref[:, 1], "--", color=c, lw=1, alpha=0.6)
-        ax.plot(trk[:, 0], trk[:, 1], "-", color=c, lw=1.6, label=f"{a['id']}: {a['outcome']}")
+        ax.plot(trk[:, 0], trk[:, 1], "-", color=c, lw=1.6, label=f"{who}: {a['outcome']}")
         ax.plot(trk[0, 0], trk[0, 1], "o", color=c)
         for p in a["los_points"]:
             ax.plot(p["at"][0] / 1000, p["at"][1] / 1000, "x", color="red", ms=10, mew=2)

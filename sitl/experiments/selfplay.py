@@ -14,12 +14,12 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from companion import units
+from companion import right_of_way, units
 from companion.airport import Airport, PatternRules
 from companion.arrivals import ring_arrival, ring_bearings
 from companion.autonomy.monitor import SeparationMonitor
@@ -29,6 +29,7 @@ from companion.sorts import PlannerParams, PlanningContext, make_planner
 from companion.sorts.costmap import CostMap
 
 from sitl.vehicle.aircraft_params import AircraftParams
+from sitl.experiments.stats import wilson
 from sitl.experiments.companions import CompanionProcess, free_udp_port
 from sitl.traffic.controllers import MavlinkControlled, PlannedFlight, RolloutController, TrafficController
 from sitl.experiments.config import SelfPlayConfig
@@ -46,12 +47,26 @@ class AgentRecord:
     id: str
     spawn_bearing_deg: float
     spawn_height_ft_agl: float
+    planner: str                                  # who flies it: sorts | ablation | pattern
     track: list = field(default_factory=list)     # positions at every tick
     end: str | None = None                        # how the flight ended
     end_time: float | None = None
     threshold_height_ft: float | None = None      # crossing height of a landing
     decisions_ms: list = field(default_factory=list)
     go_arounds: int = 0                           # jsbsim world: gate crossings not established to land
+
+
+@dataclass
+class PairRecord:
+    """A pair's first entry into one separation volume, and who had to
+    keep clear by the right-of-way rules at that moment."""
+    a: str
+    b: str
+    volume: str
+    t: float
+    distance_m: float
+    gives_way: tuple[str, ...]
+    rule: str
 
 
 @dataclass(frozen=True)
@@ -70,6 +85,19 @@ class Setup:
     work_dir: Path | None = None          # mavlink world: the companions' logs (and the cost map file)
     costmap_file: Path | None = None      # mavlink world: the cost map the companions load
     params_file: Path | None = None       # mavlink world: the planner parameters they load
+    mix: tuple[str, ...] | None = None    # mixed traffic: agent i (A1, A2, ...) flown by planner mix[i]
+    turbulence: str = "none"              # jsbsim world: none | light | moderate | severe
+
+    def planner_of(self, index: int) -> str:
+        return self.mix[index] if self.mix else self.planner
+
+    @property
+    def label(self) -> str:
+        """The run's name: its planner, or its mix (sorts:1,pattern:3)."""
+        if not self.mix:
+            return self.planner
+        kinds = list(dict.fromkeys(self.mix))
+        return ",".join(f"{k}:{self.mix.count(k)}" for k in kinds)
 
 
 def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
@@ -89,6 +117,10 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
     style_rng = np.random.default_rng([seed, episode, 1])   # spawns stay the same for every planner
     for i, b in enumerate(ring_bearings(rng, agents, cfg.min_bearing_separation)):
         h = float(rng.uniform(*cfg.spawn_height))
+        kind = setup.planner_of(i)
+        # every agent draws its pilot style, flown or not: pilot A3 of a mixed run is
+        # pilot A3 of the all-pilot run of the same seed
+        style = PilotStyle.draw(style_rng, rules, setup.pilots) if setup.pilots is not None else None
         start = ring_arrival(ap, b, cfg.spawn_radius, h, cfg.spawn_airspeed)
         ident = f"A{i + 1}"
         # on c172p dynamics every aircraft flies the type's pattern (the downwind extended)
@@ -96,10 +128,9 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         paths[ident] = ap.pattern_path(runway, start, own_rules)
         if mavlink and i < setup.companions:
             companions[ident] = None                          # flown over MAVLink (below)
-        elif setup.planner == "pattern":
-            if setup.pilots is None:
+        elif kind == "pattern":
+            if style is None:
                 raise ValueError("planner 'pattern' needs the pilots configuration")
-            style = PilotStyle.draw(style_rng, rules, setup.pilots)
             if setup.world == "jsbsim":
                 style = style.with_base_extension(setup.aircraft.approach.base_extension)
             controllers[ident] = PatternPilot(ident, ap, style, setup.pilots, start, runway)
@@ -108,7 +139,7 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             ctx.set_rules(ident, own_rules)
             ctx.set_reference_path(ident, paths[ident])
             landing = Landing(ap, runway, setup.aircraft.approach) if jsbsim else None
-            controllers[ident] = PlannerPilot(ident, make_planner(setup.planner, ctx), params.primitives,
+            controllers[ident] = PlannerPilot(ident, make_planner(kind, ctx), params.primitives,
                                               params.executor_lead, 1.0 if jsbsim else cfg.dt, landing)
         if ident in companions:
             fdm = _jsbsim_aircraft(setup, ident, start, wind, seed, episode, i)
@@ -123,7 +154,7 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         else:
             fdm, controller = KinematicAircraft(start), controllers[ident]
         world.add(ident, fdm, controller, runway.ident)
-        records[ident] = AgentRecord(ident, round(math.degrees(b), 1), round(units.m_to_ft(h)))
+        records[ident] = AgentRecord(ident, round(math.degrees(b), 1), round(units.m_to_ft(h)), kind)
         records[ident].track.append(start.position.tolist())
 
     max_time = cfg.max_steps * params.primitives.duration
@@ -135,12 +166,13 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                    for a in world.active())
 
     lockstep = Lockstep(endpoints, alive=lambda ident: companions[ident].running)
+    pairs: list[PairRecord] = []
     try:
         for proc in companions.values():
             proc.start()
         lockstep.wait_for_companions(world.time)
         _fly_episode(world, setup, records, separation, before, flying, max_time, runway, jsbsim,
-                     endpoints, companions, lockstep)
+                     endpoints, companions, lockstep, pairs)
     finally:
         for proc in companions.values():
             proc.stop()
@@ -151,6 +183,7 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                 a.fdm.close()
     out = _episode_record(setup, world, records, separation, controllers, companions, paths, runway,
                           wind_from, wind_speed, seed, episode, jsbsim)
+    out["pairs"] = [asdict(p) for p in pairs]
     for a in out["agents"]:          # a companion the sim stopped waiting for flew out of lockstep
         if a["id"] in companions:
             a["lockstep_released"] = a["id"] in lockstep.off and not _landed_first(world, a["id"])
@@ -164,7 +197,7 @@ def _landed_first(world, ident: str) -> bool:
 
 
 def _fly_episode(world, setup, records, separation, before, flying, max_time, runway, jsbsim,
-                 endpoints, companions, lockstep) -> None:
+                 endpoints, companions, lockstep, pairs) -> None:
     cfg, ap, rules = setup.config, setup.airport, setup.rules
     while flying() and world.time < max_time - 1e-9:
         for ep in endpoints.values():
@@ -177,7 +210,8 @@ def _fly_episode(world, setup, records, separation, before, flying, max_time, ru
         now = [a for a in world.active() if a.airborne]
         for a in now:
             records[a.id].track.append(a.state.position.tolist())
-        separation.update(world.time, {a.id: a.state.position for a in now})
+        for check in separation.update(world.time, {a.id: a.state.position for a in now}):
+            _judge_pair(world, setup.airport, check, pairs)
         for a in now:
             seg = np.stack([before[a.id], a.state.position])
             end = None
@@ -243,7 +277,8 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
         los = separation.entered(ident, cfg.los.name)
         closest = separation.closest(ident)
         out_agents.append({
-            "id": ident, "outcome": "los" if los else (rec.end or "timeout"), "end": rec.end,
+            "id": ident, "planner": rec.planner,
+            "outcome": "los" if los else (rec.end or "timeout"), "end": rec.end,
             "end_time_s": rec.end_time,
             "spawn_bearing_deg": rec.spawn_bearing_deg, "spawn_height_ft_agl": rec.spawn_height_ft_agl,
             "los": los, "los_300m": separation.entered(ident, cfg.los_wide.name),
@@ -267,6 +302,21 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
     return {"episode": episode, "seed": seed, "runway": runway.ident,
             "wind_from_deg": round(math.degrees(wind_from) % 360, 1),
             "wind_kt": round(units.mps_to_kt(wind_speed), 1), "agents": out_agents}
+
+
+def _judge_pair(world, airport, check, pairs: list) -> None:
+    """Record each volume a pair enters for the first time, with who had
+    to give way at that second (14 CFR 91.113)."""
+    seen = {(p.a, p.b, p.volume) for p in pairs}
+    new = [v for v in sorted(check.violated) if (check.a, check.b, v) not in seen]
+    if not new:
+        return
+    wa, wb = world.aircraft[check.a], world.aircraft[check.b]
+    verdict = right_of_way.judge(check.a, wa.state, airport.runway(wa.goal),
+                                 check.b, wb.state, airport.runway(wb.goal))
+    for v in new:
+        pairs.append(PairRecord(check.a, check.b, v, check.t, round(check.distance, 1),
+                                verdict.gives_way, verdict.rule))
 
 
 def _count_events(events, prefix: str) -> int:
@@ -293,10 +343,13 @@ def _companion_link(setup: Setup, ident: str, fdm, world, index: int, seed: int,
 
 def _jsbsim_aircraft(setup: Setup, ident: str, start, wind, seed: int, episode: int, index: int):
     """A c172p trimmed at the spawn (its airspeed taken as calibrated), with its
-    own turbulence seed; steady air, as in the kinematic world."""
+    own turbulence seed; steady air as in the kinematic world, or the run's
+    Dryden turbulence (MIL-F-8785C continuous gusts) scaled by the wind."""
+    from sitl.vehicle.jsbsim_fdm import Turbulence
     from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
     v = JSBSimVehicle(ident, setup.aircraft, setup.airport,
-                      seed=int(np.random.default_rng([seed, episode, 2, index]).integers(1, 2**31)))
+                      seed=int(np.random.default_rng([seed, episode, 2, index]).integers(1, 2**31)),
+                      turbulence=Turbulence.named(setup.turbulence, float(np.hypot(*wind))))
     v.start_air(start, wind)
     return v
 
@@ -337,24 +390,29 @@ def run_episodes(setup: Setup, agents: int, episodes: int, seed: int, jobs: int 
 
 
 def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s: float,
-              runway_occupancy_s: float = 30.0, world: str = "kinematic") -> dict:
-    recs = [a for ep in results for a in ep["agents"]]
+              runway_occupancy_s: float = 30.0, world: str = "kinematic", only: str | None = None) -> dict:
+    """The run's rates (each with its 95 % Wilson interval in `ci95`) and
+    figures; `only` keeps the agents one planner flew (a mixed run's rows)."""
+    recs = [a for ep in results for a in ep["agents"] if only is None or a.get("planner") == only]
     n = max(len(recs), 1)
+    intervals = {}
 
-    def frac(pred):
-        return round(sum(1 for a in recs if pred(a)) / n, 4)
+    def frac(name, pred):
+        k = sum(1 for a in recs if pred(a))
+        intervals[name] = [round(x, 4) for x in wilson(k, len(recs))]
+        return round(k / n, 4)
     ok = [a["reference_error_km"] for a in recs if a["outcome"] == "success"]
     times = np.array([t for a in recs for t in a["decision_ms"]])
     seps = [a["min_separation_m"] for a in recs if a["min_separation_m"] is not None]
     heights = [a["threshold_height_ft"] for a in recs if a.get("threshold_height_ft") is not None]
     gaps = [a["landing_gap_s"] for a in recs if a.get("landing_gap_s") is not None]
-    summary = {"planner": planner, "world": world, "agents": agents,
-               "episodes": len(results), "seed": seed}
+    summary = {"planner": only or planner, "world": world, "agents": agents,
+               "episodes": len(results), "agent_flights": len(recs), "seed": seed}
     for o in OUTCOMES:
-        summary[o] = frac(lambda a, o=o: a["outcome"] == o)
+        summary[o] = frac(o, lambda a, o=o: a["outcome"] == o)
     summary.update({
-        "nmac": frac(lambda a: a["nmac"]),
-        "los_300m": frac(lambda a: a["los_300m"]),
+        "nmac": frac("nmac", lambda a: a["nmac"]),
+        "los_300m": frac("los_300m", lambda a: a["los_300m"]),
         "reference_error_km": round(float(np.mean(ok)), 4) if ok else None,
         "decision_ms_p50": round(float(np.percentile(times, 50)), 2) if len(times) else None,
         "decision_ms_p99": round(float(np.percentile(times, 99)), 2) if len(times) else None,
@@ -363,15 +421,35 @@ def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s:
         "threshold_height_ft_median": float(np.median(heights)) if heights else None,
         "threshold_height_ft_max": float(np.max(heights)) if heights else None,
         # landings that crossed the threshold while the one before was still on the runway
-        "close_landings": frac(lambda a: a.get("landing_gap_s") is not None
+        "close_landings": frac("close_landings", lambda a: a.get("landing_gap_s") is not None
                                and a["landing_gap_s"] < runway_occupancy_s),
         "landing_gap_s_min": float(np.min(gaps)) if gaps else None,
         # the guard between decisions: event-triggered decisions and escapes, per agent and in all
         "replans_per_agent": round(sum(a.get("replans", 0) for a in recs) / n, 3),
         "escapes": int(sum(a.get("escapes", 0) for a in recs)),
+        "go_arounds": int(sum(a.get("go_arounds", 0) for a in recs)),
         "wall_s": round(wall_s, 1),
     })
+    summary["ci95"] = intervals
     return summary
+
+
+def pair_summary(results: list[dict]) -> dict:
+    """Losses of separation counted per pair, not per agent: for each volume,
+    how many pairs entered it by who flew them ("pattern-sorts"), and who
+    had to give way by the right-of-way rules, by planner."""
+    out: dict[str, dict] = {}
+    for ep in results:
+        kind = {a["id"]: a.get("planner", "?") for a in ep["agents"]}
+        for p in ep.get("pairs", []):
+            v = out.setdefault(p["volume"], {"pairs": 0, "by_pair": {}, "gives_way": {}, "rules": {}})
+            v["pairs"] += 1
+            key = "-".join(sorted((kind[p["a"]], kind[p["b"]])))
+            v["by_pair"][key] = v["by_pair"].get(key, 0) + 1
+            v["rules"][p["rule"]] = v["rules"].get(p["rule"], 0) + 1
+            for ident in p["gives_way"]:
+                v["gives_way"][kind[ident]] = v["gives_way"].get(kind[ident], 0) + 1
+    return out
 
 
 def now() -> float:
