@@ -28,6 +28,7 @@ class ApproachProfile:
     go_around_height: float    # m AGL the climb-out reaches before a new pattern is planned
     go_around_climb: float     # m/s, the climb-out's climb rate
     base_extension: float = 0.0  # m this type extends the downwind before base (a wider, longer final)
+    stabilised_height: float = 152.4  # m AGL: below it, established on the final or go around
 
     @staticmethod
     def from_section(la: Section) -> "ApproachProfile":
@@ -41,6 +42,7 @@ class ApproachProfile:
             go_around_speed=kt(la.number("go_around_speed_kt", 75, min=20, max=200)),
             go_around_height=units.ft_to_m(la.number("go_around_height_ft", 800, min=200, max=5000)),
             go_around_climb=units.fpm_to_mps(la.number("go_around_climb_fpm", 700, min=100, max=5000)),
+            stabilised_height=units.ft_to_m(la.number("stabilised_by_ft", 500, min=0, max=3000)),
         )
 
     @staticmethod
@@ -65,19 +67,29 @@ class Response:
 @dataclass(frozen=True)
 class Performance:
     """What a planner may ask of the type: the climb it makes at each
-    airspeed (interpolated), the descent, and its response."""
+    airspeed (interpolated), the descent, the slowest it may fly in a bank,
+    and its response."""
     climb_speeds: tuple[float, ...]   # m/s (true)
     max_climbs: tuple[float, ...]     # m/s at those speeds
     max_descent: float                # m/s (positive)
     response: Response
+    stall_speed: float = 0.0          # m/s true, wings level, 1 g (0: not declared)
+    stall_margin: float = 1.2         # the slowest airspeed asked for, as a multiple of the stall speed
 
     def max_climb(self, airspeed):
         return np.interp(airspeed, self.climb_speeds, self.max_climbs)
 
-    def can_fly(self, airspeed, climb_rate, tolerance: float = 0.05):
-        """Within the envelope (a little slack for the primitives' round numbers)."""
+    def min_airspeed(self, bank):
+        """The slowest airspeed asked for in a level turn at `bank` (rad): the
+        stall speed grows with the load factor as 1/sqrt(cos bank)."""
+        return self.stall_margin * self.stall_speed / np.sqrt(np.cos(np.abs(bank)))
+
+    def can_fly(self, airspeed, climb_rate, bank=0.0, tolerance: float = 0.05):
+        """Within the envelope (a little slack for the primitives' round
+        numbers in climb; none in the stall margin)."""
         return ((climb_rate <= self.max_climb(airspeed) * (1 + tolerance) + 1e-9)
-                & (-climb_rate <= self.max_descent * (1 + tolerance) + 1e-9))
+                & (-climb_rate <= self.max_descent * (1 + tolerance) + 1e-9)
+                & (airspeed >= self.min_airspeed(bank) - 1e-9))
 
     @staticmethod
     def from_section(sec: Section) -> "Performance":
@@ -95,7 +107,9 @@ class Performance:
         perf = Performance(tuple(units.kt_to_mps(k) for k, _ in table),
                            tuple(units.fpm_to_mps(f) for _, f in table),
                            units.fpm_to_mps(sec.number("max_descent_fpm", required=True, min=100, max=10000)),
-                           response)
+                           response,
+                           units.kt_to_mps(sec.number("stall_speed_kt", 0.0, min=0, max=300)),
+                           sec.number("stall_margin", 1.2, min=1.0, max=2.0))
         sec.done()
         return perf
 

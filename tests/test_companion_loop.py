@@ -400,7 +400,7 @@ def test_traffic_on_final_makes_the_companion_go_around(airport, rules, ctx):
                              units.kt_to_mps(70))
     assert link.add_traffic(0xABC123, intruder) == "new"
     fly(loop, link, 2)
-    assert loop.go_arounds == 1 and "GUIDED" in link.modes_asked
+    assert loop.pilot.go_arounds == 1 and "GUIDED" in link.modes_asked
     assert loop.state is State.FLYING
     fly(loop, link, 3)
     assert loop.pilot.climbing_out
@@ -415,7 +415,7 @@ def test_an_auto_landing_refused_goes_around_then_stands_by_the_second_time(airp
     link.obey_modes = False
     fly(loop, link, 12)
     # still in GUIDED on a short final: flying on would hold the last targets, so go around
-    assert loop.state is State.FLYING and loop.pilot.climbing_out and loop.go_arounds == 1
+    assert loop.state is State.FLYING and loop.pilot.climbing_out and loop.pilot.go_arounds == 1
     assert any("did not enter AUTO" in r["why"] for r in records if r["type"] == "state")
     assert link.sent[-1][2].altitude > link.aircraft.state.alt, "climbing out"
     # a second failed handover: stand by, and hand the aircraft to LOITER

@@ -46,6 +46,40 @@ def short_final(runway: Runway, state: AircraftState, field_elevation: float,
             and err < SHORT_FINAL_HEADING and height < glide_height + SHORT_FINAL_ABOVE_PATH_M)
 
 
+STABLE_SPEED_MARGIN = units.kt_to_mps(20)     # faster than the approach speed by this: not stabilised
+STABLE_SLOW_MARGIN = units.kt_to_mps(10)      # slower by this: not stabilised
+STABLE_BELOW_PATH_M = units.ft_to_m(150)      # lower than the glide path by this: not stabilised
+
+
+def unstabilised(runway: Runway, state: AircraftState, field_elevation: float,
+                 approach: ApproachProfile) -> str | None:
+    """The stabilised-approach gate: below `stabilised_height` an aircraft is
+    on the final, established for the handover (aligned, not high), not low
+    on the glide path and near the approach speed; anywhere else that low
+    (a base turned too low, a descent short of the field) it goes around.
+    Over the runway the missed approach decides. None: stabilised, or above
+    the gate."""
+    height = state.alt - field_elevation
+    if height >= approach.stabilised_height:
+        return None
+    u, v = runway.to_runway(state.east, state.north)
+    if 0.0 <= u <= runway.length and abs(v) < MISSED_LATERAL_M:
+        return None                              # over the runway: the missed approach's case
+    ft = units.m_to_ft(height)
+    if not short_final(runway, state, field_elevation, approach):
+        err = abs(math.remainder(state.heading - runway.heading, 2 * math.pi))
+        return (f"not established at {ft:.0f} ft AGL ({-u:.0f} m out, {abs(v):.0f} m off the "
+                f"centreline, {math.degrees(err):.0f} deg off its heading)")
+    if state.airspeed > approach.approach_speed + STABLE_SPEED_MARGIN:
+        return f"fast at {ft:.0f} ft AGL ({units.mps_to_kt(state.airspeed):.0f} kt)"
+    if state.airspeed < approach.approach_speed - STABLE_SLOW_MARGIN:
+        return f"slow at {ft:.0f} ft AGL ({units.mps_to_kt(state.airspeed):.0f} kt)"
+    glide_height = (approach.aim_distance - u) * math.tan(approach.glide_slope)
+    if height < glide_height - STABLE_BELOW_PATH_M:
+        return f"low at {ft:.0f} ft AGL ({units.m_to_ft(glide_height - height):.0f} ft below the glide path)"
+    return None
+
+
 def missed_approach(runway: Runway, state: AircraftState, field_elevation: float,
                     approach: ApproachProfile) -> bool:
     """Over the runway, low, and not handed over: whatever the planner had in

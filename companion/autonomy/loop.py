@@ -148,7 +148,6 @@ class CompanionLoop:
         self.failsafes = 0
         self.decisions = 0
         self.fallbacks = 0
-        self.go_arounds = 0
         self.handover_failures = 0
         self.tick_to_targets_ms: list[float] = []   # per decision: vehicle tick in -> its targets out
         self._mode_seen: str | None = None
@@ -476,7 +475,6 @@ class CompanionLoop:
 
     def _leave_landing(self, t: float, why: str) -> None:
         """Back to GUIDED (if not there) and flying: the pilot climbs out."""
-        self.go_arounds += 1
         if self.link.mode != "GUIDED":
             self._ask_mode("GUIDED")
         self.link.commander.reset_refusals()

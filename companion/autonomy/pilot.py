@@ -24,11 +24,12 @@ from ..airport import Airport, Runway
 from ..sorts import Decision, Planner, PrimitiveExecutor, PrimitiveSet
 from ..types import Agent, AircraftState, GuidedTargets, Scene
 from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_conflict, missed_approach,
-                       short_final)
+                       short_final, unstabilised)
 from .guard import SeparationGuard
 
 log = logging.getLogger(__name__)
 NEW_PATTERN = "new pattern from here"     # the event replays start a new reference path at
+GATE_REARM_M = 15.0                       # above the gate by this, its go-around is over
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,8 @@ class PlannerPilot:
         self.replans = 0
         self.escapes = 0
         self._replanned_at = -float("inf")
+        self._gate_armed = True           # the stabilised-approach gate; off after its go-around until above it
+        self.go_arounds = 0               # every kind: at the gate, a missed approach, off the AUTO landing
 
     # -- the step -----------------------------------------------------------------------
     def step(self, t: float, own: AircraftState, scene: Callable[[], Scene],
@@ -90,6 +93,16 @@ class PlannerPilot:
             elev = L.airport.field_elevation
             if self.climbing_out:         # a go-around is flown to its end, whatever lies below
                 return self._climb_out(t, own)
+            why = unstabilised(L.runway, own, elev, L.approach) if self._gate_armed else None
+            if why is not None:
+                # the go-around is the planner's: a new pattern from here, which climbs back to
+                # pattern altitude, flown among the traffic like any other (the guard on)
+                self._gate_armed = False
+                self.go_arounds += 1
+                self._event(t, f"unstabilised: {why}: go around")
+                self.new_pattern(t)
+            elif own.alt - elev >= L.approach.stabilised_height + GATE_REARM_M:
+                self._gate_armed = True
             if short_final(L.runway, own, elev, L.approach):
                 self.handed_over = True
                 self._event(t, "short final: AUTO landing")
@@ -176,6 +189,7 @@ class PlannerPilot:
         the runway heading, then a new pattern."""
         self.handed_over = False
         self.climbing_out = True
+        self.go_arounds += 1
         self._event(t, f"go around: {why}")
 
     def cancel_handover(self) -> None:
@@ -218,6 +232,7 @@ class PlannerPilot:
         elev = L.airport.field_elevation
         if not self.climbing_out:
             self.climbing_out = True
+            self.go_arounds += 1
             self._event(t, "missed approach: climbing out on the runway heading")
         elif climb_out_done(own, elev, L.approach):
             self.climbing_out = False

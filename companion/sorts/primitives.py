@@ -102,7 +102,7 @@ class PrimitiveSet:
         """The same primitives for a type: only those in its envelope flyable,
         and rollouts that include its response (the learned social model's
         action space stays the same 252)."""
-        mask = performance.can_fly(self.airspeed, self.climb_rate)
+        mask = performance.can_fly(self.airspeed, self.climb_rate, self.bank)
         return replace(self, response=performance.response, flyable=np.asarray(mask, dtype=bool))
 
     @staticmethod

@@ -201,7 +201,7 @@ def fit_response(results: list[dict], prims: PrimitiveSet, performance, passes: 
     their own speed (bank), straight climbs and descents at their own speed
     (climb), straight level flight from cruise (speed); over the primitives
     in the envelope, in turn, `passes` times."""
-    mask = performance.can_fly(prims.airspeed, prims.climb_rate)
+    mask = performance.can_fly(prims.airspeed, prims.climb_rate, prims.bank)
     results = [r for r in results if mask[r["action"]]]
     own = [r for r in results if r["start_airspeed_kt"] == r["airspeed_kt_commanded"]]
     groups = {

@@ -1,0 +1,101 @@
+"""The stabilised-approach gate: below the type's gate height an aircraft is
+established on the final (aligned, on the glide path, on speed) or goes
+around, wherever it is."""
+import math
+from dataclasses import replace
+
+import pytest
+
+from companion import units
+from companion.aircraft import ApproachProfile
+from companion.autonomy.approach import unstabilised
+from companion.autonomy.pilot import Landing, PlannerPilot
+from companion.sorts import make_planner
+from companion.types import Agent, AircraftState, Scene
+
+
+@pytest.fixture(scope="module")
+def approach():
+    return ApproachProfile.load()
+
+
+def on_final(airport, rw, distance, height_ft, speed_kt=65.0, lateral=0.0, heading_off_deg=0.0):
+    e, n = rw.from_runway(-distance, lateral)
+    return AircraftState(0.0, float(e), float(n), airport.field_elevation + units.ft_to_m(height_ft),
+                         (rw.heading + math.radians(heading_off_deg)) % (2 * math.pi), units.kt_to_mps(speed_kt))
+
+
+def glide_ft(approach, distance):
+    return units.m_to_ft((approach.aim_distance + distance) * math.tan(approach.glide_slope))
+
+
+def test_the_c172p_gate_is_300_ft_below_where_its_pattern_rolls_out_on_final(airport, rules, approach):
+    assert approach.stabilised_height == pytest.approx(units.ft_to_m(300))
+    # the type's reference pattern is on the final, aligned, above the gate
+    rw = airport.runway("26")
+    start = on_final(airport, rw, -8000, 1500, heading_off_deg=180)
+    path = airport.pattern_path(rw, start, replace(rules, base_extension=approach.base_extension))
+    pts = path.points
+    u, v = rw.to_runway(pts[:, 0], pts[:, 1])
+    at_gate = int(next(i for i in range(len(pts)) if pts[i, 2] - airport.field_elevation < approach.stabilised_height
+                       and u[i] < 0))
+    assert abs(v[at_gate]) < 50 and u[at_gate] < -1000
+
+
+def test_established_on_speed_and_path_passes(airport, approach):
+    rw = airport.runway("26")
+    s = on_final(airport, rw, 1200, glide_ft(approach, 1200))
+    assert unstabilised(rw, s, airport.field_elevation, approach) is None
+
+
+@pytest.mark.parametrize("case, kwargs, word", [
+    ("off the centreline", dict(lateral=300.0), "not established"),
+    ("crossing the final at 40 deg", dict(heading_off_deg=40.0), "not established"),
+    ("fast", dict(speed_kt=100.0), "fast"),
+    ("slow", dict(speed_kt=50.0), "slow"),
+    ("low", dict(height_ft_delta=-200.0), "low"),
+])
+def test_unstabilised_below_the_gate(airport, approach, case, kwargs, word):
+    rw = airport.runway("26")
+    delta = kwargs.pop("height_ft_delta", 0.0)
+    s = on_final(airport, rw, 1200, glide_ft(approach, 1200) + delta, **kwargs)
+    why = unstabilised(rw, s, airport.field_elevation, approach)
+    assert why is not None and word in why, case
+
+
+def test_low_anywhere_off_the_final_is_unstabilised_but_not_above_the_gate_or_over_the_runway(airport, approach):
+    rw = airport.runway("26")
+    field_side = on_final(airport, rw, 1200, 250, lateral=1400.0, heading_off_deg=90)   # a base turned low
+    assert "not established" in unstabilised(rw, field_side, airport.field_elevation, approach)
+    high = on_final(airport, rw, 4500, 600, lateral=400.0)
+    over_runway = on_final(airport, rw, -800, 100)
+    for s in (high, over_runway):
+        assert unstabilised(rw, s, airport.field_elevation, approach) is None
+
+
+def test_the_pilot_goes_around_at_the_gate_on_a_new_pattern_the_planner_flies(ctx, airport, rules, approach):
+    from companion.autonomy.pilot import NEW_PATTERN
+    rw = airport.runway("26")
+    own = on_final(airport, rw, 1200, glide_ft(approach, 1200), lateral=300.0)
+    ctx.set_reference_path("OWN", airport.pattern_path("26", own, rules))
+    old_path = ctx.reference_path(Agent("OWN", own, "26"))
+    pilot = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
+                         1.0, Landing(airport, rw, approach))
+    step = pilot.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), ()))
+    assert not step.hand_over and not pilot.climbing_out
+    whats = [what for _, what in pilot.events]
+    assert any(w.startswith("unstabilised: not established") and w.endswith("go around") for w in whats)
+    assert NEW_PATTERN in whats and pilot.go_arounds == 1
+    # the planner decided at once, on a new reference from here that climbs back to the pattern
+    assert step.decision is not None and step.targets is not None
+    path = ctx.reference_path(Agent("OWN", own, "26"))
+    assert path is not old_path and path.points[:, 2].max() > own.alt + units.ft_to_m(400)
+    # still below the gate a second later: one go-around, not one a second
+    pilot.step(1.0, own, lambda: Scene(1.0, Agent("OWN", own, "26"), ()))
+    assert pilot.go_arounds == 1
+    # aligned instead: the handover to the AUTO landing
+    pilot2 = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
+                          1.0, Landing(airport, rw, approach))
+    e, n = rw.from_runway(-1200, 0.0)
+    ok = replace(own, east=float(e), north=float(n))
+    assert pilot2.step(0.0, ok, lambda: Scene(0.0, Agent("OWN", ok, "26"), ())).hand_over
