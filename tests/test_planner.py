@@ -261,3 +261,20 @@ def test_the_background_s_likely_moves_at_every_depth_leave_the_context_alone(ct
     assert {k: v for k, v in ctx._progress.items() if k in before} == before
     d = make_planner("sorts", ctx).decide(scene)
     assert 0 <= d.action < ctx.primitives.size
+
+
+def test_the_tree_keeps_clear_of_the_aircraft_outside_the_pair_unless_switched_off(ctx, airport):
+    """background_check: a third aircraft head-on ahead (not the partner, which
+    flies alongside) takes away the ego's moves that meet it; switched off, only
+    the partner is kept clear of in the tree."""
+    from dataclasses import replace as rep
+    ego = AircraftState(0.0, 6000.0, 0.0, airport.field_elevation + 450.0, math.radians(270), 50.0)
+    beside = AircraftState(0.0, 6000.0, 500.0, airport.field_elevation + 450.0, math.radians(270), 50.0)
+    ahead = AircraftState(0.0, 4000.0, 0.0, airport.field_elevation + 450.0, math.radians(90), 50.0)
+    scene = Scene(0.0, Agent("ego", ego, "26"), (Agent("beside", beside, "26"), Agent("ahead", ahead, "26")))
+    on = make_planner("sorts", ctx).decide(scene)
+    assert on.info["partner"] == "beside" and on.info["background"] == ["ahead"]
+    ctx.params = rep(ctx.params, mcts=rep(ctx.params.mcts, background_check=False))
+    off = make_planner("sorts", ctx).decide(scene)
+    assert off.info["partner"] == "beside"
+    assert on.info["valid_actions"] < off.info["valid_actions"]

@@ -42,6 +42,7 @@ class MctsParams:
     likely_by_family: bool = True    # rank other aircraft's likely moves by turn family, not primitive
     robust_first_move: bool = False  # first move clear of every move of the others, when one is
     likely_every_depth: bool = False  # the ego clear of the background's likely moves at every depth
+    background_check: bool = True     # the tree keeps clear of the aircraft outside the playing pair
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,7 @@ class PlannerParams:
             likely_by_family=m.string("likely_by", "family", choices=("primitive", "family")) == "family",
             robust_first_move=m.boolean("robust_first_move", False),
             likely_every_depth=m.boolean("likely_every_depth", False),
+            background_check=m.boolean("background_check", True),
         )
         m.done()
         s = cfg.section("separation")

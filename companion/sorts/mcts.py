@@ -370,7 +370,7 @@ class SortsPlanner:
         gate = runway.gate_crossing(pos, ctx.rules.gate, ctx.airport.field_elevation)
         node.gate = gate
         valid = self._flyable(pos, gate)
-        bg = self._background.tracks(node.depth)
+        bg = self._background.tracks(node.depth) if self.params.background_check else None
         if node.mover == PARTNER:
             # the partner must keep clear of the ego; a conflict it cannot avoid
             # with a background aircraft is theirs, not the ego's, and must not
