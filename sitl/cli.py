@@ -16,7 +16,7 @@ from tqdm import tqdm
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.cli_util import run_main, setup_logging
 from companion.aircraft import Performance
-from companion.sorts.costmap import CostMap
+from companion.sorts.costmap import CostMap, cached_map
 from companion.sorts import PlannerParams, make_social
 from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
 
@@ -212,8 +212,9 @@ def cmd_selfplay(args) -> int:
         raise ValueError(f"--agents {max(args.agents)}: at most {room} agents fit on the spawn ring "
                          f"{math.degrees(config.min_bearing_separation):.0f} deg apart ({config.source})")
     pilots = PilotConfig.load(args.pilots)
-    costmap = (CostMap.load(args.costmap, airport, params.costmap) if args.costmap
-               else CostMap.build(airport, rules, params.costmap))
+    # built from the airport once and kept in runs/cache (it is the same map every time)
+    costmap = CostMap.load(args.costmap or cached_map(args.airport, args.pattern_rules, args.params),
+                           airport, params.costmap)
     runs = [(p, n) for n in args.agents for p in args.planner]
     single = len(runs) == 1
     if any(p in ("sorts", "ablation") for p in (args.mix or args.planner)):

@@ -120,3 +120,22 @@ def test_recorded_trajair_track_as_a_reference(airport, rules, tmp_path):
     _write_trajair(two, [(1, 3, 0, 0, 0.5, 0, 0), (1, 4, 1, 1, 0.5, 0, 0)])
     with pytest.raises(TrajAirError, match="holds aircraft \\[3, 4\\]; say which"):
         reference_from_file(two, airport.trajair_frame)
+
+
+def test_the_cached_map_is_built_once_per_set_of_files(costmap, airport, params, tmp_path, monkeypatch):
+    from companion.airport import DEFAULT_PATTERN_RULES
+    from companion.config import params_path
+    from companion.sorts import DEFAULT_SORTS_PARAMS
+    from companion.sorts import costmap as cm
+    builds = []
+    monkeypatch.setattr(cm.CostMap, "build", staticmethod(lambda *a, **k: builds.append(a) or costmap))
+    airport_file = params_path("airports", "kbtp.toml")
+    first = cm.cached_map(airport_file, DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS, tmp_path)
+    again = cm.cached_map(airport_file, DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS, tmp_path)
+    assert first == again and first.is_file() and len(builds) == 1
+    assert not list(tmp_path.glob("*.tmp"))
+    loaded = CostMap.load(first, airport, params.costmap)
+    assert np.array_equal(loaded.grid, costmap.grid)
+    other = tmp_path / "sorts.toml"
+    other.write_text(DEFAULT_SORTS_PARAMS.read_text().replace("c1 = 2.0", "c1 = 2.5"))
+    assert cm.cached_map(airport_file, DEFAULT_PATTERN_RULES, other, tmp_path) != first and len(builds) == 2

@@ -6,7 +6,6 @@ and the flight's plot into the output folder; exits 1 unless the ownship
 landed with no loss of separation and no NMAC."""
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
@@ -20,29 +19,17 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..airport import DEFAULT_PATTERN_RULES, PatternRules, load_airport
+from ..airport import DEFAULT_PATTERN_RULES
 from ..config import ConfigError, params_path
 from ..link.mavlink import free_udp_port
-from ..sorts import DEFAULT_SORTS_PARAMS, PlannerParams
-from ..sorts.costmap import CostMap
+from ..sorts import DEFAULT_SORTS_PARAMS
+from ..sorts.costmap import cached_map
 from .plot import plot_flight
 from .records import SUMMARY
 
 STATUS = re.compile(r"companion: t=\s*(\d+) s \| (\w+)\s*\| (\S+)")
 CACHE = Path("runs") / "cache"
 MARKER = ".companion-demo"
-
-
-def cached_costmap(airport_file: Path, rules_file: Path = DEFAULT_PATTERN_RULES,
-                   params_file: Path = DEFAULT_SORTS_PARAMS, cache: Path = CACHE) -> Path:
-    """The cost map for these files, built once (a few seconds) and kept."""
-    key = hashlib.sha1(b"".join(Path(p).read_bytes() for p in (airport_file, rules_file, params_file)))
-    path = cache / f"costmap-{key.hexdigest()[:12]}.npz"
-    if not path.is_file():
-        airport = load_airport(airport_file)
-        params = PlannerParams.load(params_file)
-        CostMap.build(airport, PatternRules.load(rules_file), params.costmap).save(path)
-    return path
 
 
 def _relay(proc: subprocess.Popen, sink: list, on_line) -> threading.Thread:
@@ -78,7 +65,8 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float = 600.0) -> i
     (out / MARKER).write_text("written by companion demo; the next demo into this folder replaces it\n")
     scenario = Path(scenario or params_path("scenarios", "kbtp_arrival.toml")).resolve()
     wall0 = time.monotonic()
-    costmap = cached_costmap(params_path("airports", "kbtp.toml")).resolve()
+    costmap = cached_map(params_path("airports", "kbtp.toml"), DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS,
+                         CACHE).resolve()
     port = free_udp_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     py = sys.executable

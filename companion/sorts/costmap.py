@@ -14,8 +14,10 @@ a runway other than aligned to land on it.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable
@@ -264,3 +266,25 @@ def _runway_classes(airport: Airport, wind: np.ndarray) -> list[int]:
         return [airport.runways.index(frame_rwy)]
     return [i for i, r in enumerate(airport.runways)
             if abs(np.angle(np.exp(1j * (r.heading - frame_rwy.heading)))) > math.pi / 2]
+
+
+# files whose code decides what the map holds: a cached map is rebuilt when they change
+_BUILT_BY = (Path(__file__), Path(__file__).parent.parent / "airport.py", Path(__file__).parent.parent / "route.py")
+
+
+def cached_map(airport_file: str | Path, rules_file: str | Path, params_file: str | Path,
+               cache: str | Path = Path("runs") / "cache") -> Path:
+    """The cost map for these files, built once (seconds: ~1700 reference
+    paths) and kept under `cache`, keyed by the files and the code that
+    builds it. Safe with several processes building at once."""
+    from ..airport import load_airport
+    from .base import PlannerParams
+    key = hashlib.sha1(b"".join(Path(p).read_bytes() for p in (airport_file, rules_file, params_file, *_BUILT_BY)))
+    path = Path(cache) / f"costmap-{key.hexdigest()[:12]}.npz"
+    if not path.is_file():
+        airport = load_airport(airport_file)
+        built = CostMap.build(airport, PatternRules.load(rules_file), PlannerParams.load(params_file).costmap)
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp")
+        built.save(tmp)
+        os.replace(tmp, path)            # whole or absent, whoever wins
+    return path
