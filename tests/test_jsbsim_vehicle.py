@@ -116,6 +116,30 @@ def test_auto_landing_from_a_3nm_final_stops_on_the_runway():
                       "landing: stopped, disarmed"]
 
 
+@pytest.mark.parametrize("out_m, off_m, wind", [(1800.0, 290.0, (3.0, 1.0)), (1000.0, 160.0, (-2.0, 4.0))])
+def test_the_auto_landing_captures_the_centreline_from_the_handover_funnels_edge(out_m, off_m, wind):
+    """Handed over within the short-final funnel (1:6 beyond 900 m), off the
+    centreline by nearly its width: the AUTO landing lines up and stops on the runway."""
+    from companion.autonomy.approach import LANDING_ITEM, landing_mission, short_final
+    rw = AIRPORT.runway("26")
+    ap = PARAMS.approach
+    e, n = rw.from_runway(-out_m, off_m)
+    alt = AIRPORT.field_elevation + (out_m + ap.aim_distance) * math.tan(ap.glide_slope)
+    start = AircraftState(0.0, float(e), float(n), alt, rw.heading, ap.approach_speed + 5.0)
+    assert short_final(rw, start, AIRPORT.field_elevation, ap)
+    far = AircraftState(0.0, *map(float, rw.from_runway(-out_m, off_m * 1.25)), alt, rw.heading, 35.0)
+    assert not short_final(rw, far, AIRPORT.field_elevation, ap)
+    v = JSBSimVehicle("L", PARAMS, AIRPORT, seed=5)
+    v.start_air(start, wind_en=wind)
+    v.autopilot.set_mission(landing_mission(AIRPORT, rw, ap), current=LANDING_ITEM)
+    assert v.autopilot.set_mode("AUTO", v.sample)
+    fly(v, 400, wind, until=lambda x: x.landed)
+    assert v.crash is None and v.landed, v.autopilot.nav.events
+    u, lateral = rw.to_runway(*v.state.position[:2])
+    assert 0 < u < rw.length and abs(lateral) < rw.width / 2
+    v.close()
+
+
 def test_landing_in_a_field_is_a_crash():
     v, rw = final_approach(nm=1.5, land_at=AIRPORT.runway("26").from_runway(200, 400))
     fly(v, 300)
