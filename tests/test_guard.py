@@ -208,3 +208,34 @@ def test_a_neighbour_turning_toward_the_ownship_is_seen_before_a_straight_line_w
     turning = replace(parallel, turn_rate=math.radians(3.0))  # a standard-rate right turn, across our track
     c = guard.first_conflict(own, straight(params), [agent("T1", turning)], (0.0, 0.0))
     assert c is not None and c.who == "T1" and 25 <= c.in_s <= 40
+
+
+def test_the_guard_watches_a_climb_out_and_escapes_traffic_on_its_heading(ctx, airport, params):
+    """Two aircraft going around at once fly the same runway heading: the one
+    climbing out sees the other ahead and leaves the climb-out for an escape,
+    then plans a new pattern; with the way clear it climbs out undisturbed."""
+    from companion.aircraft import ApproachProfile
+    from companion.autonomy.pilot import NEW_PATTERN, Landing
+    rw = airport.runway("26")
+    approach = ApproachProfile.load()
+    e, n = rw.from_runway(500.0, 0.0)
+    own = AircraftState(0.0, float(e), float(n), airport.field_elevation + 60.0, rw.heading, 38.0)
+    e2, n2 = rw.from_runway(1700.0, 0.0)
+    ahead = AircraftState(0.0, float(e2), float(n2), airport.field_elevation + 70.0,
+                          (rw.heading + math.pi) % (2 * math.pi), 40.0)
+
+    def pilot_climbing_out():
+        p = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
+                         1.0, Landing(airport, rw, approach))
+        p.go_around(0.0, "runway occupied")
+        return p
+    clear = pilot_climbing_out()
+    step = clear.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), ()))
+    assert clear.climbing_out and step.targets.heading == pytest.approx(rw.heading)
+    busy = pilot_climbing_out()
+    step = busy.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), (Agent("T", ahead, "08"),)))
+    assert not busy.climbing_out and busy.escapes == 1
+    whats = [w for _, w in busy.events]
+    assert any(w.startswith("escape:") and "climbing out: separation from T" in w for w in whats)
+    assert NEW_PATTERN in whats and not busy.decision_due(1.0) and busy.decision_due(20.0)
+    assert abs(math.remainder(step.targets.heading - rw.heading, 2 * math.pi)) > math.radians(5)

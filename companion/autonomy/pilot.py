@@ -91,8 +91,8 @@ class PlannerPilot:
         if self.landing is not None:
             L = self.landing
             elev = L.airport.field_elevation
-            if self.climbing_out:         # a go-around is flown to its end, whatever lies below
-                return self._climb_out(t, own)
+            if self.climbing_out:         # a go-around is flown to its end, but not into traffic
+                return self._watch_climb_out(t, own, scene, self._climb_out(t, own))
             why = unstabilised(L.runway, own, elev, L.approach) if self._gate_armed else None
             if why is not None:
                 # the go-around is the planner's: a new pattern from here, which climbs back to
@@ -241,6 +241,34 @@ class PlannerPilot:
             self.next_t = t
             return PilotStep()
         return PilotStep(climb_out_targets(L.runway, elev, L.approach))
+
+    def _watch_climb_out(self, t: float, own: AircraftState, scene: Callable[[], Scene],
+                         step: PilotStep) -> PilotStep:
+        """The guard during a climb-out (two aircraft going around at once fly
+        the same runway heading): once a second the climb-out is probed as
+        its nearest primitive; a loss predicted within `act_within_s` turns it
+        into an escape, then a new pattern from there."""
+        g = self.guard
+        if g is None or not self.climbing_out or t + 1e-9 < self.next_t:
+            return step
+        self.next_t = t + self.period_s
+        L, sc = self.landing, scene()
+        climb_out = self.executor.primitives.nearest(L.approach.go_around_speed, 0.0, L.approach.go_around_climb)
+        c = g.first_conflict(own, climb_out, sc.others, sc.wind_en)
+        if c is None or c.in_s > g.rules.act_within_s:
+            return step
+        action, clear = g.escape(own, sc.others, sc.wind_en, self.floor_alt)
+        self.escapes += 1
+        p = self.executor.primitives.describe(action)
+        self._event(t, f"escape: {p['airspeed_kt']:.0f} kt, bank {p['bank_deg']:+.0f}, "
+                       f"{p['climb_rate_fpm']:+.0f} ft/min (climbing out: separation from {c.who} lost in "
+                       f"{c.in_s:.0f} s; {clear:.0f} m at worst on the escape)")
+        self.new_pattern(t)               # planned when the escape's 20 s are flown
+        self._gate_armed = False
+        self.executor.start(action, own)
+        self.next_decision = t + self.interval
+        g.planned(t, own, action, sc.others, sc.wind_en)
+        return PilotStep(self.executor.targets(t))
 
     def _event(self, t: float, what: str) -> None:
         self.events.append((t, what))
