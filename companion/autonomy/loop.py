@@ -462,6 +462,11 @@ class CompanionLoop:
         elif self.last_targets is not None:
             self.link.send_targets(self.last_targets)     # still GUIDED: keep flying the final
 
+    @property
+    def go_arounds(self) -> int:
+        """Every kind (the gate, a missed approach, off the AUTO landing): the pilot's count."""
+        return self.pilot.go_arounds if self.pilot is not None else 0
+
     def _go_around(self, t: float, why: str) -> None:
         """A handover that did not happen: the climb-out on the runway heading,
         then a new pattern; one that fails twice stands by instead."""
