@@ -223,7 +223,7 @@ def test_a_planner_low_over_the_runway_without_a_handover_goes_around(ctx):
     from sitl.traffic.controllers import TrafficController
     from sitl.world import World
     rw = AIRPORT.runway("26")
-    e, n = rw.from_runway(-1500.0, 200.0)
+    e, n = rw.from_runway(-1500.0, 300.0)   # outside the handover funnel (250 m here)
     v = JSBSimVehicle("G", PARAMS, AIRPORT, seed=4)
     v.start_air(AircraftState(0, float(e), float(n), AIRPORT.field_elevation + units.ft_to_m(400),
                               rw.heading, units.kt_to_mps(80)))
