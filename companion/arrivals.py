@@ -10,11 +10,17 @@ from .airport import Airport
 from .types import AircraftState
 
 
+def ring_capacity(min_separation: float) -> int | None:
+    """How many bearings fit on the ring `min_separation` (rad) apart (None: any number)."""
+    return int(2 * math.pi / min_separation + 1e-9) if min_separation > 0 else None
+
+
 def ring_bearings(rng: np.random.Generator, n: int, min_separation: float) -> list[float]:
     """n distinct bearings (rad), at least `min_separation` apart, random order."""
-    if n * min_separation > 2 * math.pi:
+    room = ring_capacity(min_separation)
+    if room is not None and n > room:
         raise ValueError(f"cannot place {n} agents {math.degrees(min_separation):.0f} deg apart "
-                         f"(at most {int(2 * math.pi // min_separation)} fit on the ring)")
+                         f"(at most {room} fit on the ring)")
     for _ in range(200):
         b = np.sort(rng.uniform(0, 2 * math.pi, n))
         gaps = np.diff(np.concatenate([b, b[:1] + 2 * math.pi]))

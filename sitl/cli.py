@@ -14,6 +14,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
+from companion.arrivals import ring_capacity
 from companion.cli_util import run_main, setup_logging
 from companion.aircraft import Performance
 from companion.sorts.costmap import CostMap, cached_map
@@ -207,7 +208,7 @@ def cmd_selfplay(args) -> int:
     if args.social:
         params = replace(params, social_model=args.social)
     config = SelfPlayConfig.load(args.config)
-    room = int(2 * math.pi / config.min_bearing_separation + 1e-9) if config.min_bearing_separation > 0 else None
+    room = ring_capacity(config.min_bearing_separation)
     if room is not None and max(args.agents) > room:
         raise ValueError(f"--agents {max(args.agents)}: at most {room} agents fit on the spawn ring "
                          f"{math.degrees(config.min_bearing_separation):.0f} deg apart ({config.source})")
@@ -221,7 +222,6 @@ def cmd_selfplay(args) -> int:
         make_social(params, airport)          # fail now, with a clear message, if weights are missing
     summaries = []
     for planner, agents in runs:
-        mix = args.mix
         tag = planner if planner == "pattern" else f"{planner}-{params.social_model}"
         out = args.out if single else args.out / f"{tag}_{agents}"
         out.mkdir(parents=True, exist_ok=True)
@@ -232,10 +232,10 @@ def cmd_selfplay(args) -> int:
         # on c172p dynamics the planners know the type: what it can fly, how it responds
         run_params = (params if args.world == "kinematic"
                       else params.for_aircraft(Performance.load(args.aircraft_params)))
-        setup = Setup(airport, rules, run_params, config, costmap, "mix" if mix else planner, pilots,
+        setup = Setup(airport, rules, run_params, config, costmap, "mix" if args.mix else planner, pilots,
                       args.world, AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
                       args.companions, out.resolve(), costmap_file, args.params.resolve(),
-                      mix=mix, turbulence=args.turbulence)
+                      mix=args.mix, turbulence=args.turbulence)
         t0 = now()
         with tqdm(total=args.episodes, desc=f"{setup.label} x{agents}", unit="ep",
                   disable=None, file=sys.stderr) as bar:
@@ -247,19 +247,19 @@ def cmd_selfplay(args) -> int:
             for ep in results:
                 fh.write(json.dumps(ep) + "\n")
         (out / "table.md").write_text(table_markdown([summary]))
-        title = (f"mixed traffic {setup.label}" if mix else PLANNER_LABELS.get(planner, planner))
+        title = f"mixed traffic {setup.label}" if args.mix else PLANNER_LABELS.get(planner, planner)
         for ep in pick_episodes_to_plot(results, args.plots):
             plot_episode(ep, airport, out / f"episode_{ep['episode']:03d}.png",
                          f"{title}, {agents} agents, episode {ep['episode']} (seed {args.seed})")
         for row in summary.get("by_planner", {}).values() or [summary]:
-            who = f"{row['planner']} in {setup.label}" if mix else planner
+            who = f"{row['planner']} in {setup.label}" if args.mix else planner
             print(f"{who} x{agents}: success {100 * row['success']:.1f}%  "
                   f"LoS {100 * row['los']:.1f}%  timeout {100 * row['timeout']:.1f}%  "
                   f"offtrack {100 * row['offtrack']:.1f}%  NMAC {100 * row['nmac']:.1f}%  "
                   f"decision p50 {row['decision_ms_p50']} ms p99 {row['decision_ms_p99']} ms"
                   f"  -> {out}")
         los_pairs = summary["pairs"].get(config.los.name)
-        if mix and los_pairs:
+        if args.mix and los_pairs:
             print(f"  pairs that lost separation: {los_pairs['by_pair']}; had to give way: "
                   f"{los_pairs['gives_way']}")
     if not single:
@@ -288,7 +288,6 @@ def _run_summary(results, setup, agents: int, args, params, wall_s: float) -> di
 
 
 def cmd_traffic(args) -> int:
-    import math
     from collections import Counter
 
     import numpy as np

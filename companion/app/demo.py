@@ -28,7 +28,6 @@ from .plot import plot_flight
 from .records import SUMMARY
 
 STATUS = re.compile(r"companion: t=\s*(\d+) s \| (\w+)\s*\| (\S+)")
-CACHE = Path("runs") / "cache"
 MARKER = ".companion-demo"
 
 
@@ -65,8 +64,7 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float = 600.0) -> i
     (out / MARKER).write_text("written by companion demo; the next demo into this folder replaces it\n")
     scenario = Path(scenario or params_path("scenarios", "kbtp_arrival.toml")).resolve()
     wall0 = time.monotonic()
-    costmap = cached_map(params_path("airports", "kbtp.toml"), DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS,
-                         CACHE).resolve()
+    costmap = cached_map(params_path("airports", "kbtp.toml"), DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS).resolve()
     port = free_udp_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     py = sys.executable

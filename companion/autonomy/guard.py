@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..kinematics import arc_offsets, body_to_local
 from ..sorts import GuardParams, PrimitiveSet, SeparationVolume
 from ..types import AircraftState
 
@@ -175,12 +176,11 @@ class SeparationGuard:
     def _turning(self, s: AircraftState, omega: float, wind_en) -> np.ndarray:
         t = np.minimum(self.times, math.pi / abs(omega))           # half a circle, then straight on
         vh = s.horizontal_speed
+        de, dn = body_to_local(s.heading, *arc_offsets(vh, omega, t))
         h = s.heading + omega * t
-        e = s.east + vh * (np.cos(s.heading) - np.cos(h)) / omega
-        n = s.north + vh * (np.sin(h) - np.sin(s.heading)) / omega
         after = self.times - t                                      # straight on past the half circle
-        e = e + vh * np.sin(h) * after + wind_en[0] * self.times
-        n = n + vh * np.cos(h) * after + wind_en[1] * self.times
+        e = s.east + de + vh * np.sin(h) * after + wind_en[0] * self.times
+        n = s.north + dn + vh * np.cos(h) * after + wind_en[1] * self.times
         return np.stack([e, n, s.alt + s.climb_rate * self.times], axis=1)
 
     def _conflicts(self, track: np.ndarray, others, wind_en) -> list[Conflict]:

@@ -143,13 +143,7 @@ class PlannerPilot:
         g = self.guard
         still = g.first_conflict(own, d.action, sc.others, sc.wind_en)
         if still is not None and still.in_s <= g.rules.escape_within_s:
-            action, clear = g.escape(own, sc.others, sc.wind_en, self.floor_alt)
-            self.escapes += 1
-            p = self.executor.primitives.describe(action)
-            self._event(t, f"escape: {p['airspeed_kt']:.0f} kt, bank {p['bank_deg']:+.0f}, "
-                           f"{p['climb_rate_fpm']:+.0f} ft/min "
-                           f"(separation from {still.who} lost in {still.in_s:.0f} s on the plan; "
-                           f"{clear:.0f} m at worst on the escape)")
+            action = self._escape(t, own, sc, f"separation from {still.who} lost in {still.in_s:.0f} s on the plan")
             d = Decision(action, d.elapsed_s, d.simulations, None,
                          {"trigger": why, "escape": True, "planned_action": int(d.action)}, d.root)
         self._fly_decision(t, own, sc, d)
@@ -257,18 +251,23 @@ class PlannerPilot:
         c = g.first_conflict(own, climb_out, sc.others, sc.wind_en)
         if c is None or c.in_s > g.rules.act_within_s:
             return step
-        action, clear = g.escape(own, sc.others, sc.wind_en, self.floor_alt)
-        self.escapes += 1
-        p = self.executor.primitives.describe(action)
-        self._event(t, f"escape: {p['airspeed_kt']:.0f} kt, bank {p['bank_deg']:+.0f}, "
-                       f"{p['climb_rate_fpm']:+.0f} ft/min (climbing out: separation from {c.who} lost in "
-                       f"{c.in_s:.0f} s; {clear:.0f} m at worst on the escape)")
+        action = self._escape(t, own, sc, f"climbing out: separation from {c.who} lost in {c.in_s:.0f} s")
         self.new_pattern(t)               # planned when the escape's 20 s are flown
         self._gate_armed = False
         self.executor.start(action, own)
         self.next_decision = t + self.interval
         g.planned(t, own, action, sc.others, sc.wind_en)
         return PilotStep(self.executor.targets(t))
+
+    def _escape(self, t: float, own: AircraftState, sc: Scene, why: str) -> int:
+        """The guard's last resort, counted and told as an event: the primitive
+        chosen for separation alone."""
+        action, clear = self.guard.escape(own, sc.others, sc.wind_en, self.floor_alt)
+        self.escapes += 1
+        p = self.executor.primitives.describe(action)
+        self._event(t, f"escape: {p['airspeed_kt']:.0f} kt, bank {p['bank_deg']:+.0f}, "
+                       f"{p['climb_rate_fpm']:+.0f} ft/min ({why}; {clear:.0f} m at worst on the escape)")
+        return action
 
     def _event(self, t: float, what: str) -> None:
         self.events.append((t, what))

@@ -25,7 +25,7 @@ from typing import Iterable
 import numpy as np
 
 from .. import units
-from ..airport import Airport, PatternRules
+from ..airport import Airport, PatternRules, load_airport
 from ..config import Section
 from ..trajair import read_trajair_file, to_local_track, trajair_files
 from ..types import AircraftState
@@ -268,17 +268,17 @@ def _runway_classes(airport: Airport, wind: np.ndarray) -> list[int]:
             if abs(np.angle(np.exp(1j * (r.heading - frame_rwy.heading)))) > math.pi / 2]
 
 
+CACHE = Path("runs") / "cache"      # where built maps are kept
 # files whose code decides what the map holds: a cached map is rebuilt when they change
 _BUILT_BY = (Path(__file__), Path(__file__).parent.parent / "airport.py", Path(__file__).parent.parent / "route.py")
 
 
 def cached_map(airport_file: str | Path, rules_file: str | Path, params_file: str | Path,
-               cache: str | Path = Path("runs") / "cache") -> Path:
+               cache: str | Path = CACHE) -> Path:
     """The cost map for these files, built once (seconds: ~1700 reference
     paths) and kept under `cache`, keyed by the files and the code that
     builds it. Safe with several processes building at once."""
-    from ..airport import load_airport
-    from .base import PlannerParams
+    from .base import PlannerParams          # base imports this module
     key = hashlib.sha1(b"".join(Path(p).read_bytes() for p in (airport_file, rules_file, params_file, *_BUILT_BY)))
     path = Path(cache) / f"costmap-{key.hexdigest()[:12]}.npz"
     if not path.is_file():

@@ -39,7 +39,7 @@ def table_markdown(summaries: list[dict]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in rows:
-        paper = PAPER.get((s["planner"], s["agents"]))
+        paper = None if s.get("mix") else PAPER.get((s["planner"], s["agents"]))
         ptxt = " / ".join(f"{v:g}" for v in paper) if paper else "-"
         re = "-" if s["reference_error_km"] is None else f"{s['reference_error_km']:.2f}"
         label = PLANNER_LABELS.get(s["planner"], s["planner"])
@@ -49,8 +49,6 @@ def table_markdown(summaries: list[dict]) -> str:
             label += f", {s['agent_flights'] // max(s['episodes'], 1)} of mix {s['mix']}"
         if s.get("turbulence") not in (None, "none"):
             label += f", {s['turbulence']} turbulence"
-        if s.get("mix"):
-            ptxt = "-"
         lines.append(
             f"| {s['agents']} | {label} | "
             f"{with_ci(s, 'success')} | {with_ci(s, 'los')} | {pct(s['timeout'])} | {pct(s['offtrack'])} | "

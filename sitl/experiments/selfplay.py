@@ -53,7 +53,8 @@ class AgentRecord:
     end_time: float | None = None
     threshold_height_ft: float | None = None      # crossing height of a landing
     decisions_ms: list = field(default_factory=list)
-    go_arounds: int = 0                           # jsbsim world: gate crossings not established to land
+    go_arounds: int = 0                           # gate crossings not established to land (jsbsim world; the
+                                                  # count for an agent whose controller keeps none: a companion)
 
 
 @dataclass
