@@ -116,9 +116,9 @@ def test_without_lags_the_response_rollout_is_the_ideal_one(params):
 
 def test_the_c172p_cannot_be_asked_for_1000_ft_per_min_up(params):
     prims = _c172p(params)
-    climbs = prims.climb_rate * 196.85
+    climbs = units.mps_to_fpm(prims.climb_rate)
     assert not prims.flyable[climbs > 900].any()
-    slow_steep = (np.round(prims.airspeed * 1.94384) == 60) & (np.abs(prims.bank) > math.radians(20))
+    slow_steep = (np.round(units.mps_to_kt(prims.airspeed)) == 60) & (np.abs(prims.bank) > math.radians(20))
     assert prims.flyable[(climbs <= 550) & ~slow_steep].all()
     assert prims.size == 252 and prims.flyable.sum() == 252 - 36 - 12
 
@@ -131,10 +131,10 @@ def test_the_c172p_is_not_asked_for_a_steep_turn_near_the_stall(params):
     assert units.mps_to_kt(perf.min_airspeed(math.radians(30))) == pytest.approx(57.6 / math.sqrt(math.cos(
         math.radians(30))), abs=0.05)
     prims = _c172p(params)
-    kt, bank = np.round(prims.airspeed * 1.94384), np.round(np.degrees(np.abs(prims.bank)))
+    kt, bank = np.round(units.mps_to_kt(prims.airspeed)), np.round(np.degrees(np.abs(prims.bank)))
     slow_steep = (kt == 60) & (bank == 30)
     assert not prims.flyable[slow_steep].any()
-    level = np.round(prims.climb_rate * 196.85) == 0
+    level = np.round(units.mps_to_fpm(prims.climb_rate)) == 0
     assert prims.flyable[(kt == 60) & (bank <= 15) & level].all()
     assert prims.flyable[(kt == 80) & (bank == 30) & level].all()
 

@@ -6,6 +6,8 @@ import sys
 import numpy as np
 import pytest
 
+from companion import units
+
 from sitl.experiments.config import SelfPlayConfig
 from sitl.experiments.selfplay import OUTCOMES, Setup, run_episode, run_episodes, summarise
 
@@ -180,6 +182,6 @@ def test_turbulence_reaches_every_aircraft_of_a_jsbsim_episode(airport, rules, p
     try:
         f = v.fdm.fdm
         assert f["atmosphere/turbulence/milspec/severity"] == 2
-        assert f["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] == pytest.approx(5.0 / 0.3048)
+        assert f["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] == pytest.approx(units.m_to_ft(5.0))
     finally:
         v.close()
