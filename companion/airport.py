@@ -141,6 +141,12 @@ class Runway:
         velocity (toward), so a headwind blows against `along`."""
         return -float(np.dot(np.asarray(wind_en, dtype=float), self.along))
 
+    def holds(self, east, north, lateral: float, margin: float = 50.0) -> bool:
+        """A point on this runway (or `margin` short of or past it), within
+        `lateral` of the centreline: where an aircraft on the ground occupies it."""
+        u, v = self.to_runway(east, north)
+        return bool(-margin <= u <= self.length + margin and abs(v) <= lateral)
+
     def gate_crossing(self, positions: np.ndarray, gate: LandingGate,
                       field_elevation: float) -> np.ndarray:
         """For tracks (..., T+1, 3) return, per track, the index j (1..T) of the

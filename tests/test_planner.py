@@ -215,16 +215,18 @@ def test_robust_first_move_keeps_separation_whatever_the_other_does(params, airp
     assert safe[d.action], "flew a move some choice of the other aircraft would lose separation with"
 
 
-@pytest.mark.parametrize("ahead", ["rolling out", "crossing the threshold"])
+@pytest.mark.parametrize("ahead", ["rolling out", "rolling out beside the centreline", "crossing the threshold"])
 def test_no_landing_on_an_occupied_runway(ctx, airport, rules, params, ahead):
     """A goal in reach is not taken while the aircraft ahead is on the
     runway (or crosses its threshold seconds before): the planner flies on
-    instead; with the rule off (landing_gap_s = 0) it lands."""
+    instead; with the rule off (landing_gap_s = 0) it lands. A landing the
+    gate let cross 150 m off the centreline rolls out there, and occupies
+    the runway all the same."""
     from dataclasses import replace as rep
     rw = airport.runway("08")
     ego = on_final(airport, rw, 600, 110, speed_kt=80)
-    if ahead == "rolling out":
-        e, n = rw.from_runway(400.0, 0.0)
+    if ahead.startswith("rolling out"):
+        e, n = rw.from_runway(400.0, 150.0 if "beside" in ahead else 0.0)
         other = Agent("lead", AircraftState(0.0, float(e), float(n), airport.field_elevation, rw.heading, 20.0),
                       "08", airborne=False)
     else:
@@ -237,6 +239,21 @@ def test_no_landing_on_an_occupied_runway(ctx, airport, rules, params, ahead):
     assert not lands(make_planner("sorts", ctx).decide(scene)), "runway occupied: no landing"
     ctx.params = rep(ctx.params, landing_gap_s=0.0)
     assert lands(make_planner("sorts", ctx).decide(scene)), "without the rule it lands"
+
+
+def test_an_aircraft_ahead_below_the_floor_on_short_final_leaves_the_ego_its_moves(ctx, airport, rules):
+    """The aircraft ahead, 200 m from the threshold at 40 ft, is below the
+    planner's 100-ft floor, as every landing is on its last few hundred
+    metres. As the ego's partner it must still have moves: were they all
+    pruned by the floor, every ego move would look like a loss (value -1)
+    and the ego behind it would fly an arbitrary one."""
+    rw = airport.runway("08")
+    ego = on_final(airport, rw, 1300, 230, speed_kt=80)
+    lead = Agent("lead", on_final(airport, rw, 200, 40, speed_kt=65), "08")
+    assert lead.state.alt < ctx.floor()
+    d = make_planner("sorts", ctx).decide(Scene(0.0, Agent("ego", ego, "08"), (lead,)))
+    assert d.info["partner"] == "lead"
+    assert d.value is not None and d.value > 0, f"the ego saw no safe way on: value {d.value}"
 
 
 def test_the_background_s_likely_moves_at_every_depth_leave_the_context_alone(ctx, airport, rules):

@@ -148,8 +148,7 @@ def landing_conflict(runway: Runway, own: AircraftState, others: list[Agent], fi
     eta = -u / max(float(np.hypot(*mine[:2])), 1.0)
     for o in others:
         if not o.airborne:
-            ou, ov = runway.to_runway(o.state.east, o.state.north)
-            if 0.0 <= eta < rules.occupied_eta_s and -50.0 <= ou <= runway.length and abs(ov) < runway.width:
+            if 0.0 <= eta < rules.occupied_eta_s and runway.holds(o.state.east, o.state.north, runway.width):
                 return f"runway occupied by {o.id}"
             continue
         theirs = o.state.ground_velocity(wind_en)

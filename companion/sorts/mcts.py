@@ -93,9 +93,13 @@ class _Background:
         self._landed: set[int] = set()
         self.crossings: list[float] = []        # when background aircraft cross the ego's strip's threshold
         rw = ctx.runway(scene.ego)
-        for a in scene.others:                  # on the ego's runway now (rolling out): it occupies it
-            u, v = rw.to_runway(a.state.east, a.state.north)
-            if not a.airborne and -50.0 <= u <= rw.length + 50.0 and abs(v) <= 3 * rw.width:
+        # on the ego's runway now (rolling out): it occupies it; anywhere the
+        # gate lets a landing cross counts, and a little beyond (a kinematic
+        # landing rolls out where it crossed, up to the gate's half-width off
+        # the centreline, and drifts with the wind as it rolls)
+        lateral = ctx.rules.gate.max_lateral + 3 * rw.width
+        for a in scene.others:
+            if not a.airborne and rw.holds(a.state.east, a.state.north, lateral):
                 self.crossings.append(scene.time)
 
     def tracks(self, depth: int) -> np.ndarray | None:
@@ -374,7 +378,11 @@ class SortsPlanner:
         if node.mover == PARTNER:
             # the partner must keep clear of the ego; a conflict it cannot avoid
             # with a background aircraft is theirs, not the ego's, and must not
-            # make every ego move look like a loss
+            # make every ego move look like a loss. Nor must its floor: on its
+            # last few hundred metres to the threshold it is below it, and
+            # would otherwise leave the ego behind it no move at all
+            if not valid.any():
+                valid = self._flyable(pos, gate, floor=False)
             valid &= ~self._clear_of(pos, node.pending_track[None])
             if bg is not None:
                 clear = ~self._clear_of(pos, bg)
@@ -409,8 +417,11 @@ class SortsPlanner:
     def _runway_free(self, node: _Node, gate: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """No landing on a runway another aircraft crossed the threshold of
         (or rolls out on) less than `landing_gap_s` before: the ego extends,
-        turns or goes around instead. Where every safe move would land, it
-        lands (that is the autopilot's watch over the final to refuse)."""
+        turns or goes around instead. Further down the tree the rule is
+        strict, so a node whose every move lands too soon is a dead end and
+        the search turns away while it still can; at the root, where every
+        safe move would land, it lands (the AUTO landing's watch over the
+        final then goes around if the runway is still occupied)."""
         gap = self.ctx.params.landing_gap_s
         landing = (gate > 0) & valid
         if gap <= 0 or not landing.any():
@@ -429,7 +440,7 @@ class SortsPlanner:
         t = node.states[EGO].t + self.ctx.primitives.times[np.maximum(gate, 1) - 1]
         since = t[:, None] - others[None, :]
         occupied = landing & ((since >= 0) & (since < gap)).any(axis=1)
-        if occupied.any() and (valid & ~occupied).any():
+        if occupied.any() and (node.depth > 0 or (valid & ~occupied).any()):
             return valid & ~occupied
         return valid
 
@@ -449,15 +460,18 @@ class SortsPlanner:
             return np.ones(len(pos), dtype=bool)
         return ~self._clear_of(pos, np.concatenate(every))
 
-    def _flyable(self, pos: np.ndarray, gate: np.ndarray) -> np.ndarray:
+    def _flyable(self, pos: np.ndarray, gate: np.ndarray, floor: bool = True) -> np.ndarray:
         """(A,) primitives that stay above the floor until the threshold and
         inside the planning area."""
         ctx = self.ctx
+        far = (pos[:, 1:, 0] ** 2 + pos[:, 1:, 1] ** 2).max(axis=1) > ctx.params.offtrack_radius ** 2
+        ok = ~far & ctx.primitives.flyable
+        if not floor:
+            return ok
         j = np.arange(pos.shape[1])[None, :]
         before_gate = (gate[:, None] == 0) | (j < gate[:, None])
         low = (pos[:, :, 2] < ctx.floor()) & before_gate
-        far = (pos[:, 1:, 0] ** 2 + pos[:, 1:, 1] ** 2).max(axis=1) > ctx.params.offtrack_radius ** 2
-        return ~low[:, 1:].any(axis=1) & ~far & ctx.primitives.flyable
+        return ~low[:, 1:].any(axis=1) & ok
 
     def _clear_of(self, pos: np.ndarray, others: np.ndarray) -> np.ndarray:
         """(A,) True where primitive tracks lose separation with any of `others`."""
