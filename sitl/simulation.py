@@ -162,7 +162,7 @@ class Simulation:
         lockstep = Lockstep({r.spec.id: r.endpoint for r in self.records.values() if r.endpoint},
                             self.clock.lockstep_timeout_s, self.clock.connect_timeout_s, lambda: self._stop)
         if self.clock.lockstep:
-            lockstep.wait_for_companions(self.world.time)
+            lockstep.start(self.world.time)
             pacer.rebase(self.world.time)
         self._record_second()
         next_second = 1.0

@@ -162,19 +162,29 @@ class Flight:
         """... unless something in between listens on `port`."""
         self.vehicle_port = port
 
-    def start(self) -> None:
+    def start(self, first: str = "companion", head_start_s: float = 0.0) -> None:
+        """Both processes; `first` ("companion" or "sitl") is started
+        `head_start_s` before the other."""
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         cmd = [sys.executable, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{self.companion_port}",
                "--log-dir", str(self.log_dir), "--exit-when-landed", "--max-wall", "400",
                "--costmap", str(self.costmap)]
         if self.config:
             cmd += ["--config", str(self.config)]
-        self.companion = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=(self.tmp / "companion.out").open("w"),
-                                          stderr=subprocess.STDOUT)
         scen = self.scenario.write(self.tmp / "scenario.toml", f"udpout:127.0.0.1:{self.vehicle_port}")
-        self.sitl = subprocess.Popen([sys.executable, "-m", "sitl.cli", "run", "--scenario", str(scen),
-                                      "--out", str(self.tmp / "sitl"), *self.pace], cwd=ROOT, env=env,
-                                     stdout=(self.tmp / "sitl.out").open("w"), stderr=subprocess.STDOUT)
+
+        def companion():
+            self.companion = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=(self.tmp / "companion.out").open("w"),
+                                              stderr=subprocess.STDOUT)
+
+        def sitl():
+            self.sitl = subprocess.Popen([sys.executable, "-m", "sitl.cli", "run", "--scenario", str(scen),
+                                          "--out", str(self.tmp / "sitl"), *self.pace], cwd=ROOT, env=env,
+                                         stdout=(self.tmp / "sitl.out").open("w"), stderr=subprocess.STDOUT)
+        order = (companion, sitl) if first == "companion" else (sitl, companion)
+        order[0]()
+        time.sleep(head_start_s)
+        order[1]()
         self.procs = [self.companion, self.sitl]
 
     def records(self) -> list[dict]:

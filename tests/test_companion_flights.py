@@ -312,3 +312,26 @@ def test_j_hostile_adsb_is_refused_and_counted(tmp_path, costmap_file):
     status = [s for s in r.of_type("status") if s["t"] > 60]
     assert max(s["tracks"] for s in status) <= 50
     assert status[-1]["traffic_refused"]["bad_icao"] == 20, "the refusals are in the log as they happen"
+
+
+def test_k_the_same_flight_whichever_process_starts_first(tmp_path, costmap_file):
+    """Lockstep makes a flight repeatable only if its first second is: the
+    companion started 3 s before the SITL, and the SITL 3 s before the
+    companion (it waits for the first heartbeat, streaming meanwhile), make
+    the same decisions at the same vehicle seconds over the first 200 s."""
+    scenario = Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)])
+    flown = []
+    for first in ("companion", "sitl"):
+        f = Flight(tmp_path / first, scenario, costmap_file)
+        (tmp_path / first).mkdir()
+        f.start(first=first, head_start_s=3.0)
+        try:
+            f.wait_vehicle_time(200)
+        finally:
+            f.stop()
+        decisions = [(r["t"], r["action"], r["digest"]) for r in f.records()
+                     if r["type"] == "decision" and r["t"] <= 180]
+        engaged = [r["t"] for r in f.records() if r["type"] == "state" and r["to"] == "FLYING"]
+        flown.append((engaged[:1], decisions))
+    assert len(flown[0][1]) >= 9, flown[0]
+    assert flown[0] == flown[1], "the first seconds depended on which process started first"

@@ -73,6 +73,7 @@ class FakeLink:
         self.refuse = False            # every GUIDED target refused
         self.obey_modes = True
         self.hb_wall = None
+        self.settled = 0
         self.ticks = deque()
         self.sent, self.modes_asked, self.items, self.texts, self.heartbeats = [], [], [], [], []
         self.reconnects = self.stream_requests = 0
@@ -106,6 +107,9 @@ class FakeLink:
     # the Link protocol
     def poll(self, timeout_s=0.0):
         return 0
+
+    def settle(self, timeout_s):
+        self.settled += 1            # nothing goes one message per answer here: there is nothing to wait for
 
     def heartbeat_age(self):
         return None if self.hb_wall is None else self.clock() - self.hb_wall

@@ -30,7 +30,9 @@ a pilot.
 
 The loop acts once per vehicle second (the tick) and then heartbeats, so a
 lockstep SITL waits for it; without ticks it still heartbeats at 1 Hz of
-wall time. Every change of state, failsafe and decision is emitted as a
+wall time, once it has heard the autopilot (its first heartbeat then comes
+after its stream requests, and a lockstep SITL's first second is the same
+whichever process started first). Every change of state, failsafe and decision is emitted as a
 record, and failsafes and hand-overs are told to the ground station as
 STATUSTEXT (rate-limited).
 """
@@ -88,6 +90,7 @@ class Link(Protocol):
     commander: object                # companion.link.commander.Commander
 
     def poll(self, timeout_s: float = 0.0) -> int: ...
+    def settle(self, timeout_s: float) -> None: ...
     def heartbeat_age(self) -> float | None: ...
     def take_tick(self) -> float | None: ...
     def wind(self) -> tuple[float, float]: ...
@@ -111,7 +114,8 @@ class LoopConfig:
     heartbeat_timeout_s: float = 3.0     # wall s without the autopilot's heartbeat: link lost
     reconnect_after_s: float = 5.0       # ... and the connection reopened every this many s
     ownship_stale_s: float = 2.0         # vehicle s without a position: stale
-    wind_wait_s: float = 3.0             # wall s to wait for the autopilot's wind before engaging
+    wind_wait_s: float = 3.0             # vehicle s to wait for the autopilot's wind before engaging
+    settle_s: float = 0.5                # wall s a tick may wait for set-up exchanges to finish
     refusals_to_standby: int = 3         # GUIDED targets refused this many times in a row
     mode_change_timeout_s: float = 5.0   # vehicle s: a mode the companion asked for, not reached ...
     mode_change_timeout_wall_s: float = 2.0  # ... and wall s (the answer is a round trip over the link)
@@ -151,7 +155,7 @@ class CompanionLoop:
         self.handover_failures = 0
         self.tick_to_targets_ms: list[float] = []   # per decision: vehicle tick in -> its targets out
         self._mode_seen: str | None = None
-        self._connected_at: float | None = None
+        self._connected_tick: float | None = None     # the first vehicle second heard since connecting
         self._hb_wall = -math.inf
         self._last_reconnect = clock()
         self._last_stream_request = -math.inf
@@ -173,10 +177,13 @@ class CompanionLoop:
             self.t = tick
             self._tick_wall = now
             self._on_tick(tick)
-            self._heartbeat(now)
+            self.link.settle(self.config.settle_s)
+            self._heartbeat(self.clock())
         else:
             self._check_clock(now)
-            if now - self._hb_wall >= 1.0:
+            # silent until the autopilot is heard: the first heartbeat then follows the stream
+            # requests, so a lockstep SITL starts its first second with them answered
+            if self.state is not State.CONNECTING and now - self._hb_wall >= 1.0:
                 self._heartbeat(now)
 
     def _heartbeat(self, now: float) -> None:
@@ -254,7 +261,7 @@ class CompanionLoop:
                 self.link.reconnect()
             return
         if self.state is State.CONNECTING:
-            self._connected_at = now
+            self._connected_tick = None
             self._request_streams(now)
             self._mode_seen = self.link.mode
             self._go(State.WAITING, f"autopilot heard, mode {self.link.mode}")
@@ -352,7 +359,10 @@ class CompanionLoop:
             return
         if own.alt - self.airport.field_elevation < self.config.min_engage_height:
             return                                   # on the runway, or just lifting off
-        if self.link.wind_en is None and self.clock() - (self._connected_at or 0.0) < self.config.wind_wait_s:
+        if self._connected_tick is None:
+            self._connected_tick = t
+        # on the vehicle's clock: a lockstep SITL then engages at the same second whatever the load
+        if self.link.wind_en is None and t - self._connected_tick < self.config.wind_wait_s:
             return
         if self.link.mode == "GUIDED":
             self._go(State.FLYING, "engaged: the vehicle is in GUIDED")

@@ -91,6 +91,7 @@ class MavlinkVehicle:
         self._ticks: deque[float] = deque()
         self._last_tick: float | None = None
         self._system_time_at: float | None = None
+        self._first_position_at: float | None = None    # while no SYSTEM_TIME has come
         self._mission_current: int | None = None
         self._tlog = None
         self.conn = None
@@ -196,6 +197,19 @@ class MavlinkVehicle:
             self.upload.poll()
         return len(messages)
 
+    def settle(self, timeout_s: float) -> None:
+        """After acting on a tick: let the exchanges that go one message per
+        answer (queued set-up commands, a mission upload) run to their end
+        before the heartbeat that closes the second, at most `timeout_s`
+        of wall time. A lockstep SITL then handles all of them in this
+        second, whatever the load on the machine."""
+        deadline = self.clock() + timeout_s
+        while self._exchanging() and self.clock() < deadline:
+            self.poll(0.002)
+
+    def _exchanging(self) -> bool:
+        return bool(self.commander.queue) or (self.upload is not None and self.upload.state == "uploading")
+
     def _receive(self, msg) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
@@ -256,7 +270,7 @@ class MavlinkVehicle:
             self.stats["vehicle_reboots"] += 1
             self.ownship.reset()
             self.traffic.tracks.clear()
-            self._last_tick, self._system_time_at = None, None
+            self._last_tick, self._system_time_at, self._first_position_at = None, None, None
             self.vehicle_time = t
         self.vehicle_time = t if self.vehicle_time is None else max(self.vehicle_time, t)
         return t
@@ -280,7 +294,12 @@ class MavlinkVehicle:
                                  msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)
         # relative_alt is above home as the autopilot has it now (home moves when it re-arms or reboots)
         self.home_alt = self.ownship.fix.home_alt
-        if self._system_time_at is None or t - self._system_time_at > TICK_FALLBACK_S:
+        # no SYSTEM_TIME (yet, or for a while): tick on the position's time, but only
+        # after waiting for one as long, so a vehicle that sends it is ticked by it alone
+        if self._system_time_at is None and self._first_position_at is None:
+            self._first_position_at = t
+        since = self._system_time_at if self._system_time_at is not None else self._first_position_at
+        if t - since > TICK_FALLBACK_S:
             self._tick(t)
 
     def _on_ATTITUDE(self, msg, src) -> None:

@@ -171,7 +171,7 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
     try:
         for proc in companions.values():
             proc.start()
-        lockstep.wait_for_companions(world.time)
+        lockstep.start(world.time)
         _fly_episode(world, setup, records, separation, before, flying, max_time, runway, jsbsim,
                      endpoints, companions, lockstep, pairs)
     finally:

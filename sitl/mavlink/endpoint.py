@@ -187,6 +187,11 @@ class VehicleEndpoint:
         self._resend_mission_request()
         self._send_streams()
 
+    def restart_streams(self) -> None:
+        """Send every stream (and a heartbeat) at the next poll, as if just booted."""
+        self._next_send.clear()
+        self._next_heartbeat_sim = self.now
+
     def sync_time(self) -> None:
         """Lockstep barrier: tell the companion the sim second it must answer."""
         self._send_once(ML.MAVLINK_MSG_ID_SYSTEM_TIME)

@@ -57,6 +57,18 @@ class Lockstep:
         for name, _ in waiting:
             self.release(name, f"sent no heartbeat within {self.connect_timeout_s:.0f} s")
 
+    def start(self, now: float) -> None:
+        """Second 0 as a second like the others, whenever each companion came
+        up: every endpoint sends its whole state again (a companion that
+        started late missed the first), then the sim waits for the answer
+        to SYSTEM_TIME. Without it the first second a companion acts on
+        depends on which process started faster."""
+        self.wait_for_companions(now)
+        for _, ep in self.active():
+            ep.restart_streams()
+            ep.poll(now)
+        self.barrier(now)
+
     def barrier(self, now: float) -> bool:
         """Heartbeats already waiting are drained first, so none is banked for
         a later second. True if the sim waited."""
