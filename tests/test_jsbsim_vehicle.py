@@ -195,6 +195,8 @@ def test_landings_command_stops_on_the_runway_in_every_default_wind():
     assert len(rows) == 10 and all(r["outcome"] == "stopped" for r in rows)
     assert max(r["touchdown_sink_fpm"] for r in rows) < 500
     assert all(abs(r["stop_off_centreline_m"]) < 5 for r in rows)
+    # the runway is occupied from the threshold to the stop: a landing roll, not an instant
+    assert all(10 < r["threshold_to_stop_s"] < 60 for r in rows)
 
 
 class _DivingPlanner:

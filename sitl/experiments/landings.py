@@ -41,8 +41,11 @@ def fly_landing(airport: Airport, params: AircraftParams, runway: str, final_nm:
                 wind_en=wind)
     v.autopilot.set_mission(landing_mission(airport, rw, params.approach), current=LANDING_ITEM)
     v.autopilot.set_mode("AUTO", v.sample)
+    crossed_at = None                   # over the threshold: the runway is occupied from here
     while v.sample.t < timeout_s and not v.landed and v.crash is None:
         v.step(0.05, wind)
+        if crossed_at is None and rw.to_runway(*v.state.position[:2])[0] >= 0.0:
+            crossed_at = v.sample.t
     u, lateral = rw.to_runway(*v.state.position[:2])
     td = v.monitor.touchdowns[0] if v.monitor.touchdowns else None
     return {"wind_from_relative_deg": relative_from_deg, "wind_kt": speed_kt,
@@ -53,4 +56,6 @@ def fly_landing(airport: Airport, params: AircraftParams, runway: str, final_nm:
             "touchdown_cas_kt": round(units.mps_to_kt(td.cas), 1) if td else None,
             "touchdown_past_threshold_m": round(float(rw.to_runway(td.east, td.north)[0])) if td else None,
             "stop_past_threshold_m": round(float(u)) if v.landed else None,
-            "stop_off_centreline_m": round(float(lateral), 1) if v.landed else None}
+            "stop_off_centreline_m": round(float(lateral), 1) if v.landed else None,
+            "threshold_to_stop_s": (round(v.sample.t - crossed_at, 1)
+                                    if v.landed and crossed_at is not None else None)}
