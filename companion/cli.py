@@ -56,6 +56,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--costmap", type=Path, help="a saved cost map (default: the config's, or built)")
     r.add_argument("--planner", choices=("sorts", "ablation"), help="the planner (default: the config's)")
 
+    ck = sub.add_parser("check", help="pre-flight check of the link, the vehicle, ADS-B and the parameters")
+    ck.add_argument("--connect", required=True, metavar="URL", help="as for run")
+    ck.add_argument("--config", type=Path, default=DEFAULT_COMPANION, help="companion settings (TOML)")
+    ck.add_argument("--listen", type=float, default=10.0, metavar="S",
+                    help="wall seconds to listen at most (default 10)")
+
     pl = sub.add_parser("plot", help="a flight's picture from its log folder (PNG)")
     pl.add_argument("log_dir", type=Path)
     pl.add_argument("--out", type=Path, help="the PNG to write (default LOG_DIR/flight.png)")
@@ -170,6 +176,16 @@ def cmd_run(args) -> int:
     return run(args.connect, cfg, args.log_dir, args.exit_when_landed, args.max_wall, args.params, args.costmap)
 
 
+def cmd_check(args) -> int:
+    from .app.check import check
+    from .app.config import CompanionConfig
+    if not 1.0 <= args.listen <= 600:
+        raise ValueError(f"--listen must be within 1..600 s, got {args.listen}")
+    code, report = check(args.connect, CompanionConfig.load(args.config), args.listen)
+    print(report)
+    return code
+
+
 def cmd_plot(args) -> int:
     from .app.plot import plot_flight
     print(plot_flight(args.log_dir, args.out))
@@ -194,7 +210,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
     commands = {"bench": cmd_bench, "costmap": cmd_costmap, "train-social": cmd_train_social,
-                "eval-social": cmd_eval_social, "run": cmd_run, "plot": cmd_plot, "replay": cmd_replay,
+                "eval-social": cmd_eval_social, "run": cmd_run, "check": cmd_check, "plot": cmd_plot, "replay": cmd_replay,
                 "demo": cmd_demo}
     from .link.mavlink import LinkError
     from .app.records import RecordsError

@@ -86,6 +86,9 @@ class MavlinkVehicle:
         self.wind_t: float | None = None
         self.vehicle_time: float | None = None
         self.params: dict[str, float] = {}
+        self.heard: Counter = Counter()      # messages from our autopilot, by type
+        self.vehicle_type: int | None = None  # its HEARTBEAT's MAV_TYPE
+        self.gps: tuple[int, int] | None = None   # GPS_RAW_INT (fix type, satellites)
         self.statustexts: deque = deque(maxlen=20)
         self.upload: MissionUpload | None = None
         self._ticks: deque[float] = deque()
@@ -228,6 +231,7 @@ class MavlinkVehicle:
             return                          # another system: not our autopilot
         if hasattr(msg, "target_system") and msg.target_system not in (0, self.conn.mav.srcSystem):
             return
+        self.heard[kind] += 1
         handler = getattr(self, "_on_" + kind, None)
         if handler is None:
             return
@@ -256,6 +260,7 @@ class MavlinkVehicle:
             return
         self.heartbeat_wall = self.clock()
         self.heartbeats += 1
+        self.vehicle_type = int(msg.type)
         if msg.type in PLANE_TYPES and msg.base_mode & ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self.mode = PLANE_MODE_NAMES.get(msg.custom_mode, f"MODE{msg.custom_mode}")
         else:
@@ -325,6 +330,9 @@ class MavlinkVehicle:
             raise ValueError(f"home altitude {msg.altitude} mm")
         if self.ownship.fix is None:              # until positions arrive (they carry home too)
             self.home_alt = msg.altitude / 1000.0
+
+    def _on_GPS_RAW_INT(self, msg, src) -> None:
+        self.gps = (int(msg.fix_type), int(msg.satellites_visible))
 
     def _on_MISSION_CURRENT(self, msg, src) -> None:
         self._mission_current = int(msg.seq)
@@ -399,8 +407,12 @@ class MavlinkVehicle:
         for msg_id, hz in STREAMS_HZ.items():
             c.queue_long(ML.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
         c.queue_long(ML.MAV_CMD_REQUEST_MESSAGE, ML.MAVLINK_MSG_ID_HOME_POSITION)
-        ts, tc = self.target or c.target
-        for name in LIMIT_PARAMS:
+        self.request_params(LIMIT_PARAMS)
+
+    def request_params(self, names) -> None:
+        """Ask for parameters by name (their PARAM_VALUEs land in `params`)."""
+        ts, tc = self.target or self.commander.target
+        for name in names:
             self.conn.mav.param_request_read_send(ts, tc, name.encode(), -1)
 
     def send_targets(self, targets: GuidedTargets) -> None:

@@ -709,6 +709,8 @@ class VehicleEndpoint:
         the ADSB_VEHICLE interval (SRx_ADSB, 5 a second by default), a new pass
         over the list at most once a second; so each target at most 1 Hz, and
         with many targets less often (25 at 5 a second: every 5 s)."""
+        if not self.params["ADSB_TYPE"][0]:
+            return                      # no receiver configured: ArduPilot forwards nothing
         world, frame = self.world, self.vehicle.airport.frame
         present = set()
         for ac in world.aircraft.values():

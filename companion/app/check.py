@@ -1,0 +1,176 @@
+"""`companion check --connect URL`: the pre-flight check. It listens to the
+autopilot as the companion would (same identity, same stream requests),
+asks for the parameters that matter, and prints one PASS / WARN / FAIL line
+per item. Exit 0 when nothing failed.
+
+FAIL is what would make the companion fly blind or not at all (no link,
+not a plane, no position or vehicle clock, the ADS-B receiver off or
+refusing to forward); WARN is what a crew should know but may accept (not
+armed yet, no traffic in range, ArduPlane's own ADS-B avoidance off as an
+independent backstop, parameters the autopilot did not report).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from ..airport import load_airport
+from ..link.mavlink import ML, PLANE_MODE_NAMES
+from ..link.vehicle import COMPANION_COMPONENT, PLANE_TYPES, LinkConfig, MavlinkVehicle
+from .config import CompanionConfig
+
+PARAMS = ("SYSID_THISMAV", "ADSB_TYPE", "AVD_ENABLE") + tuple(f"SR{n}_ADSB" for n in range(7))
+FAR_FROM_AIRPORT_M = 30000.0     # farther than this from the configured airport: the wrong config?
+SETTLE_S = 3.0                   # after the requests, listen at least this long for the answers
+
+
+@dataclass(frozen=True)
+class Item:
+    name: str
+    status: str          # PASS | WARN | FAIL
+    detail: str
+
+
+def listen(url: str, cfg: CompanionConfig, listen_s: float, clock: Callable[[], float] = time.monotonic):
+    """Connect, heartbeat as the companion, ask for the streams and the
+    parameters, and listen up to `listen_s` (less once every answer is in)."""
+    airport = load_airport(cfg.airport)
+    link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,
+                                     cfg.command_retries), airport.frame, airport.field_elevation, cfg.traffic)
+    t0, asked_at, beat = clock(), None, -math.inf
+    try:
+        while clock() - t0 < listen_s:
+            link.poll(0.05)
+            now = clock()
+            if link.target is not None and asked_at is None:
+                link.request_streams()
+                link.request_params(PARAMS)
+                asked_at = now
+            if now - beat >= 1.0:
+                link.heartbeat(ML.MAV_STATE_STANDBY)
+                beat = now
+            if asked_at is not None and now - asked_at >= SETTLE_S and _all_in(link):
+                break
+    finally:
+        link.close()
+    return link, airport, clock() - t0
+
+
+def _all_in(link: MavlinkVehicle) -> bool:
+    return (link.heard["SYSTEM_TIME"] >= 2 and link.ownship.fix is not None and link.heard["ADSB_VEHICLE"] > 0
+            and all(p in link.params for p in ("SYSID_THISMAV", "ADSB_TYPE", "AVD_ENABLE")))
+
+
+def evaluate(link: MavlinkVehicle, airport, cfg: CompanionConfig, url: str, listened_s: float) -> list[Item]:
+    if link.target is None:
+        why = f"no autopilot heartbeat in {listened_s:.0f} s on {url}"
+        return [Item("link", "FAIL", why)] + [Item(n, "FAIL", "no link") for n in
+                                              ("vehicle", "position", "vehicle clock", "ADS-B")]
+    items = [Item("link", "PASS", f"autopilot system {link.target[0]} component {link.target[1]}, "
+                                  f"{link.heard['HEARTBEAT']} heartbeats in {listened_s:.0f} s; "
+                                  f"the companion is {link.conn.mav.srcSystem}/{COMPANION_COMPONENT}")]
+    sysid = link.params.get("SYSID_THISMAV")
+    if sysid is not None and int(sysid) != link.target[0]:
+        items.append(Item("system id", "FAIL", f"SYSID_THISMAV = {sysid:.0f}, heartbeats from {link.target[0]}"))
+    elif cfg.target_system and cfg.target_system != link.target[0]:
+        items.append(Item("system id", "FAIL", f"the config wants system {cfg.target_system}"))
+    else:
+        items.append(Item("system id", "PASS", f"{link.target[0]}" + ("" if sysid is not None
+                                                                       else " (SYSID_THISMAV not reported)")))
+    items.append(_vehicle(link))
+    items.append(_position(link, airport))
+    items.append(_clock(link))
+    items.append(Item("wind", "PASS", "the autopilot's estimate arrives") if link.wind_en is not None else
+                 Item("wind", "WARN", "no WIND message: the planner assumes calm air"))
+    items.extend(_adsb(link))
+    stats = link.commander.stats.as_dict()
+    refused = {k: n for k, n in stats["results"].items() if not k.endswith("ACCEPTED")}
+    refused.update({f"{k} unanswered": n for k, n in stats["timeouts"].items()})
+    accepted = sum(n for k, n in stats["results"].items() if k.endswith("ACCEPTED"))
+    items.append(Item("stream requests", "PASS" if not refused else "FAIL",
+                      f"{accepted} accepted" if not refused else f"refused or unanswered: {refused}"))
+    return items
+
+
+def _vehicle(link: MavlinkVehicle) -> Item:
+    hb_type = link.vehicle_type
+    name = ML.enums["MAV_TYPE"][hb_type].name if hb_type in ML.enums["MAV_TYPE"] else str(hb_type)
+    if hb_type not in PLANE_TYPES:
+        return Item("vehicle", "FAIL", f"{name}: the companion flies ArduPlane (a fixed wing)")
+    mode = link.mode or "unknown"
+    if link.mode not in PLANE_MODE_NAMES.values():
+        return Item("vehicle", "WARN", f"{name}, mode {mode} (not an ArduPlane mode name)")
+    if not link.armed:
+        return Item("vehicle", "WARN", f"{name}, mode {mode}, not armed (it engages only in flight)")
+    return Item("vehicle", "PASS", f"{name}, mode {mode}, armed")
+
+
+def _position(link: MavlinkVehicle, airport) -> Item:
+    fix = link.ownship.fix
+    if fix is None:
+        return Item("position", "FAIL", "no GLOBAL_POSITION_INT")
+    gps = ""
+    if link.gps is not None:
+        fix_type, sats = link.gps
+        gps = f"GPS fix type {fix_type}, {sats} satellites; "
+        if fix_type < 3:
+            return Item("position", "FAIL", gps + "no 3D fix")
+    far = math.hypot(fix.east, fix.north)
+    where = f"{far / 1000:.1f} km from {airport.icao}, {fix.alt - airport.field_elevation:.0f} m above it"
+    if far > FAR_FROM_AIRPORT_M:
+        return Item("position", "WARN", gps + where + ": the configured airport?")
+    return Item("position", "PASS", gps + where)
+
+
+def _clock(link: MavlinkVehicle) -> Item:
+    n = link.heard["SYSTEM_TIME"]
+    if link.vehicle_time is None:
+        return Item("vehicle clock", "FAIL", "no vehicle time (SYSTEM_TIME or positions)")
+    if n < 2:
+        return Item("vehicle clock", "WARN", f"at {link.vehicle_time:.0f} s, but SYSTEM_TIME seen {n} times: "
+                                             "the companion ticks on positions")
+    return Item("vehicle clock", "PASS", f"at {link.vehicle_time:.0f} s, SYSTEM_TIME {n} times")
+
+
+def _adsb(link: MavlinkVehicle) -> list[Item]:
+    p = link.params
+    kind = p.get("ADSB_TYPE")
+    heard = link.heard["ADSB_VEHICLE"]
+    rates = {k: v for k, v in p.items() if k.startswith("SR") and k.endswith("_ADSB")}
+    rate_note = (", ".join(f"{k} = {v:.0f}" for k, v in sorted(rates.items())) if rates
+                 else "SRn_ADSB not reported (the companion asks for the rate itself)")
+    tracks = len(link.traffic.tracks)
+    if kind is not None and kind == 0:
+        adsb = Item("ADS-B", "FAIL", "ADSB_TYPE = 0: the receiver is off, the companion would not see traffic")
+    elif heard:
+        adsb = Item("ADS-B", "PASS", f"{heard} ADSB_VEHICLE, {tracks} targets tracked; " + rate_note)
+    elif rates and all(v == 0 for v in rates.values()):
+        adsb = Item("ADS-B", "FAIL", f"nothing forwarded and {rate_note}")
+    else:
+        adsb = Item("ADS-B", "WARN", "no ADSB_VEHICLE heard (no traffic in range?); "
+                    + ("ADSB_TYPE not reported; " if kind is None else f"ADSB_TYPE = {kind:.0f}; ") + rate_note)
+    avd = p.get("AVD_ENABLE")
+    if avd is None:
+        backstop = Item("AVD_ENABLE", "WARN", "not reported")
+    elif avd >= 1:
+        backstop = Item("AVD_ENABLE", "PASS", "ArduPlane's own ADS-B avoidance is on, an independent backstop")
+    else:
+        backstop = Item("AVD_ENABLE", "WARN", "0: no independent backstop (ArduPlane's ADS-B avoidance off)")
+    return [adsb, backstop]
+
+
+def table(items: list[Item]) -> str:
+    width = max(len(i.name) for i in items)
+    lines = [f"{i.status:4}  {i.name:<{width}}  {i.detail}" for i in items]
+    failed = sum(i.status == "FAIL" for i in items)
+    warned = sum(i.status == "WARN" for i in items)
+    lines.append(f"check: {'FAILED' if failed else 'passed'} ({failed} failed, {warned} warnings)")
+    return "\n".join(lines)
+
+
+def check(url: str, cfg: CompanionConfig, listen_s: float = 10.0) -> tuple[int, str]:
+    link, airport, listened = listen(url, cfg, listen_s)
+    items = evaluate(link, airport, cfg, url, listened)
+    return (1 if any(i.status == "FAIL" for i in items) else 0), table(items)
