@@ -62,6 +62,14 @@ def build_parser() -> argparse.ArgumentParser:
     ck.add_argument("--listen", type=float, default=10.0, metavar="S",
                     help="wall seconds to listen at most (default 10)")
 
+    sv = sub.add_parser("install-service", help="write a systemd unit that runs `companion run` on this computer")
+    sv.add_argument("--connect", required=True, metavar="URL", help="as for run")
+    sv.add_argument("--config", type=Path, default=DEFAULT_COMPANION, help="companion settings (TOML)")
+    sv.add_argument("--unit-dir", type=Path, default=Path("/etc/systemd/system"),
+                    help="where the unit file goes (default /etc/systemd/system)")
+    sv.add_argument("--user", help="the user it runs as (default: you)")
+    sv.add_argument("--name", default="sorts-companion", help="the unit's name (default sorts-companion)")
+
     pl = sub.add_parser("plot", help="a flight's picture from its log folder (PNG)")
     pl.add_argument("log_dir", type=Path)
     pl.add_argument("--out", type=Path, help="the PNG to write (default LOG_DIR/flight.png)")
@@ -186,6 +194,18 @@ def cmd_check(args) -> int:
     return code
 
 
+def cmd_install_service(args) -> int:
+    from .app.config import CompanionConfig
+    from .app.service import install
+    from .link.mavlink import validate_url
+    validate_url(args.connect)
+    CompanionConfig.load(args.config)                 # a broken config fails now, not at boot
+    path = install(args.connect, args.config, args.unit_dir, args.user, args.name)
+    print(f"wrote {path}\nthen: sudo systemctl daemon-reload && sudo systemctl enable --now {args.name}"
+          f"\nits log: journalctl -u {args.name} -f")
+    return 0
+
+
 def cmd_plot(args) -> int:
     from .app.plot import plot_flight
     print(plot_flight(args.log_dir, args.out))
@@ -210,7 +230,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
     commands = {"bench": cmd_bench, "costmap": cmd_costmap, "train-social": cmd_train_social,
-                "eval-social": cmd_eval_social, "run": cmd_run, "check": cmd_check, "plot": cmd_plot, "replay": cmd_replay,
+                "eval-social": cmd_eval_social, "run": cmd_run, "check": cmd_check, "install-service": cmd_install_service, "plot": cmd_plot, "replay": cmd_replay,
                 "demo": cmd_demo}
     from .link.mavlink import LinkError
     from .app.records import RecordsError

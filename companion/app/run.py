@@ -27,6 +27,7 @@ from ..types import AircraftState
 from .config import CompanionConfig
 from ..config import ConfigError
 from .records import DECISIONS, SUMMARY, TLOG, DecisionLog
+from .service import Notifier
 
 log = logging.getLogger("companion")
 OWN_ID = "OWN"
@@ -135,19 +136,23 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
     loop = CompanionLoop(link, time.monotonic, airport, planning.start_flight(cfg.deadline_s, cfg.go_around),
                          planning.approach, cfg.loop, records.write, OWN_ID)
     status = StatusLine()
+    notify = Notifier(time.monotonic)             # systemd, when it started us
     stop = {"signal": None}
 
     def on_signal(signum, frame):
         stop["signal"] = signum
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     print(f"companion: connecting to {url}; logs in {folder}", flush=True)
+    notify.ready(f"connecting to {url}")
     wall0, cpu0 = time.monotonic(), time.process_time()
     next_status_t, state_seen, rss_peak = -1.0, None, 0.0
     latencies = []
     try:
         while stop["signal"] is None:
             loop.step(0.02)
+            notify.alive()
             s = loop.status()
+            notify.status(f"{s['state']}, mode {s['mode']}, {s['decisions']} decisions")
             t = s["t"]
             if s["state"] != state_seen or (t is not None and t >= next_status_t):
                 status.show(s, force=True)
@@ -161,6 +166,7 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
                 log.warning("stopping after %.0f s of wall time (--max-wall)", max_wall_s)
                 break
     finally:
+        notify.stopping()
         for s_, h in previous.items():
             signal.signal(s_, h)
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0

@@ -38,9 +38,9 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
-def connect(url: str, source_system: int, source_component: int, **kwargs):
-    """Open a pymavlink connection for a URL (see URL_FORMS). Malformed input
-    becomes BAD_DATA messages instead of exceptions."""
+def validate_url(url: str) -> None:
+    """A LinkError naming what is wrong with a MAVLink URL (see URL_FORMS);
+    nothing is opened."""
     if not isinstance(url, str) or not url:
         raise LinkError(f"a MAVLink URL is needed ({', '.join(URL_FORMS)})")
     kind = url.split(":", 1)[0]
@@ -54,6 +54,12 @@ def connect(url: str, source_system: int, source_component: int, **kwargs):
             socket.getaddrinfo(parts[1], int(parts[2]))
         except (socket.gaierror, UnicodeError) as exc:
             raise LinkError(f"MAVLink URL {url!r}: cannot resolve host {parts[1]!r} ({exc})") from None
+
+
+def connect(url: str, source_system: int, source_component: int, **kwargs):
+    """Open a pymavlink connection for a URL (see URL_FORMS). Malformed input
+    becomes BAD_DATA messages instead of exceptions."""
+    validate_url(url)
     try:
         conn = mavutil.mavlink_connection(url, source_system=source_system,
                                           source_component=source_component,
