@@ -70,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--user", help="the user it runs as (default: you)")
     sv.add_argument("--name", default="sorts-companion", help="the unit's name (default sorts-companion)")
 
+    kg = sub.add_parser("keygen", help="write a MAVLink 2 signing key file (mode 600)")
+    kg.add_argument("file", type=Path)
+    kg.add_argument("--passphrase", help="derive it as MAVProxy's `signing setup PASSPHRASE` does (default: random)")
+
     pl = sub.add_parser("plot", help="a flight's picture from its log folder (PNG)")
     pl.add_argument("log_dir", type=Path)
     pl.add_argument("--out", type=Path, help="the PNG to write (default LOG_DIR/flight.png)")
@@ -206,6 +210,14 @@ def cmd_install_service(args) -> int:
     return 0
 
 
+def cmd_keygen(args) -> int:
+    from .link.signing import new_key, write_key
+    write_key(args.file, new_key(args.passphrase))
+    print(f"wrote {args.file} (mode 600); give the same key to the autopilot "
+          f"({'MAVProxy: signing setup PASSPHRASE' if args.passphrase else 'as 64 hex digits'})")
+    return 0
+
+
 def cmd_plot(args) -> int:
     from .app.plot import plot_flight
     print(plot_flight(args.log_dir, args.out))
@@ -230,7 +242,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
     commands = {"bench": cmd_bench, "costmap": cmd_costmap, "train-social": cmd_train_social,
-                "eval-social": cmd_eval_social, "run": cmd_run, "check": cmd_check, "install-service": cmd_install_service, "plot": cmd_plot, "replay": cmd_replay,
+                "eval-social": cmd_eval_social, "run": cmd_run, "check": cmd_check, "install-service": cmd_install_service, "keygen": cmd_keygen, "plot": cmd_plot, "replay": cmd_replay,
                 "demo": cmd_demo}
     from .link.mavlink import LinkError
     from .app.records import RecordsError

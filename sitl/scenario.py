@@ -69,6 +69,7 @@ class Scenario:
     watchdog_s: float
     aircraft: tuple[AircraftSpec, ...]
     source: str
+    signing_key: Path | None = None   # the endpoints sign and refuse unsigned or badly signed messages
 
     @property
     def runway(self):
@@ -99,6 +100,8 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     a.done()
     m = cfg.section("mavlink", required=False)
     watchdog = m.number("watchdog_s", 5.0, min=0, max=600)
+    key_text = m.string("signing_key", "")
+    signing_key = resolve(path, key_text) if key_text else None
     m.done()
 
     specs = []
@@ -115,7 +118,7 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         raise cfg.error("aircraft", "every mavlink aircraft needs its own url/port")
     cfg.done()
     return Scenario(name, airport, params, duration, seed, wind_vector(wind_from, wind_speed),
-                    wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path))
+                    wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path), signing_key)
 
 
 def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) -> AircraftSpec:

@@ -96,7 +96,7 @@ class Simulation:
             controller = MavlinkControlled()
             tlog = str(self.out / f"{spec.id}.tlog") if self.out else None
             endpoint = VehicleEndpoint(vehicle, self.world, spec.url, spec.sysid,
-                                       EndpointConfig(sc.watchdog_s, sc.adsb, tlog),
+                                       EndpointConfig(sc.watchdog_s, sc.adsb, tlog, sc.signing_key),
                                        seed=sc.seed * 1000 + index, epoch_unix_s=self.epoch,
                                        icao=spec.icao)
             endpoint.lockstep = self.clock.lockstep
@@ -254,7 +254,7 @@ class Simulation:
                     "sent": ep.stats.sent, "bad_frames": ep.stats.bad_frames,
                     "unknown_messages": ep.stats.unknown_messages,
                     "commands": ep.stats.commands, "results": ep.stats.results,
-                    "watchdog_trips": ep.stats.watchdog_trips,
+                    "watchdog_trips": ep.stats.watchdog_trips, "signing": ep.signing_counts(),
                     "lockstep_released": self.lockstep.released.get(r.spec.id, 0) if self.lockstep else 0,
                     "lockstep_rejoined": self.lockstep.rejoined.get(r.spec.id, 0) if self.lockstep else 0},
             })

@@ -38,7 +38,7 @@ def listen(url: str, cfg: CompanionConfig, listen_s: float, clock: Callable[[], 
     parameters, and listen up to `listen_s` (less once every answer is in)."""
     airport = load_airport(cfg.airport)
     link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,
-                                     cfg.command_retries), airport.frame, airport.field_elevation, cfg.traffic)
+                                     cfg.command_retries, signing_key=cfg.signing_key), airport.frame, airport.field_elevation, cfg.traffic)
     t0, asked_at, beat = clock(), None, -math.inf
     try:
         while clock() - t0 < listen_s:

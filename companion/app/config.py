@@ -24,6 +24,7 @@ class CompanionConfig:
     target_system: int
     ack_timeout_s: float
     command_retries: int
+    signing_key: Path | None    # MAVLink 2 signing key file (companion.link.signing), None: unsigned
     loop: LoopConfig
     planner: str
     planner_params: Path
@@ -48,6 +49,8 @@ class CompanionConfig:
         reconnect = li.number("reconnect_after_s", 5.0, min=0.5, max=600)
         ack = li.number("ack_timeout_s", 1.0, min=0.05, max=30)
         retries = li.integer("command_retries", 2, min=0, max=20)
+        key_text = li.string("signing_key", "")
+        signing_key = resolve(path, key_text) if key_text else None
         li.done()
 
         en = cfg.section("engagement")
@@ -118,7 +121,7 @@ class CompanionConfig:
                           wind_wait_s=wind_wait, refusals_to_standby=refusals,
                           mode_change_timeout_s=mode_timeout, statustext_interval_s=statustext,
                           status_interval_s=status)
-        return CompanionConfig(str(path), system_id, target_system, ack, retries, loop, planner,
+        return CompanionConfig(str(path), system_id, target_system, ack, retries, signing_key, loop, planner,
                                planner_params, costmap, deadline, traffic, airport, rules, aircraft,
                                go_around, log_dir, status)
 

@@ -123,7 +123,7 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
     airport = load_airport(cfg.airport)
     # the link first: a bad URL is refused before seconds of planning set-up
     link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,
-                                     cfg.command_retries, folder / TLOG),
+                                     cfg.command_retries, folder / TLOG, cfg.signing_key),
                           airport.frame, airport.field_elevation, cfg.traffic)
     planning = Planning.build(cfg, planner_params, costmap)
     records = DecisionLog(folder)

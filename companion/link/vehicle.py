@@ -24,6 +24,7 @@ from typing import Callable
 from ..geo import LocalFrame, wind_vector
 from ..types import GuidedTargets, MissionItem
 from .commander import Commander, MissionUpload
+from . import signing
 from .mavlink import ML, PLANE_MODE_NAMES, PLANE_MODES, LinkError, connect, read_messages
 from .ownship import Ownship
 from .traffic import AdsbReport, TrafficConfig, TrafficTable
@@ -61,6 +62,7 @@ class LinkConfig:
     ack_timeout_s: float = 1.0
     retries: int = 2
     tlog: Path | None = None
+    signing_key: Path | None = None  # MAVLink 2 signing with this key file (companion.link.signing)
 
 
 class MavlinkVehicle:
@@ -99,12 +101,22 @@ class MavlinkVehicle:
         self._tlog = None
         self.conn = None
         self.commander: Commander | None = None
+        self._key = signing.load_key(config.signing_key) if config.signing_key else None
+        self._stamps = signing.TimestampStore(config.signing_key, clock) if config.signing_key else None
+        self._signing_base: Counter = Counter()     # counts of connections closed before this one
         self.open()
 
     # -- connection ---------------------------------------------------------------------
     def open(self) -> None:
         cfg = self.config
+        previous = self.conn
         self.conn = connect(cfg.url, cfg.system or 1, COMPANION_COMPONENT)
+        if self._key is not None:        # on a reconnection too, never below what was sent before
+            start = self._stamps.initial()
+            if previous is not None:
+                self._signing_base.update(signing.counts(previous))
+                start = max(start, previous.mav.signing.timestamp + 1)
+            signing.sign(self.conn, self._key, start)
         if self._tlog is None and cfg.tlog is not None:
             cfg.tlog.parent.mkdir(parents=True, exist_ok=True)
             self._tlog = open(cfg.tlog, "ab")
@@ -135,6 +147,8 @@ class MavlinkVehicle:
             log.warning("%s", exc)
 
     def close(self) -> None:
+        if self._key is not None:
+            self._stamps.save(self.conn.mav.signing.timestamp, force=True)
         try:
             self.conn.close()
         except OSError:
@@ -195,6 +209,11 @@ class MavlinkVehicle:
             messages = []
         for msg in messages:
             self._receive(msg)
+        if self._key is not None:
+            self._stamps.save(self.conn.mav.signing.timestamp)
+            for k, n in signing.counts(self.conn).items():
+                if n or k in self.stats:
+                    self.stats[f"signing.{k}"] = n + self._signing_base[k]
         self.commander.poll()
         if self.upload is not None:
             self.upload.poll()

@@ -14,9 +14,11 @@ import math
 import struct
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
+from companion.link import signing
 from companion.link.mavlink import ML, PLANE_MODE_NAMES, PLANE_MODES, connect, read_messages
 from companion.types import MissionItem
 
@@ -66,6 +68,7 @@ class EndpointConfig:
     watchdog_s: float = 5.0              # companion silent this long in GUIDED -> LOITER; 0 = off
     adsb: AdsbConfig = AdsbConfig()
     tlog: str | None = None              # path of the telemetry log, None = none
+    signing_key: Path | None = None      # sign, and refuse unsigned or badly signed messages (as ArduPilot)
 
 
 @dataclass
@@ -105,6 +108,8 @@ class VehicleEndpoint:
         self.config = config
         self.conn = connect(url, sysid, ML.MAV_COMP_ID_AUTOPILOT1)
         self.mav = self.conn.mav
+        if config.signing_key is not None:
+            signing.sign(self.conn, signing.load_key(config.signing_key), signing.now_timestamp())
         self.epoch = time.time() if epoch_unix_s is None else epoch_unix_s
         self.stats = Stats()
         self.intervals = dict(DEFAULT_INTERVALS)
@@ -153,6 +158,9 @@ class VehicleEndpoint:
         self.stats.sent += 1
         if self._tlog is not None:
             self._tlog.write(self._stamp() + msg.get_msgbuf())
+
+    def signing_counts(self) -> dict | None:
+        return signing.counts(self.conn) if self.config.signing_key is not None else None
 
     def close(self) -> None:
         if self._tlog is not None:
