@@ -159,6 +159,15 @@ def test_the_shipped_config_loads():
     assert cfg.loop.engage == "on_guided" and cfg.traffic.nearest == 4 and cfg.planner == "sorts"
 
 
+def test_the_example_aircraft_config_loads_and_differs_only_in_key_and_logs():
+    from companion.config import params_path
+    cfg = CompanionConfig.load(params_path("examples/companion-aircraft.toml"))
+    shipped = CompanionConfig.load()
+    assert str(cfg.signing_key) == "/etc/sorts/signing.key" and str(cfg.log_dir) == "/var/log/sorts"
+    assert (cfg.loop, cfg.traffic, cfg.planner, cfg.airport) == (shipped.loop, shipped.traffic, shipped.planner,
+                                                                shipped.airport)
+
+
 def test_a_log_folder_holding_a_flight_or_a_file_is_refused(tmp_path):
     (tmp_path / "old").mkdir()
     (tmp_path / "old" / "decisions.jsonl").write_text('{"type": "header"}\n')
