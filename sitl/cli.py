@@ -155,6 +155,21 @@ def build_parser() -> argparse.ArgumentParser:
     bn = sub.add_parser("bench", help="real-time factor of the JSBSim world, 1 and 6 aircraft")
     bn.add_argument("--sim-seconds", type=float, default=300.0)
     bn.add_argument("--aircraft", type=_int_list, default=[1, 6])
+    rl = sub.add_parser("relay", help="a bad UDP link between the SITL and a companion: loss, delay, jitter, "
+                                      "duplication, reordering, outages")
+    rl.add_argument("--listen", type=int, required=True, metavar="PORT",
+                    help="where the SITL sends (sitl run --endpoint udpout:127.0.0.1:PORT)")
+    rl.add_argument("--forward", type=int, required=True, metavar="PORT",
+                    help="where the companion listens (companion run --connect udpin:127.0.0.1:PORT)")
+    rl.add_argument("--loss", type=float, default=0.0, help="probability a datagram is lost (each way)")
+    rl.add_argument("--delay", type=float, default=0.0, metavar="S", help="added latency (each way)")
+    rl.add_argument("--jitter", type=float, default=0.0, metavar="S", help="plus a uniform 0..S")
+    rl.add_argument("--duplicate", type=float, default=0.0, help="probability a datagram is sent twice")
+    rl.add_argument("--reorder", type=float, default=0.0, help="probability one is held back 50 ms")
+    rl.add_argument("--outage-every", type=float, metavar="S", help="cut the link every S seconds ...")
+    rl.add_argument("--outage-for", type=float, default=10.0, metavar="S", help="... for this long (default 10)")
+    rl.add_argument("--seed", type=int, default=0)
+    rl.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     ld = sub.add_parser("landings", help="AUTO landings from a final approach in a set of winds")
     ld.add_argument("--runway", default="26")
     ld.add_argument("--final-nm", type=float, default=3.0)
@@ -363,6 +378,40 @@ def cmd_run(args) -> int:
     return run_scenario(args)
 
 
+def cmd_relay(args) -> int:
+    import signal
+    import time
+    from dataclasses import asdict
+    from sitl.mavlink.relay import Impairment, UdpRelay
+    imp = Impairment(args.loss, args.delay, args.jitter, args.duplicate, args.reorder, seed=args.seed)
+    if args.outage_every is not None and not args.outage_every > args.outage_for > 0:
+        raise ValueError(f"--outage-every ({args.outage_every}) must be longer than --outage-for "
+                         f"({args.outage_for}), both > 0")
+    relay = UdpRelay(args.listen, args.forward)
+    try:
+        relay.start()
+    except OSError as exc:
+        raise ValueError(f"cannot listen on UDP port {args.listen}: {exc.strerror or exc}") from None
+    relay.impair(imp)
+    stop = {"now": False}
+    signal.signal(signal.SIGTERM, lambda *a: stop.update(now=True))
+    print(f"relay: 127.0.0.1:{relay.listen_port} -> 127.0.0.1:{args.forward}; {imp}", flush=True)
+    t0 = time.monotonic()
+    next_cut = t0 + args.outage_every if args.outage_every else None
+    try:
+        while not stop["now"] and (args.duration is None or time.monotonic() - t0 < args.duration):
+            if next_cut is not None and time.monotonic() >= next_cut:
+                relay.cut(args.outage_for)
+                next_cut += args.outage_every
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        relay.stop()
+    print(json.dumps(asdict(relay.stats)), flush=True)
+    return 0
+
+
 def cmd_landings(args) -> int:
     from sitl.experiments.landings import DEFAULT_WINDS, fly_landing
     if not 0.5 <= args.final_nm <= 10:
@@ -435,7 +484,7 @@ def main(argv=None) -> int:
     setup_logging(args.verbose)
     commands = {"selfplay": cmd_selfplay, "table": cmd_table, "traffic": cmd_traffic,
                 "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench,
-                "landings": cmd_landings, "primitive-fidelity": cmd_primitive_fidelity}
+                "landings": cmd_landings, "relay": cmd_relay, "primitive-fidelity": cmd_primitive_fidelity}
     from companion.link.mavlink import LinkError
     from sitl.vehicle.jsbsim_fdm import FdmError
     return run_main("sitl", lambda: commands[args.command](args), (LinkError, FdmError))

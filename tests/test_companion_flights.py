@@ -335,3 +335,47 @@ def test_k_the_same_flight_whichever_process_starts_first(tmp_path, costmap_file
         flown.append((engaged[:1], decisions))
     assert len(flown[0][1]) >= 9, flown[0]
     assert flown[0] == flown[1], "the first seconds depended on which process started first"
+
+
+SPEEDUP = 8         # the bad-link flights run free at 8x real time: link delays are scaled to vehicle time
+
+
+def _flight_through(tmp_path, costmap_file, impairment):
+    from sitl.mavlink.relay import Impairment  # noqa: F401  (the type of `impairment`)
+    f = Flight(tmp_path, Scenario(own_spawn=(70, 3.0, 2500), traffic=[Aircraft("T1", "pattern", 230, 4, 2800, 95)]),
+               costmap_file, pace=("--speedup", str(SPEEDUP)))
+    relay = UdpRelay(free_udp_port(), f.companion_port).start()
+    relay.impair(impairment)
+    f.via(relay.listen_port)
+    try:
+        f.start()
+        r = f.finish()
+        stats = relay.stats
+    finally:
+        relay.stop()
+    return r, stats
+
+
+def test_l_ten_percent_loss_and_half_a_second_of_delay_each_way(tmp_path, costmap_file):
+    """10 % of datagrams lost and 0.5 s (vehicle time) of delay with 0.1 s of
+    jitter, both ways, the whole flight: ACKs go missing and are retried,
+    positions arrive late and out of order; it lands, no loss of separation."""
+    from sitl.mavlink.relay import Impairment
+    r, stats = _flight_through(tmp_path, costmap_file, Impairment(loss=0.10, delay_s=0.5 / SPEEDUP,
+                                                                  jitter_s=0.1 / SPEEDUP, seed=11))
+    r.assert_landed_safely()
+    r.assert_flew_to_landing()
+    assert stats.lost_to_companion > 100 and stats.lost_to_vehicle > 20, stats
+    assert stats.delayed > 1000, stats
+    retried = r.companion["commands"]["sent"]
+    assert sum(retried.values()) > sum(n for k, n in r.companion["commands"]["results"].items()), \
+        "some commands went unanswered the first time and were sent again"
+
+
+def test_m_thirty_percent_loss_each_way(tmp_path, costmap_file):
+    """Three datagrams in ten lost, both ways: it still lands safely."""
+    from sitl.mavlink.relay import Impairment
+    r, stats = _flight_through(tmp_path, costmap_file, Impairment(loss=0.30, seed=12))
+    r.assert_landed_safely()
+    r.assert_flew_to_landing(between=())
+    assert 0.25 < stats.lost_to_companion / (stats.lost_to_companion + stats.forwarded_to_companion) < 0.35

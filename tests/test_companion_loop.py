@@ -42,6 +42,7 @@ class FakeCommander:
         self.last_ack = None
         self.acks = {}
         self.cancels = 0
+        self.pending = {}            # answered at once: nothing ever waits for its ACK here
 
     def cancel(self):
         self.cancels += 1

@@ -209,3 +209,81 @@ def test_relays_a_pymavlink_heartbeat_each_way():
         finally:
             vehicle.close()
             companion.close()
+
+
+def collect(sock: socket.socket, quiet_s: float = 0.5) -> list[bytes]:
+    """Everything that arrives until nothing has for `quiet_s`."""
+    out = []
+    sock.settimeout(quiet_s)
+    try:
+        while True:
+            out.append(sock.recvfrom(65535)[0])
+    except (TimeoutError, socket.timeout):
+        return out
+    finally:
+        sock.settimeout(DEADLINE_S)
+
+
+class Collector:
+    """Reads a socket in a thread while the test sends (a socket's buffer
+    holds only a few hundred datagrams)."""
+
+    def __init__(self, sock: socket.socket):
+        import threading
+        self.got: list[bytes] = []
+        self._thread = threading.Thread(target=lambda: self.got.extend(collect(sock, 1.0)), daemon=True)
+        self._thread.start()
+
+    def result(self) -> list[bytes]:
+        self._thread.join(60)
+        return self.got
+
+
+def send_numbered(vehicle, to_relay, n: int, gap_s: float = 0.0) -> None:
+    for i in range(n):
+        vehicle.sendto(i.to_bytes(4, "big"), to_relay)
+        if gap_s:
+            time.sleep(gap_s)
+
+
+def test_loss_drops_about_that_share_and_counts_it(link):
+    from sitl.mavlink.relay import Impairment
+    relay, vehicle, companion, to_relay, _ = link
+    relay.impair(Impairment(loss=0.3, seed=1))
+    reader = Collector(companion)
+    send_numbered(vehicle, to_relay, 2000, gap_s=0.0002)
+    got = reader.result()
+    st = relay.stats
+    assert st.lost_to_companion + len(got) == 2000, (st, len(got))
+    assert 0.25 < st.lost_to_companion / 2000 < 0.35, st
+    ids = [int.from_bytes(d, "big") for d in got]
+    assert ids == sorted(ids), "loss alone keeps the order"
+
+
+def test_delay_and_jitter_hold_datagrams_back_and_reorder_them(link):
+    from sitl.mavlink.relay import Impairment
+    relay, vehicle, companion, to_relay, _ = link
+    relay.impair(Impairment(delay_s=0.3, jitter_s=0.05, reorder=0.2, reorder_s=0.05, seed=2))
+    t0 = time.monotonic()
+    send_numbered(vehicle, to_relay, 200, gap_s=0.001)
+    first = companion.recvfrom(65535)[0]
+    assert time.monotonic() - t0 >= 0.3, "nothing arrives before the delay"
+    ids = [int.from_bytes(first, "big")] + [int.from_bytes(d, "big") for d in collect(companion)]
+    assert sorted(ids) == list(range(200)), "delayed, not lost"
+    assert ids != sorted(ids), "jitter and reordering let later datagrams overtake"
+    assert relay.stats.delayed == 200
+
+
+def test_duplication_sends_extra_copies_and_a_clean_link_is_clean_again(link):
+    from sitl.mavlink.relay import Impairment
+    relay, vehicle, companion, to_relay, relay_addr = link
+    relay.impair(Impairment(duplicate=0.5, seed=3))
+    reader = Collector(companion)
+    send_numbered(vehicle, to_relay, 400, gap_s=0.0002)
+    got = reader.result()
+    st = relay.stats
+    assert len(got) == 400 + st.duplicated_to_companion and 150 < st.duplicated_to_companion < 250, st
+    relay.impair(Impairment())
+    assert round_trip_flows(vehicle, companion, to_relay, relay_addr, b"clean")
+    with pytest.raises(ValueError, match="loss must be a probability"):
+        Impairment(loss=1.5)

@@ -320,6 +320,11 @@ class CompanionLoop:
                   and self.clock() - wall > self.config.mode_change_timeout_wall_s):
                 self.expect_mode = None
                 self._mode_not_reached(name, mode, t)
+            elif (self.state in (State.FLYING, State.LANDING)
+                  and ML.MAV_CMD_DO_SET_MODE not in self.link.commander.pending):
+                # every try lost on a bad link: ask again while waiting (a pilot's change of mode
+                # meanwhile has already put us in STANDBY, so this never fights one)
+                self.link.set_mode(name)
         if self.state is State.WAITING:
             self._maybe_engage(t)
         if self.state is State.FAILSAFE and self.failsafe_kind in ("ownship", "clock"):
@@ -467,10 +472,16 @@ class CompanionLoop:
         if self.link.mission_current() == LANDING_ITEM or (answered and ack[0] == ML.MAV_RESULT_ACCEPTED):
             h["stage"] = "auto"
             self._ask_mode("AUTO")
-        elif (answered and ack[0] != ML.MAV_RESULT_ACCEPTED) or t - h["since"] > self.config.mode_change_timeout_s:
+        elif answered and ack[0] != ML.MAV_RESULT_ACCEPTED:
+            self._go_around(t, "the vehicle refused to make the landing item current")
+        elif (t - h["since"] > self.config.mode_change_timeout_s
+              and self.clock() - h["wall"] > self.config.mode_change_timeout_wall_s):
             self._go_around(t, "the landing item could not be made current")
-        elif self.last_targets is not None:
-            self.link.send_targets(self.last_targets)     # still GUIDED: keep flying the final
+        else:
+            if ML.MAV_CMD_DO_SET_MISSION_CURRENT not in c.pending:
+                self.link.set_current_item(LANDING_ITEM)  # its retries all lost: ask again while there is time
+            if self.last_targets is not None:
+                self.link.send_targets(self.last_targets)     # still GUIDED: keep flying the final
 
     @property
     def go_arounds(self) -> int:

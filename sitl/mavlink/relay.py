@@ -15,7 +15,7 @@ it, i.e. to that second socket, and those datagrams are forwarded to the
 remembered vehicle address. One datagram in is one datagram out: MAVLink
 frames never span UDP datagrams, and the relay keeps it that way.
 
-What it does to the link today:
+What it does to the link:
 
 - ``cut(seconds)`` / ``restore()``: an outage, both directions, for a number
   of wall-clock seconds or until restored. Datagrams arriving during an outage
@@ -24,14 +24,15 @@ What it does to the link today:
 - ``inject_to_vehicle(data)`` / ``inject_to_companion(data)``: raw bytes sent
   as if they came from the other side (a ground station's command, fuzzing).
 
+- ``impair(Impairment(...))``: loss, delay with jitter, duplication and
+  reordering, both directions, drawn from a seeded generator. An impaired
+  datagram waits on a heap that the relay loop drains, the time of the next
+  one due bounding its ``select()``.
+
 Every outgoing datagram, relayed or injected, goes through one chokepoint,
-:meth:`UdpRelay._route`, which decides its fate (today: delivered, or dropped by
-an outage) and then calls :meth:`UdpRelay._transmit`. Link impairments still to
-come (loss, delay, jitter, duplication, reordering) belong in ``_route``: loss
-and duplication decide how many copies to transmit; delay, jitter and
-reordering put ``(due_time, seq, direction, data)`` on a heap that the relay
-loop drains, using the time of the next due datagram as its ``select()``
-timeout. Nothing else needs to change.
+:meth:`UdpRelay._route`, which decides its fate (dropped by an outage or by
+loss; how many copies; when each is due) and then transmits it, now or from
+the heap, with :meth:`UdpRelay._transmit`.
 
 Standard library only, so it can sit between any two UDP programs (it knows
 nothing about MAVLink). Socket errors never end the relay thread: they are
@@ -49,8 +50,11 @@ Example::
 from __future__ import annotations
 
 import enum
+import heapq
+import itertools
 import logging
 import math
+import random
 import select
 import socket
 import threading
@@ -63,6 +67,35 @@ MAX_DATAGRAM = 65535            # bytes; the largest UDP payload, so nothing is 
 SELECT_TIMEOUT_S = 0.05         # how long the loop waits for traffic: bounds stop()'s latency
 DRAIN_PER_WAKEUP = 256          # datagrams read from one socket per select(), for fairness
 RECEIVE_BUFFER = 4 << 20        # room for bursts while the sim or the companion is busy
+
+
+@dataclass(frozen=True)
+class Impairment:
+    """What the link does to each datagram, in either direction: lost with
+    probability `loss`; else delayed by `delay_s` plus a uniform 0..`jitter_s`;
+    sent twice with probability `duplicate`; held back another `reorder_s`
+    with probability `reorder`, so that later ones overtake it."""
+    loss: float = 0.0
+    delay_s: float = 0.0
+    jitter_s: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    reorder_s: float = 0.05
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("loss", "duplicate", "reorder"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
+                raise ValueError(f"{name} must be a probability 0..1, not {v!r}")
+        for name in ("delay_s", "jitter_s", "reorder_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 60.0):
+                raise ValueError(f"{name} must be 0..60 s, not {v!r}")
+
+    @property
+    def active(self) -> bool:
+        return bool(self.loss or self.delay_s or self.jitter_s or self.duplicate or self.reorder)
 
 
 class Direction(enum.Enum):
@@ -92,6 +125,11 @@ class RelayStats:
     injected_to_vehicle: int = 0
     unroutable_to_vehicle: int = 0
     errors: int = 0
+    lost_to_companion: int = 0          # dropped by the impairment's loss
+    lost_to_vehicle: int = 0
+    duplicated_to_companion: int = 0    # extra copies sent
+    duplicated_to_vehicle: int = 0
+    delayed: int = 0                    # datagrams that waited on the heap
 
 
 class UdpRelay:
@@ -123,6 +161,10 @@ class UdpRelay:
         self._stats = RelayStats()
         self._outage_until = 0.0                     # time.monotonic() the outage ends; inf: until restore()
         self._stopped = False
+        self._impairment = Impairment()
+        self._rng = random.Random(0)
+        self._heap: list = []                        # (due, seq, direction, data, injected)
+        self._seq = itertools.count()
 
     # -- lifecycle -----------------------------------------------------------
 
@@ -188,6 +230,16 @@ class UdpRelay:
             self._outage_until = until
         log.debug("relay %d: link cut for %s", self.listen_port,
                   "ever (until restore)" if seconds is None else f"{seconds} s")
+
+    def impair(self, impairment: Impairment) -> None:
+        """From now on, loss, delay, jitter, duplication and reordering as
+        `impairment` says (Impairment() for a clean link)."""
+        if not isinstance(impairment, Impairment):
+            raise TypeError(f"impair() takes an Impairment, not {impairment!r}")
+        with self._lock:
+            self._impairment = impairment
+            self._rng = random.Random(impairment.seed)
+        log.debug("relay %d: %s", self.listen_port, impairment)
 
     def restore(self) -> None:
         """End an outage now (no effect if there is none)."""
@@ -260,8 +312,12 @@ class UdpRelay:
         assert vehicle is not None and companion is not None
         sockets = [vehicle, companion]
         while not self._stopping.is_set():
+            self._send_due(time.monotonic())
+            with self._lock:
+                wait = SELECT_TIMEOUT_S if not self._heap else min(
+                    SELECT_TIMEOUT_S, max(self._heap[0][0] - time.monotonic(), 0.0))
             try:
-                readable, _, _ = select.select(sockets, [], [], SELECT_TIMEOUT_S)
+                readable, _, _ = select.select(sockets, [], [], wait)
             except (OSError, ValueError) as exc:       # a socket closed under us: we are stopping
                 log.debug("relay %d: select failed (%s)", self.listen_port, exc)
                 if self._stopping.wait(SELECT_TIMEOUT_S):
@@ -293,10 +349,47 @@ class UdpRelay:
         place link impairments apply (see the module's docstring). Called from
         the relay thread for relayed datagrams and from the caller's thread for
         injected ones. Returns whether the datagram was sent."""
-        if not force and self._outage_at(time.monotonic()):
+        now = time.monotonic()
+        if not force and self._outage_at(now):
             self._count(**{f"dropped_{direction.value}": 1})
             return False
-        return self._transmit(direction, data, injected=injected)
+        with self._lock:
+            imp, rng = self._impairment, self._rng
+            if not imp.active or force:
+                due = [now]
+            elif rng.random() < imp.loss:
+                due = []
+                setattr(self._stats, f"lost_{direction.value}", getattr(self._stats, f"lost_{direction.value}") + 1)
+            else:
+                due = [now + imp.delay_s + imp.jitter_s * rng.random()
+                       + (imp.reorder_s if rng.random() < imp.reorder else 0.0)]
+                if rng.random() < imp.duplicate:
+                    due.append(due[0] + imp.jitter_s * rng.random())
+                    name = f"duplicated_{direction.value}"
+                    setattr(self._stats, name, getattr(self._stats, name) + 1)
+            later = [t for t in due if t > now]
+            for t in later:
+                heapq.heappush(self._heap, (t, next(self._seq), direction, data, injected))
+            self._stats.delayed += len(later)
+        sent = False
+        for t in due:
+            if t <= now:
+                sent = self._transmit(direction, data, injected=injected) or sent
+        return sent or bool(later)
+
+    def _send_due(self, now: float) -> None:
+        """Transmit the waiting datagrams that are due (an outage meanwhile drops them)."""
+        while True:
+            with self._lock:
+                if not self._heap or self._heap[0][0] > now:
+                    return
+                _, _, direction, data, injected = heapq.heappop(self._heap)
+                cut = now < self._outage_until
+                if cut:
+                    name = f"dropped_{direction.value}"
+                    setattr(self._stats, name, getattr(self._stats, name) + 1)
+            if not cut:
+                self._transmit(direction, data, injected=injected)
 
     def _transmit(self, direction: Direction, data: bytes, *, injected: bool) -> bool:
         """Send one datagram now, from the companion-side socket to the companion
