@@ -356,26 +356,21 @@ def _flight_through(tmp_path, costmap_file, impairment):
     return r, stats
 
 
-def test_l_ten_percent_loss_and_half_a_second_of_delay_each_way(tmp_path, costmap_file):
-    """10 % of datagrams lost and 0.5 s (vehicle time) of delay with 0.1 s of
-    jitter, both ways, the whole flight: ACKs go missing and are retried,
-    positions arrive late and out of order; it lands, no loss of separation."""
+def test_l_thirty_percent_loss_and_half_a_second_of_delay_each_way(tmp_path, costmap_file):
+    """Three datagrams in ten lost, and 0.5 s (vehicle time) of delay with
+    0.1 s of jitter, both ways, the whole flight (harsher than 10 % loss, or
+    the delay, alone): ACKs go missing and are retried, a mode change or the
+    handover's landing item is asked for again, positions arrive late and
+    out of order; it lands, no loss of separation."""
     from sitl.mavlink.relay import Impairment
-    r, stats = _flight_through(tmp_path, costmap_file, Impairment(loss=0.10, delay_s=0.5 / SPEEDUP,
+    r, stats = _flight_through(tmp_path, costmap_file, Impairment(loss=0.30, delay_s=0.5 / SPEEDUP,
                                                                   jitter_s=0.1 / SPEEDUP, seed=11))
     r.assert_landed_safely()
     r.assert_flew_to_landing()
-    assert stats.lost_to_companion > 100 and stats.lost_to_vehicle > 20, stats
+    for way in ("to_companion", "to_vehicle"):
+        lost, sent = getattr(stats, f"lost_{way}"), getattr(stats, f"forwarded_{way}")
+        assert lost > 50 and 0.2 < lost / (lost + sent) < 0.4, (way, stats)
     assert stats.delayed > 1000, stats
-    retried = r.companion["commands"]["sent"]
-    assert sum(retried.values()) > sum(n for k, n in r.companion["commands"]["results"].items()), \
+    commands = r.companion["commands"]
+    assert sum(commands["sent"].values()) > sum(commands["results"].values()), \
         "some commands went unanswered the first time and were sent again"
-
-
-def test_m_thirty_percent_loss_each_way(tmp_path, costmap_file):
-    """Three datagrams in ten lost, both ways: it still lands safely."""
-    from sitl.mavlink.relay import Impairment
-    r, stats = _flight_through(tmp_path, costmap_file, Impairment(loss=0.30, seed=12))
-    r.assert_landed_safely()
-    r.assert_flew_to_landing(between=())
-    assert 0.25 < stats.lost_to_companion / (stats.lost_to_companion + stats.forwarded_to_companion) < 0.35
