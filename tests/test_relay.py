@@ -8,7 +8,7 @@ import time
 import pytest
 
 from companion.link.mavlink import ML, connect
-from sitl.mavlink.relay import RelayStats, UdpRelay
+from sitl.mavlink.relay import Impairment, RelayStats, UdpRelay
 
 HOST = "127.0.0.1"
 DEADLINE_S = 5.0        # generous: only a broken relay ever waits this long
@@ -246,14 +246,18 @@ def send_numbered(vehicle, to_relay, n: int, gap_s: float = 0.0) -> None:
             time.sleep(gap_s)
 
 
-def test_loss_drops_about_that_share_and_counts_it(link):
-    from sitl.mavlink.relay import Impairment
+def send_through(link, impairment: Impairment, n: int) -> tuple[list[bytes], RelayStats]:
+    """`n` numbered datagrams from the vehicle side through the impaired relay:
+    what the companion got, and the relay's counts."""
     relay, vehicle, companion, to_relay, _ = link
-    relay.impair(Impairment(loss=0.3, seed=1))
+    relay.impair(impairment)
     reader = Collector(companion)
-    send_numbered(vehicle, to_relay, 2000, gap_s=0.0002)
-    got = reader.result()
-    st = relay.stats
+    send_numbered(vehicle, to_relay, n, gap_s=0.0002)
+    return reader.result(), relay.stats
+
+
+def test_loss_drops_about_that_share_and_counts_it(link):
+    got, st = send_through(link, Impairment(loss=0.3, seed=1), 2000)
     assert st.lost_to_companion + len(got) == 2000, (st, len(got))
     assert 0.25 < st.lost_to_companion / 2000 < 0.35, st
     ids = [int.from_bytes(d, "big") for d in got]
@@ -261,7 +265,6 @@ def test_loss_drops_about_that_share_and_counts_it(link):
 
 
 def test_delay_and_jitter_hold_datagrams_back_and_reorder_them(link):
-    from sitl.mavlink.relay import Impairment
     relay, vehicle, companion, to_relay, _ = link
     relay.impair(Impairment(delay_s=0.3, jitter_s=0.05, reorder=0.2, reorder_s=0.05, seed=2))
     t0 = time.monotonic()
@@ -275,13 +278,8 @@ def test_delay_and_jitter_hold_datagrams_back_and_reorder_them(link):
 
 
 def test_duplication_sends_extra_copies_and_a_clean_link_is_clean_again(link):
-    from sitl.mavlink.relay import Impairment
     relay, vehicle, companion, to_relay, relay_addr = link
-    relay.impair(Impairment(duplicate=0.5, seed=3))
-    reader = Collector(companion)
-    send_numbered(vehicle, to_relay, 400, gap_s=0.0002)
-    got = reader.result()
-    st = relay.stats
+    got, st = send_through(link, Impairment(duplicate=0.5, seed=3), 400)
     assert len(got) == 400 + st.duplicated_to_companion and 150 < st.duplicated_to_companion < 250, st
     relay.impair(Impairment())
     assert round_trip_flows(vehicle, companion, to_relay, relay_addr, b"clean")
