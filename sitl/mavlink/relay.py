@@ -177,6 +177,12 @@ class UdpRelay:
         try:
             vehicle = self._open_socket(self.listen_port)
             companion = self._open_socket(0)
+            if companion.getsockname()[1] == self.forward_port:
+                # the OS may hand out the very port the companion is about to bind (a test's
+                # just-released free port): take another, so the companion can bind it
+                other = self._open_socket(0)
+                companion.close()
+                companion = other
         except OSError:
             for s in (vehicle, companion):
                 if s is not None:
