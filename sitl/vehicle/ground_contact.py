@@ -40,8 +40,7 @@ def runway_under(runways: tuple[Runway, ...], east: float, north: float, margin:
     one surface: the one closer to `heading` (rad) is named."""
     under = []
     for rw in runways:
-        u, v = rw.to_runway(east, north)
-        if -margin <= u <= rw.length + margin and abs(v) <= rw.width / 2 + margin:
+        if rw.holds(east, north, rw.width / 2 + margin, margin):
             under.append((abs(math.remainder(heading - rw.heading, 2 * math.pi)), rw.ident))
     return min(under)[1] if under else None
 
