@@ -166,26 +166,34 @@ class Flight:
         """Both processes; `first` ("companion" or "sitl") is started
         `head_start_s` before the other."""
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        cmd = [sys.executable, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{self.companion_port}",
-               "--log-dir", str(self.log_dir), "--exit-when-landed", "--max-wall", "400",
-               "--costmap", str(self.costmap)]
-        if self.config:
-            cmd += ["--config", str(self.config)]
         scen = self.scenario.write(self.tmp / "scenario.toml", f"udpout:127.0.0.1:{self.vehicle_port}")
-
-        def companion():
-            self.companion = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=(self.tmp / "companion.out").open("w"),
-                                              stderr=subprocess.STDOUT)
 
         def sitl():
             self.sitl = subprocess.Popen([sys.executable, "-m", "sitl.cli", "run", "--scenario", str(scen),
                                           "--out", str(self.tmp / "sitl"), *self.pace], cwd=ROOT, env=env,
                                          stdout=(self.tmp / "sitl.out").open("w"), stderr=subprocess.STDOUT)
-        order = (companion, sitl) if first == "companion" else (sitl, companion)
+        order = (self._start_companion, sitl) if first == "companion" else (sitl, self._start_companion)
         order[0]()
         time.sleep(head_start_s)
         order[1]()
         self.procs = [self.companion, self.sitl]
+
+    def _start_companion(self, out: str = "companion.out") -> None:
+        cmd = [sys.executable, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{self.companion_port}",
+               "--log-dir", str(self.log_dir), "--exit-when-landed", "--max-wall", "400",
+               "--costmap", str(self.costmap)]
+        if self.config:
+            cmd += ["--config", str(self.config)]
+        self.companion = subprocess.Popen(cmd, cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                                          stdout=(self.tmp / out).open("w"), stderr=subprocess.STDOUT)
+
+    def restart_companion(self, log_dir: Path) -> None:
+        """Another companion process on the same link (the first one killed),
+        logging in `log_dir` (a sibling of the first: where it looks for the
+        flight it picks up)."""
+        self.log_dir = log_dir
+        self._start_companion("companion2.out")
+        self.procs.append(self.companion)
 
     def records(self) -> list[dict]:
         return read_records(self.log_dir)
@@ -213,7 +221,7 @@ class Flight:
 
     def tail(self) -> str:
         out = []
-        for name in ("companion.out", "sitl.out"):
+        for name in ("companion.out", "companion2.out", "sitl.out"):
             p = self.tmp / name
             if p.exists():
                 out.append(f"--- {name}:\n" + "\n".join(p.read_text().splitlines()[-12:]))

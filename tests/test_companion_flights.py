@@ -6,9 +6,11 @@ asserts the landing (or the expected standby), no loss of separation at
 changes in the companion's log."""
 from __future__ import annotations
 
+import json
 import os
 import random
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -374,3 +376,43 @@ def test_l_thirty_percent_loss_and_half_a_second_of_delay_each_way(tmp_path, cos
     commands = r.companion["commands"]
     assert sum(commands["sent"].values()) > sum(commands["results"].values()), \
         "some commands went unanswered the first time and were sent again"
+
+
+def test_m_companion_killed_mid_flight_and_started_again(tmp_path, costmap_file):
+    """kill -9 of the companion mid-flight: the vehicle's guided watchdog
+    holds it in LOITER (the SITL flies on at 8x once lockstep lets the dead
+    companion go); a new companion process on the same link finds the
+    killed one's unfinished log folder beside its own, checks that the
+    vehicle's clock carried on from it, asks for GUIDED again, flies on to
+    the same runway and lands. The killed process's records are whole up to
+    the kill."""
+    from companion_harness import read_records
+    f = Flight(tmp_path, Scenario(own_spawn=(70, 3.0, 2500), traffic=[Aircraft("T1", "pattern", 230, 4, 2800, 95)]),
+               costmap_file, pace=("--speedup", "8", "--lockstep", "--lockstep-timeout", "2"))
+    first = f.log_dir = tmp_path / "logs" / "first"
+    f.start()
+    f.wait_for("five decisions", lambda r: r["type"] == "decision" and r["t"] >= 80)
+    f.companion.send_signal(signal.SIGKILL)
+    f.companion.wait(10)
+    time.sleep(3.0)                 # ~24 vehicle s: the 5-s watchdog has tripped
+    f.restart_companion(tmp_path / "logs" / "second")
+    r = f.finish()
+
+    lines = (first / "decisions.jsonl").read_text().splitlines()
+    killed = [json.loads(line) for line in lines]            # every line whole
+    assert not (first / "summary.json").exists() and killed[-1]["type"] != "summary"
+    decisions = [x for x in killed if x["type"] == "decision"]
+    assert len(decisions) >= 5 and [x["t"] for x in decisions] == sorted(x["t"] for x in decisions)
+    runway = [x["runway"] for x in killed if x["type"] == "reference"][0]
+
+    r.assert_landed_safely()
+    assert r.own["mavlink"]["watchdog_trips"] == 1, "the vehicle held itself in LOITER while no companion ran"
+    restart = r.of_type("restart")
+    assert len(restart) == 1 and restart[0]["action"] == "resume" and restart[0]["mode"] == "LOITER", restart
+    assert restart[0]["previous"] == str(first) and restart[0]["t"] > decisions[-1]["t"]
+    assert r.records[0]["after_crash_of"] == str(first)
+    assert [x["runway"] for x in r.of_type("reference")] == [runway], "the runway the killed process flew to"
+    assert [x for x in r.of_type("mode") if x["to"] == "GUIDED"][0]["by"] == "companion"
+    assert r.states()[:2] == ["WAITING", "FLYING"] and r.states()[-1] == "LANDED"
+    assert r.companion["failsafes"] == 0
+    assert read_records(first) == killed

@@ -502,3 +502,57 @@ def test_statustext_is_rate_limited(airport, rules, ctx):
     link.clock.now += 10
     loop.say(ML.MAV_SEVERITY_INFO, "same words")
     assert link.texts.count("same words") == 2
+
+
+def restarted(airport, rules, ctx, previous, mode, config=LoopConfig(), start=None, t0=100.0):
+    """A companion started again on a vehicle already flying (its clock at t0)."""
+    start = start or arrival(airport, t=t0)
+    loop, link, records = make(airport, rules, ctx, start, config, mode=mode)
+    loop.previous = previous
+    link.t = t0
+    return loop, link, records
+
+
+@pytest.mark.parametrize("mode, policy, expect, asks", [
+    ("LOITER", "resume", State.FLYING, ["GUIDED"]),       # the guided watchdog held it: GUIDED again
+    ("GUIDED", "resume", State.FLYING, []),               # back before the watchdog tripped
+    ("LOITER", "standby", State.STANDBY, []),
+    ("GUIDED", "standby", State.STANDBY, ["LOITER"]),     # not left on the dead process's targets
+    ("FBWA", "resume", State.STANDBY, []),                # a pilot has it: the mode is theirs
+])
+def test_a_restarted_companion_picks_up_the_killed_ones_flight_or_stands_by(airport, rules, ctx, mode, policy,
+                                                                             expect, asks):
+    from companion.autonomy.loop import PreviousFlight
+    previous = PreviousFlight("runs/companion/x", "FLYING", "08", 80.0)     # 08: not what the calm picks
+    loop, link, records = restarted(airport, rules, ctx, previous, mode, LoopConfig(after_restart=policy))
+    fly(loop, link, 6)
+    assert loop.state is expect, loop.changes
+    assert link.modes_asked == asks
+    restart = [r for r in records if r["type"] == "restart"]
+    assert len(restart) == 1 and restart[0]["previous_state"] == "FLYING"
+    if expect is State.FLYING:
+        assert loop.runway.ident == "08", "the runway the killed process flew to, not a new choice"
+        assert [r["runway"] for r in records if r["type"] == "reference"] == ["08"]
+        assert link.mission[-1].command == ML.MAV_CMD_NAV_LAND, "the landing mission for that runway uploaded"
+
+
+def test_a_restart_on_another_flight_of_the_vehicle_is_an_ordinary_start(airport, rules, ctx):
+    """The vehicle's clock is behind the killed flight's last second (it
+    rebooted, or it is another vehicle on the same link): engage as usual."""
+    from companion.autonomy.loop import PreviousFlight
+    loop, link, records = restarted(airport, rules, ctx, PreviousFlight("x", "FLYING", "08", 900.0), "LOITER")
+    fly(loop, link, 6)
+    assert loop.state is State.WAITING and link.modes_asked == []
+    assert [r["action"] for r in records if r["type"] == "restart"][0].startswith("none")
+
+
+def test_a_restart_during_the_auto_landing_watches_the_final_without_a_new_mission(airport, rules, ctx):
+    from companion.autonomy.loop import PreviousFlight
+    start = on_final(airport, "26", distance=1500.0)
+    start = AircraftState(300.0, start.east, start.north, start.alt, start.heading, start.airspeed)
+    loop, link, records = restarted(airport, rules, ctx, PreviousFlight("x", "LANDING", "26", 290.0), "AUTO",
+                                    start=start, t0=300.0)
+    fly(loop, link, 4)
+    assert loop.state is State.LANDING and loop.pilot.handed_over
+    assert not hasattr(link, "mission"), "the mission on board is being flown: not replaced"
+    assert link.modes_asked == []

@@ -27,6 +27,7 @@ from ..types import AircraftState
 from .config import CompanionConfig
 from ..config import ConfigError
 from .records import DECISIONS, SUMMARY, TLOG, DecisionLog
+from .restart import unfinished_flight
 from .service import Notifier
 
 log = logging.getLogger("companion")
@@ -116,10 +117,23 @@ def log_folder(folder: Path) -> Path:
     return folder
 
 
+def new_flight_folder(root: Path) -> Path:
+    """root/YYYYmmdd-HHMMSS, with -2, -3, ... when that second is taken
+    (systemd restarts a crashed companion within the second)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    folder, n = root / stamp, 1
+    while (folder / DECISIONS).exists():
+        n += 1
+        folder = root / f"{stamp}-{n}"
+    return folder
+
+
 def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_landed: bool = False,
         max_wall_s: float | None = None, planner_params: Path | None = None,
         costmap: Path | None = None) -> int:
-    folder = log_folder(log_dir or cfg.log_dir / time.strftime("%Y%m%d-%H%M%S"))
+    folder = log_folder(log_dir or new_flight_folder(cfg.log_dir))
+    # a flight this link's companion left when it was killed: the loop picks it up if it is this one
+    previous = unfinished_flight(folder.parent, url, folder, cfg.loop.restart_window_s)
     airport = load_airport(cfg.airport)
     # the link first: a bad URL is refused before seconds of planning set-up
     link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,
@@ -132,9 +146,13 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
                    "planner_params": str(planner_params or cfg.planner_params), "aircraft": str(cfg.aircraft),
                    "costmap": str(costmap or cfg.costmap) if (costmap or cfg.costmap) else None,
                    "own_id": OWN_ID, "python": platform.python_version(), "pid": os.getpid(),
-                   "started_unix_s": round(time.time(), 3)})
+                   "started_unix_s": round(time.time(), 3),
+                   "after_crash_of": previous.folder if previous else None})
     loop = CompanionLoop(link, time.monotonic, airport, planning.start_flight(cfg.deadline_s, cfg.go_around),
-                         planning.approach, cfg.loop, records.write, OWN_ID)
+                         planning.approach, cfg.loop, records.write, OWN_ID, previous)
+    if previous is not None:
+        print(f"companion: {previous.folder} was left unfinished in {previous.state} "
+              f"(runway {previous.runway}, t={previous.t:.0f} s): picked up if it is this flight", flush=True)
     status = StatusLine()
     notify = Notifier(time.monotonic)             # systemd, when it started us
     stop = {"signal": None}

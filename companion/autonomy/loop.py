@@ -106,9 +106,20 @@ class Link(Protocol):
 
 
 @dataclass(frozen=True)
+class PreviousFlight:
+    """A flight a killed companion left unfinished (companion.app.restart)."""
+    folder: str
+    state: str                           # FLYING | LANDING when it was killed
+    runway: str
+    t: float                             # its last vehicle second
+
+
+@dataclass(frozen=True)
 class LoopConfig:
     engage: str = "on_guided"            # "on_guided" | "at_start"
     after_link_loss: str = "resume"      # "resume" | "standby"
+    after_restart: str = "resume"        # "resume" | "standby": a killed companion's flight picked up
+    restart_window_s: float = 600.0      # vehicle s: a previous flight's last second at most this long ago
     resume_from: tuple[str, ...] = ("LOITER",)   # the holding mode a companion-loss watchdog uses
     runway: str | None = None            # None: the runway the wind favours, chosen at engagement
     heartbeat_timeout_s: float = 3.0     # wall s without the autopilot's heartbeat: link lost
@@ -118,7 +129,8 @@ class LoopConfig:
     settle_s: float = 0.5                # wall s a tick may wait for set-up exchanges to finish
     refusals_to_standby: int = 3         # GUIDED targets refused this many times in a row
     mode_change_timeout_s: float = 5.0   # vehicle s: a mode the companion asked for, not reached ...
-    mode_change_timeout_wall_s: float = 2.0  # ... and wall s (the answer is a round trip over the link)
+    mode_change_timeout_wall_s: float = 2.0  # ... and wall s (the answer is a round trip over the link;
+                                             # never less than two of the commander's whole retry cycles)
     min_engage_height: float = 30.0      # m above the field: no engagement on (or near) the ground
     statustext_interval_s: float = 5.0   # the same message at most this often
     status_interval_s: float = 10.0      # vehicle s between status records
@@ -128,7 +140,8 @@ class CompanionLoop:
     def __init__(self, link: Link, clock: Callable[[], float], airport: Airport,
                  start_flight: Callable[[Runway, AircraftState], PlannerPilot],
                  approach: ApproachProfile, config: LoopConfig = LoopConfig(),
-                 emit: Callable[[dict], None] = lambda record: None, own_id: str = "OWN"):
+                 emit: Callable[[dict], None] = lambda record: None, own_id: str = "OWN",
+                 previous: PreviousFlight | None = None):
         self.link = link
         self.clock = clock
         self.airport = airport
@@ -137,6 +150,7 @@ class CompanionLoop:
         self.config = config
         self.emit = emit
         self.own_id = own_id
+        self.previous = previous                  # a killed companion's flight, decided at engagement
         self.state = State.CONNECTING
         self.failsafe: str | None = None          # why, while in FAILSAFE
         self.failsafe_kind: str | None = None     # "link" | "ownship" | "clock"
@@ -291,6 +305,14 @@ class CompanionLoop:
         self.link.commander.reset_refusals()
         self._go(State.FLYING, why)
 
+    def _answer_wall_s(self) -> float:
+        """Wall seconds to wait for a mode or the landing item: at least two
+        whole retry cycles of the commander, so a lossy link gets every try
+        and one more request before the companion gives up."""
+        c = self.link.commander
+        cycle = getattr(c, "ack_timeout_s", 0.0) * (getattr(c, "retries", 0) + 1)
+        return max(self.config.mode_change_timeout_wall_s, 2.0 * cycle)
+
     def _ask_mode(self, name: str) -> None:
         self.link.set_mode(name)
         # timed from the next tick: self.t may be from before a link loss, and the answer
@@ -317,7 +339,7 @@ class CompanionLoop:
             if mode == name:
                 self.expect_mode = None
             elif (t - since > self.config.mode_change_timeout_s
-                  and self.clock() - wall > self.config.mode_change_timeout_wall_s):
+                  and self.clock() - wall > self._answer_wall_s()):
                 self.expect_mode = None
                 self._mode_not_reached(name, mode, t)
             elif (self.state in (State.FLYING, State.LANDING)
@@ -369,12 +391,53 @@ class CompanionLoop:
         # on the vehicle's clock: a lockstep SITL then engages at the same second whatever the load
         if self.link.wind_en is None and t - self._connected_tick < self.config.wind_wait_s:
             return
+        if self.previous is not None:
+            previous, self.previous = self.previous, None
+            if self._pick_up(previous, t, own):
+                return
         if self.link.mode == "GUIDED":
             self._go(State.FLYING, "engaged: the vehicle is in GUIDED")
         elif self.config.engage == "at_start" and not self._asked_guided:
             self._asked_guided = True
             self._ask_mode("GUIDED")
             self._go(State.FLYING, "engaged at start: GUIDED asked for")
+
+    def _pick_up(self, previous: PreviousFlight, t: float, own: AircraftState) -> bool:
+        """Started again after a crash: the flight the killed process left is
+        this one if the vehicle's clock carried on from its last second.
+        Resume it (the same runway; GUIDED asked for again if the vehicle's
+        companion-loss watchdog holds it in LOITER; the AUTO landing watched
+        again) or stand by, as configured. False: not that flight."""
+        cfg, mode = self.config, self.link.mode
+        record = {"type": "restart", "t": t, "previous": previous.folder, "previous_state": previous.state,
+                  "previous_t": previous.t, "runway": previous.runway, "mode": mode}
+        if not previous.t <= t <= previous.t + cfg.restart_window_s:
+            self.emit(dict(record, action="none: another flight (the vehicle clock did not carry on)"))
+            return False
+        if cfg.after_restart == "standby":
+            self.emit(dict(record, action="standby"))
+            self._stand_by(f"restarted mid-flight (after_restart = standby), mode {mode}")
+            return True
+        try:
+            self.runway = self.airport.runway(previous.runway)
+        except KeyError:
+            self.emit(dict(record, action="none: runway not at this airport"))
+            return False
+        if previous.state == "LANDING" and mode == "AUTO":
+            self.emit(dict(record, action="resume landing"))
+            self._start(t, own, upload=False)      # the mission is on the vehicle, flying it
+            self.pilot.watching_landing()
+            self._go(State.LANDING, f"restarted on the AUTO landing, runway {self.runway.ident}: watching it")
+        elif mode == "GUIDED" or mode in cfg.resume_from:
+            self.emit(dict(record, action="resume"))
+            if mode != "GUIDED":
+                self._ask_mode("GUIDED")
+            self._go(State.FLYING, f"restarted mid-flight, the vehicle in {mode}: resuming, "
+                                   f"runway {self.runway.ident}")
+        else:
+            self.emit(dict(record, action="standby: the mode is someone else's"))
+            self._go(State.STANDBY, f"restarted mid-flight, the vehicle in {mode}: standing by")
+        return True
 
     def _ownship(self, t: float) -> AircraftState | None:
         age = self.link.ownship.age(t)
@@ -411,12 +474,14 @@ class CompanionLoop:
         if c.refusals_in_a_row >= self.config.refusals_to_standby:
             self._stand_by(f"targets refused {c.refusals_in_a_row} times ({c.last_refusal})")
 
-    def _start(self, t: float, own: AircraftState) -> None:
+    def _start(self, t: float, own: AircraftState, upload: bool = True) -> None:
         wind = self.link.wind()
-        self.runway = (self.airport.runway(self.config.runway) if self.config.runway
-                       else self.airport.active_runway(wind))
+        if self.runway is None:          # (a restarted flight keeps the runway it flew to)
+            self.runway = (self.airport.runway(self.config.runway) if self.config.runway
+                           else self.airport.active_runway(wind))
         self.pilot = self.start_flight(self.runway, own)
-        self.link.upload_mission(landing_mission(self.airport, self.runway, self.approach))
+        if upload:
+            self.link.upload_mission(landing_mission(self.airport, self.runway, self.approach))
         rules = self.pilot.planner.ctx.rules_of(self.own_id)
         self.emit({"type": "reference", "t": t, "runway": self.runway.ident, "start": state_record(own),
                    "wind_en": [round(w, 3) for w in wind], "base_extension_m": rules.base_extension})
@@ -475,7 +540,7 @@ class CompanionLoop:
         elif answered and ack[0] != ML.MAV_RESULT_ACCEPTED:
             self._go_around(t, "the vehicle refused to make the landing item current")
         elif (t - h["since"] > self.config.mode_change_timeout_s
-              and self.clock() - h["wall"] > self.config.mode_change_timeout_wall_s):
+              and self.clock() - h["wall"] > self._answer_wall_s()):
             self._go_around(t, "the landing item could not be made current")
         else:
             if ML.MAV_CMD_DO_SET_MISSION_CURRENT not in c.pending:

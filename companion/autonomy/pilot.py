@@ -186,6 +186,11 @@ class PlannerPilot:
         self.go_arounds += 1
         self._event(t, f"go around: {why}")
 
+    def watching_landing(self) -> None:
+        """Handed over before this pilot existed (a restarted companion finds
+        the AUTO landing under way): watch the final."""
+        self.handed_over = True
+
     def cancel_handover(self) -> None:
         """The handover could not happen yet (no landing mission on board): fly on."""
         self.handed_over = False

@@ -39,6 +39,7 @@ STREAMS_HZ = {                       # what the companion asks the autopilot for
     ML.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     ML.MAVLINK_MSG_ID_WIND: 1.0,
     ML.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    ML.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,    # confirms the handover's landing item if its ACK is lost
     # ArduPilot forwards one target per message and starts a new pass over its list at most once
     # a second: this interval is the total rate, so ask for plenty (each target still <= 1 Hz)
     ML.MAVLINK_MSG_ID_ADSB_VEHICLE: 20.0,

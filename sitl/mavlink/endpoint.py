@@ -40,9 +40,11 @@ DEFAULT_INTERVALS = {                    # s; message id -> interval, like ArduP
     ML.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5,
     ML.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     ML.MAVLINK_MSG_ID_WIND: 1.0,
+    ML.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
 STREAM_GROUPS = {                        # REQUEST_DATA_STREAM ids -> messages
-    ML.MAV_DATA_STREAM_EXTENDED_STATUS: (ML.MAVLINK_MSG_ID_SYS_STATUS, ML.MAVLINK_MSG_ID_GPS_RAW_INT),
+    ML.MAV_DATA_STREAM_EXTENDED_STATUS: (ML.MAVLINK_MSG_ID_SYS_STATUS, ML.MAVLINK_MSG_ID_GPS_RAW_INT,
+                                         ML.MAVLINK_MSG_ID_MISSION_CURRENT),
     ML.MAV_DATA_STREAM_POSITION: (ML.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
     ML.MAV_DATA_STREAM_EXTRA1: (ML.MAVLINK_MSG_ID_ATTITUDE,),
     ML.MAV_DATA_STREAM_EXTRA2: (ML.MAVLINK_MSG_ID_VFR_HUD,),
@@ -685,6 +687,10 @@ class VehicleEndpoint:
             # the direction it comes from, deg; vertical speed positive up
             we, wn = self.world.wind_en
             mav.wind_send(math.degrees(math.atan2(-we, -wn)) % 360.0, math.hypot(we, wn), 0.0)
+        elif mid == ML.MAVLINK_MSG_ID_MISSION_CURRENT:
+            # the nav item AUTO flies, or will fly from (ArduPlane reports it in every mode)
+            ap = self.vehicle.autopilot
+            mav.mission_current_send(ap.nav.mission_index if ap.mode == "AUTO" else ap.start_index)
         elif mid == ML.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             mav.extended_sys_state_send(ML.MAV_VTOL_STATE_UNDEFINED, self._landed_state())
         elif mid == ML.MAVLINK_MSG_ID_HOME_POSITION:
