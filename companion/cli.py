@@ -83,7 +83,13 @@ def build_parser() -> argparse.ArgumentParser:
     dm = sub.add_parser("demo", help="the SITL and a companion over loopback MAVLink, flown to a landing")
     dm.add_argument("--out", type=Path, default=Path("runs/demo"))
     dm.add_argument("--scenario", type=Path, help="a SITL scenario (default: the SITL's default)")
-    dm.add_argument("--timeout", type=float, default=600.0, help="wall seconds before giving up")
+    dm.add_argument("--timeout", type=float, help="wall seconds before giving up (default 600, or the "
+                                                   "scenario's length at --speedup)")
+    dm.add_argument("--crowd", type=int, metavar="N", help="N more aircraft holding around the field, "
+                                                          "heard as ADS-B (a crowded sky)")
+    dm.add_argument("--speedup", type=float, metavar="X",
+                    help="pace the SITL at X times real time (1: real time), in lockstep; default as fast "
+                         "as the companion answers")
 
     c = sub.add_parser("costmap", help="build the cost map and save it to a file")
     common(c)
@@ -235,7 +241,7 @@ def cmd_replay(args) -> int:
 
 def cmd_demo(args) -> int:
     from .app.demo import demo
-    return demo(args.out, args.scenario, args.timeout)
+    return demo(args.out, args.scenario, args.timeout, crowd=args.crowd, speedup=args.speedup)
 
 
 def main(argv=None) -> int:

@@ -147,6 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="lockstep: wall s a silent companion is waited for before its aircraft "
                          "flies on without it (default 10; it is waited for again once heard)")
     rn.add_argument("--duration", type=float, help="override the scenario's duration_s")
+    rn.add_argument("--crowd", type=int, metavar="N",
+                    help="N aircraft holding around the field, heard as ADS-B (override the scenario's [crowd])")
     rn.add_argument("--endpoint", action="append", metavar="[ID=]URL",
                     help="override a MAVLink aircraft's URL (the first one, or ID's); repeatable")
     rn.add_argument("--out", type=Path, help="output folder (default runs/sitl/NAME-TIME)")

@@ -54,6 +54,11 @@ def run_scenario(args) -> int:
         if not args.duration > 0:
             raise ValueError(f"--duration must be > 0, got {args.duration}")
         scenario = replace(scenario, duration_s=args.duration)
+    crowd = getattr(args, "crowd", None)
+    if crowd is not None:
+        if not 0 <= crowd <= 500:
+            raise ValueError(f"--crowd must be within 0..500 aircraft, got {crowd}")
+        scenario = replace(scenario, crowd=replace(scenario.crowd, aircraft=crowd))
     out = args.out or Path("runs") / "sitl" / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     clock = clock_from_args(args)
     sim = Simulation(scenario, out, clock)
@@ -64,6 +69,10 @@ def run_scenario(args) -> int:
     for r in sim.records.values():
         if r.endpoint is None:
             print(f"sitl: {r.spec.id}: {r.spec.controller} traffic", flush=True)
+    if sim.crowd:
+        c = scenario.crowd
+        print(f"sitl: a crowd of {len(sim.crowd)} aircraft holding {c.inner_nm:g}-{c.outer_nm:g} nm out at "
+              f"{c.altitude_ft[0]:.0f}-{c.altitude_ft[1]:.0f} ft", flush=True)
 
     def stop(signum, frame):
         log.info("signal %d: stopping", signum)

@@ -21,6 +21,7 @@ from companion.config import Section, load_toml, params_path, resolve
 from companion.geo import wind_vector
 
 from sitl.mavlink.adsb import AdsbConfig
+from sitl.traffic.crowd import CrowdConfig
 from sitl.vehicle.aircraft_params import AircraftParams
 
 CONTROLLERS = ("mavlink", "pattern", "sorts")
@@ -70,6 +71,7 @@ class Scenario:
     aircraft: tuple[AircraftSpec, ...]
     source: str
     signing_key: Path | None = None   # the endpoints sign and refuse unsigned or badly signed messages
+    crowd: CrowdConfig = CrowdConfig()  # many aircraft holding around the field (sitl.traffic.crowd)
 
     @property
     def runway(self):
@@ -98,6 +100,15 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
                       a.number("latency_s", 0.0, min=0, max=10),
                       a.number("dropout", 0.0, min=0, max=0.95))
     a.done()
+    c = cfg.section("crowd", required=False)
+    crowd = CrowdConfig(c.integer("aircraft", 0, min=0, max=500), c.number("inner_nm", 3.0, min=0, max=50),
+                        c.number("outer_nm", 10.0, min=0.5, max=60),
+                        c.range("altitude_ft", [4000, 8000], min=-1000),
+                        c.number("orbit_radius_m", 1500, min=200, max=20000),
+                        c.number("airspeed_kt", 100, min=40, max=500))
+    if crowd.outer_nm <= crowd.inner_nm:
+        raise c.error("outer_nm", f"must be more than inner_nm ({crowd.inner_nm:g}), got {crowd.outer_nm:g}")
+    c.done()
     m = cfg.section("mavlink", required=False)
     watchdog = m.number("watchdog_s", 5.0, min=0, max=600)
     key_text = m.string("signing_key", "")
@@ -118,7 +129,8 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         raise cfg.error("aircraft", "every mavlink aircraft needs its own url/port")
     cfg.done()
     return Scenario(name, airport, params, duration, seed, wind_vector(wind_from, wind_speed),
-                    wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path), signing_key)
+                    wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path), signing_key,
+                    crowd)
 
 
 def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) -> AircraftSpec:

@@ -28,6 +28,7 @@ from companion.types import AircraftState
 
 from sitl.clock import ClockConfig, Pacer
 from sitl.traffic.controllers import MavlinkControlled, TrafficController
+from sitl.traffic.crowd import CrowdWatch, spawn_crowd
 from sitl.mavlink.lockstep import Lockstep
 from sitl.experiments.config import SelfPlayConfig
 from sitl.vehicle.ground_contact import touchdown_summary
@@ -75,6 +76,8 @@ class Simulation:
         self._los_name, self._nmac_name = metrics.los.name, metrics.nmac.name
         for k, spec in enumerate(scenario.aircraft):
             self._add(k, spec)
+        self.crowd = spawn_crowd(self.world, scenario.crowd, self.runway.ident, scenario.seed)
+        self.crowd_watch = CrowdWatch((metrics.los, metrics.nmac))
 
     # -- building ---------------------------------------------------------------------
     def _add(self, index: int, spec: AircraftSpec) -> None:
@@ -221,7 +224,11 @@ class Simulation:
                            v.autopilot.landing_phase or "", int(s.wow)))
             if not s.wow and v.crash is None:
                 live.append(r)
-        self.separation.update(self.world.time, {r.spec.id: r.vehicle.state.position for r in live})
+        positions = {r.spec.id: r.vehicle.state.position for r in live}
+        self.separation.update(self.world.time, positions)
+        if self.crowd:
+            self.crowd_watch.update(positions, np.array([self.world.aircraft[c].state.position
+                                                         for c in self.crowd]))
 
     def outcome(self, r: Record) -> str:
         v = r.vehicle
@@ -247,6 +254,7 @@ class Simulation:
                 "nmac_s": self.separation.seconds[(r.spec.id, self._nmac_name)],
                 "min_separation_m": (None if self.separation.closest(r.spec.id) is None
                                      else round(self.separation.closest(r.spec.id), 1)),
+                "crowd": self.crowd_watch.summary(r.spec.id) if self.crowd else None,
                 "events": [[round(t, 1), e] for t, e in
                            list(v.autopilot.nav.events) + list(getattr(r.controller, "events", []))],
                 "mavlink": None if ep is None else {
@@ -263,7 +271,7 @@ class Simulation:
                 "wind_from_deg": round(math.degrees(sc.wind_from) % 360, 1),
                 "wind_kt": round(units.mps_to_kt(sc.wind_speed), 1), "turbulence": sc.turbulence,
                 "clock": self.clock.describe(), "sim_s": round(sim_s, 2), "duration_s": sc.duration_s,
-                "ended_by": self.ended_by, "wall_s": round(wall_s, 2),
+                "ended_by": self.ended_by, "wall_s": round(wall_s, 2), "crowd_aircraft": len(self.crowd),
                 "realtime_factor": round(sim_s / wall_s, 1) if wall_s > 0 else None,
                 "aircraft": aircraft}
 

@@ -56,11 +56,13 @@ class Scenario:
     adsb: str = "rate_hz = 1.0\nposition_noise_m = 5.0\naltitude_noise_m = 3.0\nlatency_s = 0.5\ndropout = 0.05"
     duration_s: float = 2400             # room for a go-around or two on a slow machine
     seed: int = 1
+    crowd: str = ""                      # a [crowd] section's keys (sitl.traffic.crowd), "": none
 
     def write(self, path: Path, url: str) -> Path:
         b, d, alt = self.own_spawn
         text = (f'name = "{path.stem}"\nduration_s = {self.duration_s}\nseed = {self.seed}\n'
                 f"[wind]\n{self.wind}\n[adsb]\n{self.adsb}\n"
+                + (f"[crowd]\n{self.crowd}\n" if self.crowd else "") +
                 f'[[aircraft]]\nid = "N172SC"\ncontroller = "mavlink"\nurl = "{url}"\nicao = "A1B2C3"\n'
                 f'mode = "{self.own_mode}"\n'
                 f"[aircraft.spawn]\nbearing_deg = {b}\ndistance_nm = {d}\naltitude_ft = {alt}\nairspeed_kt = 90\n")
@@ -106,6 +108,9 @@ class Result:
         if own["outcome"] != "landed" or not self.companion["landed"]:
             raise FlightFailed(f"not landed: SITL says {own['outcome']}, companion {self.companion['state']} "
                                f"(states {self.states()})\n{self.story()}")
+        crowd = own.get("crowd") or {}
+        if crowd.get("nmac_s"):
+            raise FlightFailed(f"an NMAC with the crowd: {crowd}")
         if own["los_s"] or own["nmac_s"]:
             raise FlightFailed(f"lost separation: {own['los_s']} s inside 0.2 km, {own['nmac_s']} s NMAC, "
                                f"closest {own['min_separation_m']} m")

@@ -416,3 +416,26 @@ def test_m_companion_killed_mid_flight_and_started_again(tmp_path, costmap_file)
     assert r.states()[:2] == ["WAITING", "FLYING"] and r.states()[-1] == "LANDED"
     assert r.companion["failsafes"] == 0
     assert read_records(first) == killed
+
+
+def test_n_a_crowded_sky_of_a_hundred_aircraft(tmp_path, costmap_file):
+    """A hundred aircraft holding 3-10 nm out, 4000-8000 ft, beside the two
+    pattern arrivals, all heard as ADS-B the way ArduPilot forwards it (one
+    target a message, so each refreshed only every few seconds): the table
+    holds more than fifty at a time, the planner gets the nearest four by a
+    distance that weighs height, targets still go out every vehicle
+    second, no decision overruns its deadline, and it lands."""
+    f = fly(tmp_path, costmap_file, Scenario(crowd="aircraft = 100", traffic=[
+        Aircraft("T1", "pattern", 230, 5, 2800, 95), Aircraft("T2", "pattern", 350, 4.5, 3200, 95)]))
+    r = f.finish()
+    r.assert_landed_safely()
+    r.assert_flew_to_landing()
+    assert r.sitl["crowd_aircraft"] == 100 and r.own["crowd"]["nmac_s"] == 0
+    status = r.of_type("status")
+    assert max(s["tracks"] for s in status) > 50, "a crowded table"
+    scenes = [len(d["scene"]["agents"]) for d in r.of_type("decision")]
+    assert max(scenes) == 5 and scenes.count(5) > len(scenes) // 2, "the ownship and its nearest four"
+    assert r.companion["fallbacks"] == 0, "every decision within its deadline"
+    flying = next(t for t, _, to, _ in r.companion["states"] if to == "LANDING") - \
+        next(t for t, _, to, _ in r.companion["states"] if to == "FLYING")
+    assert r.companion["commands"]["sent"]["GUIDED_CHANGE_HEADING"] >= flying, "targets every second"

@@ -4,6 +4,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from companion.config import ConfigError
@@ -131,6 +132,39 @@ def test_scenario_errors_name_the_key(tmp_path):
     path.write_text(base.replace('name = "kbtp-arrival"', 'name = "x'))
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_scenario(path)
+    for crowd, key in (("aircraft = -1", "crowd.aircraft"), ("inner_nm = 5\nouter_nm = 4", "crowd.outer_nm"),
+                       ("altitude_ft = [8000, 4000]", "crowd.altitude_ft"), ("planes = 3", "crowd.planes")):
+        path.write_text(base.replace("[mavlink]", f"[crowd]\n{crowd}\n[mavlink]"))
+        with pytest.raises(ConfigError, match=key):
+            load_scenario(path)
+
+
+def test_a_crowd_holds_its_orbits_and_is_heard_like_any_aircraft():
+    """Each crowd aircraft flies its circle (within a tenth of its radius
+    after ten minutes) at its altitude in the configured band; the watch
+    finds the ownship's closest approach to any of them."""
+    from sitl.traffic.crowd import CrowdConfig, CrowdWatch, spawn_crowd
+    from sitl.world import World
+    from companion.sorts.separation import SeparationVolume
+    world = World((3.0, -2.0), 0.5)
+    cfg = CrowdConfig(aircraft=20)
+    ids = spawn_crowd(world, cfg, "26", seed=3)
+    assert ids[0] == "C001" and len(ids) == 20
+    watch = CrowdWatch((SeparationVolume("los", 200.0), SeparationVolume("nmac", 152.4, 30.48)))
+    assert [v.name for v in watch.volumes] == ["nmac"], "a horizontal-only volume would count overflights"
+    for _ in range(1200):
+        world.step()
+    for ident in ids:
+        ac = world.aircraft[ident]
+        c = ac.controller
+        r = np.hypot(ac.state.east - c.centre[0], ac.state.north - c.centre[1])
+        assert abs(r - cfg.orbit_radius_m) < 0.1 * cfg.orbit_radius_m, (ident, r)
+        assert 4000 * 0.3048 - 1 <= ac.state.alt <= 8000 * 0.3048 + 1
+    first = world.aircraft[ids[0]].state.position
+    watch.update({"OWN": first + np.array([0.0, 100.0, 20.0])}, np.array([world.aircraft[i].state.position
+                                                                       for i in ids]))
+    s = watch.summary("OWN")
+    assert s["closest_slant_m"] == pytest.approx(np.hypot(100.0, 20.0), abs=0.1) and s["nmac_s"] == 1
 
 
 def test_sitl_run_reports_a_bad_scenario_without_a_traceback(tmp_path):

@@ -283,6 +283,18 @@ def test_nearest_ranks_by_the_position_extrapolated_to_now():
     assert near[0][1] == pytest.approx(1940.0, abs=0.1)
 
 
+@pytest.mark.parametrize("weight, expect", [(5.0, [2, 1]), (0.0, [1, 2])])
+def test_nearest_weighs_height_so_an_overflight_does_not_push_a_level_threat_out(weight, expect):
+    """0.6 km away but 2000 ft above (610 m; x5: 3.05 km), against 1.5 km
+    away at the ownship's height: the level one is the threat."""
+    tab = table(vertical_weight=weight)
+    tab.ingest(report(0.0, 600.0, alt=700.0 + 610.0, speed=0.0, icao=1), 10.0, OWN)
+    tab.ingest(report(0.0, 1500.0, alt=700.0, speed=0.0, icao=2), 10.0, OWN)
+    near = tab.nearest(10.0, OWN)
+    assert [tr.icao for tr, _ in near] == expect
+    assert sorted(round(d) for _, d in near) == [600, 1500], "the distances reported stay horizontal"
+
+
 def test_agents_are_the_config_nearest_aircraft_nearest_first():
     tab = table(nearest=4)
     six_targets(tab)

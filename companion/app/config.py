@@ -77,6 +77,7 @@ class CompanionConfig:
         own_icao = tr.icao("own_icao")
         traffic = TrafficConfig(
             nearest=tr.integer("nearest", 4, min=1, max=50),
+            vertical_weight=tr.number("vertical_weight", 5.0, min=0, max=100),
             stale_s=tr.number("stale_s", 5.0, min=0.5, max=60),
             drop_after_s=tr.number("drop_after_s", 10.0, min=1.0, max=120),
             max_range_m=tr.number("max_range_m", 15000, min=500, max=200000),

@@ -51,7 +51,14 @@ def _stop(proc: subprocess.Popen, timeout: float = 30.0) -> None:
             proc.wait()
 
 
-def demo(out: Path, scenario: Path | None = None, timeout_s: float = 600.0) -> int:
+def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None, crowd: int | None = None,
+         speedup: float | None = None) -> int:
+    if speedup is not None and not 0 < speedup <= 1000:
+        raise ConfigError(f"--speedup must be within (0, 1000], got {speedup:g}")
+    if crowd is not None and not 0 <= crowd <= 500:
+        raise ConfigError(f"--crowd must be within 0..500 aircraft, got {crowd}")
+    if timeout_s is None:          # the scenario allows 1800 s of flight
+        timeout_s = 600.0 if speedup is None else 1800.0 / speedup + 300.0
     out = Path(out).resolve()
     if out.exists():
         if not out.is_dir():
@@ -72,9 +79,11 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float = 600.0) -> i
         [py, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{port}", "--log-dir",
          str(out / "companion"), "--exit-when-landed", "--costmap", str(costmap)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    pace = ["--fast"] if speedup is None else ["--speedup", f"{speedup:g}"]
+    extra = [] if crowd is None else ["--crowd", str(crowd)]
     sitl = subprocess.Popen(
-        [py, "-m", "sitl.cli", "run", "--scenario", str(scenario), "--fast", "--lockstep",
-         "--out", str(out / "sitl"), "--endpoint", f"udpout:127.0.0.1:{port}"],
+        [py, "-m", "sitl.cli", "run", "--scenario", str(scenario), *pace, "--lockstep",
+         "--out", str(out / "sitl"), "--endpoint", f"udpout:127.0.0.1:{port}", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     print(f"companion demo: SITL (pid {sitl.pid}) and companion (pid {companion.pid}) over "
           f"udp 127.0.0.1:{port}; scenario {scenario.name}", flush=True)
@@ -148,8 +157,17 @@ def report(out: Path, wall: float, timed_out: bool, comp_lines, sitl_lines, comp
         who = "companion (MAVLink)" if a["controller"] == "mavlink" else a["controller"]
         sep = "-" if a["min_separation_m"] is None else f"{a['min_separation_m']:.0f} m"
         print(f"| {a['id']} | {who} | {a['outcome']} | {sep} | {a['los_s']} s | {a['nmac_s']} s |")
+    crowd = own.get("crowd")
+    if crowd:
+        h = crowd["closest_horizontal_within_500ft_m"]
+        print(f"\ncrowd of {sitl_summary['crowd_aircraft']} holding aircraft: the ownship came within "
+              f"{crowd['closest_slant_m']:.0f} m (slant) of one"
+              + (f", {h:.0f} m horizontally within 500 ft" if h is not None else "")
+              + f"; NMAC {crowd.get('nmac_s', 0)} s")
+        safe = safe and crowd.get("nmac_s", 0) == 0
     print(f"\ndecisions {comp_summary['decisions']} (p50 {comp_summary['decision_ms_p50']} ms, "
-          f"p99 {comp_summary['decision_ms_p99']} ms; {comp_summary['fallbacks']} fallbacks), "
+          f"p99 {comp_summary['decision_ms_p99']} ms; tick to targets p99 "
+          f"{comp_summary.get('tick_to_targets_ms_p99')} ms; {comp_summary['fallbacks']} fallbacks), "
           f"commands {accepted} ACCEPTED / {refused} refused / {timeouts} unanswered, "
           f"failsafes {comp_summary['failsafes']}, go-arounds {comp_summary['go_arounds']}, "
           f"re-plans {comp_summary.get('replans', 0)}, escapes {comp_summary.get('escapes', 0)}, "

@@ -43,7 +43,9 @@ REPEAT_WINDOW_S = 1.0     # the same position this soon again: the same report f
 
 @dataclass(frozen=True)
 class TrafficConfig:
-    nearest: int = 4                 # the planner considers this many nearest aircraft
+    nearest: int = 4                 # the planner considers this many nearest aircraft ...
+    vertical_weight: float = 5.0     # ... nearest by hypot(horizontal, this x vertical): in a crowded sky
+                                     # an overflight 1000 ft above is "1.5 km away" (NMAC's 500 ft : 100 ft)
     stale_s: float = 5.0             # a report heard longer ago than this (its tslc) is refused, as AP_ADSB does
     drop_after_s: float = 10.0       # a track last heard this long ago is dropped: ArduPilot may refresh
                                      # a target only every 5 s, and what it forwards may be 5 s old
@@ -220,10 +222,17 @@ class TrafficTable:
         return [tr for tr in self.tracks.values() if now - tr.t <= self.config.drop_after_s]
 
     def nearest(self, now: float, own_position, k: int | None = None) -> list[tuple[Track, float]]:
-        """(track, horizontal distance now) nearest first, at most k."""
+        """(track, horizontal distance now), nearest first by the distance
+        that weighs height (`vertical_weight`), at most k."""
         own = np.asarray(own_position, dtype=float)
-        out = sorted(((tr, float(np.hypot(*(tr.predict(now)[:2] - own[:2])))) for tr in self.fresh(now)),
-                     key=lambda x: x[1])
+        w = self.config.vertical_weight
+        ranked = []
+        for tr in self.fresh(now):
+            d = tr.predict(now) - own
+            h = float(np.hypot(d[0], d[1]))
+            ranked.append((math.hypot(h, w * float(d[2])), h, tr))
+        ranked.sort(key=lambda x: x[0])
+        out = [(tr, h) for _, h, tr in ranked]
         return out[:k] if k is not None else out
 
     def agents(self, now: float, own_position, wind_en, goal: str, nearest: int | None = -1) -> list[Agent]:

@@ -12,6 +12,7 @@ import math
 import zlib
 from collections import deque
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -66,27 +67,35 @@ class AdsbReceiver:
     def __init__(self, config: AdsbConfig, rng: np.random.Generator):
         self.config = config
         self.rng = rng
-        self._truth: dict[str, deque] = {}          # id -> (t, report) for latency
+        self._samples: dict[str, deque] = {}        # id -> (squitter time, truth latency_s before it)
+        self._next_sample: dict[str, float] = {}    # id -> the squitter whose truth is taken next
         self._heard: dict[str, tuple[float, TrafficReport]] = {}
         self._next_squitter: dict[str, float] = {}
 
-    def observe(self, t: float, ident: str, report: TrafficReport) -> None:
-        buf = self._truth.setdefault(ident, deque())
-        buf.append((t, report))
-        while len(buf) > 1 and buf[1][0] <= t - self.config.latency_s:
-            buf.popleft()
+    def observe(self, t: float, ident: str, report: TrafficReport | Callable[[], TrafficReport]) -> None:
+        """The aircraft `ident` at tick `t`: its report, or a function making
+        it, called only at the ticks the receiver needs (the truth
+        `latency_s` before each squitter: about once a second per target,
+        which keeps a sky of a hundred aircraft cheap)."""
+        period = 1.0 / self.config.rate_hz
         due = self._next_squitter.get(ident)
         if due is None:     # stagger targets so they do not all arrive together
-            due = t + self.rng.uniform(0, 1.0 / self.config.rate_hz)
+            due = self._next_squitter[ident] = t + self.rng.uniform(0, period)
+            self._next_sample[ident] = due
+        samples = self._samples.setdefault(ident, deque())
+        while t >= self._next_sample[ident] - self.config.latency_s - 1e-9 and self._next_sample[ident] <= t + 60:
+            samples.append((self._next_sample[ident], report() if callable(report) else report))
+            self._next_sample[ident] += period
         if t >= due:
-            self._next_squitter[ident] = due + 1.0 / self.config.rate_hz
+            self._next_squitter[ident] = due + period
+            while len(samples) > 1 and samples[1][0] <= due + 1e-9:
+                samples.popleft()                 # squitters a slow tick skipped
+            _, truth = samples.popleft()
             if self.rng.uniform() >= self.config.dropout:
-                self._heard[ident] = (t, self._noisy(buf[0][1]))
-        else:
-            self._next_squitter[ident] = due
+                self._heard[ident] = (t, self._noisy(truth))
 
     def forget(self, ident: str) -> None:
-        for table in (self._truth, self._heard, self._next_squitter):
+        for table in (self._samples, self._next_sample, self._heard, self._next_squitter):
             table.pop(ident, None)
 
     def _noisy(self, r: TrafficReport) -> TrafficReport:

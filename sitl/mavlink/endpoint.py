@@ -731,7 +731,7 @@ class VehicleEndpoint:
             if ac.id == self.vehicle.id or not ac.active or getattr(ac.fdm, "crash", None):
                 continue
             present.add(ac.id)
-            self._adsb.observe(self.now, ac.id, report_of(ac.fdm, frame, world.wind_en))
+            self._adsb.observe(self.now, ac.id, lambda fdm=ac.fdm: report_of(fdm, frame, world.wind_en))
         for ident in [i for i in self._adsb_seen if i not in present]:
             self._adsb.forget(ident)
             self._adsb_seen.discard(ident)
