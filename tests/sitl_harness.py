@@ -191,7 +191,7 @@ def fuzz_frames(rng, good: list[bytes], n: int) -> list[bytes]:
     for i in range(n):
         kind = i % 4
         if kind == 0:
-            frames.append(bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 280))))
+            frames.append(rng.randbytes(rng.randint(1, 280)))
         elif kind == 1:
             f = bytearray(rng.choice(good))
             f[rng.randrange(len(f))] ^= 1 << rng.randrange(8)
@@ -200,6 +200,5 @@ def fuzz_frames(rng, good: list[bytes], n: int) -> list[bytes]:
             f = rng.choice(good)
             frames.append(f[:rng.randrange(1, len(f))])
         else:
-            frames.append(bytes([0xFD, rng.randint(0, 255), 0, 0, 0, 1, 1])
-                          + bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 60))))
+            frames.append(bytes([0xFD, rng.randint(0, 255), 0, 0, 0, 1, 1]) + rng.randbytes(rng.randint(0, 60)))
     return frames

@@ -213,11 +213,12 @@ def test_h_pilot_switches_to_loiter_and_back(tmp_path, costmap_file):
 
 
 class _Frames:
-    """MAVLink frames as the vehicle (system 1, component 1) would send them."""
+    """MAVLink frames as the vehicle (system 1, component 1) would send them,
+    or another component."""
 
-    def __init__(self):
+    def __init__(self, system=1, component=1):
         self.out = []
-        self.mav = ML.MAVLink(self, srcSystem=1, srcComponent=1)
+        self.mav = ML.MAVLink(self, srcSystem=system, srcComponent=component)
 
     def write(self, data):
         self.out.append(bytes(data))
@@ -229,39 +230,58 @@ class _Frames:
         return self.out.pop()
 
 
-def _inject(relay, frames, burst=200):
+def _inject(relay, frames, burst=200, to="companion"):
+    send = relay.inject_to_companion if to == "companion" else relay.inject_to_vehicle
     for k, f in enumerate(frames):
-        relay.inject_to_companion(f)
+        send(f)
         if k % burst == burst - 1:
             time.sleep(0.02)            # bursts a socket buffer can hold
 
 
-def test_i_ten_thousand_garbage_frames_at_the_companions_link(tmp_path, costmap_file):
-    """Random bytes, bit-flipped and truncated vehicle frames and garbage
-    behind valid headers, 10,000 of them mid-flight: all counted, none a
-    crash, and the flight goes on to land."""
-    f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), costmap_file)
+FUZZED = 100_000
+
+
+def test_i_a_hundred_thousand_fuzzed_frames_each_way_mid_flight(tmp_path, costmap_file):
+    """Random bytes, bit-flipped and truncated frames and garbage behind
+    valid headers, 100,000 of them at the companion's link (made from the
+    vehicle's frames) and 100,000 at the SITL's endpoint (made from the
+    companion's), interleaved with a flight: none a crash, each counted as
+    malformed or unknown, and the flight goes on to land. (Paced at 8x in
+    lockstep, so that all of it arrives while the aircraft flies.)"""
+    f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), costmap_file,
+               pace=("--speedup", "8", "--lockstep"))
     relay = UdpRelay(free_udp_port(), f.companion_port).start()
     f.via(relay.listen_port)
     v = _Frames()
     v.mav.heartbeat_send(ML.MAV_TYPE_FIXED_WING, ML.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, 15, ML.MAV_STATE_ACTIVE)
     v.mav.global_position_int_send(1000, 407765890, -799510200, 600000, 300000, 100, 100, 0, 9000)
     v.mav.attitude_send(1000, 0.1, 0.05, 1.0, 0.0, 0.0, 0.0)
-    good = list(v.out)
+    c = _Frames(system=1, component=ML.MAV_COMP_ID_ONBOARD_COMPUTER)
+    c.mav.heartbeat_send(ML.MAV_TYPE_ONBOARD_CONTROLLER, ML.MAV_AUTOPILOT_INVALID, 0, 0, ML.MAV_STATE_ACTIVE)
+    c.mav.command_int_send(1, 1, ML.MAV_FRAME_GLOBAL, ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 0, 40.0,
+                           0, 0, 0, 0, 0)
+    c.mav.command_long_send(1, 1, ML.MAV_CMD_DO_SET_MODE, 0, 1, PLANE_MODES["GUIDED"], 0, 0, 0, 0, 0)
+    rng = random.Random(11)
+    to_companion, to_vehicle = fuzz_frames(rng, v.out, FUZZED), fuzz_frames(rng, c.out, FUZZED)
     try:
         f.start()
-        f.wait_vehicle_time(60)
-        _inject(relay, fuzz_frames(random.Random(11), good, 10000))
+        for k in range(0, FUZZED, 5000):          # the two streams interleaved, a block every 20 vehicle s
+            f.wait_vehicle_time(60 + 20 * k / 5000)
+            _inject(relay, to_companion[k:k + 5000])
+            _inject(relay, to_vehicle[k:k + 5000], to="vehicle")
+        last_block_t = f.vehicle_time()
         r = f.finish()
-        injected = relay.stats.injected_to_companion
+        stats = relay.stats
     finally:
         relay.stop()
-    assert injected == 10000
+    assert stats.injected_to_companion == FUZZED and stats.injected_to_vehicle == FUZZED
+    assert last_block_t < r.of_type("state")[-1]["t"], "all of it sent before the landing"
     r.assert_landed_safely()
     r.assert_flew_to_landing()
-    link = r.companion["link"]
-    assert link.get("bad_frames", 0) + link.get("unknown_messages", 0) >= 9000, link
-    assert "Traceback" not in (tmp_path / "companion.out").read_text()
+    link, endpoint = r.companion["link"], r.own["mavlink"]
+    assert link.get("bad_frames", 0) + link.get("unknown_messages", 0) >= 0.9 * FUZZED, link
+    assert endpoint["bad_frames"] + endpoint["unknown_messages"] >= 0.9 * FUZZED, endpoint
+    assert "Traceback" not in (tmp_path / "companion.out").read_text() + (tmp_path / "sitl.out").read_text()
 
 
 def test_j_hostile_adsb_is_refused_and_counted(tmp_path, costmap_file):
