@@ -53,6 +53,7 @@ class AircraftSpec:
     icao: int | None = None
     entry: str = "45"              # pattern: "45" or "straight_in"
     runway: str | None = None      # traffic: the runway it lands on (None: the one the wind favours)
+    lockstep: bool = True          # mavlink: waited for in lockstep (false: a person or a ground station flies it)
 
 
 @dataclass(frozen=True)
@@ -165,7 +166,10 @@ def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) 
             airport.runway(runway)
         except KeyError as exc:
             raise s.error("runway", exc.args[0]) from None
-    return AircraftSpec(ident, controller, spawn, url, sysid, mode, icao, entry, runway)
+    lockstep = s.boolean("lockstep", True)
+    if not lockstep and controller != "mavlink":
+        raise s.error("lockstep", f"only a mavlink aircraft is waited for in lockstep (controller is {controller!r})")
+    return AircraftSpec(ident, controller, spawn, url, sysid, mode, icao, entry, runway, lockstep)
 
 
 def _spawn(s: Section, airport: Airport, params: AircraftParams) -> Spawn:

@@ -102,7 +102,7 @@ class Simulation:
                                        EndpointConfig(sc.watchdog_s, sc.adsb, tlog, sc.signing_key),
                                        seed=sc.seed * 1000 + index, epoch_unix_s=self.epoch,
                                        icao=spec.icao)
-            endpoint.lockstep = self.clock.lockstep
+            endpoint.lockstep = self.clock.lockstep and spec.lockstep
         else:
             controller = TrafficController(self._inner_controller(index, spec, vehicle), vehicle,
                                            self.runway_of(spec), 1.0, 30.0)
@@ -162,7 +162,9 @@ class Simulation:
     def run(self, stop_when_done: bool = True, progress=None) -> dict:
         pacer = Pacer(self.clock.speedup)
         wall0 = time.monotonic()
-        lockstep = Lockstep({r.spec.id: r.endpoint for r in self.records.values() if r.endpoint},
+        # a person's or ground station's aircraft is never waited for: it flies on in real sim time
+        lockstep = Lockstep({r.spec.id: r.endpoint for r in self.records.values()
+                             if r.endpoint and r.spec.lockstep},
                             self.clock.lockstep_timeout_s, self.clock.connect_timeout_s, lambda: self._stop)
         if self.clock.lockstep:
             lockstep.start(self.world.time)

@@ -24,7 +24,7 @@ class FlightFailed(AssertionError):
 @dataclass
 class Aircraft:
     id: str
-    controller: str                      # pattern | sorts
+    controller: str                      # pattern | sorts | mavlink (a person's: `person_url`)
     bearing_deg: float
     distance_nm: float
     altitude_ft: float
@@ -32,9 +32,12 @@ class Aircraft:
     heading_deg: float | None = None
     runway: str | None = None
     entry: str = "45"
+    person_url: str | None = None        # mavlink: its endpoint, not waited for in lockstep, from LOITER
 
     def toml(self) -> str:
         text = f'\n[[aircraft]]\nid = "{self.id}"\ncontroller = "{self.controller}"\n'
+        if self.person_url:
+            text += f'url = "{self.person_url}"\nsysid = 2\nicao = "A2C4E6"\nmode = "LOITER"\nlockstep = false\n'
         if self.runway:
             text += f'runway = "{self.runway}"\n'
         if self.entry != "45":

@@ -7,6 +7,7 @@ changes in the companion's log."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import shutil
@@ -459,3 +460,58 @@ def test_n_a_crowded_sky_of_a_hundred_aircraft(tmp_path, costmap_file):
     flying = next(t for t, _, to, _ in r.companion["states"] if to == "LANDING") - \
         next(t for t, _, to, _ in r.companion["states"] if to == "FLYING")
     assert r.companion["commands"]["sent"]["GUIDED_CHANGE_HEADING"] >= flying, "targets every second"
+
+
+def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_file, monkeypatch):
+    """A person in the loop (README, "A person in the loop"): MAVProxy on the
+    traffic aircraft's own endpoint, and what a person types into it:
+    `mode guided`, then `guided LAT LON ALT` to a point 2 nm south of the
+    field. The aircraft leaves its hold, flies there and circles it; the
+    companion flying the ownship knows it only as ADS-B and plans with it."""
+    from companion.airport import load_airport
+    home = tmp_path / "home"
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.setenv("MPLCONFIGDIR", str(home / ".mpl"))
+    port = free_udp_port()
+    f = Flight(tmp_path, Scenario(traffic=[Aircraft("N738PL", "mavlink", 220, 4, 3000, 90,
+                                                    person_url=f"udpout:127.0.0.1:{port}")]), costmap_file)
+    out = tmp_path / "mavproxy.out"
+    mp = subprocess.Popen(_mavproxy() + [f"--master=udpin:127.0.0.1:{port}", "--no-state"],
+                          stdin=subprocess.PIPE, stdout=out.open("w"), stderr=subprocess.STDOUT, cwd=tmp_path,
+                          text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    frame = load_airport().frame
+    lat, lon, _ = frame.to_geodetic(0.0, -3704.0, 0.0)            # 2 nm south of the field
+
+    def typed(line: str, then: str, timeout: float = 60.0) -> None:
+        mp.stdin.write(line + "\n")
+        mp.stdin.flush()
+        end = time.monotonic() + timeout
+        while then not in out.read_text():
+            if time.monotonic() > end or mp.poll() is not None:
+                raise AssertionError(f"MAVProxy: {line!r} got no {then!r}:\n{out.read_text()[-2000:]}")
+            time.sleep(0.1)
+    try:
+        f.start()
+        f.wait_vehicle_time(5)
+        typed("mode guided", "GUIDED")
+        typed(f"guided {lat:.6f} {lon:.6f} 450", "DO_REPOSITION")    # 450 m above home
+        f.wait_vehicle_time(400)
+        f.stop()
+    finally:
+        mp.terminate()
+        try:
+            mp.wait(15)
+        except subprocess.TimeoutExpired:
+            mp.kill()
+    sitl = json.loads((tmp_path / "sitl" / "summary.json").read_text())
+    person = next(a for a in sitl["aircraft"] if a["id"] == "N738PL")
+    events = [e for _, e in person["events"]]
+    assert "mode GUIDED" in events and any(e.startswith("guided to (0, -3704)") for e in events), events
+    rows = [r for r in (tmp_path / "sitl" / "trajectory.csv").read_text().splitlines()[1:]
+            if r.split(",")[1] == "N738PL"]
+    last = rows[-1].split(",")
+    assert math.hypot(float(last[5]), float(last[6]) + 3704.0) < 1000.0, "circling the point the person chose"
+    assert float(last[4]) == pytest.approx(load_airport().field_elevation + 450.0, abs=40.0)
+    scenes = [d["scene"]["agents"] for d in f.records() if d["type"] == "decision"]
+    assert any(a["id"] == "A2C4E6" for s in scenes for a in s), "the companion planned with the person's aircraft"

@@ -252,3 +252,39 @@ altitude_ft = 3500
         a.close()
         b.close()
         stop_sitl(proc)
+
+
+def test_a_ground_stations_fly_to_is_flown_and_bad_ones_refused(tmp_path):
+    """DO_REPOSITION (as MAVProxy's `guided LAT LON ALT` sends it) from
+    LOITER with the change-mode flag: GUIDED, then to the point; the older
+    MISSION_ITEM with current = 2 only in GUIDED; a terrain frame, NaN or
+    a point below the field refused."""
+    ap = AIRPORT
+    c, proc = run(tmp_path, mode="LOITER")
+    try:
+        lat, lon, _ = ap.frame.to_geodetic(0.0, -3000.0, 0.0)
+        x, y = int(round(lat * 1e7)), int(round(lon * 1e7))
+        rel = ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        assert c.command_int(ML.MAV_CMD_DO_REPOSITION, rel, -1, 0, 0, 0, x, y, 400.0) == ML.MAV_RESULT_FAILED, \
+            "not in GUIDED and not asked to change mode"
+        assert c.command_int(ML.MAV_CMD_DO_REPOSITION, ML.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT, -1, 1, 0, 0, x, y,
+                             400.0) == ML.MAV_RESULT_DENIED
+        assert c.command_int(ML.MAV_CMD_DO_REPOSITION, rel, -1, 1, 0, 0, x, y, 5.0) == ML.MAV_RESULT_DENIED
+        assert c.command_int(ML.MAV_CMD_DO_REPOSITION, rel, -1, 1, 0, 0, x, y, float("nan")) == ML.MAV_RESULT_DENIED
+        assert c.command_int(ML.MAV_CMD_DO_REPOSITION, rel, -1, 1, 0, 0, x, y, 400.0) == ML.MAV_RESULT_ACCEPTED
+        c.pump(0.5)
+        assert c.wait("HEARTBEAT").custom_mode == PLANE_MODES["GUIDED"]
+        # the older way, in GUIDED now: a point 1 km further south
+        lat2, lon2, _ = ap.frame.to_geodetic(0.0, -4000.0, 0.0)
+        c.latest.pop("MISSION_ACK", None)
+        c.conn.mav.mission_item_int_send(1, 1, 0, rel, ML.MAV_CMD_NAV_WAYPOINT, 2, 0, 0, 0, 0, 0,
+                                         int(round(lat2 * 1e7)), int(round(lon2 * 1e7)), 350.0, 0)
+        assert c.wait("MISSION_ACK").type == ML.MAV_MISSION_ACCEPTED
+        c.wait_sim(400)
+        p = c.position()
+        e, n, _ = ap.frame.to_local(p.lat / 1e7, p.lon / 1e7, p.alt / 1000.0)
+        assert math.hypot(e, n + 4000.0) < 900.0, (e, n)
+        assert p.relative_alt / 1000.0 == pytest.approx(350.0, abs=40.0)
+    finally:
+        c.close()
+        stop_sitl(proc)

@@ -59,7 +59,9 @@ ADSB_FLAGS = (ML.ADSB_FLAGS_VALID_COORDS | ML.ADSB_FLAGS_VALID_ALTITUDE | ML.ADS
               | ML.ADSB_FLAGS_VALID_SQUAWK | ML.ADSB_FLAGS_VERTICAL_VELOCITY_VALID)
 FORCE_DISARM = 21196                     # ArduPilot's magic param2 for disarming in flight
 MODES_FLOWN = ("GUIDED", "LOITER", "CIRCLE", "RTL", "AUTO")
-LOCATION_COMMANDS = (179, 201, 195, 192, 43003)   # COMMAND_LONG x/y scaled by 1e7 (>= 4.5)
+# commands whose x/y are a location: a COMMAND_LONG carries degrees, read as degE7 (ArduPilot >= 4.5)
+LOCATION_COMMANDS = (ML.MAV_CMD_DO_SET_HOME, ML.MAV_CMD_DO_SET_ROI_LOCATION, ML.MAV_CMD_DO_SET_ROI,
+                     ML.MAV_CMD_DO_REPOSITION, 43003)
 VERSION = (4 << 24) | (6 << 16) | (2 << 8) | ML.FIRMWARE_VERSION_TYPE_OFFICIAL
 MAX_MESSAGES_PER_POLL = 2000
 ADSB_INTERVAL_S = 0.2                     # SRx_ADSB = 5: ADSB_VEHICLE messages a second, all targets together
@@ -274,6 +276,8 @@ class VehicleEndpoint:
 
     def _on_COMMAND_LONG(self, msg, peer) -> None:
         p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        if msg.command in LOCATION_COMMANDS and _finite(p[4], p[5]):
+            p[4], p[5] = p[4] * 1e7, p[5] * 1e7
         frame = ML.MAV_FRAME_GLOBAL                 # ArduPilot >= 4.5 reads a long as an int
         self._command(msg.command, frame, p, peer, long_form=True)
 
@@ -389,6 +393,43 @@ class VehicleEndpoint:
         if self._autopilot_mode() == "GUIDED":
             self._guided(peer).airspeed = speed
         return ACCEPTED
+
+    def _cmd_DO_REPOSITION(self, frame, p, peer) -> int:
+        """A ground station's fly-to (MAVProxy's `guided LAT LON ALT`): to the
+        point, then loiter there; GUIDED entered first if the flags ask."""
+        ap = self.vehicle.autopilot
+        if not _finite(p[1], p[4], p[5], p[6]) or not (-90 <= p[4] / 1e7 <= 90 and -180 <= p[5] / 1e7 <= 180):
+            return DENIED
+        alt = self._altitude_msl(frame, p[6])
+        if alt is None:
+            return DENIED
+        if ap.mode != "GUIDED":
+            if not int(p[1]) & ML.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE or not ap.set_mode("GUIDED", self.vehicle.sample):
+                return FAILED
+        ap.guide_to(*ap.local_of(p[4] / 1e7, p[5] / 1e7), alt, self.now)
+        return ACCEPTED
+
+    def _guided_waypoint(self, msg, peer, scale: float) -> None:
+        """A MISSION_ITEM with current = 2 (a fly-to the older way): in GUIDED only, as ArduPlane."""
+        ap = self.vehicle.autopilot
+        alt = self._altitude_msl(msg.frame, msg.z)
+        ok = (ap.mode == "GUIDED" and msg.command == NAV_WAYPOINT and alt is not None and _finite(msg.x, msg.y)
+              and -90 <= msg.x / scale <= 90 and -180 <= msg.y / scale <= 180)
+        if ok:
+            ap.guide_to(*ap.local_of(msg.x / scale, msg.y / scale), alt, self.now)
+        self.mav.mission_ack_send(peer[0], peer[1], ML.MAV_MISSION_ACCEPTED if ok else ML.MAV_MISSION_ERROR, 0)
+
+    def _altitude_msl(self, frame: int, z: float) -> float | None:
+        """An altitude in a command's frame, as m MSL (None: a frame not flown)."""
+        if not _finite(z):
+            return None
+        if frame in (ML.MAV_FRAME_GLOBAL_RELATIVE_ALT, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            alt = self._home[2] + z
+        elif frame in (ML.MAV_FRAME_GLOBAL, ML.MAV_FRAME_GLOBAL_INT):
+            alt = z
+        else:
+            return None
+        return alt if self._home[2] + 30.0 <= alt <= 15000.0 else None
 
     def _cmd_COMPONENT_ARM_DISARM(self, frame, p, peer) -> int:
         if not _finite(p[0], p[1]):
@@ -543,6 +584,9 @@ class VehicleEndpoint:
         self._request_next_item()
 
     def _mission_item(self, msg, peer, scale: float) -> None:
+        if msg.current == 2:
+            self._guided_waypoint(msg, peer, scale)
+            return
         up = self._upload
         if up is None or peer != up.peer:
             return

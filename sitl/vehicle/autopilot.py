@@ -167,6 +167,13 @@ class GuidedAutopilot:
             self.nav.mission_index = index
             self.nav.landing = None
 
+    def guide_to(self, east: float, north: float, altitude: float, t: float) -> None:
+        """A guided waypoint (a ground station's fly-to): in GUIDED, fly to the
+        point and loiter there at `altitude`, the offboard targets cleared."""
+        self.guided = GuidedState()
+        self.nav.center, self.nav.altitude = (east, north), altitude
+        self.nav.events.append((t, f"guided to ({east:.0f}, {north:.0f}) at {altitude:.0f} m"))
+
     def set_targets(self, t: GuidedTargets) -> None:
         """All three targets at once (an in-process controller)."""
         g = self.guided
