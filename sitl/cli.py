@@ -147,6 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="lockstep: wall s a silent companion is waited for before its aircraft "
                          "flies on without it (default 10; it is waited for again once heard)")
     rn.add_argument("--duration", type=float, help="override the scenario's duration_s")
+    rn.add_argument("--seed", type=int, help="override the scenario's seed (turbulence, pilots' styles, ADS-B noise)")
     rn.add_argument("--crowd", type=int, metavar="N",
                     help="N aircraft holding around the field, heard as ADS-B (override the scenario's [crowd])")
     rn.add_argument("--endpoint", action="append", metavar="[ID=]URL",
@@ -172,6 +173,15 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--outage-for", type=float, default=10.0, metavar="S", help="... for this long (default 10)")
     rl.add_argument("--seed", type=int, default=0)
     rl.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    ls = sub.add_parser("link-sweep", help="the companion flown through each link impairment, several flights "
+                                           "each: landing rate and closest approach")
+    ls.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
+    ls.add_argument("--flights", type=int, default=3, help="flights per impairment (seeds SEED..SEED+N-1)")
+    ls.add_argument("--seed", type=int, default=1)
+    ls.add_argument("--speedup", type=float, default=8.0, help="the SITL's pace (no lockstep)")
+    ls.add_argument("--cases", help="comma-separated impairment names (default: all; see README)")
+    ls.add_argument("--max-wall", type=float, default=600.0, metavar="S", help="give up on a flight after S s")
+    ls.add_argument("--out", type=Path, default=Path("runs/link-sweep"))
     ld = sub.add_parser("landings", help="AUTO landings from a final approach in a set of winds")
     ld.add_argument("--runway", default="26")
     ld.add_argument("--final-nm", type=float, default=3.0)
@@ -414,6 +424,37 @@ def cmd_relay(args) -> int:
     return 0
 
 
+def cmd_link_sweep(args) -> int:
+    from companion.airport import DEFAULT_PATTERN_RULES
+    from companion.sorts import DEFAULT_SORTS_PARAMS
+    from companion.sorts.costmap import cached_map
+    from sitl.experiments.link_sweep import CASES, sweep, table
+    from sitl.scenario import load_scenario
+    if not 1 <= args.flights <= 1000:
+        raise ValueError(f"--flights must be within 1..1000, got {args.flights}")
+    if not 0 < args.speedup <= 100:
+        raise ValueError(f"--speedup must be within (0, 100], got {args.speedup:g}")
+    cases = CASES
+    if args.cases:
+        names = [n.strip() for n in args.cases.split(",")]
+        unknown = [n for n in names if n not in {c.name for c in CASES}]
+        if unknown:
+            raise ValueError(f"--cases: unknown {unknown}; the impairments are: "
+                             + "; ".join(c.name for c in CASES))
+        cases = tuple(c for c in CASES if c.name in names)
+    scenario = load_scenario(args.scenario)            # a bad file refused before any flight
+    costmap = cached_map(scenario.airport.source, DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS).resolve()
+    out = args.out.resolve()
+    flights = sweep(cases, args.scenario.resolve(), list(range(args.seed, args.seed + args.flights)),
+                    args.speedup, out, costmap, args.max_wall)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "flights.jsonl").write_text("".join(json.dumps(f) + "\n" for f in flights))
+    text = table(flights, args.speedup)
+    (out / "table.md").write_text(text)
+    print(text, end="")
+    return 0
+
+
 def cmd_landings(args) -> int:
     from sitl.experiments.landings import DEFAULT_WINDS, fly_landing
     if not 0.5 <= args.final_nm <= 10:
@@ -486,7 +527,7 @@ def main(argv=None) -> int:
     setup_logging(args.verbose)
     commands = {"selfplay": cmd_selfplay, "table": cmd_table, "traffic": cmd_traffic,
                 "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench,
-                "landings": cmd_landings, "relay": cmd_relay, "primitive-fidelity": cmd_primitive_fidelity}
+                "landings": cmd_landings, "relay": cmd_relay, "link-sweep": cmd_link_sweep, "primitive-fidelity": cmd_primitive_fidelity}
     from companion.link.mavlink import LinkError
     from sitl.vehicle.jsbsim_fdm import FdmError
     return run_main("sitl", lambda: commands[args.command](args), (LinkError, FdmError))

@@ -54,6 +54,11 @@ def run_scenario(args) -> int:
         if not args.duration > 0:
             raise ValueError(f"--duration must be > 0, got {args.duration}")
         scenario = replace(scenario, duration_s=args.duration)
+    seed = getattr(args, "seed", None)
+    if seed is not None:
+        if seed < 0:
+            raise ValueError(f"--seed must be >= 0, got {seed}")
+        scenario = replace(scenario, seed=seed)
     crowd = getattr(args, "crowd", None)
     if crowd is not None:
         if not 0 <= crowd <= 500:

@@ -496,7 +496,9 @@ def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_fil
         f.wait_vehicle_time(5)
         typed("mode guided", "GUIDED")
         typed(f"guided {lat:.6f} {lon:.6f} 450", "DO_REPOSITION")    # 450 m above home
-        f.wait_vehicle_time(400)
+        f.wait_vehicle_time(260)
+        typed("long GUIDED_CHANGE_HEADING 1 180 3", "GUIDED_CHANGE_HEADING: ACCEPTED")   # south, 3 m/s² turns
+        f.wait_vehicle_time(340)
         f.stop()
     finally:
         mp.terminate()
@@ -508,10 +510,11 @@ def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_fil
     person = next(a for a in sitl["aircraft"] if a["id"] == "N738PL")
     events = [e for _, e in person["events"]]
     assert "mode GUIDED" in events and any(e.startswith("guided to (0, -3704)") for e in events), events
-    rows = [r for r in (tmp_path / "sitl" / "trajectory.csv").read_text().splitlines()[1:]
-            if r.split(",")[1] == "N738PL"]
-    last = rows[-1].split(",")
-    assert math.hypot(float(last[5]), float(last[6]) + 3704.0) < 1000.0, "circling the point the person chose"
-    assert float(last[4]) == pytest.approx(load_airport().field_elevation + 450.0, abs=40.0)
+    rows = {int(r.split(",")[0]): r.split(",") for r in
+            (tmp_path / "sitl" / "trajectory.csv").read_text().splitlines()[1:] if r.split(",")[1] == "N738PL"}
+    at = rows[255]
+    assert math.hypot(float(at[5]), float(at[6]) + 3704.0) < 1000.0, "circling the point the person chose"
+    assert float(at[4]) == pytest.approx(load_airport().field_elevation + 450.0, abs=40.0)
+    assert abs(float(rows[335][7]) - 180.0) < 10.0, "then the heading the person typed"
     scenes = [d["scene"]["agents"] for d in f.records() if d["type"] == "decision"]
     assert any(a["id"] == "A2C4E6" for s in scenes for a in s), "the companion planned with the person's aircraft"
