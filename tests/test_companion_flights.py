@@ -498,6 +498,8 @@ def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_fil
         typed(f"guided {lat:.6f} {lon:.6f} 450", "DO_REPOSITION")    # 450 m above home
         f.wait_vehicle_time(260)
         typed("long GUIDED_CHANGE_HEADING 1 180 3", "GUIDED_CHANGE_HEADING: ACCEPTED")   # south, 3 m/s² turns
+        typed("long GUIDED_CHANGE_SPEED 0 45 0", "GUIDED_CHANGE_SPEED: ACCEPTED")
+        typed("long GUIDED_CHANGE_ALTITUDE 0 0 2.5 0 0 0 900", "GUIDED_CHANGE_ALTITUDE: ACCEPTED")
         f.wait_vehicle_time(340)
         f.stop()
     finally:
@@ -516,5 +518,6 @@ def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_fil
     assert math.hypot(float(at[5]), float(at[6]) + 3704.0) < 1000.0, "circling the point the person chose"
     assert float(at[4]) == pytest.approx(load_airport().field_elevation + 450.0, abs=40.0)
     assert abs(float(rows[335][7]) - 180.0) < 10.0, "then the heading the person typed"
+    assert float(rows[335][4]) > float(at[4]) + 20.0, "climbing to the 900 m asked for"
     scenes = [d["scene"]["agents"] for d in f.records() if d["type"] == "decision"]
     assert any(a["id"] == "A2C4E6" for s in scenes for a in s), "the companion planned with the person's aircraft"
