@@ -144,6 +144,9 @@ def _config(tmp_path, old: str, new: str):
     ('runway = "auto"', 'runway = "27"', "airport.runway"),
     ("nearest = 4", "nearest = 0", "traffic.nearest"),
     ('resume_from_modes = ["LOITER"]', 'resume_from_modes = ["HOVER"]', "engagement.resume_from_modes"),
+    ('after_restart = "resume"', 'after_restart = "maybe"', "engagement.after_restart"),
+    ("restart_window_s = 600", "restart_window_s = 1", "engagement.restart_window_s"),
+    ("vertical_weight = 5", "vertical_weight = -1", "traffic.vertical_weight"),
 ])
 def test_config_errors_name_the_file_and_key(tmp_path, old, new, key):
     path = _config(tmp_path, old, new)
@@ -177,6 +180,14 @@ def test_a_log_folder_holding_a_flight_or_a_file_is_refused(tmp_path):
         assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
 
 
+@pytest.mark.parametrize("args, message", [(["--crowd", "-2"], "--crowd must be within 0..500"),
+                                           (["--speedup", "0"], "--speedup must be within (0, 1000]")])
+def test_demo_refuses_a_bad_crowd_or_pace(tmp_path, args, message):
+    r = companion("demo", "--out", str(tmp_path / "d"), *args)
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "d").exists(), "refused before anything was written"
+
+
 def test_demo_will_not_empty_a_folder_it_did_not_write(tmp_path):
     (tmp_path / "precious.txt").write_text("keep me")
     res = companion("demo", "--out", str(tmp_path))
@@ -197,3 +208,42 @@ def test_a_truncated_last_record_is_skipped(tmp_path):
     from companion.app.records import read_records as read
     (tmp_path / "decisions.jsonl").write_text('{"type": "header"}\n{"type": "state", "t": 1}\n{"type": "deci')
     assert [r["type"] for r in read(tmp_path)] == ["header", "state"]
+
+
+def _flight_folder(root, name, url, states, summary=None, cut_short=False, t=120.0):
+    folder = root / name
+    folder.mkdir()
+    lines = [{"type": "header", "connect": url}, {"type": "reference", "t": 1.0, "runway": "08"}]
+    lines += [{"type": "state", "t": 1.0 + k, "from": a, "to": b} for k, (a, b) in enumerate(states)]
+    lines.append({"type": "decision", "t": t})
+    text = "".join(json.dumps(x) + "\n" for x in lines)
+    (folder / "decisions.jsonl").write_text(text + ('{"type": "stat' if cut_short else ""))
+    if summary is not None:
+        (folder / "summary.json").write_text(json.dumps(summary))
+    return folder
+
+
+def test_a_restart_finds_the_flight_a_killed_companion_left_on_its_link(tmp_path):
+    """The newest folder beside the new one, over the same URL, that has no
+    summary (killed: its last line may be cut short) or one that says a
+    signal stopped it in flight; never a landed flight, another link's, or
+    one that never flew."""
+    from companion.app.restart import unfinished_flight
+    url = "udpin:0.0.0.0:14550"
+    flying = [("CONNECTING", "WAITING"), ("WAITING", "FLYING")]
+    _flight_folder(tmp_path, "a-landed", url, flying + [("FLYING", "LANDING"), ("LANDING", "LANDED")],
+                   summary={"state": "LANDED", "stopped_by": "landed"})
+    _flight_folder(tmp_path, "b-other-link", "udpin:0.0.0.0:14551", flying)
+    _flight_folder(tmp_path, "c-never-flew", url, [("CONNECTING", "WAITING")])
+    killed = _flight_folder(tmp_path, "d-killed", url, flying + [("FLYING", "FAILSAFE")], cut_short=True)
+    new = tmp_path / "e-new"
+    found = unfinished_flight(tmp_path, url, new, 600)
+    assert found is not None and found.folder == str(killed)
+    assert (found.state, found.runway, found.t) == ("FLYING", "08", 120.0), "where it was before the failsafe"
+    time.sleep(0.05)
+    stopped = _flight_folder(tmp_path, "f-sigterm", url, flying + [("FLYING", "LANDING")],
+                             summary={"state": "LANDING", "stopped_by": "SIGTERM"}, t=300.0)
+    found = unfinished_flight(tmp_path, url, new, 600)
+    assert found.folder == str(stopped) and found.state == "LANDING"
+    assert unfinished_flight(tmp_path, "tcp:127.0.0.1:5760", new, 600) is None
+    assert unfinished_flight(tmp_path / "nowhere", url, new, 600) is None

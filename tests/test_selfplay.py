@@ -97,9 +97,14 @@ def test_selfplay_command_writes_its_outputs(tmp_path):
     (["selfplay", "--turbulence", "light"], "--turbulence needs flight dynamics"),
     (["selfplay", "--config", "/nonexistent/selfplay.toml"], "selfplay.toml: file not found"),
     (["table", "/nonexistent/summary.json"], "no such summary file"),
+    (["link-sweep", "--cases", "clean,static"], "--cases: unknown ['static']"),
+    (["link-sweep", "--flights", "0"], "--flights must be within 1..1000"),
+    (["link-sweep", "--scenario", "/nonexistent/s.toml"], "s.toml"),
+    (["run", "--crowd", "-1"], "--crowd must be within 0..500"),
+    (["run", "--seed", "-3"], "--seed must be >= 0"),
 ])
 def test_bad_command_lines_get_a_clear_error_not_a_traceback(tmp_path, args, message):
-    r = sitl(*args, "--out", str(tmp_path)) if args[0] == "selfplay" else sitl(*args)
+    r = sitl(*args, "--out", str(tmp_path)) if args[0] in ("selfplay", "link-sweep", "run") else sitl(*args)
     assert r.returncode == 2
     assert message in r.stderr
     assert "Traceback" not in r.stderr
