@@ -108,6 +108,14 @@ def _mavproxy() -> list[str]:
     return [sys.executable, exe]
 
 
+def _end(proc: subprocess.Popen) -> None:
+    proc.terminate()
+    try:
+        proc.wait(15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
 def test_f_through_headless_mavproxy(tmp_path, costmap_file, monkeypatch):
     """The companion behind MAVProxy (a ground station's router we did not
     write): every message and command goes through it."""
@@ -126,11 +134,7 @@ def test_f_through_headless_mavproxy(tmp_path, costmap_file, monkeypatch):
         f.start()
         r = f.finish()
     finally:
-        mp.terminate()
-        try:
-            mp.wait(15)
-        except subprocess.TimeoutExpired:
-            mp.kill()
+        _end(mp)
     r.assert_landed_safely()
     r.assert_commands_acked()
     r.assert_flew_to_landing()
@@ -503,11 +507,7 @@ def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_fil
         f.wait_vehicle_time(340)
         f.stop()
     finally:
-        mp.terminate()
-        try:
-            mp.wait(15)
-        except subprocess.TimeoutExpired:
-            mp.kill()
+        _end(mp)
     sitl = json.loads((tmp_path / "sitl" / "summary.json").read_text())
     person = next(a for a in sitl["aircraft"] if a["id"] == "N738PL")
     events = [e for _, e in person["events"]]

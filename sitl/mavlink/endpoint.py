@@ -343,11 +343,8 @@ class VehicleEndpoint:
         if self._autopilot_mode() != "GUIDED":
             return FAILED
         z, rate = float(p[6]), float(p[2])
-        if frame in (ML.MAV_FRAME_GLOBAL_RELATIVE_ALT, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            alt = self._home[2] + z
-        elif frame in (ML.MAV_FRAME_GLOBAL, ML.MAV_FRAME_GLOBAL_INT):
-            alt = z
-        else:
+        alt = self._in_frame(frame, z)
+        if alt is None:
             return DENIED
         if z in (0.0, -1.0) or rate < 0 or not -500.0 < alt - self._home[2] < 10000.0:
             return DENIED
@@ -419,17 +416,19 @@ class VehicleEndpoint:
             ap.guide_to(*ap.local_of(msg.x / scale, msg.y / scale), alt, self.now)
         self.mav.mission_ack_send(peer[0], peer[1], ML.MAV_MISSION_ACCEPTED if ok else ML.MAV_MISSION_ERROR, 0)
 
-    def _altitude_msl(self, frame: int, z: float) -> float | None:
-        """An altitude in a command's frame, as m MSL (None: a frame not flown)."""
-        if not _finite(z):
-            return None
+    def _in_frame(self, frame: int, z: float) -> float | None:
+        """An altitude given in a command's frame, as m MSL (None: a frame not flown)."""
         if frame in (ML.MAV_FRAME_GLOBAL_RELATIVE_ALT, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            alt = self._home[2] + z
-        elif frame in (ML.MAV_FRAME_GLOBAL, ML.MAV_FRAME_GLOBAL_INT):
-            alt = z
-        else:
-            return None
-        return alt if self._home[2] + 30.0 <= alt <= 15000.0 else None
+            return self._home[2] + z
+        if frame in (ML.MAV_FRAME_GLOBAL, ML.MAV_FRAME_GLOBAL_INT):
+            return z
+        return None
+
+    def _altitude_msl(self, frame: int, z: float) -> float | None:
+        """A fly-to's altitude as m MSL: None if not finite, in a frame not
+        flown, or not at least 30 m above the field."""
+        alt = self._in_frame(frame, z) if _finite(z) else None
+        return alt if alt is not None and self._home[2] + 30.0 <= alt <= 15000.0 else None
 
     def _cmd_COMPONENT_ARM_DISARM(self, frame, p, peer) -> int:
         if not _finite(p[0], p[1]):
