@@ -34,15 +34,24 @@ def unfinished_flight(root: Path, url: str, exclude: Path, max_age_s: float) -> 
     now = time.time()
     candidates = [p for p in candidates if now - (p / DECISIONS).stat().st_mtime <= max_age_s]
     for folder in sorted(candidates, key=lambda p: (p / DECISIONS).stat().st_mtime, reverse=True):
+        if _connected_to(folder) != url:      # the header alone: a flight's records can be megabytes
+            continue
         try:
             records = read_records(folder)
         except (RecordsError, OSError) as exc:
             log.warning("unfinished flight %s not readable: %s", folder, exc)
             continue
-        if records[0].get("connect") != url:
-            continue
         return previous_flight(folder, records)
     return None
+
+
+def _connected_to(folder: Path) -> str | None:
+    try:
+        with (folder / DECISIONS).open() as fh:
+            header = json.loads(fh.readline())
+    except (OSError, ValueError):
+        return None
+    return header.get("connect") if isinstance(header, dict) and header.get("type") == "header" else None
 
 
 def _left_in_flight(folder: Path) -> bool:
