@@ -185,8 +185,6 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
                 break
     finally:
         notify.stopping()
-        for s_, h in previous.items():
-            signal.signal(s_, h)
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
         if loop.pilot is not None:
             latencies = [d.elapsed_s * 1000.0 for d in loop.pilot.decisions]
@@ -196,7 +194,13 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
         records.write(dict(type="summary", **summary))
         records.close()
         link.close()
-        (folder / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
+        part = folder / (SUMMARY + ".part")          # whole or not at all: a kill mid-write
+        part.write_text(json.dumps(summary, indent=2) + "\n")
+        part.replace(folder / SUMMARY)
+        # only now: a SIGTERM while the summary is written (self-play stops a companion that has
+        # just landed) must not kill the process before it is on disk
+        for s_, h in previous.items():
+            signal.signal(s_, h)
     print(f"companion: {summary['state']} after {summary['decisions']} decisions "
           f"({summary['fallbacks']} fallbacks, {summary['failsafes']} failsafes); "
           f"CPU {summary['cpu_percent']:.0f} %, RSS {summary['rss_mb']:.0f} MB; logs in {folder}", flush=True)

@@ -287,8 +287,10 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
             "min_separation_m": None if closest is None else round(closest, 1),
             "steps": len(rec.decisions_ms), "reference_error_km": round(ref_err, 4),
             "threshold_height_ft": rec.threshold_height_ft, "landing_gap_s": gap.get(ident),
-            # the pilot's own count where it keeps one (gate, missed approach, off the landing)
-            "go_arounds": getattr(controllers.get(ident), "go_arounds", rec.go_arounds),
+            # the pilot's own count where it keeps one (gate, missed approach, off the landing):
+            # in-process, or the companion's summary
+            "go_arounds": ((companions[ident].summary() or {}).get("go_arounds", rec.go_arounds)
+                           if ident in companions else getattr(controllers.get(ident), "go_arounds", rec.go_arounds)),
             "decision_ms": [round(x, 2) for x in rec.decisions_ms],
             "events": events,
             "flown_by": "companion" if ident in companions else "in-process",
