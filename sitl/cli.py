@@ -201,6 +201,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also fit the response's time constants to the flights (for the aircraft file)")
     pf.add_argument("--out", type=Path, default=Path("runs/fidelity"),
                     help="folder for runs.jsonl (one line per flown primitive) and summary.json")
+    cp = sub.add_parser("compare", help="two self-play runs of the same seed, paired episode by episode: "
+                                        "the difference in success, LoS and NMAC, its interval and p-value")
+    cp.add_argument("a", type=Path, help="run folder A (summary.json, episodes.jsonl)")
+    cp.add_argument("b", type=Path, help="run folder B")
+    cp.add_argument("--resamples", type=int, default=10000, help="bootstrap resamples over episodes")
+    cp.add_argument("--out", type=Path, help="also write the table (and FILE.json) here")
     tb = sub.add_parser("table", help="merge summary.json files into the paper-layout table")
     tb.add_argument("summaries", type=Path, nargs="+", help="summary.json files or run folders")
     tb.add_argument("--out", type=Path, help="write the table here (default: print it)")
@@ -367,6 +373,20 @@ def cmd_gen_data(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from sitl.experiments.compare import compare, table
+    if not 100 <= args.resamples <= 1_000_000:
+        raise ValueError(f"--resamples must be within 100..1000000, got {args.resamples}")
+    result = compare(args.a, args.b, args.resamples)
+    text = table(result)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+        args.out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+    print(text, end="")
+    return 0
+
+
 def cmd_table(args) -> int:
     summaries = []
     for p in args.summaries:
@@ -527,7 +547,7 @@ def main(argv=None) -> int:
     setup_logging(args.verbose)
     commands = {"selfplay": cmd_selfplay, "table": cmd_table, "traffic": cmd_traffic,
                 "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench,
-                "landings": cmd_landings, "relay": cmd_relay, "link-sweep": cmd_link_sweep, "primitive-fidelity": cmd_primitive_fidelity}
+                "landings": cmd_landings, "relay": cmd_relay, "link-sweep": cmd_link_sweep, "compare": cmd_compare, "primitive-fidelity": cmd_primitive_fidelity}
     from companion.link.mavlink import LinkError
     from sitl.vehicle.jsbsim_fdm import FdmError
     return run_main("sitl", lambda: commands[args.command](args), (LinkError, FdmError))

@@ -1,0 +1,112 @@
+"""`sitl compare RUN_A RUN_B`: two planners (or worlds, or settings) on the
+same self-play episodes, paired.
+
+Self-play draws an episode's spawns and wind from (seed, episode), the
+same for every planner, so episode k of run A and episode k of run B are
+the same situation. The comparison pairs them:
+
+* the difference in agent success (B − A) with a 95 % interval from a
+  seeded bootstrap over episodes (agents of one episode fly together and
+  are not independent, so episodes, not agents, are resampled);
+* an exact sign test over the episodes where the two runs landed a
+  different number of agents (the p-value of "no difference"); episodes
+  that came out the same say nothing about which is better;
+* the same for NMAC and loss of separation.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+ALPHA = 0.05
+RATES = {"success": lambda a: a["outcome"] == "success", "los": lambda a: bool(a["los"]),
+         "nmac": lambda a: bool(a["nmac"])}
+
+
+class CompareError(ValueError):
+    """Two runs that cannot be paired."""
+
+
+def load_run(folder: Path) -> tuple[dict, dict[int, dict]]:
+    folder = Path(folder)
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+        lines = (folder / "episodes.jsonl").read_text().splitlines()
+    except FileNotFoundError as exc:
+        raise CompareError(f"{folder}: not a self-play run ({Path(exc.filename).name} missing)") from None
+    except json.JSONDecodeError as exc:
+        raise CompareError(f"{folder}/summary.json: not JSON ({exc.msg})") from None
+    episodes = {}
+    for i, line in enumerate(lines, 1):
+        try:
+            e = json.loads(line)
+        except json.JSONDecodeError:
+            if i == len(lines):
+                break                       # a run killed mid-write: its last line
+            raise CompareError(f"{folder}/episodes.jsonl: line {i} is not JSON") from None
+        episodes[int(e["episode"])] = e
+    return summary, episodes
+
+
+def sign_test(wins: int, losses: int) -> float:
+    """Two-sided exact binomial p-value of wins vs losses under p = 1/2."""
+    n = wins + losses
+    if n == 0:
+        return 1.0
+    k = min(wins, losses)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
+    return min(1.0, 2.0 * tail)
+
+
+def compare(a_dir: Path, b_dir: Path, resamples: int = 10000, seed: int = 0) -> dict:
+    sa, ea = load_run(a_dir)
+    sb, eb = load_run(b_dir)
+    if sa.get("seed") != sb.get("seed"):
+        raise CompareError(f"the runs have different seeds ({sa.get('seed')} and {sb.get('seed')}): "
+                           "their episodes are different situations")
+    common = sorted(set(ea) & set(eb))
+    if not common:
+        raise CompareError("the runs share no episode")
+    for k in common:
+        if len(ea[k]["agents"]) != len(eb[k]["agents"]):
+            raise CompareError(f"episode {k}: {len(ea[k]['agents'])} agents in one run, "
+                               f"{len(eb[k]['agents'])} in the other")
+    rng = np.random.default_rng(seed)
+    out = {"a": _label(sa, a_dir), "b": _label(sb, b_dir), "seed": sa.get("seed"), "episodes": len(common),
+           "agent_flights": sum(len(ea[k]["agents"]) for k in common), "rates": {}}
+    picks = rng.integers(0, len(common), size=(resamples, len(common)))
+    for name, hit in RATES.items():
+        ka = np.array([sum(hit(x) for x in ea[k]["agents"]) for k in common], dtype=float)
+        kb = np.array([sum(hit(x) for x in eb[k]["agents"]) for k in common], dtype=float)
+        n = np.array([len(ea[k]["agents"]) for k in common], dtype=float)
+        diff = (kb.sum() - ka.sum()) / n.sum()
+        boot = (kb[picks].sum(axis=1) - ka[picks].sum(axis=1)) / n[picks].sum(axis=1)
+        lo, hi = np.percentile(boot, [2.5, 97.5])
+        wins, losses = int((kb > ka).sum()), int((kb < ka).sum())
+        p = sign_test(wins, losses)
+        out["rates"][name] = {"a": round(ka.sum() / n.sum(), 4), "b": round(kb.sum() / n.sum(), 4),
+                              "difference": round(float(diff), 4), "ci95": [round(float(lo), 4), round(float(hi), 4)],
+                              "episodes_b_higher": wins, "episodes_a_higher": losses, "p_value": round(p, 4),
+                              "significant": p < ALPHA}
+    return out
+
+
+def _label(summary: dict, folder: Path) -> str:
+    return f"{summary.get('planner', '?')} ({summary.get('world', '?')}, {Path(folder).name})"
+
+
+def table(result: dict) -> str:
+    lines = [f"A = {result['a']}, B = {result['b']}: seed {result['seed']}, {result['episodes']} paired episodes, "
+             f"{result['agent_flights']} agent flights each", "",
+             "| rate | A | B | B − A [95 %] | episodes B higher / A higher | p (sign test) | |",
+             "|---|---|---|---|---|---|---|"]
+    for name, r in result["rates"].items():
+        lo, hi = r["ci95"]
+        lines.append(f"| {name} | {100 * r['a']:.1f} % | {100 * r['b']:.1f} % | "
+                     f"{100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] | "
+                     f"{r['episodes_b_higher']} / {r['episodes_a_higher']} | {r['p_value']:.3g} | "
+                     f"{'significant' if r['significant'] else 'not significant'} at {ALPHA:g} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,90 @@
+"""`sitl compare`: two self-play runs paired episode by episode."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sitl.experiments.compare import CompareError, compare, sign_test, table
+
+
+def run(folder, outcomes, seed=71, planner="sorts", nmac=()):
+    """A run folder whose episode k has agents with outcomes[k] (s = success, t = timeout, l = los)."""
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(json.dumps({"planner": planner, "world": "kinematic", "seed": seed}))
+    lines = []
+    for k, row in enumerate(outcomes):
+        agents = [{"id": f"A{i + 1}", "outcome": {"s": "success", "t": "timeout", "l": "los"}[c], "los": c == "l",
+                   "nmac": (k, i) in nmac} for i, c in enumerate(row)]
+        lines.append(json.dumps({"episode": k, "seed": seed, "agents": agents}))
+    (folder / "episodes.jsonl").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def test_the_sign_test_is_exact():
+    assert sign_test(0, 0) == 1.0
+    assert sign_test(5, 5) == 1.0
+    assert sign_test(10, 0) == pytest.approx(2 / 1024)
+    assert sign_test(0, 6) == pytest.approx(2 / 64)
+    assert sign_test(7, 3) == pytest.approx(2 * (1 + 10 + 45 + 120) / 1024)
+
+
+def test_the_same_run_twice_is_no_difference(tmp_path):
+    a = run(tmp_path / "a", ["ss", "st", "ls"] * 5)
+    r = compare(a, a)
+    s = r["rates"]["success"]
+    assert s["difference"] == 0 and s["ci95"] == [0, 0] and s["p_value"] == 1.0 and not s["significant"]
+    assert r["episodes"] == 15 and r["agent_flights"] == 30
+
+
+def test_a_planner_that_loses_an_agent_in_ten_of_twenty_episodes_is_significantly_worse(tmp_path):
+    a = run(tmp_path / "a", ["ss"] * 20)
+    b = run(tmp_path / "b", ["st"] * 10 + ["ss"] * 10, planner="ablation", nmac={(0, 1), (3, 1)})
+    r = compare(a, b, seed=3)
+    s = r["rates"]["success"]
+    assert s["a"] == 1.0 and s["b"] == 0.75 and s["difference"] == -0.25
+    assert s["ci95"][0] < -0.25 < s["ci95"][1] < 0, "the interval excludes no difference"
+    assert s["episodes_a_higher"] == 10 and s["episodes_b_higher"] == 0
+    assert s["p_value"] == pytest.approx(2 / 1024, abs=1e-4) and s["significant"]
+    n = r["rates"]["nmac"]
+    assert n["b"] == 0.05 and n["p_value"] == 0.5 and not n["significant"], "two episodes prove little"
+    text = table(r)
+    assert "| success | 100.0 % | 75.0 % | -25.0 [" in text and "significant at 0.05" in text
+    assert "20 paired episodes" in text
+
+
+def test_only_the_episodes_both_flew_are_paired_and_a_cut_last_line_is_skipped(tmp_path):
+    a = run(tmp_path / "a", ["ss"] * 10)
+    b = run(tmp_path / "b", ["ss"] * 6)
+    with (b / "episodes.jsonl").open("a") as fh:
+        fh.write('{"episode": 6, "seed": 71, "age')
+    assert compare(a, b)["episodes"] == 6
+
+
+def test_runs_that_cannot_be_paired_are_refused(tmp_path):
+    a = run(tmp_path / "a", ["ss"] * 4)
+    with pytest.raises(CompareError, match="different seeds"):
+        compare(a, run(tmp_path / "b", ["ss"] * 4, seed=72))
+    with pytest.raises(CompareError, match="2 agents in one run, 3 in the other"):
+        compare(a, run(tmp_path / "c", ["sss"] * 4))
+    with pytest.raises(CompareError, match="not a self-play run"):
+        compare(a, tmp_path / "nowhere")
+    bad = run(tmp_path / "d", ["ss"] * 4)
+    (bad / "episodes.jsonl").write_text("not json\n{}\n")
+    with pytest.raises(CompareError, match="line 1 is not JSON"):
+        compare(a, bad)
+
+
+def test_the_command_prints_the_table_and_refuses_bad_input_in_one_line(tmp_path):
+    a = run(tmp_path / "a", ["ss"] * 4)
+    b = run(tmp_path / "b", ["st"] * 4)
+    r = subprocess.run([sys.executable, "-m", "sitl.cli", "compare", str(a), str(b), "--out", str(tmp_path / "c.md")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "| success | 100.0 % | 50.0 % |" in r.stdout and (tmp_path / "c.md").exists()
+    assert json.loads((tmp_path / "c.json").read_text())["rates"]["success"]["episodes_a_higher"] == 4
+    r = subprocess.run([sys.executable, "-m", "sitl.cli", "compare", str(a), str(tmp_path / "x")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "not a self-play run" in r.stderr and "Traceback" not in r.stderr
