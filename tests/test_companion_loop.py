@@ -157,7 +157,8 @@ class FakeLink:
 
     def upload_mission(self, items):
         self.mission = items
-        self.mission_state = "done"
+        self.uploads = getattr(self, "uploads", 0) + 1
+        self.mission_state = "failed" if self.uploads <= getattr(self, "failing_uploads", 0) else "done"
 
     def reconnect(self):
         self.reconnects += 1
@@ -556,3 +557,13 @@ def test_a_restart_during_the_auto_landing_watches_the_final_without_a_new_missi
     assert loop.state is State.LANDING and loop.pilot.handed_over
     assert not hasattr(link, "mission"), "the mission on board is being flown: not replaced"
     assert link.modes_asked == []
+
+
+def test_a_landing_mission_lost_on_the_link_is_uploaded_again_at_once(airport, rules, ctx):
+    """Not only at the handover, where a failed upload would cost the approach."""
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    link.failing_uploads = 2
+    fly(loop, link, 5)
+    assert link.uploads == 3 and link.mission_state == "done" and loop.mission_retries == 2
+    events = [r["what"] for r in records if r["type"] == "event"]
+    assert events.count("landing mission upload failed: uploading it again") == 2

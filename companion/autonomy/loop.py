@@ -167,6 +167,7 @@ class CompanionLoop:
         self.decisions = 0
         self.fallbacks = 0
         self.handover_failures = 0
+        self.mission_retries = 0                  # landing-mission uploads tried again after a failure
         self.tick_to_targets_ms: list[float] = []   # per decision: vehicle tick in -> its targets out
         self._mode_seen: str | None = None
         self._connected_tick: float | None = None     # the first vehicle second heard since connecting
@@ -464,6 +465,11 @@ class CompanionLoop:
         if step.hand_over:
             self._hand_over(t)
             return
+        if self.link.mission_state == "failed":
+            # lost on a bad link: again now, not on the short final where it is needed
+            self.mission_retries += 1
+            self.emit({"type": "event", "t": t, "what": "landing mission upload failed: uploading it again"})
+            self.link.upload_mission(landing_mission(self.airport, self.runway, self.approach))
         targets = step.targets or self.last_targets
         if targets is not None:
             self.link.send_targets(targets)
