@@ -567,3 +567,21 @@ def test_a_landing_mission_lost_on_the_link_is_uploaded_again_at_once(airport, r
     assert link.uploads == 3 and link.mission_state == "done" and loop.mission_retries == 2
     events = [r["what"] for r in records if r["type"] == "event"]
     assert events.count("landing mission upload failed: uploading it again") == 2
+
+
+def test_the_watchdogs_loiter_just_after_a_restart_in_guided_is_not_a_pilots(airport, rules, ctx):
+    """Restarted while the vehicle was still in GUIDED, its companion-loss
+    watchdog (tripped by the killed process's silence) switches to LOITER a
+    second later: GUIDED again, not STANDBY. Later, a LOITER is a pilot's."""
+    from companion.autonomy.loop import PreviousFlight
+    loop, link, records = restarted(airport, rules, ctx, PreviousFlight("x", "FLYING", "26", 90.0), "GUIDED")
+    fly(loop, link, 5)
+    assert loop.state is State.FLYING and link.modes_asked == []
+    link.mode = "LOITER"                       # the watchdog
+    fly(loop, link, 2)
+    assert loop.state is State.FLYING and link.modes_asked == ["GUIDED"]
+    assert any("watchdog" in r["what"] for r in records if r["type"] == "event")
+    fly(loop, link, 20)
+    link.mode = "LOITER"                       # now someone else's
+    fly(loop, link, 2)
+    assert loop.state is State.STANDBY

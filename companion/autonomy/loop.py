@@ -120,6 +120,7 @@ class LoopConfig:
     after_link_loss: str = "resume"      # "resume" | "standby"
     after_restart: str = "resume"        # "resume" | "standby": a killed companion's flight picked up
     restart_window_s: float = 600.0      # vehicle s: a previous flight's last second at most this long ago
+    restart_grace_s: float = 10.0        # vehicle s after resuming in GUIDED: the watchdog's LOITER may still come
     resume_from: tuple[str, ...] = ("LOITER",)   # the holding mode a companion-loss watchdog uses
     runway: str | None = None            # None: the runway the wind favours, chosen at engagement
     heartbeat_timeout_s: float = 3.0     # wall s without the autopilot's heartbeat: link lost
@@ -151,6 +152,7 @@ class CompanionLoop:
         self.emit = emit
         self.own_id = own_id
         self.previous = previous                  # a killed companion's flight, decided at engagement
+        self._resumed_in_guided_at: float | None = None   # a restart picked up in GUIDED, at this second
         self.state = State.CONNECTING
         self.failsafe: str | None = None          # why, while in FAILSAFE
         self.failsafe_kind: str | None = None     # "link" | "ownship" | "clock"
@@ -343,7 +345,7 @@ class CompanionLoop:
                   and self.clock() - wall > self._answer_wall_s()):
                 self.expect_mode = None
                 self._mode_not_reached(name, mode, t)
-            elif (self.state in (State.FLYING, State.LANDING)
+            elif (t > since and self.state in (State.FLYING, State.LANDING)
                   and ML.MAV_CMD_DO_SET_MODE not in self.link.commander.pending):
                 # every try lost on a bad link: ask again while waiting (a pilot's change of mode
                 # meanwhile has already put us in STANDBY, so this never fights one)
@@ -371,6 +373,15 @@ class CompanionLoop:
         ours = self.expect_mode is not None and self.expect_mode[0] == new
         self.emit({"type": "mode", "t": self.t, "from": old, "to": new, "by": "companion" if ours else "vehicle"})
         if ours:
+            return
+        resumed, self._resumed_in_guided_at = self._resumed_in_guided_at, None
+        if (resumed is not None and self.state is State.FLYING and new in self.config.resume_from
+                and self.t is not None and self.t - resumed <= self.config.restart_grace_s):
+            # the vehicle's companion-loss watchdog, tripped by the killed process's silence just
+            # as this one took over: the hold it was meant to be, so GUIDED again
+            self.emit({"type": "event", "t": self.t, "what": f"{new} right after the restart: the vehicle's "
+                                                               "companion-loss watchdog; GUIDED again"})
+            self._ask_mode("GUIDED")
             return
         if self.state in (State.FLYING, State.LANDING):
             self._go(State.STANDBY, f"mode changed {old} -> {new}, not by the companion")
@@ -433,6 +444,8 @@ class CompanionLoop:
             self.emit(dict(record, action="resume"))
             if mode != "GUIDED":
                 self._ask_mode("GUIDED")
+            else:                                  # its watchdog may not have tripped yet
+                self._resumed_in_guided_at = t
             self._go(State.FLYING, f"restarted mid-flight, the vehicle in {mode}: resuming, "
                                    f"runway {self.runway.ident}")
         else:
