@@ -419,7 +419,10 @@ def test_m_companion_killed_mid_flight_and_started_again(tmp_path, costmap_file)
     f.wait_for("five decisions", lambda r: r["type"] == "decision" and r["t"] >= 80)
     f.companion.send_signal(signal.SIGKILL)
     f.companion.wait(10)
-    time.sleep(3.0)                 # ~24 vehicle s: the 5-s watchdog has tripped
+    end = time.monotonic() + 60      # the SITL flies on; its 5-s watchdog trips (both clocks)
+    while "GUIDED -> LOITER" not in (tmp_path / "sitl.out").read_text():
+        assert time.monotonic() < end, "the vehicle's guided watchdog never tripped"
+        time.sleep(0.1)
     f.restart_companion(tmp_path / "logs" / "second")
     r = f.finish()
 
