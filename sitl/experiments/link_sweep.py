@@ -34,7 +34,8 @@ class LinkCase:
     duplicate: float = 0.0
     reorder: float = 0.0
     outage_s: float = 0.0          # wall seconds of silence both ways ...
-    outage_every_s: float = 0.0    # ... every this many wall seconds (from the first)
+    outage_every_s: float = 0.0    # ... every this many wall seconds ...
+    outage_first_s: float = 0.0    # ... the first this long after the start
 
     def impairment(self, speedup: float, seed: int) -> Impairment:
         return Impairment(self.loss, self.delay_s / speedup, self.jitter_s / speedup, self.duplicate,
@@ -48,7 +49,7 @@ CASES = (
     LinkCase("500 ms delay, 100 ms jitter", delay_s=0.5, jitter_s=0.1),
     LinkCase("30 % loss + 500 ms delay", loss=0.30, delay_s=0.5, jitter_s=0.1),
     LinkCase("5 % duplicated, 5 % reordered", duplicate=0.05, reorder=0.05),
-    LinkCase("10-s outage every 60 s", outage_s=10.0, outage_every_s=60.0),
+    LinkCase("10-s outage every 40 s", outage_s=10.0, outage_every_s=40.0, outage_first_s=20.0),
 )
 
 
@@ -67,11 +68,13 @@ def fly_once(case: LinkCase, scenario: Path, seed: int, speedup: float, out: Pat
                                  "--endpoint", f"udpout:127.0.0.1:{relay.listen_port}"],
                                 stdout=log, stderr=subprocess.STDOUT)
     wall0 = time.monotonic()
-    next_cut = wall0 + case.outage_every_s if case.outage_s else None
+    outages = 0
+    next_cut = wall0 + case.outage_first_s if case.outage_s else None
     try:
         while comp.running and sitl.poll() is None and time.monotonic() - wall0 < max_wall_s:
             if next_cut is not None and time.monotonic() >= next_cut:
                 relay.cut(case.outage_s)
+                outages += 1
                 next_cut += case.outage_every_s
             time.sleep(0.1)
     finally:
@@ -100,6 +103,7 @@ def fly_once(case: LinkCase, scenario: Path, seed: int, speedup: float, out: Pat
             "unanswered": sum((c.get("commands") or {}).get("timeouts", {}).values()),
             "lost": stats.lost_to_companion + stats.lost_to_vehicle,
             "dropped_in_outages": stats.dropped_to_companion + stats.dropped_to_vehicle,
+            "outages": outages,
             "wall_s": round(time.monotonic() - wall0, 1)}
 
 
@@ -118,7 +122,7 @@ def sweep(cases, scenario: Path, seeds: list[int], speedup: float, out: Path, co
 
 def table(flights: list[dict], speedup: float) -> str:
     lines = ["| link | flights | landed [95 %] | closest approach (worst flight) | LoS / NMAC s | "
-             "go-arounds | failsafes | watchdog trips | commands unanswered |",
+             "go-arounds | outages, failsafes | watchdog trips | commands unanswered |",
              "|---|---|---|---|---|---|---|---|---|"]
     for name in dict.fromkeys(f["case"] for f in flights):
         fs = [f for f in flights if f["case"] == name]
@@ -129,10 +133,10 @@ def table(flights: list[dict], speedup: float) -> str:
         if not seps:
             lines.append(f"| {name} | {n} | {rate} | - | - | - | - | - | - |")
             continue
-        total = {key: sum(f[key] or 0 for f in fs) for key in
-                 ("los_s", "nmac_s", "go_arounds", "failsafes", "watchdog_trips", "unanswered")}
+        total = {key: sum(f.get(key) or 0 for f in fs) for key in
+                 ("los_s", "nmac_s", "go_arounds", "outages", "failsafes", "watchdog_trips", "unanswered")}
         lines.append(f"| {name} | {n} | {rate} | {min(seps):.0f} m | {total['los_s']} / {total['nmac_s']} | "
-                     f"{total['go_arounds']} | {total['failsafes']} | {total['watchdog_trips']} | "
+                     f"{total['go_arounds']} | {total['outages']}, {total['failsafes']} | {total['watchdog_trips']} | "
                      f"{total['unanswered']} |")
     lines.append(f"\nThe SITL paced at {speedup:g}x real time, no lockstep; delays are vehicle time, outages wall time.")
     return "\n".join(lines) + "\n"
