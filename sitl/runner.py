@@ -10,6 +10,7 @@ from pathlib import Path
 from sitl.clock import ClockConfig
 from sitl.scenario import load_scenario
 from sitl.simulation import Simulation
+from sitl.traffic.crowd import MAX_CROWD
 
 log = logging.getLogger("sitl")
 
@@ -61,8 +62,8 @@ def run_scenario(args) -> int:
         scenario = replace(scenario, seed=seed)
     crowd = getattr(args, "crowd", None)
     if crowd is not None:
-        if not 0 <= crowd <= 500:
-            raise ValueError(f"--crowd must be within 0..500 aircraft, got {crowd}")
+        if not 0 <= crowd <= MAX_CROWD:
+            raise ValueError(f"--crowd must be within 0..{MAX_CROWD} aircraft, got {crowd}")
         scenario = replace(scenario, crowd=replace(scenario.crowd, aircraft=crowd))
     out = args.out or Path("runs") / "sitl" / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     clock = clock_from_args(args)

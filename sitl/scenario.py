@@ -21,7 +21,7 @@ from companion.config import Section, load_toml, params_path, resolve
 from companion.geo import wind_vector
 
 from sitl.mavlink.adsb import AdsbConfig
-from sitl.traffic.crowd import CrowdConfig
+from sitl.traffic.crowd import MAX_CROWD, CrowdConfig
 from sitl.vehicle.aircraft_params import AircraftParams
 
 CONTROLLERS = ("mavlink", "pattern", "sorts")
@@ -102,7 +102,7 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
                       a.number("dropout", 0.0, min=0, max=0.95))
     a.done()
     c = cfg.section("crowd", required=False)
-    crowd = CrowdConfig(c.integer("aircraft", 0, min=0, max=500), c.number("inner_nm", 3.0, min=0, max=50),
+    crowd = CrowdConfig(c.integer("aircraft", 0, min=0, max=MAX_CROWD), c.number("inner_nm", 3.0, min=0, max=50),
                         c.number("outer_nm", 10.0, min=0.5, max=60),
                         c.range("altitude_ft", [4000, 8000], min=-1000),
                         c.number("orbit_radius_m", 1500, min=200, max=20000),

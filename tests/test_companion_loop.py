@@ -37,6 +37,7 @@ class Clock:
 class FakeCommander:
     def __init__(self):
         self.limits = AutopilotLimits()
+        self.ack_timeout_s, self.retries = 0.3, 2     # a whole retry cycle under the 2-s wall timeout
         self.refusals_in_a_row = 0
         self.last_refusal = None
         self.last_ack = None
@@ -567,6 +568,24 @@ def test_a_landing_mission_lost_on_the_link_is_uploaded_again_at_once(airport, r
     assert link.uploads == 3 and link.mission_state == "done" and loop.mission_retries == 2
     events = [r["what"] for r in records if r["type"] == "event"]
     assert events.count("landing mission upload failed: uploading it again") == 2
+
+
+def test_the_watchdogs_loiter_just_after_the_link_comes_back_in_guided_is_not_a_pilots(airport, rules, ctx):
+    """The link back before the vehicle's watchdog tripped (still GUIDED), and
+    the watchdog's LOITER a second later: GUIDED again, not STANDBY."""
+    loop, link, records = make(airport, rules, ctx, arrival(airport), LoopConfig(after_link_loss="resume"))
+    fly(loop, link, 10)
+    link.alive = False
+    for _ in range(4):
+        link.clock.now += 1.0
+        loop.step(0)
+    assert loop.state is State.FAILSAFE
+    link.alive = True
+    fly(loop, link, 2)
+    assert loop.state is State.FLYING
+    link.mode = "LOITER"
+    fly(loop, link, 2)
+    assert loop.state is State.FLYING and link.modes_asked == ["GUIDED"]
 
 
 def test_the_watchdogs_loiter_just_after_a_restart_in_guided_is_not_a_pilots(airport, rules, ctx):

@@ -58,7 +58,7 @@ class CompanionConfig:
         after = en.string("after_link_loss", "resume", choices=("resume", "standby"))
         after_restart = en.string("after_restart", "resume", choices=("resume", "standby"))
         restart_window = en.number("restart_window_s", 600, min=10, max=86400)
-        restart_grace = en.number("restart_grace_s", 10, min=0, max=120)
+        watchdog_grace = en.number("watchdog_grace_s", 10, min=0, max=120)
         resume_from = tuple(en.strings("resume_from_modes", ["LOITER"], choices=tuple(PLANE_MODES)))
         refusals = en.integer("refusals_to_standby", 3, min=1, max=100)
         mode_timeout = en.number("mode_change_timeout_s", 5.0, min=0.5, max=120)
@@ -120,7 +120,7 @@ class CompanionConfig:
         cfg.done()
 
         loop = LoopConfig(engage=engage, after_link_loss=after, after_restart=after_restart,
-                          restart_window_s=restart_window, restart_grace_s=restart_grace,
+                          restart_window_s=restart_window, watchdog_grace_s=watchdog_grace,
                           resume_from=resume_from,
                           runway=None if runway == "auto" else runway,
                           heartbeat_timeout_s=hb, reconnect_after_s=reconnect, ownship_stale_s=stale,

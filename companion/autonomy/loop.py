@@ -120,7 +120,8 @@ class LoopConfig:
     after_link_loss: str = "resume"      # "resume" | "standby"
     after_restart: str = "resume"        # "resume" | "standby": a killed companion's flight picked up
     restart_window_s: float = 600.0      # vehicle s: a previous flight's last second at most this long ago
-    restart_grace_s: float = 10.0        # vehicle s after resuming in GUIDED: the watchdog's LOITER may still come
+    watchdog_grace_s: float = 10.0       # vehicle s after coming back (link, restart) to a vehicle still in
+                                         # GUIDED: its companion-loss watchdog's LOITER may still come
     resume_from: tuple[str, ...] = ("LOITER",)   # the holding mode a companion-loss watchdog uses
     runway: str | None = None            # None: the runway the wind favours, chosen at engagement
     heartbeat_timeout_s: float = 3.0     # wall s without the autopilot's heartbeat: link lost
@@ -152,7 +153,7 @@ class CompanionLoop:
         self.emit = emit
         self.own_id = own_id
         self.previous = previous                  # a killed companion's flight, decided at engagement
-        self._resumed_in_guided_at: float | None = None   # a restart picked up in GUIDED, at this second
+        self._back_in_guided_at: float | None = None  # came back (link, restart) to GUIDED, at this second
         self.state = State.CONNECTING
         self.failsafe: str | None = None          # why, while in FAILSAFE
         self.failsafe_kind: str | None = None     # "link" | "ownship" | "clock"
@@ -255,6 +256,8 @@ class CompanionLoop:
         self.emit({"type": "failsafe", "t": self.t, "what": self.failsafe, "active": False})
         self.failsafe = self.failsafe_kind = None
         if was is State.FLYING and mode == "GUIDED":
+            if kind == "link" and self.config.after_link_loss == "resume":
+                self._back_in_guided_at = self.t      # the watchdog may not have tripped yet
             self._resume_flying(f"{why}, still in GUIDED")
         elif was is State.LANDING and mode == "AUTO":
             self._go(State.LANDING, f"{why}, still landing")
@@ -313,8 +316,7 @@ class CompanionLoop:
         whole retry cycles of the commander, so a lossy link gets every try
         and one more request before the companion gives up."""
         c = self.link.commander
-        cycle = getattr(c, "ack_timeout_s", 0.0) * (getattr(c, "retries", 0) + 1)
-        return max(self.config.mode_change_timeout_wall_s, 2.0 * cycle)
+        return max(self.config.mode_change_timeout_wall_s, 2.0 * c.ack_timeout_s * (c.retries + 1))
 
     def _ask_mode(self, name: str) -> None:
         self.link.set_mode(name)
@@ -374,12 +376,12 @@ class CompanionLoop:
         self.emit({"type": "mode", "t": self.t, "from": old, "to": new, "by": "companion" if ours else "vehicle"})
         if ours:
             return
-        resumed, self._resumed_in_guided_at = self._resumed_in_guided_at, None
-        if (resumed is not None and self.state is State.FLYING and new in self.config.resume_from
-                and self.t is not None and self.t - resumed <= self.config.restart_grace_s):
-            # the vehicle's companion-loss watchdog, tripped by the killed process's silence just
-            # as this one took over: the hold it was meant to be, so GUIDED again
-            self.emit({"type": "event", "t": self.t, "what": f"{new} right after the restart: the vehicle's "
+        back, self._back_in_guided_at = self._back_in_guided_at, None
+        if (back is not None and self.state is State.FLYING and new in self.config.resume_from
+                and self.t is not None and self.t - back <= self.config.watchdog_grace_s):
+            # the vehicle's companion-loss watchdog, tripped by the silence (a lost link, a killed
+            # process) just as the companion came back: the hold it was meant to be, so GUIDED again
+            self.emit({"type": "event", "t": self.t, "what": f"{new} just after coming back: the vehicle's "
                                                                "companion-loss watchdog; GUIDED again"})
             self._ask_mode("GUIDED")
             return
@@ -445,7 +447,7 @@ class CompanionLoop:
             if mode != "GUIDED":
                 self._ask_mode("GUIDED")
             else:                                  # its watchdog may not have tripped yet
-                self._resumed_in_guided_at = t
+                self._back_in_guided_at = t
             self._go(State.FLYING, f"restarted mid-flight, the vehicle in {mode}: resuming, "
                                    f"runway {self.runway.ident}")
         else:

@@ -83,7 +83,7 @@ class AdsbReceiver:
             due = self._next_squitter[ident] = t + self.rng.uniform(0, period)
             self._next_sample[ident] = due
         samples = self._samples.setdefault(ident, deque())
-        while t >= self._next_sample[ident] - self.config.latency_s - 1e-9 and self._next_sample[ident] <= t + 60:
+        while t >= self._next_sample[ident] - self.config.latency_s - 1e-9:
             samples.append((self._next_sample[ident], report() if callable(report) else report))
             self._next_sample[ident] += period
         if t >= due:

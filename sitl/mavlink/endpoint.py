@@ -395,26 +395,33 @@ class VehicleEndpoint:
         """A ground station's fly-to (MAVProxy's `guided LAT LON ALT`): to the
         point, then loiter there; GUIDED entered first if the flags ask."""
         ap = self.vehicle.autopilot
-        if not _finite(p[1], p[4], p[5], p[6]) or not (-90 <= p[4] / 1e7 <= 90 and -180 <= p[5] / 1e7 <= 180):
-            return DENIED
-        alt = self._altitude_msl(frame, p[6])
-        if alt is None:
+        point = self._fly_to_point(p[4] / 1e7, p[5] / 1e7, frame, p[6])
+        if not _finite(p[1]) or point is None:
             return DENIED
         if ap.mode != "GUIDED":
             if not int(p[1]) & ML.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE or not ap.set_mode("GUIDED", self.vehicle.sample):
                 return FAILED
-        ap.guide_to(*ap.local_of(p[4] / 1e7, p[5] / 1e7), alt, self.now)
+        ap.guide_to(*point, self.now)
         return ACCEPTED
 
     def _guided_waypoint(self, msg, peer, scale: float) -> None:
         """A MISSION_ITEM with current = 2 (a fly-to the older way): in GUIDED only, as ArduPlane."""
         ap = self.vehicle.autopilot
-        alt = self._altitude_msl(msg.frame, msg.z)
-        ok = (ap.mode == "GUIDED" and msg.command == NAV_WAYPOINT and alt is not None and _finite(msg.x, msg.y)
-              and -90 <= msg.x / scale <= 90 and -180 <= msg.y / scale <= 180)
+        point = self._fly_to_point(msg.x / scale, msg.y / scale, msg.frame, msg.z)
+        ok = ap.mode == "GUIDED" and msg.command == NAV_WAYPOINT and point is not None
         if ok:
-            ap.guide_to(*ap.local_of(msg.x / scale, msg.y / scale), alt, self.now)
+            ap.guide_to(*point, self.now)
         self.mav.mission_ack_send(peer[0], peer[1], ML.MAV_MISSION_ACCEPTED if ok else ML.MAV_MISSION_ERROR, 0)
+
+    def _fly_to_point(self, lat: float, lon: float, frame: int, z: float):
+        """A fly-to's (east, north, altitude MSL): None if not finite, off the
+        globe, in a frame not flown, or not at least 30 m above the field."""
+        if not _finite(lat, lon, z) or not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            return None
+        alt = self._in_frame(frame, z)
+        if alt is None or not self._home[2] + 30.0 <= alt <= 15000.0:
+            return None
+        return (*self.vehicle.autopilot.local_of(lat, lon), alt)
 
     def _in_frame(self, frame: int, z: float) -> float | None:
         """An altitude given in a command's frame, as m MSL (None: a frame not flown)."""
@@ -423,12 +430,6 @@ class VehicleEndpoint:
         if frame in (ML.MAV_FRAME_GLOBAL, ML.MAV_FRAME_GLOBAL_INT):
             return z
         return None
-
-    def _altitude_msl(self, frame: int, z: float) -> float | None:
-        """A fly-to's altitude as m MSL: None if not finite, in a frame not
-        flown, or not at least 30 m above the field."""
-        alt = self._in_frame(frame, z) if _finite(z) else None
-        return alt if alt is not None and self._home[2] + 30.0 <= alt <= 15000.0 else None
 
     def _cmd_COMPONENT_ARM_DISARM(self, frame, p, peer) -> int:
         if not _finite(p[0], p[1]):

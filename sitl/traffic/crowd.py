@@ -22,6 +22,7 @@ from companion.types import AircraftState, GuidedTargets
 from sitl.vehicle.kinematic import KinematicAircraft
 
 G = 9.80665
+MAX_CROWD = 500            # aircraft: kinematic and cheap, but every receiver hears each once a second
 
 
 @dataclass(frozen=True)
