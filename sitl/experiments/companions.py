@@ -16,15 +16,17 @@ from companion.app.records import RecordsError, read_records
 from companion.link.mavlink import free_udp_port  # noqa: F401  (the mavlink world's ports)
 
 
+MAX_WALL_S = 3600              # a companion left behind (its parent killed) ends on its own
+
+
 class CompanionProcess:
-    MAX_WALL_S = 3600          # a companion left behind (its parent killed) ends on its own
 
     def __init__(self, port: int, log_dir: Path, costmap: Path | None = None, params: Path | None = None,
-                 config: Path | None = None, planner: str | None = None):
+                 config: Path | None = None, planner: str | None = None, max_wall_s: float = MAX_WALL_S):
         self.port = port
         self.log_dir = Path(log_dir)
         self.cmd = [sys.executable, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{port}",
-                    "--log-dir", str(self.log_dir), "--exit-when-landed", "--max-wall", str(self.MAX_WALL_S)]
+                    "--log-dir", str(self.log_dir), "--exit-when-landed", "--max-wall", str(int(max_wall_s))]
         for flag, value in (("--costmap", costmap), ("--params", params), ("--config", config),
                             ("--planner", planner)):
             if value is not None:

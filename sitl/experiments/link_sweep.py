@@ -59,8 +59,7 @@ def fly_once(case: LinkCase, scenario: Path, seed: int, speedup: float, out: Pat
     companion_port = free_udp_port()
     relay = UdpRelay(free_udp_port(), companion_port).start()
     relay.impair(case.impairment(speedup, seed))
-    comp = CompanionProcess(companion_port, out / "companion", costmap=costmap)
-    comp.cmd[comp.cmd.index("--max-wall") + 1] = str(int(max_wall_s))
+    comp = CompanionProcess(companion_port, out / "companion", costmap=costmap, max_wall_s=max_wall_s)
     comp.start()
     with (out / "sitl.out").open("w") as log:
         sitl = subprocess.Popen([sys.executable, "-m", "sitl.cli", "run", "--scenario", str(scenario),

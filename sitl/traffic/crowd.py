@@ -21,7 +21,6 @@ from companion.sorts.separation import SeparationVolume
 from companion.types import AircraftState, GuidedTargets
 from sitl.vehicle.kinematic import KinematicAircraft
 
-G = 9.80665
 MAX_CROWD = 500            # aircraft: kinematic and cheap, but every receiver hears each once a second
 
 
