@@ -25,6 +25,7 @@ from sitl.experiments.config import DEFAULT_SELFPLAY, SelfPlayConfig
 from sitl.vehicle.aircraft_params import DEFAULT_AIRCRAFT, AircraftParams
 from sitl.scenario import DEFAULT_SCENARIO
 from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig
+from sitl.experiments.compare import attach_versus_sorts
 from sitl.experiments.report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
 from sitl.experiments.selfplay import Setup, now, pair_summary, run_episodes, summarise
 
@@ -253,7 +254,7 @@ def cmd_selfplay(args) -> int:
     single = len(runs) == 1
     if any(p in ("sorts", "ablation") for p in (args.mix or args.planner)):
         make_social(params, airport)          # fail now, with a clear message, if weights are missing
-    summaries = []
+    summaries, episodes, outs = [], [], []
     for planner, agents in runs:
         tag = planner if planner == "pattern" else f"{planner}-{params.social_model}"
         out = args.out if single else args.out / f"{tag}_{agents}"
@@ -275,6 +276,8 @@ def cmd_selfplay(args) -> int:
             results = run_episodes(setup, agents, args.episodes, args.seed, args.jobs, bar.update)
         summary = _run_summary(results, setup, agents, args, params, now() - t0)
         summaries.append(summary)
+        episodes.append({ep["episode"]: ep for ep in results})
+        outs.append(out)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         with (out / "episodes.jsonl").open("w") as fh:
             for ep in results:
@@ -296,6 +299,11 @@ def cmd_selfplay(args) -> int:
             print(f"  pairs that lost separation: {los_pairs['by_pair']}; had to give way: "
                   f"{los_pairs['gives_way']}")
     if not single:
+        # each planner's difference from SoRTS on the same episodes, in its summary and the table
+        attach_versus_sorts(list(zip(summaries, episodes, strict=True)))
+        for out, summary in zip(outs, summaries, strict=True):
+            if "versus_sorts" in summary:
+                (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         (args.out / "table.md").write_text(table_markdown(summaries))
         print(f"table: {args.out / 'table.md'}")
     return 0
@@ -388,7 +396,8 @@ def cmd_compare(args) -> int:
 
 
 def cmd_table(args) -> int:
-    summaries = []
+    from sitl.experiments.compare import load_run
+    summaries, paired = [], []
     for p in args.summaries:
         f = p / "summary.json" if p.is_dir() else p
         try:
@@ -397,6 +406,9 @@ def cmd_table(args) -> int:
             raise ValueError(f"{f}: no such summary file") from None
         except json.JSONDecodeError as exc:
             raise ValueError(f"{f}: not valid JSON ({exc})") from None
+        if (f.parent / "episodes.jsonl").exists():     # a run folder: its episodes can be paired
+            paired.append((summaries[-1], load_run(f.parent)[1]))
+    attach_versus_sorts(paired)
     text = table_markdown(summaries)
     if args.out:
         args.out.write_text(text)

@@ -88,3 +88,25 @@ def test_the_command_prints_the_table_and_refuses_bad_input_in_one_line(tmp_path
     r = subprocess.run([sys.executable, "-m", "sitl.cli", "compare", str(a), str(tmp_path / "x")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "not a self-play run" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_table_notes_each_planners_difference_from_sorts_and_its_significance(tmp_path):
+    from sitl.experiments.compare import attach_versus_sorts, load_run
+    from sitl.experiments.report import table_markdown
+    base = {"world": "kinematic", "agents": 2, "episodes": 20, "agent_flights": 40, "timeout": 0.0, "offtrack": 0.0,
+            "ground": 0.0, "reference_error_km": 0.1, "los_300m": 0.0, "decision_ms_p50": 1.0,
+            "decision_ms_p99": 2.0, "los": 0.0, "nmac": 0.0}
+    runs = []
+    for name, rows, success in (("sorts", ["ss"] * 20, 1.0), ("ablation", ["st"] * 10 + ["ss"] * 10, 0.75),
+                                ("pattern", ["ss"] * 19 + ["st"], 0.975)):
+        folder = run(tmp_path / name, rows, planner=name)
+        summary = {**base, "planner": name, "seed": 71, "success": success,
+                   "social": "learned" if name != "pattern" else None}
+        runs.append((summary, load_run(folder)[1]))
+    attach_versus_sorts(runs)
+    assert "versus_sorts" not in runs[0][0]
+    ab, pa = runs[1][0]["versus_sorts"]["success"], runs[2][0]["versus_sorts"]["success"]
+    assert ab["difference"] == -0.25 and ab["significant"]
+    assert pa["difference"] == -0.025 and not pa["significant"], "one episode in twenty is noise"
+    text = table_markdown([s for s, _ in runs])
+    assert "| **-25.0 [" in text and "-2.5 [" in text and "**-2.5" not in text

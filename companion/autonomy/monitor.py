@@ -33,6 +33,7 @@ class PairCheck:
 class SeparationMonitor:
     volumes: tuple[SeparationVolume, ...]
     min_separation: dict[str, float] = field(default_factory=dict)   # per aircraft, m
+    pair_closest: dict[tuple[str, str], float] = field(default_factory=dict)   # per pair, m
     ever: dict[str, set[str]] = field(default_factory=dict)          # per aircraft: volumes ever entered
     seconds: Counter = field(default_factory=Counter)                # (aircraft, volume) -> intervals inside (any intruder)
     pair_intervals: Counter = field(default_factory=Counter)         # volume -> pair-intervals inside
@@ -62,6 +63,8 @@ class SeparationMonitor:
                 d = float(min_horizontal_distance(ta, tb))
                 for x in (a, b):
                     self.min_separation[x] = min(self.min_separation.get(x, math.inf), d)
+                key2 = (min(a, b), max(a, b))
+                self.pair_closest[key2] = min(self.pair_closest.get(key2, math.inf), d)
                 hit = frozenset(v.name for v in self.volumes if violates(ta, tb, v))
                 pair = (a, b)
                 for v in self.volumes:
@@ -94,6 +97,10 @@ class SeparationMonitor:
 
     def entered(self, ident: str, volume: str) -> bool:
         return volume in self.ever.get(ident, ())
+
+    def time_inside(self, ident: str, volume: str) -> int:
+        """Intervals (seconds, at 1 Hz) the aircraft spent inside `volume` of anyone."""
+        return int(self.seconds[(ident, volume)])
 
     def closest(self, ident: str) -> float | None:
         d = self.min_separation.get(ident)

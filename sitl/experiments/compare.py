@@ -64,6 +64,12 @@ def sign_test(wins: int, losses: int) -> float:
 def compare(a_dir: Path, b_dir: Path, resamples: int = 10000, seed: int = 0) -> dict:
     sa, ea = load_run(a_dir)
     sb, eb = load_run(b_dir)
+    return compare_episodes(sa, ea, sb, eb, _label(sa, a_dir), _label(sb, b_dir), resamples, seed)
+
+
+def compare_episodes(sa: dict, ea: dict[int, dict], sb: dict, eb: dict[int, dict], label_a: str, label_b: str,
+                     resamples: int = 10000, seed: int = 0) -> dict:
+    """The paired comparison of two runs held in memory (summary, episodes by number)."""
     if sa.get("seed") != sb.get("seed"):
         raise CompareError(f"the runs have different seeds ({sa.get('seed')} and {sb.get('seed')}): "
                            "their episodes are different situations")
@@ -75,7 +81,7 @@ def compare(a_dir: Path, b_dir: Path, resamples: int = 10000, seed: int = 0) -> 
             raise CompareError(f"episode {k}: {len(ea[k]['agents'])} agents in one run, "
                                f"{len(eb[k]['agents'])} in the other")
     rng = np.random.default_rng(seed)
-    out = {"a": _label(sa, a_dir), "b": _label(sb, b_dir), "seed": sa.get("seed"), "episodes": len(common),
+    out = {"a": label_a, "b": label_b, "seed": sa.get("seed"), "episodes": len(common),
            "agent_flights": sum(len(ea[k]["agents"]) for k in common), "rates": {}}
     picks = rng.integers(0, len(common), size=(resamples, len(common)))
     for name, hit in RATES.items():
@@ -92,6 +98,28 @@ def compare(a_dir: Path, b_dir: Path, resamples: int = 10000, seed: int = 0) -> 
                               "episodes_b_higher": wins, "episodes_a_higher": losses, "p_value": round(p, 4),
                               "significant": p < ALPHA}
     return out
+
+
+def attach_versus_sorts(runs: list[tuple[dict, dict[int, dict]]], resamples: int = 10000) -> None:
+    """Each run's paired difference from SoRTS (the learned model's row, or
+    else the first SoRTS row) of the same agent count, seed and world, kept
+    in its summary as `versus_sorts` (rates: the run minus SoRTS)."""
+    def key(s):
+        return s.get("agents"), s.get("seed"), s.get("world"), s.get("turbulence")
+    refs: dict = {}
+    for s, e in runs:
+        if s.get("planner") == "sorts" and not s.get("mix"):
+            if key(s) not in refs or s.get("social") == "learned":
+                refs[key(s)] = (s, e)
+    for s, e in runs:
+        ref = refs.get(key(s))
+        if ref is None or ref[0] is s or s.get("mix"):
+            continue
+        try:
+            r = compare_episodes(ref[0], ref[1], s, e, "sorts", s.get("planner", "?"), resamples)
+        except CompareError:
+            continue                   # not the same episodes: nothing to pair
+        s["versus_sorts"] = {"social": ref[0].get("social"), "episodes": r["episodes"], **r["rates"]}
 
 
 def _label(summary: dict, folder: Path) -> str:

@@ -8,6 +8,7 @@ from pathlib import Path
 from companion import units
 from companion.config import load_toml, params_path
 from companion.sorts.separation import SeparationVolume
+from companion.well_clear import TERMINAL
 
 DEFAULT_SELFPLAY = params_path("selfplay.toml")
 
@@ -26,6 +27,7 @@ class SelfPlayConfig:
     los: SeparationVolume
     los_wide: SeparationVolume
     nmac: SeparationVolume
+    wcv: SeparationVolume                 # well clear, DO-365's terminal-area values
     runway_occupancy_s: float
     source: str
 
@@ -50,6 +52,8 @@ class SelfPlayConfig:
             los_wide=SeparationVolume("los_300m", mt.number("los_wide_horizontal_m", required=True, min=1)),
             nmac=SeparationVolume("nmac", units.ft_to_m(mt.number("nmac_horizontal_ft", required=True, min=1)),
                                   units.ft_to_m(mt.number("nmac_vertical_ft", required=True, min=1))),
+            wcv=SeparationVolume("wcv", units.ft_to_m(mt.number("wcv_horizontal_ft", units.m_to_ft(TERMINAL.dmod), min=1)),
+                                 units.ft_to_m(mt.number("wcv_vertical_ft", units.m_to_ft(TERMINAL.zthr), min=1))),
             runway_occupancy_s=mt.number("runway_occupancy_s", 30.0, min=0),
             source=str(path),
         )

@@ -35,26 +35,20 @@ def table_markdown(summaries: list[dict]) -> str:
     lines = [
         "| # Agents | Algorithm | Success (↑%) | LS (↓%) | Timeout (↓%) | Offtrack (↓%) | "
         "Ground (↓%) | RE (km) | NMAC (%) | LoS 0.3 km (%) | Close landings (%) | p50 / p99 ms | "
-        "Paper S / LS / T / O / RE |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "Success − SoRTS [95 %], p | Paper S / LS / T / O / RE |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in rows:
         paper = None if s.get("mix") else PAPER.get((s["planner"], s["agents"]))
         ptxt = " / ".join(f"{v:g}" for v in paper) if paper else "-"
         re = "-" if s["reference_error_km"] is None else f"{s['reference_error_km']:.2f}"
-        label = PLANNER_LABELS.get(s["planner"], s["planner"])
-        if s.get("social"):
-            label += f" ({'CV' if s['social'] == 'cv' else s['social']})"
-        if s.get("mix"):
-            label += f", {s['agent_flights'] // max(s['episodes'], 1)} of mix {s['mix']}"
-        if s.get("turbulence") not in (None, "none"):
-            label += f", {s['turbulence']} turbulence"
+        label = _label(s)
         lines.append(
             f"| {s['agents']} | {label} | "
             f"{with_ci(s, 'success')} | {with_ci(s, 'los')} | {pct(s['timeout'])} | {pct(s['offtrack'])} | "
             f"{pct(s['ground'])} | {re} | {with_ci(s, 'nmac')} | {pct(s['los_300m'])} | "
             f"{pct(s.get('close_landings'))} | "
-            f"{_ms(s['decision_ms_p50'])} / {_ms(s['decision_ms_p99'])} | {ptxt} |")
+            f"{_ms(s['decision_ms_p50'])} / {_ms(s['decision_ms_p99'])} | {_versus(s)} | {ptxt} |")
     episodes = sorted({s["episodes"] for s in summaries})
     lines += ["",
               f"{'/'.join(map(str, episodes))} episodes per row, seed {summaries[0]['seed']}, "
@@ -65,8 +59,62 @@ def table_markdown(summaries: list[dict]) -> str:
               "and < 100 ft vertical. Close landings: crossed the threshold less than the runway "
               "occupancy time (30 s) after the previous landing. RE: mean distance from the executed path to the reference "
               "path over successful agents (the paper's RE is defined differently, so compare "
-              "trends, not values)."]
+              "trends, not values). Success − SoRTS: this row's success minus SoRTS's (learned "
+              "model) on the same episodes, the interval from a bootstrap over episodes and p from an "
+              "exact sign test over the episodes that differ; **bold** where p < 0.05."]
+    lines += ["", *aviation_table(rows)]
     return "\n".join(lines) + "\n"
+
+
+def _label(s: dict) -> str:
+    label = PLANNER_LABELS.get(s["planner"], s["planner"])
+    if s.get("social"):
+        label += f" ({'CV' if s['social'] == 'cv' else s['social']})"
+    if s.get("mix"):
+        label += f", {s['agent_flights'] // max(s['episodes'], 1)} of mix {s['mix']}"
+    if s.get("turbulence") not in (None, "none"):
+        label += f", {s['turbulence']} turbulence"
+    return label
+
+
+def _versus(s: dict) -> str:
+    v = s.get("versus_sorts", {}).get("success")
+    if v is None:
+        return "-"
+    lo, hi = v["ci95"]
+    text = f"{100 * v['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}], p {v['p_value']:.2g}"
+    return f"**{text}**" if v["significant"] else text
+
+
+def aviation_table(rows: list[dict]) -> list[str]:
+    """The same rows on the metrics aviation uses (summaries that have them)."""
+    rows = [s for s in rows if "wcv" in s]
+    if not rows:
+        return []
+
+    def num(x, fmt):
+        return "-" if x is None else format(x, fmt)
+    out = ["| # Agents | Algorithm | NMAC (%) | Well clear lost (%) | s in WCV / in LoS per agent | "
+           "Closest pair: min / p5 / median (m) | Flight time (median s) | Track / reference | "
+           "Go-arounds / 360s per agent |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for s in rows:
+        ci = s["ci95"]
+        pc = s["pair_closest_m"]
+        out.append(
+            f"| {s['agents']} | {_label(s)} | {100 * s['nmac']:.1f} [{100 * ci['nmac'][0]:.1f}, "
+            f"{100 * ci['nmac'][1]:.1f}] | {100 * s['wcv']:.1f} [{100 * ci['wcv'][0]:.1f}, {100 * ci['wcv'][1]:.1f}] | "
+            f"{s['wcv_s_per_agent']:.1f} / {s['los_s_per_agent']:.1f} | "
+            f"{num(pc['min'], '.0f')} / {num(pc['p5'], '.0f')} / {num(pc['p50'], '.0f')} | "
+            f"{num(s['flight_time_s_median'], '.0f')} | {num(s['track_ratio_mean'], '.3f')} | "
+            f"{s['go_arounds_per_agent']:.2f} / {s['orbits_per_agent']:.2f} |")
+    out += ["", "Rates over agents with their 95 % Wilson interval. NMAC: < 500 ft horizontal and < 100 ft "
+            "vertical. Well clear: DO-365's terminal-area volume (< 1500 ft horizontal and < 450 ft "
+            "vertical). Seconds inside the volume of anyone, per agent. Closest pair: each pair's closest "
+            "horizontal approach in the episode, over all pairs. Flight time, track length against the "
+            "reference path's (to the threshold) over the agents that landed; go-arounds and 360s over "
+            "all agents, a 360 being 340° of turn one way within 240 s of the track."]
+    return out
 
 
 def _ms(x) -> str:

@@ -29,6 +29,7 @@ from companion.sorts import PlannerParams, PlanningContext, make_planner
 from companion.sorts.costmap import CostMap
 
 from sitl.vehicle.aircraft_params import AircraftParams
+from sitl.experiments.metrics import count_orbits, reference_length, track_length
 from sitl.experiments.stats import wilson
 from sitl.experiments.companions import CompanionProcess, free_udp_port
 from sitl.traffic.controllers import MavlinkControlled, PlannedFlight, RolloutController, TrafficController
@@ -159,7 +160,7 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         records[ident].track.append(start.position.tolist())
 
     max_time = cfg.max_steps * params.primitives.duration
-    separation = SeparationMonitor((cfg.los, cfg.los_wide, cfg.nmac))
+    separation = SeparationMonitor((cfg.los, cfg.los_wide, cfg.nmac, cfg.wcv))
     separation.start({a.id: a.state.position for a in world.active()})
     before = {a.id: a.state.position for a in world.active()}
     def flying() -> bool:        # in the jsbsim world, landings are flown to the stop too
@@ -277,6 +278,8 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
         ref_err = float(np.mean(paths[ident].distance_to(track))) / 1000.0
         los = separation.entered(ident, cfg.los.name)
         closest = separation.closest(ident)
+        flown_km = track_length(rec.track) / 1000.0
+        reference_km = reference_length(paths[ident]) / 1000.0
         out_agents.append({
             "id": ident, "planner": rec.planner,
             "outcome": "los" if los else (rec.end or "timeout"), "end": rec.end,
@@ -284,6 +287,14 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
             "spawn_bearing_deg": rec.spawn_bearing_deg, "spawn_height_ft_agl": rec.spawn_height_ft_agl,
             "los": los, "los_300m": separation.entered(ident, cfg.los_wide.name),
             "nmac": separation.entered(ident, cfg.nmac.name),
+            "wcv": separation.entered(ident, cfg.wcv.name),
+            # seconds inside each volume of anyone (the monitor runs once a second)
+            "los_s": separation.time_inside(ident, cfg.los.name),
+            "wcv_s": separation.time_inside(ident, cfg.wcv.name),
+            "flight_time_s": rec.end_time if rec.end == "success" else None,
+            "track_km": round(flown_km, 3), "reference_km": round(reference_km, 3),
+            "track_ratio": round(flown_km / reference_km, 4) if rec.end == "success" and reference_km > 0 else None,
+            "orbits": count_orbits(rec.track, 1.0 if jsbsim else cfg.dt),
             "min_separation_m": None if closest is None else round(closest, 1),
             "steps": len(rec.decisions_ms), "reference_error_km": round(ref_err, 4),
             "threshold_height_ft": rec.threshold_height_ft, "landing_gap_s": gap.get(ident),
@@ -304,6 +315,7 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
             "reference": [[round(v, 1) for v in p] for p in paths[ident].points[::5].tolist()],
         })
     return {"episode": episode, "seed": seed, "runway": runway.ident,
+            "pair_closest_m": [[a, b, round(d, 1)] for (a, b), d in sorted(separation.pair_closest.items())],
             "wind_from_deg": round(math.degrees(wind_from) % 360, 1),
             "wind_kt": round(units.mps_to_kt(wind_speed), 1), "agents": out_agents}
 
@@ -434,8 +446,39 @@ def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s:
         "go_arounds": int(sum(a.get("go_arounds", 0) for a in recs)),
         "wall_s": round(wall_s, 1),
     })
+    summary.update(aviation_metrics(results, recs, frac))
     summary["ci95"] = intervals
     return summary
+
+
+def aviation_metrics(results: list[dict], recs: list[dict], frac) -> dict:
+    """Beside the paper's LoS, what aviation counts (older records without
+    them give None): well-clear violations (DO-365 terminal area) and the
+    time spent in them and in LoS, the closest approach of every pair, and
+    the efficiency of the flights that landed."""
+    n = max(len(recs), 1)
+    if not recs or "wcv" not in recs[0]:
+        return {}
+    ids = {a["id"] for a in recs}
+    pairs = np.array([d for ep in results for a, b, d in ep.get("pair_closest_m", [])
+                      if a in ids or b in ids], dtype=float)
+    landed = [a for a in recs if a["outcome"] == "success"]
+    times = [a["flight_time_s"] for a in landed if a.get("flight_time_s") is not None]
+    ratios = [a["track_ratio"] for a in landed if a.get("track_ratio") is not None]
+
+    def pct(q):
+        return round(float(np.percentile(pairs, q)), 1) if len(pairs) else None
+    return {
+        "wcv": frac("wcv", lambda a: a["wcv"]),
+        "wcv_s_per_agent": round(sum(a["wcv_s"] for a in recs) / n, 2),
+        "los_s_per_agent": round(sum(a["los_s"] for a in recs) / n, 2),
+        "pair_closest_m": {"pairs": int(len(pairs)), "min": pct(0), "p1": pct(1), "p5": pct(5),
+                           "p50": pct(50)},
+        "flight_time_s_median": round(float(np.median(times)), 1) if times else None,
+        "track_ratio_mean": round(float(np.mean(ratios)), 4) if ratios else None,
+        "go_arounds_per_agent": round(sum(a.get("go_arounds", 0) for a in recs) / n, 3),
+        "orbits_per_agent": round(sum(a.get("orbits", 0) for a in recs) / n, 3),
+    }
 
 
 def pair_summary(results: list[dict]) -> dict:
