@@ -24,13 +24,15 @@ from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
 from sitl.experiments.config import DEFAULT_SELFPLAY, SelfPlayConfig
 from sitl.vehicle.aircraft_params import DEFAULT_AIRCRAFT, AircraftParams
 from sitl.scenario import DEFAULT_SCENARIO
+from sitl.traffic.avoidance import DEFAULT_AVOIDANCE, AvoidanceParams
 from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig
 from sitl.experiments.compare import attach_versus_sorts
 from sitl.experiments.report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
-from sitl.experiments.selfplay import Setup, now, pair_summary, run_episodes, summarise
+from sitl.experiments.selfplay import PILOTS, Setup, now, pair_summary, run_episodes, summarise
 
 log = logging.getLogger("sitl")
-PLANNERS = ("sorts", "ablation", "pattern")
+PLANNERS = ("sorts", "ablation", "daa", *PILOTS)
+SOCIAL = ("sorts", "ablation")          # the planners that use the social module
 
 
 def _int_list(text: str, minimum: int = 1, what: str = "agent counts like 2 or 2-5 or 2,3") -> list[int]:
@@ -84,8 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     sp = sub.add_parser("selfplay", help="the paper's self-play experiment")
     sp.add_argument("--planner", type=_planner_list,
-                    help="sorts | ablation | pattern (rule-based pilots: the 'Human' row), "
-                         "or several comma-separated (default sorts)")
+                    help="sorts | ablation | daa (reference following with DO-365 DAA bands) | "
+                         "pattern (rule-based pilots: the 'Human' row) | pattern-avoid (the pilots with "
+                         "ArduPlane's ADS-B avoidance), or several comma-separated (default sorts)")
     sp.add_argument("--agents", type=_int_list, help="agents per episode: 2, 2-5 or 2,4 (default 2)")
     sp.add_argument("--mix", type=_mix, metavar="PLANNER:N,...",
                     help="mixed traffic in one episode, e.g. sorts:1,pattern:3 (A1 flown by SoRTS, "
@@ -114,6 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--config", type=Path, default=DEFAULT_SELFPLAY, help="experiment parameters")
     sp.add_argument("--costmap", type=Path, help="a cost map file (default: built from the airport)")
     sp.add_argument("--pilots", type=Path, default=DEFAULT_PILOTS, help="pattern-pilot parameters")
+    sp.add_argument("--avoidance", type=Path, default=DEFAULT_AVOIDANCE,
+                    help="ArduPlane's AVD_* parameters for pattern-avoid")
     sp.add_argument("--social", choices=("learned", "cv"),
                     help="the planners' social module (default: params' [social] model)")
     tf = sub.add_parser("traffic", help="pattern pilots alone: continuous arrivals and departures")
@@ -228,8 +233,8 @@ def cmd_selfplay(args) -> int:
     if args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     if args.world == "mavlink":
-        if "pattern" in args.planner:
-            raise ValueError("--world mavlink: a companion flies a planner (sorts or ablation), not 'pattern'")
+        if any(p in PILOTS for p in args.planner):
+            raise ValueError("--world mavlink: a companion flies a planner (sorts, ablation or daa), not a pilot")
         if args.companions < 1 or args.companions > min(args.agents):
             raise ValueError(f"--companions must be within 1..{min(args.agents)} (the fewest --agents), "
                              f"got {args.companions}")
@@ -252,11 +257,11 @@ def cmd_selfplay(args) -> int:
                            airport, params.costmap)
     runs = [(p, n) for n in args.agents for p in args.planner]
     single = len(runs) == 1
-    if any(p in ("sorts", "ablation") for p in (args.mix or args.planner)):
+    if any(p in SOCIAL for p in (args.mix or args.planner)):
         make_social(params, airport)          # fail now, with a clear message, if weights are missing
     summaries, episodes, outs = [], [], []
     for planner, agents in runs:
-        tag = planner if planner == "pattern" else f"{planner}-{params.social_model}"
+        tag = f"{planner}-{params.social_model}" if planner in SOCIAL else planner
         out = args.out if single else args.out / f"{tag}_{agents}"
         out.mkdir(parents=True, exist_ok=True)
         costmap_file = None
@@ -269,7 +274,7 @@ def cmd_selfplay(args) -> int:
         setup = Setup(airport, rules, run_params, config, costmap, "mix" if args.mix else planner, pilots,
                       args.world, AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
                       args.companions, out.resolve(), costmap_file, args.params.resolve(),
-                      mix=args.mix, turbulence=args.turbulence)
+                      mix=args.mix, turbulence=args.turbulence, avoidance=AvoidanceParams.load(args.avoidance))
         t0 = now()
         with tqdm(total=args.episodes, desc=f"{setup.label} x{agents}", unit="ep",
                   disable=None, file=sys.stderr) as bar:
@@ -315,7 +320,7 @@ def _run_summary(results, setup, agents: int, args, params, wall_s: float) -> di
         s = summarise(results, setup.label, agents, args.seed, wall_s,
                       setup.config.runway_occupancy_s, args.world, only=only)
         s["jobs"] = args.jobs
-        s["social"] = params.social_model if s["planner"] in ("sorts", "ablation") else None
+        s["social"] = params.social_model if s["planner"] in SOCIAL else None
         if args.world != "kinematic":
             s["turbulence"] = args.turbulence
         if setup.mix:

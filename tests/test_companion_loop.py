@@ -342,6 +342,8 @@ def test_stale_ownship_means_no_commands_until_fresh(airport, rules, ctx):
 
 class _Broken:
     name = "broken"
+    guarded = True
+    decision_interval_s = None
 
     def __init__(self, ctx, slow=False):
         self.ctx, self.slow = ctx, slow

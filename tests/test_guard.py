@@ -153,6 +153,8 @@ def test_an_intruder_mid_primitive_re_plans_at_once_and_restarts_the_schedule(ct
 class FlyOn:
     """A planner that always flies straight on, whatever is ahead."""
     name = "fly-on"
+    guarded = True
+    decision_interval_s = None
 
     def __init__(self, ctx):
         self.ctx = ctx

@@ -204,6 +204,8 @@ class _DivingPlanner:
     so an aircraft 200 m off the centreline is never established for the
     landing and sinks toward the ground."""
     name = "diving"
+    guarded = True
+    decision_interval_s = None
 
     def __init__(self, ctx):
         self.ctx = ctx

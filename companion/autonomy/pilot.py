@@ -58,7 +58,7 @@ class PlannerPilot:
         self.id = ident
         self.planner = planner
         self.executor = PrimitiveExecutor(primitives, lead_s)
-        self.interval = primitives.duration
+        self.interval = planner.decision_interval_s or primitives.duration
         self.period_s = period_s
         self.landing = landing
         self.deadline_s = deadline_s
@@ -72,7 +72,7 @@ class PlannerPilot:
         ctx = planner.ctx
         g = ctx.params.guard
         self.guard = (SeparationGuard(g, ctx.params.separation, primitives, ctx.airport.field_elevation)
-                      if g.enabled else None)
+                      if g.enabled and planner.guarded else None)
         self.floor_alt = ctx.airport.field_elevation + ctx.params.min_height
         self.replans = 0
         self.escapes = 0
@@ -126,7 +126,14 @@ class PlannerPilot:
 
     def _fly_decision(self, t: float, own: AircraftState, sc: Scene, decision: Decision) -> None:
         self.decisions.append(decision)
-        self.executor.start(decision.action, own)
+        ex = self.executor
+        # a planner that decides more often than a primitive lasts (the DAA baseline, every second)
+        # and chooses the primitive in flight again keeps flying it: restarted every second, a
+        # turn's heading target would stay one lead ahead and the turn would be flown wide
+        carry_on = (self.interval < ex.primitives.duration and ex.action == decision.action
+                    and ex.elapsed(t) < ex.primitives.duration - 1e-9)
+        if not carry_on:
+            ex.start(decision.action, own)
         self.next_decision = t + self.interval
         if self.guard is not None:
             self.guard.planned(t, own, decision.action, sc.others, sc.wind_en)

@@ -14,6 +14,8 @@ from .base import Decision, PlanningContext, RootSummary, check_scene, timer
 
 class AblationPlanner:
     name = "ablation"
+    guarded = True                 # flown with the guard between decisions
+    decision_interval_s = None     # decides once a primitive (20 s)
 
     def __init__(self, ctx: PlanningContext):
         self.ctx = ctx

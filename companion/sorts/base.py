@@ -74,6 +74,24 @@ class GuardParams:
 
 
 @dataclass(frozen=True)
+class DaaParams:
+    """The DAA baseline's (companion.sorts.daa)."""
+    period_s: float = 1.0                 # how often the bands are computed (a decision each time)
+    alert_en_route_s: float = 55.0        # DO-365 corrective alerting time, en route
+    alert_terminal_s: float = 45.0        # ... and in the terminal area (DAIDALUS's DTA alerter)
+    ignore_below_m: float = 30.48         # intruders lower than this above the field: on the runway
+
+    @staticmethod
+    def from_section(sec) -> "DaaParams":
+        p = DaaParams(sec.number("period_s", 1.0, min=0.5, max=20),
+                      sec.number("alert_en_route_s", 55.0, min=1, max=300),
+                      sec.number("alert_terminal_s", 45.0, min=1, max=300),
+                      units.ft_to_m(sec.number("ignore_below_ft", 100.0, min=0)))
+        sec.done()
+        return p
+
+
+@dataclass(frozen=True)
 class PlannerParams:
     primitives: PrimitiveSet
     mcts: MctsParams
@@ -90,6 +108,7 @@ class PlannerParams:
     source: str
     guard: GuardParams = GuardParams()
     landing_gap_s: float = 30.0  # no landing sooner than this after another aircraft crossed the threshold
+    daa: DaaParams = DaaParams()  # the DAA baseline's (companion.sorts.daa)
 
     def for_aircraft(self, performance) -> "PlannerParams":
         """The same planner for a type: its primitives those it can fly, its
@@ -138,9 +157,10 @@ class PlannerParams:
         ab.done()
         cm = CostMapParams.from_section(cfg.section("costmap"))
         guard = GuardParams.from_section(cfg.section("guard", required=False))
+        daa = DaaParams.from_section(cfg.section("daa", required=False))
         cfg.done()
         return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, weights, cv,
-                             lam, cm, str(path), guard, landing_gap)
+                             lam, cm, str(path), guard, landing_gap, daa)
 
 
 def _frozen(a, dtype) -> np.ndarray:
@@ -191,6 +211,8 @@ class Decision:
 class Planner(Protocol):
     name: str
     ctx: "PlanningContext"
+    guarded: bool                       # flown with the 1-Hz guard between decisions (SoRTS's layer)
+    decision_interval_s: float | None   # how often it decides (None: every primitive, 20 s)
 
     def decide(self, scene: Scene, budget_s: float | None = None) -> Decision:
         """Choose the ego's next primitive."""
@@ -275,6 +297,15 @@ class PlanningContext:
 
     def floor(self) -> float:
         return self.airport.field_elevation + self.params.min_height
+
+    def above_floor(self, pos: np.ndarray, gate: np.ndarray) -> np.ndarray:
+        """(A,) primitives whose tracks (A, T+1, 3) stay above the floor until
+        they cross the landing gate (`gate`: the sample index of the crossing,
+        0 for none; Runway.gate_crossing)."""
+        j = np.arange(pos.shape[1])[None, :]
+        before_gate = (gate[:, None] == 0) | (j < gate[:, None])
+        low = (pos[:, :, 2] < self.floor()) & before_gate
+        return ~low[:, 1:].any(axis=1)
 
 
 def check_scene(scene: Scene, ctx: PlanningContext) -> None:

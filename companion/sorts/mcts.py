@@ -184,6 +184,8 @@ class _Background:
 
 class SortsPlanner:
     name = "sorts"
+    guarded = True                 # flown with the guard between decisions
+    decision_interval_s = None     # decides once a primitive (20 s)
 
     def __init__(self, ctx: PlanningContext):
         self.ctx = ctx
@@ -468,10 +470,7 @@ class SortsPlanner:
         ok = ~far & ctx.primitives.flyable
         if not floor:
             return ok
-        j = np.arange(pos.shape[1])[None, :]
-        before_gate = (gate[:, None] == 0) | (j < gate[:, None])
-        low = (pos[:, :, 2] < ctx.floor()) & before_gate
-        return ~low[:, 1:].any(axis=1) & ok
+        return ctx.above_floor(pos, gate) & ok
 
     def _clear_of(self, pos: np.ndarray, others: np.ndarray) -> np.ndarray:
         """(A,) True where primitive tracks lose separation with any of `others`."""

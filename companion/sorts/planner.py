@@ -4,9 +4,10 @@ from __future__ import annotations
 from ..config import ConfigError
 from .ablation import AblationPlanner
 from .base import Planner, PlanningContext
+from .daa import DaaPlanner
 from .mcts import SortsPlanner
 
-PLANNERS = {"sorts": SortsPlanner, "ablation": AblationPlanner}
+PLANNERS = {"sorts": SortsPlanner, "ablation": AblationPlanner, "daa": DaaPlanner}
 
 
 def make_planner(name: str, ctx: PlanningContext) -> Planner:

@@ -261,6 +261,10 @@ class PrimitiveExecutor:
     def active(self) -> bool:
         return self.action is not None
 
+    def elapsed(self, t: float) -> float:
+        """Seconds the primitive in flight has been flown (inf: none)."""
+        return math.inf if self._start is None else t - self._start.t
+
     def targets(self, t: float) -> GuidedTargets:
         if self.action is None or self._start is None:
             raise RuntimeError("no primitive started")

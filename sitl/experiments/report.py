@@ -8,7 +8,9 @@ import numpy as np
 from companion.airport import Airport
 from companion.plotting import draw_runways, finish_map, plt
 
-PLANNER_LABELS = {"sorts": "SoRTS", "ablation": "Ablation", "pattern": "Human (pattern pilots)"}
+PLANNER_LABELS = {"sorts": "SoRTS", "ablation": "Ablation", "pattern": "Human (pattern pilots)",
+                  "pattern-avoid": "Pattern pilots + ArduPlane avoidance",
+                  "daa": "Reference following + DAA bands"}
 PAPER = {  # the paper's self-play table, success / LS / timeout / offtrack (%) and RE (km)
     ("ablation", 2): (88.0, 12.0, 0.0, 0.0, 2.05), ("sorts", 2): (92.5, 4.0, 1.0, 2.5, 2.15),
     ("ablation", 3): (74.7, 18.0, 5.3, 2.0, 2.02), ("sorts", 3): (86.3, 12.7, 0.3, 0.7, 2.03),
@@ -20,10 +22,10 @@ PAPER = {  # the paper's self-play table, success / LS / timeout / offtrack (%) 
 def table_markdown(summaries: list[dict]) -> str:
     """The paper's self-play table layout, one row per (agents, planner),
     with our extra columns and the paper's figures beside ours."""
-    rank = {"pattern": 0, "ablation": 1, "sorts": 2}
+    rank = {"pattern": 0, "pattern-avoid": 1, "daa": 2, "ablation": 3, "sorts": 4}
     expanded = [r for s in summaries for r in (s.get("by_planner", {}).values() or [s])]
     rows = sorted(expanded, key=lambda s: (s["agents"], s.get("mix") is not None, s.get("mix") or "",
-                                           rank.get(s["planner"], 3), s.get("social") != "cv",
+                                           rank.get(s["planner"], 5), s.get("social") != "cv",
                                            s.get("turbulence") or ""))
 
     def pct(x):

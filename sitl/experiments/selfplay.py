@@ -37,10 +37,12 @@ from sitl.experiments.config import SelfPlayConfig
 from sitl.vehicle.ground_contact import touchdown_summary
 from sitl.mavlink.lockstep import Lockstep
 from sitl.vehicle.kinematic import KinematicAircraft
+from sitl.traffic.avoidance import AvoidanceParams, AvoidingPilot
 from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle
 from sitl.world import World
 
 OUTCOMES = ("success", "los", "timeout", "offtrack", "ground")
+PILOTS = ("pattern", "pattern-avoid")      # rule-based pilots (the others are planners, companion.sorts)
 
 
 @dataclass
@@ -80,7 +82,7 @@ class Setup:
     config: SelfPlayConfig
     costmap: CostMap
     planner: str
-    pilots: PilotConfig | None = None     # for planner "pattern"
+    pilots: PilotConfig | None = None     # for the planners "pattern" and "pattern-avoid"
     world: str = "kinematic"              # or "jsbsim", or "mavlink" (jsbsim, some agents flown by companions)
     aircraft: AircraftParams | None = None   # for the jsbsim and mavlink worlds
     companions: int = 1                   # mavlink world: agents A1..An flown by companion processes
@@ -89,6 +91,7 @@ class Setup:
     params_file: Path | None = None       # mavlink world: the planner parameters they load
     mix: tuple[str, ...] | None = None    # mixed traffic: agent i (A1, A2, ...) flown by planner mix[i]
     turbulence: str = "none"              # jsbsim world: none | light | moderate | severe
+    avoidance: AvoidanceParams | None = None   # "pattern-avoid": ArduPlane's AVD_* (None: its defaults)
 
     def planner_of(self, index: int) -> str:
         return self.mix[index] if self.mix else self.planner
@@ -130,12 +133,14 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
         paths[ident] = ap.pattern_path(runway, start, own_rules)
         if mavlink and i < setup.companions:
             companions[ident] = None                          # flown over MAVLink (below)
-        elif kind == "pattern":
+        elif kind in PILOTS:
             if style is None:
-                raise ValueError("planner 'pattern' needs the pilots configuration")
+                raise ValueError(f"planner {kind!r} needs the pilots configuration")
             if setup.world == "jsbsim":
                 style = style.with_base_extension(setup.aircraft.approach.base_extension)
             controllers[ident] = PatternPilot(ident, ap, style, setup.pilots, start, runway)
+            if kind == "pattern-avoid":          # with ArduPlane's ADS-B avoidance on top
+                controllers[ident] = AvoidingPilot(controllers[ident], setup.avoidance or AvoidanceParams())
         else:
             ctx = PlanningContext(params, ap, rules, setup.costmap)
             ctx.set_rules(ident, own_rules)
