@@ -26,6 +26,7 @@ from sitl.vehicle.aircraft_params import DEFAULT_AIRCRAFT, AircraftParams
 from sitl.scenario import DEFAULT_SCENARIO
 from sitl.traffic.avoidance import DEFAULT_AVOIDANCE, AvoidanceParams
 from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig
+from sitl.experiments.backends import BACKENDS
 from sitl.experiments.compare import attach_versus_sorts
 from sitl.experiments.report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
 from sitl.experiments.selfplay import PILOTS, Setup, now, pair_summary, run_episodes, summarise
@@ -80,6 +81,16 @@ def _mix(text: str) -> tuple[str, ...]:
     return tuple(roles)
 
 
+def _backend_args(p, what: str) -> None:
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help=f"where the {what} run: local (this machine's processes, --jobs of them) or ray "
+                        "(Ray tasks: a local Ray instance of --jobs CPUs, or the cluster at --address); "
+                        "the output is the same for the same seed")
+    p.add_argument("--address", metavar="ADDR",
+                   help="--backend ray: the cluster's head HOST:PORT, ray://HOST:PORT, or auto (the "
+                        "cluster this machine is part of)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="sitl", description="SoRTS simulator and experiments")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -110,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                     help="episodes run in parallel processes (default: one per CPU; "
                          "results do not depend on it)")
+    _backend_args(sp, "episodes")
     sp.add_argument("--plots", type=int, default=4, help="episodes to plot per run")
     sp.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     sp.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
@@ -138,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     gd.add_argument("--seed", type=int, default=0)
     gd.add_argument("--out", type=Path, required=True)
     gd.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    _backend_args(gd, "scenes")
     gd.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     gd.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
     gd.add_argument("--pilots", type=Path, default=DEFAULT_PILOTS)
@@ -278,7 +291,8 @@ def cmd_selfplay(args) -> int:
         t0 = now()
         with tqdm(total=args.episodes, desc=f"{setup.label} x{agents}", unit="ep",
                   disable=None, file=sys.stderr) as bar:
-            results = run_episodes(setup, agents, args.episodes, args.seed, args.jobs, bar.update)
+            results = run_episodes(setup, agents, args.episodes, args.seed, args.jobs, bar.update,
+                                   args.backend, args.address)
         summary = _run_summary(results, setup, agents, args, params, now() - t0)
         summaries.append(summary)
         episodes.append({ep["episode"]: ep for ep in results})
@@ -320,6 +334,7 @@ def _run_summary(results, setup, agents: int, args, params, wall_s: float) -> di
         s = summarise(results, setup.label, agents, args.seed, wall_s,
                       setup.config.runway_occupancy_s, args.world, only=only)
         s["jobs"] = args.jobs
+        s["backend"] = args.backend
         s["social"] = params.social_model if s["planner"] in SOCIAL else None
         if args.world != "kinematic":
             s["turbulence"] = args.turbulence
@@ -378,7 +393,7 @@ def cmd_gen_data(args) -> int:
     n = len(plan_scenes(args.hours, args.seed, airport))
     args.out.mkdir(parents=True, exist_ok=True)
     with tqdm(total=n, desc="scenes", unit="scene", disable=None, file=sys.stderr) as bar:
-        m = generate(setup, args.hours, args.seed, args.jobs, bar.update)
+        m = generate(setup, args.hours, args.seed, args.jobs, bar.update, args.backend, args.address)
     rows = sum(s["rows"] for s in m["scenes"])
     nmac = sum(s["nmac_events"] for s in m["scenes"])
     print(f"{len(m['scenes'])} scenes, {m['hours']} h, {rows} rows (aircraft-seconds), "

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from companion import units
 from companion.airport import Airport, PatternRules
 from companion.trajair import from_local_track, wind_components, write_trajair_file
 
+from sitl.experiments.backends import map_jobs
 from sitl.traffic.pilots import PilotConfig
 from sitl.traffic.scenes import SceneSpec, run_scene
 
@@ -46,7 +46,9 @@ def draw_spec(rng: np.random.Generator, airport: Airport) -> SceneSpec:
                      wind_from=float(wind_from), wind_speed=float(speed), gust_std=float(gust))
 
 
-def gen_scene(setup: GenSetup, seed: int, index: int, split: str) -> dict:
+def gen_scene(setup: GenSetup, seed: int, index: int, split: str) -> tuple[dict, list]:
+    """One scene flown: its manifest entry and its TrajAir rows (written by
+    the caller, so a scene flown on another machine lands here)."""
     rng = np.random.default_rng([seed, index])
     spec = draw_spec(rng, setup.airport)
     r = run_scene(setup.airport, setup.rules, setup.pilots, spec, rng)
@@ -60,7 +62,6 @@ def gen_scene(setup: GenSetup, seed: int, index: int, split: str) -> dict:
             hw, cw = wind_components(frame, r.wind[min(fr - 1, len(r.wind) - 1)])
             rows.append((fr, f.id, x, y, z, hw, cw))
     name = f"{split}/scene_{index:05d}.txt"
-    write_trajair_file(setup.out / name, rows)
     return {"file": name, "split": split, "index": index, "duration_s": spec.duration_s,
             "max_aircraft": spec.max_aircraft, "runway": r.runway,
             "wind_from_deg": round(math.degrees(spec.wind_from), 1),
@@ -68,19 +69,7 @@ def gen_scene(setup: GenSetup, seed: int, index: int, split: str) -> dict:
             "gust_kt": round(units.mps_to_kt(spec.gust_std), 1),
             "flights": len(r.flights), "rows": len(rows),
             "ends": {e: sum(1 for f in r.flights if f.end == e) for e in {f.end for f in r.flights}},
-            "go_arounds": r.go_arounds, "los_pairs": len(r.los_pairs), "nmac_events": r.nmac_events}
-
-
-_SETUP: GenSetup | None = None
-
-
-def _init(setup: GenSetup) -> None:
-    global _SETUP
-    _SETUP = setup
-
-
-def _work(job) -> dict:
-    return gen_scene(_SETUP, *job)
+            "go_arounds": r.go_arounds, "los_pairs": len(r.los_pairs), "nmac_events": r.nmac_events}, rows
 
 
 def plan_scenes(hours: float, seed: int, airport: Airport) -> list[tuple[int, str]]:
@@ -98,21 +87,14 @@ def plan_scenes(hours: float, seed: int, airport: Airport) -> list[tuple[int, st
     return plan
 
 
-def generate(setup: GenSetup, hours: float, seed: int, jobs: int = 1, progress=None) -> dict:
+def generate(setup: GenSetup, hours: float, seed: int, jobs: int = 1, progress=None,
+             backend: str = "local", address: str | None = None) -> dict:
     plan = plan_scenes(hours, seed, setup.airport)
     work = [(seed, i, split) for i, split in plan]
     scenes = []
-    if jobs <= 1:
-        for job in work:
-            scenes.append(gen_scene(setup, *job))
-            if progress:
-                progress()
-    else:
-        with mp.get_context("fork").Pool(jobs, initializer=_init, initargs=(setup,)) as pool:
-            for res in pool.imap(_work, work):
-                scenes.append(res)
-                if progress:
-                    progress()
+    for entry, rows in map_jobs(gen_scene, setup, work, jobs, progress, backend, address):
+        write_trajair_file(setup.out / entry["file"], rows)
+        scenes.append(entry)
     manifest = {"format": "TrajAir (Frame ID x y z Headwind Crosswind), 1 Hz, km in the "
                           f"{setup.airport.icao} runway frame (origin: runway-"
                           f"{_origin(setup.airport)} threshold)",

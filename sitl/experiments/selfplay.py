@@ -12,7 +12,6 @@ or `timeout`. NMAC and the 0.3-km loss are reported beside it.
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -29,6 +28,7 @@ from companion.sorts import PlannerParams, PlanningContext, make_planner
 from companion.sorts.costmap import CostMap
 
 from sitl.vehicle.aircraft_params import AircraftParams
+from sitl.experiments.backends import map_jobs
 from sitl.experiments.metrics import count_orbits, reference_length, track_length
 from sitl.experiments.stats import wilson
 from sitl.experiments.companions import CompanionProcess, free_udp_port
@@ -376,38 +376,13 @@ def _jsbsim_aircraft(setup: Setup, ident: str, start, wind, seed: int, episode: 
 
 
 # -- running many ---------------------------------------------------------------
-_SETUP: Setup | None = None
-
-
-def _init_worker(setup: Setup) -> None:
-    global _SETUP
-    _SETUP = setup
-
-
-def _worker(job) -> dict:
-    agents, seed, episode = job
-    return run_episode(_SETUP, agents, seed, episode)
-
-
 def run_episodes(setup: Setup, agents: int, episodes: int, seed: int, jobs: int = 1,
-                 progress=None) -> list[dict]:
-    """Run episodes (in parallel processes when jobs > 1); results come back
-    in episode order and do not depend on `jobs`."""
+                 progress=None, backend: str = "local", address: str | None = None) -> list[dict]:
+    """Run episodes (in parallel processes when jobs > 1, or as Ray tasks);
+    results come back in episode order and depend on neither `jobs` nor
+    the backend."""
     work = [(agents, seed, e) for e in range(episodes)]
-    results: list[dict] = []
-    if jobs <= 1:
-        for job in work:
-            results.append(run_episode(setup, *job))
-            if progress:
-                progress()
-        return results
-    ctx = mp.get_context("fork")
-    with ctx.Pool(jobs, initializer=_init_worker, initargs=(setup,)) as pool:
-        for res in pool.imap(_worker, work):
-            results.append(res)
-            if progress:
-                progress()
-    return results
+    return list(map_jobs(run_episode, setup, work, jobs, progress, backend, address))
 
 
 def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s: float,
