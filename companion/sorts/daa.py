@@ -43,17 +43,49 @@ class DaaPlanner:
     def decide(self, scene: Scene, budget_s: float | None = None) -> Decision:
         t0 = timer()
         check_scene(scene, self.ctx)
-        ctx, prims, p = self.ctx, self.ctx.primitives, self.params
-        ego = scene.ego
+        ctx, prims = self.ctx, self.ctx.primitives
+        ego, elev = scene.ego, ctx.airport.field_elevation
+        kept = self._flying
+        if kept is not None and scene.time - kept[1] < prims.duration - 1e-9:
+            # the guidance law's primitive, flown on: still above the floor and clear? (one primitive)
+            pos, _ = prims.rollout_state(ego.state, scene.wind_en)
+            mine = pos[kept[0]: kept[0] + 1]
+            gate = ctx.runway(ego).gate_crossing(mine, ctx.rules.gate, elev)
+            if np.isinf(self._bands(scene, mine)[0][0]) and ctx.above_floor(mine, gate)[0]:
+                return Decision(kept[0], timer() - t0, 0, None, info={"band": "none", "kept": True})
         pos, _, p_r = ctx.reference_prior(ego, scene.wind_en)
-        elev = ctx.airport.field_elevation
-        terminal = bool(in_terminal_area(ego.state.east, ego.state.north, ego.state.alt - elev))
+        first, inside, closest, horizon = self._bands(scene, pos)
+        # the floor as SoRTS keeps it: nothing below it before the landing gate
+        gate = ctx.runway(ego).gate_crossing(pos, ctx.rules.gate, elev)
+        flyable = prims.flyable & ctx.above_floor(pos, gate)
+        if not flyable.any():
+            flyable = prims.flyable
+        clear = flyable & np.isinf(first)
+        if clear.any():
+            a, band = int(np.argmax(np.where(clear, p_r, -1.0))), "none"
+        else:            # recovery: back to well clear soonest, then the latest violation, the widest pass,
+            order = np.lexsort((-p_r, -closest, -first, inside))   # then the reference
+            a, band = int(next(i for i in order if flyable[i])), "recovery"
+        self._flying = (a, scene.time)
+        root = RootSummary.of(np.zeros(len(p_r)), np.where(np.isinf(first), horizon, first),
+                              np.zeros(len(p_r)), p_r, clear)
+        return Decision(a, timer() - t0, 0, None, info={"band": band, "conflicts": int((~clear & flyable).sum())},
+                        root=root)
+
+    def _bands(self, scene: Scene, pos: np.ndarray):
+        """For each primitive track (A, T+1, 3): the first second of the
+        horizon it violates well clear with someone (inf: never), the seconds
+        in violation, the closest horizontal pass from 1 s on, and the horizon."""
+        p, elev = self.params, self.ctx.airport.field_elevation
+        ego = scene.ego.state
+        terminal = bool(in_terminal_area(ego.east, ego.north, ego.alt - elev))
         horizon = p.alert_terminal_s if terminal else p.alert_en_route_s
-        own = _straight_on(pos, prims.duration / (pos.shape[1] - 1), horizon)        # (A, S, 3)
-        own_vel = np.gradient(own, axis=1)                                           # m/s at 1-s samples
-        first = np.full(len(p_r), np.inf)          # first violation (s ahead), per primitive
-        inside = np.zeros(len(p_r))                # seconds of the horizon in violation of anyone
-        closest = np.full(len(p_r), np.inf)        # closest horizontal pass from 1 s on
+        own = _straight_on(pos, self.ctx.primitives.duration / (pos.shape[1] - 1), horizon)   # (A, S, 3)
+        own_vel = np.gradient(own, axis=1)                                                  # m/s, 1-s samples
+        in_dta = in_terminal_area(own[..., 0], own[..., 1], own[..., 2] - elev)
+        first = np.full(len(pos), np.inf)
+        inside = np.zeros(len(pos))
+        closest = np.full(len(pos), np.inf)
         times = np.arange(own.shape[1], dtype=float)
         for other in scene.others:
             s = other.state
@@ -62,34 +94,11 @@ class DaaPlanner:
             vel = s.ground_velocity(scene.wind_en)
             path = s.position[None, :] + times[:, None] * vel[None, :]                # (S, 3)
             rel, rel_v = path[None] - own, vel[None, None] - own_vel
-            in_dta = in_terminal_area(own[..., 0], own[..., 1], own[..., 2] - elev)
             hit = np.where(in_dta, violation(rel, rel_v, TERMINAL), violation(rel, rel_v, EN_ROUTE))
-            when = np.where(hit.any(axis=1), np.argmax(hit, axis=1), np.inf)
-            first = np.minimum(first, when)
+            first = np.minimum(first, np.where(hit.any(axis=1), np.argmax(hit, axis=1), np.inf))
             inside = inside + hit.sum(axis=1)
             closest = np.minimum(closest, np.hypot(rel[:, 1:, 0], rel[:, 1:, 1]).min(axis=1))
-        # the floor as SoRTS keeps it: nothing below it before the landing gate
-        gate = ctx.runway(ego).gate_crossing(pos, ctx.rules.gate, elev)
-        flyable = prims.flyable & ctx.above_floor(pos, gate)
-        if not flyable.any():
-            flyable = prims.flyable
-        clear = flyable & np.isinf(first)
-        kept = self._flying
-        if kept is not None and scene.time - kept[1] < prims.duration - 1e-9 and clear[kept[0]]:
-            a, band = kept[0], "none"      # the guidance law's primitive is still clear: fly it out
-        elif clear.any():
-            a = int(np.argmax(np.where(clear, p_r, -1.0)))
-            band = "none"
-        else:            # recovery: back to well clear soonest, then the latest violation, the widest pass,
-            order = np.lexsort((-p_r, -closest, -first, inside))   # then the reference
-            a = int(next(i for i in order if flyable[i]))
-            band = "recovery"
-        if kept is None or a != kept[0] or scene.time - kept[1] >= prims.duration - 1e-9:
-            self._flying = (a, scene.time)
-        root = RootSummary.of(np.zeros(len(p_r)), np.where(np.isinf(first), horizon, first),
-                              np.zeros(len(p_r)), p_r, clear)
-        return Decision(a, timer() - t0, 0, None, info={"band": band, "conflicts": int((~clear & flyable).sum())},
-                        root=root)
+        return first, inside, closest, horizon
 
 
 def _straight_on(pos: np.ndarray, dt: float, horizon_s: float) -> np.ndarray:
