@@ -229,6 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
     tb = sub.add_parser("table", help="merge summary.json files into the paper-layout table")
     tb.add_argument("summaries", type=Path, nargs="+", help="summary.json files or run folders")
     tb.add_argument("--out", type=Path, help="write the table here (default: print it)")
+    tb.add_argument("--plot", type=Path, metavar="PNG",
+                    help="also draw success, NMAC and well clear against the number of agents, with intervals")
     return ap
 
 
@@ -430,6 +432,10 @@ def cmd_table(args) -> int:
             paired.append((summaries[-1], load_run(f.parent)[1]))
     attach_versus_sorts(paired)
     text = table_markdown(summaries)
+    if args.plot:
+        from sitl.experiments.report import plot_rates
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        plot_rates(summaries, args.plot)
     if args.out:
         args.out.write_text(text)
     else:

@@ -110,3 +110,13 @@ def test_the_table_notes_each_planners_difference_from_sorts_and_its_significanc
     assert pa["difference"] == -0.025 and not pa["significant"], "one episode in twenty is noise"
     text = table_markdown([s for s, _ in runs])
     assert "| **-25.0 [" in text and "-2.5 [" in text and "**-2.5" not in text
+
+
+def test_the_rates_plot_draws_each_planner_against_the_agents(tmp_path):
+    from sitl.experiments.report import plot_rates
+    rows = [{"planner": p, "agents": n, "episodes": 10, "seed": 81, "world": "kinematic", "success": s,
+             "nmac": 0.0, "ci95": {"success": [s - 0.1, min(s + 0.05, 1.0)], "nmac": [0.0, 0.1]}}
+            for p, base in (("sorts", 1.0), ("pattern", 0.8)) for n, s in ((2, base), (3, base - 0.1))]
+    out = tmp_path / "rates.png"
+    plot_rates(rows, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10000

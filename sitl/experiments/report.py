@@ -123,6 +123,37 @@ def _ms(x) -> str:
     return "-" if x is None else f"{x:.0f}"
 
 
+def plot_rates(summaries: list[dict], path: Path, rates=("success", "nmac", "wcv")) -> None:
+    """Each rate against the number of agents, one line per planner, with
+    its 95 % Wilson interval as bars (the big table at a glance)."""
+    rows = [r for s in summaries for r in (s.get("by_planner", {}).values() or [s]) if not r.get("mix")]
+    rates = [r for r in rates if any(r in s for s in rows)]
+    fig, axes = plt.subplots(1, len(rates), figsize=(4.6 * len(rates), 4.2), squeeze=False)
+    labels = sorted({_label(s) for s in rows})
+    for ax, rate in zip(axes[0], rates, strict=True):
+        for k, label in enumerate(labels):
+            mine = sorted((s for s in rows if _label(s) == label and rate in s), key=lambda s: s["agents"])
+            if not mine:
+                continue
+            x = np.array([s["agents"] for s in mine]) + 0.06 * (k - (len(labels) - 1) / 2)
+            y = np.array([100 * s[rate] for s in mine])
+            ci = np.array([s.get("ci95", {}).get(rate, [s[rate], s[rate]]) for s in mine]) * 100
+            ax.errorbar(x, y, yerr=[y - ci[:, 0], ci[:, 1] - y], marker="o", ms=4, capsize=3, lw=1.2, label=label)
+        ax.set_xlabel("agents")
+        ax.set_ylabel(f"{rate} (% of agent flights)")
+        ax.set_xticks(sorted({s["agents"] for s in rows}))
+        ax.grid(alpha=0.3)
+        ax.set_title({"success": "Success", "nmac": "NMAC (500 ft / 100 ft)",
+                      "wcv": "Well clear lost (DO-365 terminal)"}.get(rate, rate), fontsize=10)
+    episodes = "/".join(str(e) for e in sorted({s["episodes"] for s in rows}))
+    fig.suptitle(f"{episodes} episodes per point, seed {rows[0]['seed']}, world {rows[0]['world']}; "
+                 "bars: 95 % Wilson intervals", fontsize=9)
+    axes[0][0].legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def plot_tracks(tracks: dict, airport: Airport, path: Path, title: str, notes: dict | None = None) -> None:
     """Tracks (id -> (T, 2) east/north metres) over the airport; `notes` label them."""
     fig, ax = plt.subplots(figsize=(8, 8))
