@@ -241,3 +241,32 @@ def test_the_guard_watches_a_climb_out_and_escapes_traffic_on_its_heading(ctx, a
     assert any(w.startswith("escape:") and "climbing out: separation from T" in w for w in whats)
     assert NEW_PATTERN in whats and not busy.decision_due(1.0) and busy.decision_due(20.0)
     assert abs(math.remainder(step.targets.heading - rw.heading, 2 * math.pi)) > math.radians(5)
+
+
+def test_a_second_re_plan_that_still_loses_the_same_neighbour_escalates_to_an_escape(ctx, airport, rules):
+    """Head-on at 3 km, a planner that flies straight on: the first re-plan
+    (32 s out) leaves the conflict; ten seconds later the second still
+    loses it in 21 s. Without escalation the escape waits for 15 s; with
+    `escalate_within_s = 25` the second re-plan escapes."""
+    from dataclasses import replace as rep
+    own = _arrival(airport)
+    ahead = own.heading
+    e, n = own.east + 3000 * math.sin(ahead), own.north + 3000 * math.cos(ahead)
+    back = (ahead + math.pi) % (2 * math.pi)
+
+    def fly(escalate):
+        ctx.params = rep(ctx.params, guard=rep(ctx.params.guard, escalate_within_s=escalate))
+        ctx.set_reference_path("OWN", airport.pattern_path("26", own, rules))
+        pilot = PlannerPilot("OWN", FlyOn(ctx), ctx.primitives, ctx.params.executor_lead)
+        pilot.step(0.0, own, lambda: _scene(0.0, own, []))
+        for t in (1.0, 11.0):     # the two aircraft as they close head-on, neither turning
+            me = rep(own, t=t, east=own.east + (t - 1) * own.airspeed * math.sin(ahead),
+                     north=own.north + (t - 1) * own.airspeed * math.cos(ahead))
+            it = Agent("T9", AircraftState(t, e - (t - 1) * 45 * math.sin(ahead), n - (t - 1) * 45 * math.cos(ahead),
+                                           own.alt, back, 45.0), "26")
+            pilot.step(t, me, lambda t=t, me=me, it=it: _scene(t, me, [it]))
+        return pilot
+    plain, escalating = fly(0.0), fly(25.0)
+    assert plain.replans == 2 and plain.escapes == 0
+    assert escalating.replans == 2 and escalating.escapes == 1
+    assert any("second plan in a row" in w for _, w in escalating.events)

@@ -77,6 +77,7 @@ class PlannerPilot:
         self.replans = 0
         self.escapes = 0
         self._replanned_at = -float("inf")
+        self._unresolved: tuple[str, float] | None = None   # (neighbour, when) a re-plan did not resolve
         self._gate_armed = True           # the stabilised-approach gate; off after its go-around until above it
         self.go_arounds = 0               # every kind: at the gate, a missed approach, off the AUTO landing
 
@@ -149,8 +150,13 @@ class PlannerPilot:
         d.info["trigger"] = why
         g = self.guard
         still = g.first_conflict(own, d.action, sc.others, sc.wind_en)
-        if still is not None and still.in_s <= g.rules.escape_within_s:
-            action = self._escape(t, own, sc, f"separation from {still.who} lost in {still.in_s:.0f} s on the plan")
+        before, self._unresolved = self._unresolved, (still.who, t) if still is not None else None
+        # escalation: the re-plan before this one, for the same neighbour, did not resolve it either
+        again = (still is not None and still.in_s <= g.rules.escalate_within_s and before is not None
+                 and before[0] == still.who and t - before[1] <= 2 * g.rules.replan_interval_s + 1e-9)
+        if still is not None and (still.in_s <= g.rules.escape_within_s or again):
+            action = self._escape(t, own, sc, f"separation from {still.who} lost in {still.in_s:.0f} s on the "
+                                              f"{'second plan in a row' if again else 'plan'}")
             d = Decision(action, d.elapsed_s, d.simulations, None,
                          {"trigger": why, "escape": True, "planned_action": int(d.action)}, d.root)
         self._fly_decision(t, own, sc, d)

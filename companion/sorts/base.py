@@ -53,6 +53,7 @@ class GuardParams:
     horizon_s: float = 40.0          # how far ahead the conflict probe looks
     act_within_s: float = 25.0       # a loss predicted this soon re-plans, foreseen or not
     escape_within_s: float = 15.0    # the new plan still loses separation this soon: escape
+    escalate_within_s: float = 0.0   # a second re-plan for the same neighbour still losing it this soon: escape (0: off)
     own_deviation_m: float = 150.0   # the ownship this far off its primitive's track: off the plan
     replan_interval_s: float = 10.0  # vehicle s between event-triggered decisions, at least
     ignore_below_m: float = 30.48    # neighbours lower than this above the field: on the runway
@@ -64,11 +65,13 @@ class GuardParams:
             horizon_s=g.number("horizon_s", 40.0, min=5, max=120),
             act_within_s=g.number("act_within_s", 25.0, min=0, max=120),
             escape_within_s=g.number("escape_within_s", 15.0, min=0, max=120),
+            escalate_within_s=g.number("escalate_within_s", 0.0, min=0, max=120),
             own_deviation_m=g.number("own_deviation_m", 150.0, min=10),
             replan_interval_s=g.number("replan_interval_s", 10.0, min=1, max=60),
             ignore_below_m=units.ft_to_m(g.number("ignore_below_ft", 100.0, min=0)))
-        if out.act_within_s > out.horizon_s or out.escape_within_s > out.horizon_s:
-            raise g.error("act_within_s", "act_within_s and escape_within_s must not exceed horizon_s")
+        if max(out.act_within_s, out.escape_within_s, out.escalate_within_s) > out.horizon_s:
+            raise g.error("act_within_s", "act_within_s, escape_within_s and escalate_within_s must not "
+                                          "exceed horizon_s")
         g.done()
         return out
 
