@@ -79,8 +79,8 @@ def _label(s: dict) -> str:
     return label
 
 
-def _versus(s: dict) -> str:
-    v = s.get("versus_sorts", {}).get("success")
+def _versus(s: dict, rate: str = "success") -> str:
+    v = s.get("versus_sorts", {}).get(rate)
     if v is None:
         return "-"
     lo, hi = v["ci95"]
@@ -96,16 +96,16 @@ def aviation_table(rows: list[dict]) -> list[str]:
 
     def num(x, fmt):
         return "-" if x is None else format(x, fmt)
-    out = ["| # Agents | Algorithm | NMAC (%) | Well clear lost (%) | s in WCV / in LoS per agent | "
-           "Closest pair: min / p5 / median (m) | Flight time (median s) | Track / reference | "
-           "Go-arounds / 360s per agent |",
-           "|---|---|---|---|---|---|---|---|---|"]
+    out = ["| # Agents | Algorithm | NMAC (%) | NMAC − SoRTS [95 %], p | Well clear lost (%) | "
+           "s in WCV / in LoS per agent | Closest pair: min / p5 / median (m) | Flight time (median s) | "
+           "Track / reference | Go-arounds / 360s per agent |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for s in rows:
         ci = s["ci95"]
         pc = s["pair_closest_m"]
         out.append(
             f"| {s['agents']} | {_label(s)} | {100 * s['nmac']:.1f} [{100 * ci['nmac'][0]:.1f}, "
-            f"{100 * ci['nmac'][1]:.1f}] | {100 * s['wcv']:.1f} [{100 * ci['wcv'][0]:.1f}, {100 * ci['wcv'][1]:.1f}] | "
+            f"{100 * ci['nmac'][1]:.1f}] | {_versus(s, 'nmac')} | {100 * s['wcv']:.1f} [{100 * ci['wcv'][0]:.1f}, {100 * ci['wcv'][1]:.1f}] | "
             f"{s['wcv_s_per_agent']:.1f} / {s['los_s_per_agent']:.1f} | "
             f"{num(pc['min'], '.0f')} / {num(pc['p5'], '.0f')} / {num(pc['p50'], '.0f')} | "
             f"{num(s['flight_time_s_median'], '.0f')} | {num(s['track_ratio_mean'], '.3f')} | "
