@@ -251,10 +251,10 @@ def test_i_a_hundred_thousand_fuzzed_frames_each_way_mid_flight(tmp_path, costma
     valid headers, 100,000 of them at the companion's link (made from the
     vehicle's frames) and 100,000 at the SITL's endpoint (made from the
     companion's), interleaved with a flight: none a crash, each counted as
-    malformed or unknown, and the flight goes on to land. (Paced at 8x in
+    malformed or unknown, and the flight goes on to land. (Paced at 16x in
     lockstep, so that all of it arrives while the aircraft flies.)"""
     f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), costmap_file,
-               pace=("--speedup", "8", "--lockstep"))
+               pace=("--speedup", "16", "--lockstep"))
     relay = UdpRelay(free_udp_port(), f.companion_port).start()
     f.via(relay.listen_port)
     v = _Frames()
