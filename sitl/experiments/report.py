@@ -84,7 +84,8 @@ def _versus(s: dict, rate: str = "success") -> str:
     if v is None:
         return "-"
     lo, hi = v["ci95"]
-    text = f"{100 * v['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}], p {v['p_value']:.2g}"
+    p = "p < 0.0001" if v["p_value"] < 1e-4 else f"p {v['p_value']:.2g}"
+    text = f"{100 * v['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}], {p}"
     return f"**{text}**" if v["significant"] else text
 
 
