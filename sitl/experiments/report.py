@@ -149,7 +149,7 @@ def plot_rates(summaries: list[dict], path: Path, rates=("success", "nmac", "wcv
     episodes = "/".join(str(e) for e in sorted({s["episodes"] for s in rows}))
     fig.suptitle(f"{episodes} episodes per point, seed {rows[0]['seed']}, world {rows[0]['world']}; "
                  "bars: 95 % Wilson intervals", fontsize=9)
-    axes[0][0].legend(fontsize=7, loc="lower left")
+    axes[0][0].legend(fontsize=7, loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
