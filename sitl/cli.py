@@ -91,6 +91,12 @@ def _backend_args(p, what: str) -> None:
                         "cluster this machine is part of)")
 
 
+def _check_backend(args) -> None:
+    """Refuse a backend choice before any set-up work."""
+    if args.address is not None and args.backend != "ray":
+        raise ValueError("--address is for --backend ray")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="sitl", description="SoRTS simulator and experiments")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -241,6 +247,7 @@ def cmd_selfplay(args) -> int:
         raise ValueError("--mix flies in the kinematic and jsbsim worlds, not --world mavlink")
     if args.turbulence != "none" and args.world == "kinematic":
         raise ValueError("--turbulence needs flight dynamics: add --world jsbsim")
+    _check_backend(args)
     args.planner = args.planner or ["sorts"]
     args.agents = [len(args.mix)] if args.mix else (args.agents or [2])
     if args.episodes < 1:
@@ -389,6 +396,7 @@ def cmd_gen_data(args) -> int:
     from sitl.experiments.gendata import GenSetup, generate, plan_scenes
     if args.hours <= 0 or args.jobs < 1:
         raise ValueError("--hours must be > 0 and --jobs >= 1")
+    _check_backend(args)
     airport = load_airport(args.airport)
     setup = GenSetup(airport, PatternRules.load(args.pattern_rules), PilotConfig.load(args.pilots),
                      args.out)

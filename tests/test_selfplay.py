@@ -95,6 +95,8 @@ def test_selfplay_command_writes_its_outputs(tmp_path):
     (["selfplay", "--mix", "sorts:1"], "a mix needs at least 2 agents"),
     (["selfplay", "--mix", "sorts:one"], "expected a mix like sorts:1,pattern:3"),
     (["selfplay", "--turbulence", "light"], "--turbulence needs flight dynamics"),
+    (["selfplay", "--world", "mavlink", "--planner", "pattern-avoid"], "flies a planner (sorts, ablation or daa)"),
+    (["selfplay", "--planner", "daa,pattern-avoid", "--address", "10.0.0.5:6379"], "--address is for --backend ray"),
     (["selfplay", "--config", "/nonexistent/selfplay.toml"], "selfplay.toml: file not found"),
     (["table", "/nonexistent/summary.json"], "no such summary file"),
     (["link-sweep", "--cases", "clean,static"], "--cases: unknown ['static']"),
