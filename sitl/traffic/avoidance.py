@@ -91,7 +91,6 @@ class ArduPlaneAvoidance:
         self.level = NONE
         self.changed_at = -math.inf
         self.events = [] if events is None else events     # told where the pilot's are
-        self.actions = 0               # seconds flown in AVOID_ADSB
         self.hold_alt: float | None = None
         self.intruder = None                   # the most serious threat while HIGH
 
@@ -145,7 +144,6 @@ class ArduPlaneAvoidance:
         if self.hold_alt is None:          # entering AVOID_ADSB: its waypoint is where we are
             self.hold_alt = own.alt
             self.events.append((t, f"AVOID_ADSB {intruder.id}: {self.p.f_action}"))
-        self.actions += 1
         # AVOID_ADSB is guided flight to a waypoint: where we entered it (a loiter, clockwise,
         # unless the action moves the waypoint away)
         heading, altitude = own.heading + math.radians(60), self.hold_alt
