@@ -155,7 +155,7 @@ def test_the_avoidance_file_names_a_bad_value(tmp_path):
     assert AvoidanceParams.load().f_dist_xy == 300.0
 
 
-def test_the_avoiding_pilot_keeps_one_record_and_lands_alone(airport, rules):
+def test_the_avoiding_pilot_keeps_one_record_of_the_pilot_and_the_avoidance(airport, rules):
     cfg = PilotConfig.load()
     rw = airport.runway("26")
     start = ring_arrival(airport, math.radians(200), 10000, units.ft_to_m(1500), rules.enroute_speed)
