@@ -29,7 +29,8 @@ from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig
 from sitl.experiments.backends import BACKENDS
 from sitl.experiments.compare import attach_versus_sorts
 from sitl.experiments.report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
-from sitl.experiments.selfplay import PILOTS, Setup, now, pair_summary, run_episodes, summarise
+from sitl.experiments.run_folder import RunFolder, code_digest, file_digest
+from sitl.experiments.selfplay import PILOTS, Setup, iter_episodes, now, pair_summary, summarise
 
 log = logging.getLogger("sitl")
 PLANNERS = ("sorts", "ablation", "daa", *PILOTS)
@@ -128,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="episodes run in parallel processes (default: one per CPU; "
                          "results do not depend on it)")
     _backend_args(sp, "episodes")
+    sp.add_argument("--resume", action="store_true",
+                    help="carry on a stopped run in --out: keep its finished episodes, fly the rest "
+                         "(refused if the run's settings, inputs or code differ)")
     sp.add_argument("--plots", type=int, default=4, help="episodes to plot per run")
     sp.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     sp.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
@@ -297,19 +301,23 @@ def cmd_selfplay(args) -> int:
                       args.world, AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
                       args.companions, out.resolve(), costmap_file, args.params.resolve(),
                       mix=args.mix, turbulence=args.turbulence, avoidance=AvoidanceParams.load(args.avoidance))
+        folder = RunFolder(out, _manifest(args, setup, planner, agents, params))
+        done = folder.start(args.resume, args.episodes)
+        todo = [e for e in range(args.episodes) if e not in done]
         t0 = now()
-        with tqdm(total=args.episodes, desc=f"{setup.label} x{agents}", unit="ep",
+        with tqdm(total=args.episodes, initial=len(done), desc=f"{setup.label} x{agents}", unit="ep",
                   disable=None, file=sys.stderr) as bar:
-            results = run_episodes(setup, agents, args.episodes, args.seed, args.jobs, bar.update,
-                                   args.backend, args.address)
-        summary = _run_summary(results, setup, agents, args, params, now() - t0)
+            for ep in iter_episodes(setup, agents, todo, args.seed, args.jobs, bar.update,
+                                    args.backend, args.address):
+                done[ep["episode"]] = ep
+                folder.add(ep, now() - t0)
+        results = [done[e] for e in sorted(done)]
+        folder.close(results)
+        summary = _run_summary(results, setup, agents, args, params, folder.elapsed_before_s + now() - t0)
         summaries.append(summary)
         episodes.append({ep["episode"]: ep for ep in results})
         outs.append(out)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        with (out / "episodes.jsonl").open("w") as fh:
-            for ep in results:
-                fh.write(json.dumps(ep) + "\n")
         (out / "table.md").write_text(table_markdown([summary]))
         title = f"mixed traffic {setup.label}" if args.mix else PLANNER_LABELS.get(planner, planner)
         for ep in pick_episodes_to_plot(results, args.plots):
@@ -335,6 +343,20 @@ def cmd_selfplay(args) -> int:
         (args.out / "table.md").write_text(table_markdown(summaries))
         print(f"table: {args.out / 'table.md'}")
     return 0
+
+
+def _manifest(args, setup, planner: str, agents: int, params) -> dict:
+    """What a run's episodes depend on: a resumed run must match it."""
+    files = {"airport": args.airport, "pattern_rules": args.pattern_rules, "params": args.params,
+             "config": args.config, "pilots": args.pilots, "avoidance": args.avoidance,
+             "costmap": args.costmap}
+    if args.world != "kinematic":
+        files["aircraft_params"] = args.aircraft_params
+    return {"planner": setup.label if setup.mix else planner, "agents": agents, "seed": args.seed,
+            "world": args.world, "social": params.social_model if planner in SOCIAL or setup.mix else None,
+            "mix": list(setup.mix) if setup.mix else None, "turbulence": args.turbulence,
+            "companions": args.companions if args.world == "mavlink" else None,
+            "inputs": {k: file_digest(v) for k, v in files.items()}, "code": code_digest()}
 
 
 def _run_summary(results, setup, agents: int, args, params, wall_s: float) -> dict:

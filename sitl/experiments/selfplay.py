@@ -381,8 +381,15 @@ def run_episodes(setup: Setup, agents: int, episodes: int, seed: int, jobs: int 
     """Run episodes (in parallel processes when jobs > 1, or as Ray tasks);
     results come back in episode order and depend on neither `jobs` nor
     the backend."""
-    work = [(agents, seed, e) for e in range(episodes)]
-    return list(map_jobs(run_episode, setup, work, jobs, progress, backend, address))
+    return list(iter_episodes(setup, agents, range(episodes), seed, jobs, progress, backend, address))
+
+
+def iter_episodes(setup: Setup, agents: int, numbers, seed: int, jobs: int = 1,
+                  progress=None, backend: str = "local", address: str | None = None):
+    """The episodes `numbers`, each yielded as soon as it and those before
+    it are done (so a run can keep them on disk as it goes)."""
+    work = [(agents, seed, e) for e in numbers]
+    return map_jobs(run_episode, setup, work, jobs, progress, backend, address)
 
 
 def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s: float,

@@ -1,0 +1,139 @@
+"""A self-play run's folder as it fills: episodes written as they finish,
+so a run that is stopped loses nothing, and `--resume` carries on from the
+episodes already there.
+
+`run.json` names what the episodes depend on (planner, agents, seed, world,
+the digests of every input file and of the code). A resumed run must match
+it in every field, or the folder would hold two different experiments under
+one summary. `episodes.jsonl` holds one finished episode a line; a last line
+cut short by a kill is dropped and that episode is flown again.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from pathlib import Path
+
+log = logging.getLogger("sitl")
+
+MANIFEST = "run.json"
+EPISODES = "episodes.jsonl"
+_CODE_PACKAGES = ("companion", "sitl")
+
+
+class RunFolderError(ValueError):
+    """A run folder that cannot be resumed: says which file and what is wrong."""
+
+
+def file_digest(path: Path | None) -> str | None:
+    if path is None:
+        return None
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def code_digest() -> str:
+    """The planners' and simulator's source, so a run is never resumed
+    across a change of the code that flies it."""
+    h = hashlib.sha256()
+    for package in _CODE_PACKAGES:
+        root = Path(__import__(package).__file__).parent
+        for f in sorted(root.rglob("*.py")):
+            h.update(str(f.relative_to(root.parent)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+class RunFolder:
+    """Episodes of one run (one planner, one agent count) on disk."""
+
+    def __init__(self, out: Path, manifest: dict):
+        self.out = Path(out)
+        self.manifest = dict(manifest)
+        self.elapsed_before_s = 0.0
+        self.done: dict[int, dict] = {}
+        self._fh = None
+
+    # -- starting -----------------------------------------------------------------
+    def start(self, resume: bool, episodes: int) -> dict[int, dict]:
+        """Open the folder for writing; with `resume`, first load the finished
+        episodes (those below `episodes`) a stopped run of the same
+        experiment left. Returns them by episode number."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        if resume and (self.out / EPISODES).exists():
+            self._check_manifest()
+            self.done = {e: ep for e, ep in self._read_episodes().items() if e < episodes}
+        elif resume:
+            log.info("%s: nothing to resume (no %s): starting the run", self.out, EPISODES)
+        self._fh = (self.out / EPISODES).open("w")
+        for e in sorted(self.done):          # rewritten whole: drops a cut-off last line
+            self._fh.write(json.dumps(self.done[e]) + "\n")
+        self._fh.flush()
+        self._write_manifest(self.elapsed_before_s)
+        if self.done:
+            print(f"{self.out}: resuming, {len(self.done)} of {episodes} episodes already flown")
+        return self.done
+
+    def _check_manifest(self) -> None:
+        path = self.out / MANIFEST
+        if not path.exists():
+            raise RunFolderError(f"{path} is missing: {self.out} was not written by a resumable run; "
+                                 f"run without --resume to start it afresh")
+        try:
+            old = json.loads(path.read_text())
+        except json.JSONDecodeError as err:
+            raise RunFolderError(f"{path} is not valid JSON ({err}); run without --resume to start afresh") from None
+        if not isinstance(old, dict):
+            raise RunFolderError(f"{path} holds no run description; run without --resume to start afresh")
+        for key, value in self.manifest.items():
+            if old.get(key) != value:
+                raise RunFolderError(
+                    f"--resume: {self.out} holds another experiment ({key} was {old.get(key)!r}, "
+                    f"now {value!r}); give another --out, or run without --resume to start afresh")
+        self.elapsed_before_s = float(old.get("elapsed_s", 0.0))
+
+    def _read_episodes(self) -> dict[int, dict]:
+        path = self.out / EPISODES
+        lines = path.read_text().split("\n")
+        done: dict[int, dict] = {}
+        for k, line in enumerate(lines, start=1):
+            if not line.strip():
+                continue
+            try:
+                ep = json.loads(line)
+            except json.JSONDecodeError as err:
+                if k >= len(lines) - 1:        # the last line: the run was stopped while writing it
+                    log.warning("%s: line %d is cut short (the run was stopped while writing it); "
+                                "that episode is flown again", path, k)
+                    continue
+                raise RunFolderError(f"{path}: line {k} is not a JSON episode record; "
+                                     f"run without --resume to start afresh") from err
+            if not isinstance(ep, dict) or not isinstance(ep.get("episode"), int) or "agents" not in ep:
+                raise RunFolderError(f"{path}: line {k} is not an episode record "
+                                     f"(no episode number or agents)")
+            if ep.get("seed") != self.manifest.get("seed"):
+                raise RunFolderError(f"{path}: line {k} is an episode of seed {ep.get('seed')!r}, "
+                                     f"not {self.manifest.get('seed')!r}")
+            done[ep["episode"]] = ep
+        return done
+
+    # -- while running -------------------------------------------------------------
+    def add(self, episode: dict, elapsed_s: float) -> None:
+        """One finished episode, on disk at once."""
+        self._fh.write(json.dumps(episode) + "\n")
+        self._fh.flush()
+        self._write_manifest(self.elapsed_before_s + elapsed_s)
+
+    def close(self, results: list[dict]) -> None:
+        """The run is whole: the episodes file in episode order."""
+        self._fh.close()
+        tmp = self.out / (EPISODES + ".tmp")     # replaced whole: a kill now still leaves every episode
+        with tmp.open("w") as fh:
+            for ep in results:
+                fh.write(json.dumps(ep) + "\n")
+        tmp.replace(self.out / EPISODES)
+
+    def _write_manifest(self, elapsed_s: float) -> None:
+        tmp = self.out / (MANIFEST + ".tmp")
+        tmp.write_text(json.dumps({**self.manifest, "elapsed_s": round(elapsed_s, 1)}, indent=2) + "\n")
+        tmp.replace(self.out / MANIFEST)
