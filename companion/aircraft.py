@@ -75,6 +75,7 @@ class Performance:
     response: Response
     stall_speed: float = 0.0          # m/s true, wings level, 1 g (0: not declared)
     stall_margin: float = 1.2         # the slowest airspeed asked for, as a multiple of the stall speed
+    landing_spacing_s: float = 0.0    # s behind the aircraft ahead's threshold crossing (0: not declared)
 
     def max_climb(self, airspeed):
         return np.interp(airspeed, self.climb_speeds, self.max_climbs)
@@ -109,7 +110,8 @@ class Performance:
                            units.fpm_to_mps(sec.number("max_descent_fpm", required=True, min=100, max=10000)),
                            response,
                            units.kt_to_mps(sec.number("stall_speed_kt", 0.0, min=0, max=300)),
-                           sec.number("stall_margin", 1.2, min=1.0, max=2.0))
+                           sec.number("stall_margin", 1.2, min=1.0, max=2.0),
+                           sec.number("landing_spacing_s", 0.0, min=0, max=600))
         sec.done()
         return perf
 

@@ -115,8 +115,13 @@ class PlannerParams:
 
     def for_aircraft(self, performance) -> "PlannerParams":
         """The same planner for a type: its primitives those it can fly, its
-        rollouts with its response (companion.aircraft.Performance)."""
-        return replace(self, primitives=self.primitives.for_aircraft(performance))
+        rollouts with its response, and no landing closer behind another
+        than the type's runway needs (companion.aircraft.Performance). A
+        landing gap switched off (0) stays off."""
+        gap = self.landing_gap_s
+        if gap > 0:
+            gap = max(gap, performance.landing_spacing_s)
+        return replace(self, primitives=self.primitives.for_aircraft(performance), landing_gap_s=gap)
 
     @staticmethod
     def load(path: str | Path = DEFAULT_SORTS_PARAMS) -> "PlannerParams":
