@@ -99,6 +99,14 @@ class PatternRules:
 # --------------------------------------------------------------------------
 # airport and runways
 # --------------------------------------------------------------------------
+FINAL_MIN_M = 200.0      # the final approach funnel (Runway.in_final_funnel): from this far ...
+FINAL_MAX_M = 3000.0     # ... to this far before the threshold,
+FINAL_LATERAL_M = 150.0  # this near the centreline, or farther out within a funnel
+FINAL_FUNNEL = 1.0 / 6.0  # of 1:6 (9.5 deg): the AUTO landing captured 200-400 m offsets from
+                          # 1-2.5 km in every wind of `sitl landings` (a wider window than 150 m)
+FINAL_HEADING = math.radians(25)   # and headed within this of the runway
+
+
 @dataclass(frozen=True)
 class Runway:
     """One landing direction: its threshold, heading and traffic side."""
@@ -140,6 +148,20 @@ class Runway:
         """Headwind (m/s) for a landing on this runway; wind_en is the air's
         velocity (toward), so a headwind blows against `along`."""
         return -float(np.dot(np.asarray(wind_en, dtype=float), self.along))
+
+    def in_final_funnel(self, east, north, heading=None):
+        """On the final approach: FINAL_MIN_M-FINAL_MAX_M before the threshold,
+        within FINAL_LATERAL_M of the extended centreline or, farther out, a
+        1:6 funnel, and (given a heading, rad) within FINAL_HEADING of the
+        runway's. Where an aircraft may hand over to the AUTO landing, and the
+        only place an arrival may be below the stabilised-approach gate."""
+        u, v = self.to_runway(east, north)
+        lateral = np.maximum(FINAL_LATERAL_M, -u * FINAL_FUNNEL)
+        inside = (-FINAL_MAX_M < u) & (u < -FINAL_MIN_M) & (np.abs(v) < lateral)
+        if heading is not None:
+            err = np.abs(np.remainder(np.asarray(heading) - self.heading + math.pi, 2 * math.pi) - math.pi)
+            inside = inside & (err < FINAL_HEADING)
+        return inside
 
     def holds(self, east, north, lateral: float, margin: float = 50.0) -> bool:
         """A point on this runway (or `margin` short of or past it), within

@@ -16,7 +16,7 @@ from tqdm import tqdm
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.arrivals import ring_capacity
 from companion.cli_util import run_main, setup_logging
-from companion.aircraft import Performance
+from companion.aircraft import ApproachProfile, Performance
 from companion.sorts.costmap import CostMap, cached_map
 from companion.sorts import PlannerParams, make_social
 from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
@@ -296,7 +296,8 @@ def cmd_selfplay(args) -> int:
             costmap.save(costmap_file)
         # on c172p dynamics the planners know the type: what it can fly, how it responds
         run_params = (params if args.world == "kinematic"
-                      else params.for_aircraft(Performance.load(args.aircraft_params)))
+                      else params.for_aircraft(Performance.load(args.aircraft_params),
+                                               ApproachProfile.load(args.aircraft_params)))
         setup = Setup(airport, rules, run_params, config, costmap, "mix" if args.mix else planner, pilots,
                       args.world, AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
                       args.companions, out.resolve(), costmap_file, args.params.resolve(),

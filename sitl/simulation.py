@@ -21,7 +21,7 @@ import numpy as np
 
 from companion import units
 from companion.airport import PatternRules
-from companion.aircraft import Performance
+from companion.aircraft import ApproachProfile, Performance
 from companion.autonomy.monitor import SeparationMonitor
 from companion.trajair import wind_components, write_trajair_file
 from companion.types import AircraftState
@@ -128,7 +128,8 @@ class Simulation:
         from companion.autonomy.pilot import Landing, PlannerPilot
         from companion.sorts import PlannerParams, PlanningContext, make_planner
         if self._planning is None:
-            params = PlannerParams.load().for_aircraft(Performance.load(sc.aircraft_params.source))
+            src = sc.aircraft_params.source
+            params = PlannerParams.load().for_aircraft(Performance.load(src), ApproachProfile.load(src))
             self._planning = (params, PlanningContext(params, ap, PatternRules.load()))
         params, ctx = self._planning
         # the type's pattern (the downwind extended), also after a go-around

@@ -99,3 +99,42 @@ def test_the_pilot_goes_around_at_the_gate_on_a_new_pattern_the_planner_flies(ct
     e, n = rw.from_runway(-1200, 0.0)
     ok = replace(own, east=float(e), north=float(n))
     assert pilot2.step(0.0, ok, lambda: Scene(0.0, Agent("OWN", ok, "26"), ())).hand_over
+
+
+def _track(rw, airport, start_u, start_v, end_u, end_v, ft0, ft1, n=21):
+    import numpy as np
+    u, v = np.linspace(start_u, end_u, n), np.linspace(start_v, end_v, n)
+    e, nn = rw.from_runway(u, v)
+    z = airport.field_elevation + units.ft_to_m(np.linspace(ft0, ft1, n))
+    return np.stack([e, nn, z], axis=-1)
+
+
+def test_with_the_stabilised_floor_the_tree_descends_below_the_gate_only_on_the_final(params, airport, rules,
+                                                                                          approach):
+    """Below the type's gate (300 ft) off the final the aircraft would have to
+    go around, so no planned track goes there: a descent through it on a base
+    leg is pruned, the same descent on the final is not, an aircraft already
+    lower (after a go-around) may hold its height, and with the floor off (or
+    no approach: the kinematic world) nothing changes."""
+    import numpy as np
+    from companion.aircraft import Performance
+    from companion.sorts import PlanningContext
+    rw = airport.runway("26")
+    tracks = np.stack([
+        _track(rw, airport, -1500, 900, -1500, 300, 350, 250),    # base leg, descending through 300 ft
+        _track(rw, airport, -1500, 0, -900, 0, 350, 250),         # on the final, aligned
+        _track(rw, airport, -1500, 900, -1500, 300, 250, 250),    # off the final, already low, level
+        _track(rw, airport, -1500, 900, -1500, 300, 250, 200),    # ... and descending further
+        _track(rw, airport, -1500, 900, -1500, 300, 600, 400),    # above the gate
+    ])
+    gate = np.zeros(len(tracks), dtype=int)
+    perf = Performance.load()
+    on = PlanningContext(replace(params, stabilised_floor=True).for_aircraft(perf, approach), airport, rules)
+    assert on.params.stabilised_height == pytest.approx(units.ft_to_m(300))
+    assert on.above_floor(tracks, gate, rw).tolist() == [False, True, True, False, True]
+    for p in (params.for_aircraft(perf, approach), replace(params, stabilised_floor=True).for_aircraft(perf),
+              params):
+        assert PlanningContext(p, airport, rules).above_floor(tracks, gate, rw).all()
+    # headed across the final inside the funnel is not on the final
+    across = _track(rw, airport, -1200, 150, -1200, -150, 350, 250)[None]
+    assert not on.above_floor(across, np.zeros(1, dtype=int), rw)[0]

@@ -48,7 +48,8 @@ class Planning:
     def from_files(airport: Path, rules: Path, params: Path, aircraft: Path, costmap: Path | None,
                    planner: str) -> "Planning":
         ap = load_airport(airport)
-        pr = PlannerParams.load(params).for_aircraft(Performance.load(aircraft))   # what this type can fly
+        # what this type can fly, how it responds, its runway time and approach gate
+        pr = PlannerParams.load(params).for_aircraft(Performance.load(aircraft), ApproachProfile.load(aircraft))
         cm = CostMap.load(costmap, ap, pr.costmap) if costmap else None
         ctx = PlanningContext(pr, ap, PatternRules.load(rules), cm)
         return Planning(ap, ctx.rules, pr, ApproachProfile.load(aircraft), ctx, make_planner(planner, ctx))

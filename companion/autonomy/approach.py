@@ -21,12 +21,7 @@ from ..sorts.separation import time_to_closest_approach
 from ..types import Agent, AircraftState, GuidedTargets, MissionItem
 
 APPROACH_FIX_M = 2000.0        # the landing line starts this far out on the extended centreline
-SHORT_FINAL_MIN_M = 200.0      # a handover happens between these distances before the threshold
-SHORT_FINAL_MAX_M = 3000.0
-SHORT_FINAL_LATERAL_M = 150.0  # ... this near the centreline, or farther out within a funnel
-SHORT_FINAL_FUNNEL = 1.0 / 6.0  # of 1:6 (9.5 deg): the AUTO landing captured 200-400 m offsets from
-                               # 1-2.5 km in every wind of `sitl landings` (a wider window than 150 m)
-SHORT_FINAL_HEADING = math.radians(25)
+# a handover happens in the final approach funnel (Runway.in_final_funnel) ...
 SHORT_FINAL_ABOVE_PATH_M = units.ft_to_m(250)   # ... and no higher than this above the glide path
 # a missed approach: over the runway, within this of the centreline and this
 # far below the go-around height, without a handover
@@ -40,13 +35,11 @@ def short_final(runway: Runway, state: AircraftState, field_elevation: float,
                 approach: ApproachProfile) -> bool:
     """Established on a short final, aligned and not far above the glide path
     to the aim point: where an aircraft hands over to the AUTO landing."""
-    u, v = runway.to_runway(state.east, state.north)
-    err = abs(math.remainder(state.heading - runway.heading, 2 * math.pi))
+    u, _ = runway.to_runway(state.east, state.north)
     glide_height = (approach.aim_distance - u) * math.tan(approach.glide_slope)
     height = state.alt - field_elevation
-    lateral = max(SHORT_FINAL_LATERAL_M, -u * SHORT_FINAL_FUNNEL)
-    return (-SHORT_FINAL_MAX_M < u < -SHORT_FINAL_MIN_M and abs(v) < lateral
-            and err < SHORT_FINAL_HEADING and height < glide_height + SHORT_FINAL_ABOVE_PATH_M)
+    return bool(runway.in_final_funnel(state.east, state.north, state.heading)
+                and height < glide_height + SHORT_FINAL_ABOVE_PATH_M)
 
 
 STABLE_SPEED_MARGIN = units.kt_to_mps(20)     # faster than the approach speed by this: not stabilised

@@ -112,16 +112,23 @@ class PlannerParams:
     guard: GuardParams = GuardParams()
     landing_gap_s: float = 30.0  # no landing sooner than this after another aircraft crossed the threshold
     daa: DaaParams = DaaParams()  # the DAA baseline's (companion.sorts.daa)
+    stabilised_floor: bool = False   # with a type's approach: nothing below its stabilised-approach gate off the final
+    stabilised_height: float = 0.0   # m AGL: that gate (set by for_aircraft; 0: no such floor)
 
-    def for_aircraft(self, performance) -> "PlannerParams":
+    def for_aircraft(self, performance, approach=None) -> "PlannerParams":
         """The same planner for a type: its primitives those it can fly, its
         rollouts with its response, and no landing closer behind another
         than the type's runway needs (companion.aircraft.Performance). A
-        landing gap switched off (0) stays off."""
+        landing gap switched off (0) stays off. Given the type's approach
+        (companion.aircraft.ApproachProfile) and `stabilised_floor`, the tree
+        does not descend below the stabilised-approach gate off the final,
+        where the aircraft would have to go around."""
         gap = self.landing_gap_s
         if gap > 0:
             gap = max(gap, performance.landing_spacing_s)
-        return replace(self, primitives=self.primitives.for_aircraft(performance), landing_gap_s=gap)
+        gate = approach.stabilised_height if approach is not None and self.stabilised_floor else 0.0
+        return replace(self, primitives=self.primitives.for_aircraft(performance), landing_gap_s=gap,
+                       stabilised_height=gate)
 
     @staticmethod
     def load(path: str | Path = DEFAULT_SORTS_PARAMS) -> "PlannerParams":
@@ -153,6 +160,7 @@ class PlannerParams:
         offtrack = p.number("offtrack_radius_m", 12000.0, min=1000)
         lead = p.number("executor_lead_s", 5.0, min=0.5)
         landing_gap = p.number("landing_gap_s", 30.0, min=0, max=300)
+        stabilised_floor = p.boolean("stabilised_floor", False)
         p.done()
         ref = ReferenceParams.from_section(cfg.section("reference"))
         so = cfg.section("social")
@@ -168,7 +176,7 @@ class PlannerParams:
         daa = DaaParams.from_section(cfg.section("daa", required=False))
         cfg.done()
         return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, weights, cv,
-                             lam, cm, str(path), guard, landing_gap, daa)
+                             lam, cm, str(path), guard, landing_gap, daa, stabilised_floor)
 
 
 def _frozen(a, dtype) -> np.ndarray:
@@ -306,13 +314,22 @@ class PlanningContext:
     def floor(self) -> float:
         return self.airport.field_elevation + self.params.min_height
 
-    def above_floor(self, pos: np.ndarray, gate: np.ndarray) -> np.ndarray:
+    def above_floor(self, pos: np.ndarray, gate: np.ndarray, runway: Runway | None = None) -> np.ndarray:
         """(A,) primitives whose tracks (A, T+1, 3) stay above the floor until
         they cross the landing gate (`gate`: the sample index of the crossing,
-        0 for none; Runway.gate_crossing)."""
+        0 for none; Runway.gate_crossing). With a stabilised-approach gate and
+        the `runway` landed on: nor below that gate (or, already lower, below
+        where they start) outside the final approach funnel."""
         j = np.arange(pos.shape[1])[None, :]
         before_gate = (gate[:, None] == 0) | (j < gate[:, None])
-        low = (pos[:, :, 2] < self.floor()) & before_gate
+        z = pos[:, :, 2]
+        low = (z < self.floor()) & before_gate
+        if self.params.stabilised_height > 0 and runway is not None:
+            gate_z = np.minimum(self.airport.field_elevation + self.params.stabilised_height, z[:, :1])
+            step = np.diff(pos[:, :, :2], axis=1)
+            track = np.arctan2(step[..., 0], step[..., 1])      # the ground track into each sample
+            final = runway.in_final_funnel(pos[:, 1:, 0], pos[:, 1:, 1], track)
+            low[:, 1:] |= (z[:, 1:] < gate_z - 1e-6) & ~final & before_gate[:, 1:]
         return ~low[:, 1:].any(axis=1)
 
 

@@ -375,7 +375,7 @@ class SortsPlanner:
         runway = self._runways[node.mover]
         gate = runway.gate_crossing(pos, ctx.rules.gate, ctx.airport.field_elevation)
         node.gate = gate
-        valid = self._flyable(pos, gate)
+        valid = self._flyable(pos, gate, runway=runway)
         bg = self._background.tracks(node.depth) if self.params.background_check else None
         if node.mover == PARTNER:
             # the partner must keep clear of the ego; a conflict it cannot avoid
@@ -462,7 +462,7 @@ class SortsPlanner:
             return np.ones(len(pos), dtype=bool)
         return ~self._clear_of(pos, np.concatenate(every))
 
-    def _flyable(self, pos: np.ndarray, gate: np.ndarray, floor: bool = True) -> np.ndarray:
+    def _flyable(self, pos: np.ndarray, gate: np.ndarray, floor: bool = True, runway=None) -> np.ndarray:
         """(A,) primitives that stay above the floor until the threshold and
         inside the planning area."""
         ctx = self.ctx
@@ -470,7 +470,7 @@ class SortsPlanner:
         ok = ~far & ctx.primitives.flyable
         if not floor:
             return ok
-        return ctx.above_floor(pos, gate) & ok
+        return ctx.above_floor(pos, gate, runway) & ok
 
     def _clear_of(self, pos: np.ndarray, others: np.ndarray) -> np.ndarray:
         """(A,) True where primitive tracks lose separation with any of `others`."""
@@ -566,7 +566,7 @@ class SortsPlanner:
         if self._partner is not None:
             guess = self.ctx.primitives.rollout_motion(self._partner.state, self._scene.wind_en)
             closest = np.minimum(closest, min_horizontal_distance(pos, guess[None]))
-        flyable = self._flyable(pos, root.gate)
+        flyable = self._flyable(pos, root.gate, runway=self._runways[EGO])
         score = np.where(flyable if flyable.any() else True, closest + root.p_r, -np.inf)
         return int(np.argmax(score))
 
