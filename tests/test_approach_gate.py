@@ -138,3 +138,47 @@ def test_with_the_stabilised_floor_the_tree_descends_below_the_gate_only_on_the_
     # headed across the final inside the funnel is not on the final
     across = _track(rw, airport, -1200, 150, -1200, -150, 350, 250)[None]
     assert not on.above_floor(across, np.zeros(1, dtype=int), rw)[0]
+
+
+def test_the_handover_waits_for_the_spacing_behind_the_aircraft_ahead(airport, approach):
+    """On the final 2000 m out at 65 kt (about 60 s to the threshold): an
+    aircraft 600 m out lands ~40 s ahead, inside an 80-s spacing; one behind,
+    one on the downwind, or one that landed 70 s ago does not hold it; one
+    on the runway for 10 s does, and the first sight of it counts as its
+    landing."""
+    from companion.autonomy.approach import landing_ahead
+    rw = airport.runway("26")
+    elev = airport.field_elevation
+    own = on_final(airport, rw, 2000, glide_ft(approach, 2000))
+
+    def held(other, since=None, gap=80.0, t=100.0):
+        seen = {} if since is None else {other.id: since}
+        return landing_ahead(rw, own, [other], elev, gap, seen, t)
+    ahead = Agent("A2", on_final(airport, rw, 600, glide_ft(approach, 600)), "26")
+    why = held(ahead)
+    assert why is not None and why.startswith("A2 lands 4") and "spacing 80 s" in why
+    assert held(ahead, gap=30.0) is None and held(ahead, gap=0.0) is None
+    behind = Agent("A3", on_final(airport, rw, 2600, glide_ft(approach, 2600)), "26")
+    downwind = Agent("A4", on_final(airport, rw, 1000, 1000, lateral=1200.0, heading_off_deg=180), "26")
+    assert held(behind) is None and held(downwind) is None
+    e, n = rw.from_runway(500.0, 0.0)
+    rolling = Agent("A5", AircraftState(100.0, float(e), float(n), elev, rw.heading, 10.0), "26", airborne=False)
+    assert held(rolling, since=30.0) is None, "landed 70 s ago: clear by the time we arrive"
+    assert held(rolling, since=90.0) is not None
+    seen: dict = {}
+    assert landing_ahead(rw, own, [rolling], elev, 80.0, seen, 100.0) is not None and seen == {"A5": 100.0}
+
+
+def test_the_pilot_holds_the_handover_once_and_hands_over_when_the_runway_is_ours(ctx, airport, rules, approach):
+    rw = airport.runway("26")
+    own = on_final(airport, rw, 2000, glide_ft(approach, 2000))
+    ctx.set_reference_path("OWN", airport.pattern_path("26", own, rules))
+    ctx.params = replace(ctx.params, landing_gap_s=80.0)
+    pilot = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
+                         1.0, Landing(airport, rw, approach))
+    ahead = Agent("A2", on_final(airport, rw, 600, glide_ft(approach, 600)), "26")
+    for t in (0.0, 1.0):
+        step = pilot.step(t, own, lambda t=t: Scene(t, Agent("OWN", own, "26"), (ahead,)))
+        assert not step.hand_over and step.targets is not None, "flies on with the planner"
+    assert pilot.handovers_held == 1 and [w for _, w in pilot.events if w.startswith("handover held: A2")]
+    assert pilot.step(2.0, own, lambda: Scene(2.0, Agent("OWN", own, "26"), ())).hand_over
