@@ -26,6 +26,7 @@ from ..types import Agent, AircraftState, GuidedTargets, Scene
 from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_ahead, landing_conflict,
                        missed_approach, short_final, unstabilised)
 from .guard import SeparationGuard
+from .sequencing import Sequencer
 
 log = logging.getLogger(__name__)
 NEW_PATTERN = "new pattern from here"     # the event replays start a new reference path at
@@ -83,6 +84,9 @@ class PlannerPilot:
         self.handovers_held = 0           # final approaches not handed over: too close behind the one ahead
         self._held: str | None = None     # why the handover is held now
         self._on_runway_since: dict[str, float] = {}   # other aircraft on our runway: first seen there
+        p = ctx.params
+        self.sequencer = (Sequencer(p.sequencing_max_extension) if landing is not None and p.sequencing
+                          else None)
 
     # -- the step -----------------------------------------------------------------------
     def step(self, t: float, own: AircraftState, scene: Callable[[], Scene],
@@ -122,6 +126,10 @@ class PlannerPilot:
         decision = None
         if self.decision_due(t):
             sc = scene()
+            if self.sequencer is not None:
+                why = self.sequencer.update(self.planner.ctx, sc.ego, sc.others, self.planner.ctx.params.landing_gap_s)
+                if why is not None:
+                    self._event(t, why)
             decision = self._decide(sc)
             self._fly_decision(t, own, sc, decision)
         elif self.guard is not None and t - self._replanned_at >= self.guard.rules.replan_interval_s - 1e-9:
@@ -211,6 +219,8 @@ class PlannerPilot:
         """Forget the reference path (a new pattern is planned from where the
         aircraft is) and decide at the next step."""
         self.planner.ctx.forget(self.id)
+        if self.sequencer is not None:
+            self.sequencer.reset()
         self.next_decision = None
         self.handed_over = self.climbing_out = False
         self._event(t, NEW_PATTERN)
