@@ -349,40 +349,15 @@ class Airport:
         return wps
 
     def pattern_path(self, runway: Runway | str, start: AircraftState,
-                     rules: PatternRules, dt: float = 1.0, skip_legs: tuple[str, ...] = ()) -> ReferencePath:
+                     rules: PatternRules, dt: float = 1.0) -> ReferencePath:
         """The path a competent pilot flies from `start` around the pattern to
-        the threshold in empty sky: the route's legs (but `skip_legs`: an
-        aircraft on the downwind already does not enter again), flown with
-        the coordinated-turn model at the rules' bank and speeds."""
+        the threshold in empty sky: the route's legs, flown with the
+        coordinated-turn model at the rules' bank and speeds."""
         if isinstance(runway, str):
             runway = self.runway(runway)
         route = self.pattern_route(runway, np.array([start.east, start.north]), rules, start.heading)
-        route = [w for w in route if w.leg not in skip_legs] or route
         return fly_route(route, start, rules.max_bank, rules.max_climb_rate,
                          rules.intercept_distance, runway.ident, dt)
-
-    def judged_eta(self, runway: Runway, s: AircraftState, rules: PatternRules) -> float:
-        """Time to the threshold of another aircraft, judged as a pilot does,
-        from where it is in the pattern: on final, on base, on the downwind
-        (abeam or beyond the normal base turn: it turns base now), or else
-        still arriving (a pattern from where it is)."""
-        r = rules
-        u, v = runway.to_runway(s.east, s.north)
-        off = units.wrap_pi(s.heading - runway.heading)
-        u_base = -max(r.downwind_offset / math.tan(r.base_angle), r.min_final)
-        near_pattern_height = abs(s.alt - self.pattern_altitude) < units.ft_to_m(400)
-        if u < 0 and abs(v) < 300 and abs(off) < math.radians(30):
-            dist = -u                                                  # final
-        elif u < 0 and 0 < v < r.downwind_offset + 600 and abs(abs(off) - math.pi / 2) < math.radians(40):
-            dist = v - u                                               # base
-        elif near_pattern_height and abs(v - r.downwind_offset) < 700 and \
-                abs(abs(off) - math.pi) < math.radians(40) and u < runway.length:
-            dist = max(u - u_base, 0.0) + v + abs(min(u, u_base))      # downwind
-        else:
-            route = self.pattern_route(runway, np.array([s.east, s.north]), r, s.heading)
-            pts = np.array([[s.east, s.north]] + [[w.east, w.north] for w in route if w.leg != "rollout"])
-            dist = float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))
-        return dist / r.pattern_speed
 
 
 # --------------------------------------------------------------------------

@@ -17,7 +17,6 @@ from pathlib import Path
 
 from ..autonomy.pilot import NEW_PATTERN
 from ..autonomy.records import scene_from_record, state_from_record
-from ..autonomy.sequencing import Sequencer
 from .records import RecordsError, read_records
 from .run import Planning
 
@@ -33,8 +32,6 @@ def replay(folder: Path, limit: int | None = None) -> dict:
         raise RecordsError(f"{folder}: the header has no {exc.args[0]!r}") from None
     airport, rules, params, ctx, planner = (planning.airport, planning.rules, planning.params, planning.ctx,
                                             planning.planner)
-    # the flight's spacing in the pattern, run again on the same scenes (it moves the reference path)
-    sequencer = Sequencer(params.sequencing_max_extension) if params.sequencing else None
     out = {"decisions": 0, "matched": 0, "fallbacks": 0, "escapes": 0, "mismatches": []}
     for rec in records:
         kind = rec.get("type")
@@ -44,12 +41,8 @@ def replay(folder: Path, limit: int | None = None) -> dict:
                                                              ctx.rules_of(own)))
         elif kind == "event" and rec.get("what") == NEW_PATTERN:
             ctx.forget(own)
-            if sequencer is not None:
-                sequencer.reset()
         elif kind == "decision":
             scene = scene_from_record(rec["scene"])
-            if sequencer is not None and not (rec.get("info") or {}).get("trigger"):
-                sequencer.update(ctx, scene.ego, scene.others, params.landing_gap_s)   # scheduled ones only
             if rec.get("fallback"):
                 out["fallbacks"] += 1
                 ctx.reference_action(scene)        # as the flight did: it moves the progress on

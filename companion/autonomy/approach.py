@@ -15,14 +15,13 @@ import numpy as np
 
 from .. import units
 from ..aircraft import ApproachProfile
-from ..airport import FINAL_FUNNEL, FINAL_HEADING, FINAL_LATERAL_M, Airport, Runway
+from ..airport import Airport, Runway
 from ..link.mavlink import ML
 from ..sorts.separation import time_to_closest_approach
 from ..types import Agent, AircraftState, GuidedTargets, MissionItem
 
 APPROACH_FIX_M = 2000.0        # the landing line starts this far out on the extended centreline
 # a handover happens in the final approach funnel (Runway.in_final_funnel) ...
-STANDARD_GLIDE_SLOPE = math.radians(3.0)
 SHORT_FINAL_ABOVE_PATH_M = units.ft_to_m(250)   # ... and no higher than this above the glide path
 # a missed approach: over the runway, within this of the centreline and this
 # far below the go-around height, without a handover
@@ -127,38 +126,6 @@ class GoAroundRules:
     horizon_s: float = 30.0              # ... within this time
     occupied_eta_s: float = 20.0         # the runway occupied when this close to the threshold
     lowest: float = units.ft_to_m(50)    # below this above the field: committed to land
-
-
-def landing_ahead(runway: Runway, own: AircraftState, others: list[Agent], field_elevation: float,
-                  gap_s: float, on_runway_since: dict[str, float], t: float,
-                  wind_en=(0.0, 0.0)) -> str | None:
-    """Would a handover now land less than `gap_s` behind the aircraft ahead?
-    Ahead: on this runway (since it was first seen there, `on_runway_since`),
-    over it or on the final nearer the threshold (by its time to the
-    threshold). The reason to hold the handover (the planner flies on and
-    spaces itself), or None. `gap_s` 0: never held."""
-    if gap_s <= 0:
-        return None
-    u, _ = runway.to_runway(own.east, own.north)
-    eta = -u / max(float(np.hypot(*own.ground_velocity(wind_en)[:2])), 1.0)
-    for o in others:
-        uo, vo = runway.to_runway(o.state.east, o.state.north)
-        if not o.airborne:
-            if not runway.holds(o.state.east, o.state.north, runway.width):
-                continue
-            ahead = on_runway_since.setdefault(o.id, t) - t     # it crossed then, or earlier
-        else:
-            err = abs(math.remainder(o.state.heading - runway.heading, 2 * math.pi))
-            height = o.state.alt - field_elevation
-            glide = -uo * math.tan(STANDARD_GLIDE_SLOPE)      # their type's approach is not known
-            landing = (u < uo < runway.length and abs(vo) < max(FINAL_LATERAL_M, -uo * FINAL_FUNNEL)
-                       and err < FINAL_HEADING and height < max(glide, 0.0) + SHORT_FINAL_ABOVE_PATH_M)
-            if not landing:
-                continue
-            ahead = -uo / max(float(np.hypot(*o.state.ground_velocity(wind_en)[:2])), 1.0)
-        if eta - ahead < gap_s:
-            return f"{o.id} lands {eta - ahead:.0f} s ahead (spacing {gap_s:.0f} s)"
-    return None
 
 
 def landing_conflict(runway: Runway, own: AircraftState, others: list[Agent], field_elevation: float,

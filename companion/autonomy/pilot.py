@@ -23,10 +23,9 @@ from ..aircraft import ApproachProfile
 from ..airport import Airport, Runway
 from ..sorts import Decision, Planner, PrimitiveExecutor, PrimitiveSet
 from ..types import Agent, AircraftState, GuidedTargets, Scene
-from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_ahead, landing_conflict,
-                       missed_approach, short_final, unstabilised)
+from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_conflict, missed_approach,
+                       short_final, unstabilised)
 from .guard import SeparationGuard
-from .sequencing import Sequencer
 
 log = logging.getLogger(__name__)
 NEW_PATTERN = "new pattern from here"     # the event replays start a new reference path at
@@ -81,12 +80,6 @@ class PlannerPilot:
         self._unresolved: tuple[str, float] | None = None   # (neighbour, when) a re-plan did not resolve
         self._gate_armed = True           # the stabilised-approach gate; off after its go-around until above it
         self.go_arounds = 0               # every kind: at the gate, a missed approach, off the AUTO landing
-        self.handovers_held = 0           # final approaches not handed over: too close behind the one ahead
-        self._held: str | None = None     # why the handover is held now
-        self._on_runway_since: dict[str, float] = {}   # other aircraft on our runway: first seen there
-        p = ctx.params
-        self.sequencer = (Sequencer(p.sequencing_max_extension) if landing is not None and p.sequencing
-                          else None)
 
     # -- the step -----------------------------------------------------------------------
     def step(self, t: float, own: AircraftState, scene: Callable[[], Scene],
@@ -111,11 +104,8 @@ class PlannerPilot:
                 self.new_pattern(t)
             elif own.alt - elev >= L.approach.stabilised_height + GATE_REARM_M:
                 self._gate_armed = True
-            if not short_final(L.runway, own, elev, L.approach):
-                self._held = None
-            elif self._runway_ours(t, own, scene, everyone, wind_en):
+            if short_final(L.runway, own, elev, L.approach):
                 self.handed_over = True
-                self._held = None
                 self._event(t, "short final: AUTO landing")
                 return PilotStep(hand_over=True)
             if missed_approach(L.runway, own, elev, L.approach):
@@ -126,10 +116,6 @@ class PlannerPilot:
         decision = None
         if self.decision_due(t):
             sc = scene()
-            if self.sequencer is not None:
-                why = self.sequencer.update(self.planner.ctx, sc.ego, sc.others, self.planner.ctx.params.landing_gap_s)
-                if why is not None:
-                    self._event(t, why)
             decision = self._decide(sc)
             self._fly_decision(t, own, sc, decision)
         elif self.guard is not None and t - self._replanned_at >= self.guard.rules.replan_interval_s - 1e-9:
@@ -191,24 +177,6 @@ class PlannerPilot:
         self.go_around(t, why)
         return PilotStep(climb_out_targets(L.runway, L.airport.field_elevation, L.approach), go_around=why)
 
-    def _runway_ours(self, t, own, scene, everyone, wind_en) -> bool:
-        """On the final, may it hand over? Not if it would land closer behind
-        the aircraft ahead than the planner's landing gap: it flies on with
-        the planner, which spaces itself (or goes round), instead of landing
-        into an occupied runway and going around off the AUTO landing."""
-        L = self.landing
-        others = everyone() if everyone is not None else list(scene().others)
-        for o in others:
-            if o.airborne:
-                self._on_runway_since.pop(o.id, None)
-        why = landing_ahead(L.runway, own, others, L.airport.field_elevation,
-                            self.planner.ctx.params.landing_gap_s, self._on_runway_since, t, wind_en)
-        if why is not None and self._held is None:
-            self.handovers_held += 1
-            self._event(t, f"handover held: {why}")
-        self._held = why
-        return why is None
-
     def decision_due(self, t: float) -> bool:
         return self.next_decision is None or t >= self.next_decision - 1e-9
 
@@ -219,8 +187,6 @@ class PlannerPilot:
         """Forget the reference path (a new pattern is planned from where the
         aircraft is) and decide at the next step."""
         self.planner.ctx.forget(self.id)
-        if self.sequencer is not None:
-            self.sequencer.reset()
         self.next_decision = None
         self.handed_over = self.climbing_out = False
         self._event(t, NEW_PATTERN)

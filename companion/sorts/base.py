@@ -114,8 +114,6 @@ class PlannerParams:
     daa: DaaParams = DaaParams()  # the DAA baseline's (companion.sorts.daa)
     stabilised_floor: bool = False   # with a type's approach: nothing below its stabilised-approach gate off the final
     stabilised_height: float = 0.0   # m AGL: that gate (set by for_aircraft; 0: no such floor)
-    sequencing: bool = True          # flying to a landing (not the kinematic world): extend the downwind for spacing
-    sequencing_max_extension: float = units.nm_to_m(2.0)   # m, the longest such extension
 
     def for_aircraft(self, performance, approach=None) -> "PlannerParams":
         """The same planner for a type: its primitives those it can fly, its
@@ -163,8 +161,6 @@ class PlannerParams:
         lead = p.number("executor_lead_s", 5.0, min=0.5)
         landing_gap = p.number("landing_gap_s", 30.0, min=0, max=300)
         stabilised_floor = p.boolean("stabilised_floor", False)
-        sequencing = p.boolean("sequencing", True)
-        max_extension = units.nm_to_m(p.number("sequencing_max_extension_nm", 2.0, min=0, max=10))
         p.done()
         ref = ReferenceParams.from_section(cfg.section("reference"))
         so = cfg.section("social")
@@ -180,8 +176,7 @@ class PlannerParams:
         daa = DaaParams.from_section(cfg.section("daa", required=False))
         cfg.done()
         return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, weights, cv,
-                             lam, cm, str(path), guard, landing_gap, daa, stabilised_floor, 0.0,
-                             sequencing, max_extension)
+                             lam, cm, str(path), guard, landing_gap, daa, stabilised_floor)
 
 
 def _frozen(a, dtype) -> np.ndarray:

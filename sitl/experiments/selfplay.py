@@ -311,7 +311,6 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
             "events": events,
             "flown_by": "companion" if ident in companions else "in-process",
             "replans": _count_events(events, "re-plan"), "escapes": _count_events(events, "escape"),
-            "handovers_held": _count_events(events, "handover held"),
             "touchdown": (touchdown_summary(world.aircraft[ident].fdm.monitor.last_touchdown)
                           if jsbsim else None),
             "crash": (world.aircraft[ident].fdm.crash.reason
@@ -432,8 +431,6 @@ def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s:
         "replans_per_agent": round(sum(a.get("replans", 0) for a in recs) / n, 3),
         "escapes": int(sum(a.get("escapes", 0) for a in recs)),
         "go_arounds": int(sum(a.get("go_arounds", 0) for a in recs)),
-        # final approaches not handed over to the AUTO landing: too close behind the aircraft ahead
-        "handovers_held": int(sum(a.get("handovers_held", 0) for a in recs)),
         "wall_s": round(wall_s, 1),
     })
     summary.update(aviation_metrics(results, recs, frac))

@@ -341,7 +341,27 @@ class PatternPilot:
         return float(np.sum(np.hypot(*np.diff(pts, axis=0).T))) / self.style.rules.pattern_speed
 
     def _eta_of(self, s: AircraftState) -> float:
-        return self.airport.judged_eta(self.runway, s, self.style.rules)
+        """Time to the threshold of another aircraft, judged as a pilot does,
+        from where it is in the pattern: on final, on base, on the downwind
+        (abeam or beyond the normal base turn: it turns base now), or else
+        still arriving (a pattern from where it is)."""
+        r = self.style.rules
+        u, v = self.runway.to_runway(s.east, s.north)
+        off = units.wrap_pi(s.heading - self.runway.heading)
+        u_base = -max(r.downwind_offset / math.tan(r.base_angle), r.min_final)
+        near_pattern_height = abs(s.alt - self.airport.pattern_altitude) < units.ft_to_m(400)
+        if u < 0 and abs(v) < 300 and abs(off) < math.radians(30):
+            dist = -u                                                  # final
+        elif u < 0 and 0 < v < r.downwind_offset + 600 and abs(abs(off) - math.pi / 2) < math.radians(40):
+            dist = v - u                                               # base
+        elif near_pattern_height and abs(v - r.downwind_offset) < 700 and \
+                abs(abs(off) - math.pi) < math.radians(40) and u < self.runway.length:
+            dist = max(u - u_base, 0.0) + v + abs(min(u, u_base))      # downwind
+        else:
+            route = self.airport.pattern_route(self.runway, np.array([s.east, s.north]), r, s.heading)
+            pts = np.array([[s.east, s.north]] + [[w.east, w.north] for w in route if w.leg != "rollout"])
+            dist = float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))
+        return dist / r.pattern_speed
 
     def _traffic(self, view) -> list[Traffic]:
         scene = view.scene()
