@@ -159,7 +159,7 @@ class Runway:
         lateral = np.maximum(FINAL_LATERAL_M, -u * FINAL_FUNNEL)
         inside = (-FINAL_MAX_M < u) & (u < -FINAL_MIN_M) & (np.abs(v) < lateral)
         if heading is not None:
-            err = np.abs(np.remainder(np.asarray(heading) - self.heading + math.pi, 2 * math.pi) - math.pi)
+            err = np.abs(units.wrap_pi(np.asarray(heading) - self.heading))
             inside = inside & (err < FINAL_HEADING)
         return inside
 
