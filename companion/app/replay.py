@@ -7,7 +7,8 @@ their scene is recorded.
 The planner is deterministic, but it keeps state between decisions (each
 aircraft's reference path and its progress along it): the decisions are
 replayed in order, the reference path set where the flight set it and
-restarted where it started a new pattern. A flight whose decisions were cut
+restarted where it started a new pattern, and given its 360 for spacing
+where the flight gave it one. A flight whose decisions were cut
 by a wall-time budget may replay differently on another machine.
 """
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 
 from ..autonomy.pilot import NEW_PATTERN
 from ..autonomy.records import scene_from_record, state_from_record
+from ..autonomy.sequencing import ORBIT_DONE, ORBIT_EVENT, Sequencer
 from .records import RecordsError, read_records
 from .run import Planning
 
@@ -33,16 +35,29 @@ def replay(folder: Path, limit: int | None = None) -> dict:
     airport, rules, params, ctx, planner = (planning.airport, planning.rules, planning.params, planning.ctx,
                                             planning.planner)
     out = {"decisions": 0, "matched": 0, "fallbacks": 0, "escapes": 0, "mismatches": []}
+    sequencer, orbit_due, orbit_over = None, False, False
     for rec in records:
         kind = rec.get("type")
         if kind == "reference":
+            sequencer = Sequencer(params.sequencing, ctx, own, airport.runway(rec["runway"]).pattern_side)
             ctx.set_rules(own, replace(rules, base_extension=float(rec.get("base_extension_m", 0.0))))
             ctx.set_reference_path(own, airport.pattern_path(rec["runway"], state_from_record(rec["start"]),
                                                              ctx.rules_of(own)))
         elif kind == "event" and rec.get("what") == NEW_PATTERN:
             ctx.forget(own)
+            if sequencer is not None:
+                sequencer.new_arrival()
+        elif kind == "event" and str(rec.get("what", "")).startswith(ORBIT_EVENT):
+            orbit_due = sequencer is not None      # flown from the scene of the decision that follows
+        elif kind == "event" and rec.get("what") == ORBIT_DONE:
+            orbit_over = sequencer is not None
         elif kind == "decision":
             scene = scene_from_record(rec["scene"])
+            if orbit_over:
+                sequencer.end_orbit()
+            if orbit_due:
+                sequencer.fly_orbit(scene)
+            orbit_due = orbit_over = False
             if rec.get("fallback"):
                 out["fallbacks"] += 1
                 ctx.reference_action(scene)        # as the flight did: it moves the progress on

@@ -11,7 +11,9 @@ runway heading (the missed approach) and then plans a new pattern.
 Between decisions its guard (companion.autonomy.guard) watches every
 second: a conflict the plan did not foresee re-plans at once, and if the
 new plan still loses separation soon, it escapes (counted in `replans`,
-`escapes` and the events).
+`escapes` and the events). With real landings, before each scheduled
+decision its sequencer (companion.autonomy.sequencing) may give it a 360 on
+the arrival leg to keep the runway sequence.
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ from ..types import Agent, AircraftState, GuidedTargets, Scene
 from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_conflict, missed_approach,
                        short_final, unstabilised)
 from .guard import SeparationGuard
+from .sequencing import Sequencer
 
 log = logging.getLogger(__name__)
 NEW_PATTERN = "new pattern from here"     # the event replays start a new reference path at
@@ -73,6 +76,10 @@ class PlannerPilot:
         g = ctx.params.guard
         self.guard = (SeparationGuard(g, ctx.params.separation, primitives, ctx.airport.field_elevation)
                       if g.enabled and planner.guarded else None)
+        # with real landings the runway is held after each one: the sequence is kept beyond the tree
+        sq = ctx.params.sequencing
+        self.sequencer = (Sequencer(sq, ctx, ident, landing.runway.pattern_side)
+                          if landing is not None and sq.enabled and planner.guarded else None)
         self.floor_alt = ctx.airport.field_elevation + ctx.params.min_height
         self.replans = 0
         self.escapes = 0
@@ -116,6 +123,9 @@ class PlannerPilot:
         decision = None
         if self.decision_due(t):
             sc = scene()
+            spacing = self.sequencer.check(sc) if self.sequencer is not None else None
+            if spacing is not None:
+                self._event(t, spacing)
             decision = self._decide(sc)
             self._fly_decision(t, own, sc, decision)
         elif self.guard is not None and t - self._replanned_at >= self.guard.rules.replan_interval_s - 1e-9:
@@ -187,6 +197,8 @@ class PlannerPilot:
         """Forget the reference path (a new pattern is planned from where the
         aircraft is) and decide at the next step."""
         self.planner.ctx.forget(self.id)
+        if self.sequencer is not None:
+            self.sequencer.new_arrival()
         self.next_decision = None
         self.handed_over = self.climbing_out = False
         self._event(t, NEW_PATTERN)

@@ -77,6 +77,23 @@ class GuardParams:
 
 
 @dataclass(frozen=True)
+class SequencingParams:
+    """The runway sequence kept beyond the tree's horizon (companion.autonomy.
+    sequencing): a 360 on the arrival leg when less than the landing gap
+    behind the aircraft ahead in the order of arrival."""
+    enabled: bool = True
+    max_orbits: int = 2              # 360s for spacing per arrival (then the tree's gap and the go-around)
+    bank: float = math.radians(20)   # the 360's bank: its radius at the path's speed
+
+    @staticmethod
+    def from_section(sec) -> "SequencingParams":
+        p = SequencingParams(sec.boolean("enabled", True), sec.integer("max_orbits", 2, min=0, max=5),
+                             math.radians(sec.number("bank_deg", 20.0, min=5, max=30)))
+        sec.done()
+        return p
+
+
+@dataclass(frozen=True)
 class DaaParams:
     """The DAA baseline's (companion.sorts.daa)."""
     period_s: float = 1.0                 # how often the bands are computed (a decision each time)
@@ -114,6 +131,7 @@ class PlannerParams:
     daa: DaaParams = DaaParams()  # the DAA baseline's (companion.sorts.daa)
     stabilised_floor: bool = False   # with a type's approach: nothing below its stabilised-approach gate off the final
     stabilised_height: float = 0.0   # m AGL: that gate (set by for_aircraft; 0: no such floor)
+    sequencing: SequencingParams = SequencingParams()   # with real landings: 360s to keep the runway sequence
 
     def for_aircraft(self, performance, approach=None) -> "PlannerParams":
         """The same planner for a type: its primitives those it can fly, its
@@ -174,9 +192,10 @@ class PlannerParams:
         cm = CostMapParams.from_section(cfg.section("costmap"))
         guard = GuardParams.from_section(cfg.section("guard", required=False))
         daa = DaaParams.from_section(cfg.section("daa", required=False))
+        sequencing = SequencingParams.from_section(cfg.section("sequencing", required=False))
         cfg.done()
         return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, weights, cv,
-                             lam, cm, str(path), guard, landing_gap, daa, stabilised_floor)
+                             lam, cm, str(path), guard, landing_gap, daa, stabilised_floor, 0.0, sequencing)
 
 
 def _frozen(a, dtype) -> np.ndarray:
@@ -275,17 +294,26 @@ class PlanningContext:
     def set_rules(self, agent_id: str, rules: PatternRules) -> None:
         self._rules[agent_id] = rules
 
-    def set_reference_path(self, agent_id: str, path: ReferencePath) -> None:
+    def set_reference_path(self, agent_id: str, path: ReferencePath, progress: int | None = None) -> None:
+        """A path set by the agent's owner; `progress`: where along it the
+        agent is now (default: found afresh at the next decision)."""
         self._paths[agent_id] = path
-        self._progress.pop(agent_id, None)
+        if progress is None:
+            self._progress.pop(agent_id, None)
+        else:
+            self._progress[agent_id] = progress
 
-    def progress(self, agent: Agent) -> int:
+    def progress(self, agent: Agent, keep: bool = True) -> int:
         """Where the agent is along its reference path now, found near where
         it was last time (see ReferencePath.nearest_index). An aircraft still
         flying when its path is used up (past the threshold: it did not
-        land) goes around: a new pattern is planned from where it is."""
+        land) goes around: a new pattern is planned from where it is.
+        `keep=False` only looks: the search's memory and the path stay as
+        they were (so a look leaves the next decision as it would have been)."""
         path = self.reference_path(agent)
         k = self.reference.locate(agent.state, path, self._progress.get(agent.id))
+        if not keep:
+            return k
         if path.leg_at(k) == "rollout":
             self.forget(agent.id)
             path = self.reference_path(agent)

@@ -1,0 +1,169 @@
+"""The runway sequence, kept beyond the tree's horizon with 360s.
+
+The tree spaces landings only as far ahead as it searches (a few 20-s
+moves), and arrivals reach the final 8-35 s apart, where a landing c172p
+holds the runway for about 55 s. Pattern pilots set the spacing further
+out, on the arrival legs; this does it the same way for a planner-flown
+aircraft. At each decision it orders the aircraft bound for its runway by
+their time to the threshold along the published pattern from where each
+was first seen (the path the planner assumes for others), from their
+progress along it. The ego judges itself on its own such path, not on the
+one it flies with its 360s, so every aircraft judges everyone alike and
+they agree on the order (ties go to the lower id). An aircraft in its 360
+keeps its place along that path while the time passes, so the ones behind
+it wait too. One that is less than the landing gap behind the aircraft ahead,
+still on an arrival leg, flies a 360 to the pattern side: its reference
+path gets the orbit, which the tree then follows. At most `max_orbits` per
+arrival; after that the tree's landing gap and the go-around remain.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..refpath import ReferencePath
+from ..sorts import PlanningContext
+from ..sorts.base import SequencingParams
+from ..types import Agent, Scene
+from ..units import G
+
+ARRIVAL_LEGS = ("arrival", "crossover", "entry45")   # where a 360 is flown; not in the pattern itself
+ORBIT_LEG = "orbit"
+ORBIT_EVENT = "360 for spacing"        # how the pilot tells it (a replay flies the 360 where it reads this)
+ORBIT_DONE = "360 done: back on the path"
+
+
+def time_to_threshold(path: ReferencePath, index: int) -> float:
+    """Seconds along `path` from `index` to its threshold (where it rolls out)."""
+    end = len(path.points) - 1
+    if "rollout" in path.leg_names:
+        rolls = np.flatnonzero(path.leg == path.leg_names.index("rollout"))
+        end = int(rolls[0]) if len(rolls) else end
+    return max(float(path.time[end] - path.time[min(index, end)]), 0.0)
+
+
+def with_orbit(path: ReferencePath, index: int, agent: Agent, bank: float, side: int) -> ReferencePath:
+    """`path` from `index` on, after a 360 from where the agent is: a circle at
+    `bank` and the path's speed there, turning left for `side` +1 (left
+    traffic), right for -1, at the path's altitude there."""
+    s = agent.state
+    speed = float(path.speed[index])
+    radius = speed * speed / (G * math.tan(bank))
+    turn = -float(side)                                  # +1: clockwise (a right turn)
+    steps = max(int(math.ceil(2 * math.pi * radius / speed)), 8)    # about one point a second
+    theta = np.linspace(0.0, 2 * math.pi, steps + 1)[:-1]
+    heading = s.heading + turn * theta
+    # the centre is abeam the start, on the side of the turn
+    ce = s.east + radius * math.cos(s.heading) * turn
+    cn = s.north - radius * math.sin(s.heading) * turn
+    east = ce - radius * np.cos(heading) * turn
+    north = cn + radius * np.sin(heading) * turn
+    orbit = np.column_stack([east, north, np.full(steps, path.points[index, 2])])
+    names = path.leg_names if ORBIT_LEG in path.leg_names else path.leg_names + (ORBIT_LEG,)
+    legs = np.concatenate([np.full(steps, names.index(ORBIT_LEG)), path.leg[index:]])
+    return ReferencePath(np.vstack([orbit, path.points[index:]]),
+                         np.concatenate([np.full(steps, speed), path.speed[index:]]), legs, names, path.runway)
+
+
+@dataclass(frozen=True)
+class Orbit:
+    """A 360 under way: the path it interrupted, and when it is over."""
+    path: ReferencePath
+    index: int                 # where along `path` it began (the path resumes there)
+    ends_at: float             # vehicle s
+
+
+class Sequencer:
+    """One aircraft's part in the sequence (its pilot asks before each
+    scheduled decision). It only looks at the planner's progress along the
+    paths, so a decision without a 360 is the one it would have been. A 360
+    lasts its time on the vehicle clock, then the path it interrupted
+    resumes (progress along a circle flown a little off the planned one
+    can lag behind the aircraft, and the circle would be flown again)."""
+
+    def __init__(self, rules: SequencingParams, ctx: PlanningContext, ident: str, side: int):
+        self.rules = rules
+        self.ctx = ctx
+        self.id = ident                   # the ego's
+        self.side = side
+        self.orbits = 0                   # 360s flown for spacing on this arrival
+        self.orbit: Orbit | None = None   # the one under way
+        # each aircraft's published pattern and progress along it, the ego's own too (not the path
+        # it flies, which has its 360s): what every aircraft can judge of every other from positions
+        self._paths: dict[str, ReferencePath] = {}
+        self._hints: dict[str, int] = {}
+
+    def new_arrival(self) -> None:
+        self.orbits = 0
+        self.orbit = None
+        self._paths.pop(self.id, None)
+
+    def eta(self, agent: Agent) -> float:
+        """Seconds to the threshold along the agent's published pattern from
+        where it was first seen (or began a new one), from its progress."""
+        path = self._paths.get(agent.id)
+        if path is None or path.runway != agent.goal:
+            # the published pattern for everyone, the ego too (its own may be a type's wider one):
+            # every aircraft judges every other alike
+            path = self.ctx.airport.pattern_path(self.ctx.runway(agent), agent.state, self.ctx.rules)
+            self._paths[agent.id] = path
+            self._hints.pop(agent.id, None)
+        k = self.ctx.reference.locate(agent.state, path, self._hints.get(agent.id))
+        if path.leg_at(k) == "rollout":          # flown past the threshold: it went round
+            del self._paths[agent.id]
+            return self.eta(agent)
+        self._hints[agent.id] = k
+        return time_to_threshold(path, k)
+
+    def gap_ahead(self, scene: Scene) -> tuple[float, str] | None:
+        """(seconds, who): how far the ego is behind the aircraft just ahead of
+        it in the order of arrival at its runway; None if it is first."""
+        ego = scene.ego
+        mine = self.eta(ego)
+        ahead = []
+        for o in scene.others:
+            if not o.airborne or o.goal != ego.goal:
+                continue
+            other = self.eta(o)
+            if other < mine or (other == mine and o.id < ego.id):
+                ahead.append((mine - other, o.id))
+        return min(ahead) if ahead else None
+
+    def check(self, scene: Scene) -> str | None:
+        """What the sequence asks now, as an event: a 360 begun (ORBIT_EVENT)
+        if the ego is too close behind the one ahead and still arriving, or
+        the one under way over (ORBIT_DONE); None if nothing."""
+        ctx, ego = self.ctx, scene.ego
+        gap = self.gap_ahead(scene)               # every time: the progress along the paths moves on
+        if self.orbit is not None:
+            if scene.time + 1e-9 < self.orbit.ends_at:
+                return None
+            self.end_orbit()
+            return ORBIT_DONE
+        if self.orbits >= self.rules.max_orbits:
+            return None
+        if ctx.reference_path(ego).leg_at(ctx.progress(ego, keep=False)) not in ARRIVAL_LEGS:
+            return None
+        if gap is None or gap[0] >= ctx.params.landing_gap_s:
+            return None
+        self.fly_orbit(scene)
+        return f"{ORBIT_EVENT} ({gap[0]:.0f} s behind {gap[1]})"
+
+    def fly_orbit(self, scene: Scene) -> None:
+        """The ego's reference path from here: the 360, then the rest of it
+        (a replay calls this, and end_orbit, where the flight's events say)."""
+        ctx, ego = self.ctx, scene.ego
+        path = ctx.reference_path(ego)
+        k = ctx.progress(ego, keep=False)
+        orbit = with_orbit(path, k, ego, self.rules.bank, self.side)
+        ctx.set_reference_path(self.id, orbit, progress=0)
+        n = int(np.count_nonzero(orbit.leg == orbit.leg_names.index(ORBIT_LEG)))
+        self.orbit = Orbit(path, k, scene.time + float(orbit.time[n]))
+        self.orbits += 1
+
+    def end_orbit(self) -> None:
+        if self.orbit is not None:
+            self.ctx.set_reference_path(self.id, self.orbit.path, progress=self.orbit.index)
+            self.orbit = None

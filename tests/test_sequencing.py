@@ -1,0 +1,143 @@
+"""The runway sequence kept beyond the tree: arrivals ordered by their time to
+the threshold, judged alike by everyone; one too close behind the aircraft
+ahead flies a 360 on its arrival leg, which its reference path holds, for
+the 360's time, then the path resumes."""
+import math
+
+import numpy as np
+import pytest
+
+from companion import units
+from companion.aircraft import ApproachProfile
+from companion.arrivals import ring_arrival
+from companion.autonomy.pilot import Landing, PlannerPilot
+from companion.autonomy.sequencing import ORBIT_DONE, ORBIT_EVENT, ORBIT_LEG, Sequencer, with_orbit
+from companion.aircraft import Performance
+from companion.sorts import PlanningContext, make_planner
+from companion.types import Agent, Scene
+
+
+@pytest.fixture
+def ctx(params, airport, rules, costmap):
+    """The planner for the c172p: its 80-s landing gap is what the sequence keeps."""
+    typed = params.for_aircraft(Performance.load(), ApproachProfile.load())
+    assert typed.landing_gap_s == 80
+    return PlanningContext(typed, airport, rules, costmap)
+
+
+def arrival(airport, ident, bearing_deg, radius_m, t=0.0):
+    s = ring_arrival(airport, math.radians(bearing_deg), radius_m, units.ft_to_m(1500), units.kt_to_mps(100))
+    return Agent(ident, s.__class__(t, s.east, s.north, s.alt, s.heading, s.airspeed), "26")
+
+
+def test_the_orbit_is_a_full_circle_to_the_pattern_side_then_the_rest_of_the_path(ctx, airport):
+    rw = airport.runway("26")
+    a = arrival(airport, "A1", 200, 8000)
+    path = ctx.reference_path(a)
+    k = ctx.progress(a)
+    bank = math.radians(20)
+    orbit = with_orbit(path, k, a, bank, rw.pattern_side)
+    n = int(np.count_nonzero(orbit.leg == orbit.leg_names.index(ORBIT_LEG)))
+    circle = orbit.points[:n]
+    v = float(path.speed[k])
+    radius = v * v / (units.G * math.tan(bank))
+    centre = circle[:, :2].mean(axis=0)
+    assert np.allclose(np.hypot(*(circle[:, :2] - centre).T), radius, rtol=0.02)
+    assert np.allclose(circle[0, :2], [a.state.east, a.state.north])
+    # left traffic turns left: the centre is on the left of the aircraft's heading
+    left = np.array([-math.cos(a.state.heading), math.sin(a.state.heading)])
+    assert rw.pattern_side == 1 and float(np.dot(centre - circle[0, :2], left)) == pytest.approx(radius, rel=0.02)
+    # the 360 adds its own time (about 2 pi r / v), and then the path is what it was
+    assert orbit.time[n] == pytest.approx(2 * math.pi * radius / v, rel=0.05)
+    assert np.array_equal(orbit.points[n:], path.points[k:])
+    assert orbit.leg_at(n) == path.leg_at(k)
+
+
+def test_only_the_aircraft_behind_flies_a_360_and_the_path_resumes_after_it(ctx, airport):
+    ahead = arrival(airport, "A1", 200, 8000)
+    behind = arrival(airport, "A2", 200 + 35, 8400)     # a similar arrival, a little further out
+    seq = {a.id: Sequencer(ctx.params.sequencing, ctx, a.id, 1) for a in (ahead, behind)}
+    gap = seq["A2"].gap_ahead(Scene(0.0, behind, (ahead,)))
+    assert gap is not None and gap[1] == "A1" and 0 < gap[0] < ctx.params.landing_gap_s
+    assert seq["A1"].gap_ahead(Scene(0.0, ahead, (behind,))) is None       # first in the order
+    assert seq["A1"].check(Scene(0.0, ahead, (behind,))) is None
+    before = ctx.reference_path(behind)
+    why = seq["A2"].check(Scene(0.0, behind, (ahead,)))
+    assert why.startswith(ORBIT_EVENT) and "behind A1" in why
+    flying = ctx.reference_path(behind)
+    assert flying is not before and flying.leg_at(ctx.progress(behind)) == ORBIT_LEG
+    # the 360 lasts its time on the vehicle clock (it is not asked again meanwhile) ...
+    ends = seq["A2"].orbit.ends_at
+    assert seq["A2"].check(Scene(ends - 1.0, behind, (ahead,))) is None
+    # ... then the path it interrupted resumes where it began
+    assert seq["A2"].check(Scene(ends, behind, (ahead,))) == ORBIT_DONE
+    assert ctx.reference_path(behind) is before and seq["A2"].orbits == 1
+
+
+def test_at_most_max_orbits_per_arrival_and_none_once_in_the_pattern(ctx, airport):
+    ahead = arrival(airport, "A1", 200, 8000)
+    behind = arrival(airport, "A2", 235, 8400)
+    s = Sequencer(ctx.params.sequencing, ctx, "A2", 1)
+    t = 0.0
+    for _ in range(ctx.params.sequencing.max_orbits):
+        assert s.check(Scene(t, behind, (ahead,))).startswith(ORBIT_EVENT)
+        t = s.orbit.ends_at
+        assert s.check(Scene(t, behind, (ahead,))) == ORBIT_DONE
+    assert s.check(Scene(t, behind, (ahead,))) is None                   # used up
+    s.new_arrival()                                                      # a new pattern: a new arrival
+    assert s.check(Scene(t, behind, (ahead,))).startswith(ORBIT_EVENT)
+    # on the downwind (past the arrival legs) the tree's gap and the go-around are left to do it:
+    # the same aircraft, as close behind, once its progress is on the downwind
+    s2 = Sequencer(ctx.params.sequencing, ctx, "A2", 1)
+    s2.gap_ahead = lambda scene: (10.0, "A1")
+    fresh = arrival(airport, "A2", 235, 8400)
+    ctx.forget("A2")
+    path = ctx.reference_path(fresh)
+    assert s2.check(Scene(0.0, fresh, (ahead,))).startswith(ORBIT_EVENT)
+    ctx.forget("A2")
+    path = ctx.reference_path(fresh)
+    k = int(np.flatnonzero(path.leg == path.leg_names.index("downwind"))[0]) + 5
+    e, n, z = path.points[k]
+    there = Agent("A2", fresh.state.__class__(0.0, float(e), float(n), float(z), float(path.track[k]),
+                                              fresh.state.airspeed), "26")
+    ctx.set_reference_path("A2", path, progress=k)
+    s2.new_arrival()
+    assert s2.check(Scene(0.0, there, (ahead,))) is None
+
+
+def test_everyone_agrees_on_the_order(ctx, airport):
+    """Each aircraft judges all, itself included, on the published pattern
+    from the same positions: nobody thinks it is behind an aircraft that
+    thinks it is behind it."""
+    agents = [arrival(airport, f"A{i}", b, r) for i, (b, r) in enumerate([(10, 9000), (80, 8800), (150, 9100),
+                                                                            (230, 8900), (300, 9050)], start=1)]
+    behind_of = {}
+    for a in agents:
+        s = Sequencer(ctx.params.sequencing, ctx, a.id, 1)
+        gap = s.gap_ahead(Scene(0.0, a, tuple(o for o in agents if o is not a)))
+        behind_of[a.id] = gap[1] if gap else None
+    assert sum(v is None for v in behind_of.values()) == 1                 # one is first
+    for who, ahead in behind_of.items():
+        assert ahead is None or behind_of[ahead] != who
+    # the order is a chain from the first: following "who is ahead" never loops
+    for who in behind_of:
+        seen = set()
+        while who is not None:
+            assert who not in seen
+            seen.add(who)
+            who = behind_of[who]
+
+
+def test_a_pilot_sequences_only_with_real_landings(ctx, airport, params):
+    rw = airport.runway("26")
+    approach = ApproachProfile.load()
+    landing = PlannerPilot("A2", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead, 1.0,
+                           Landing(airport, rw, approach))
+    kinematic = PlannerPilot("A3", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead, 1.0)
+    assert landing.sequencer is not None and kinematic.sequencer is None
+    ahead = arrival(airport, "A1", 200, 8000)
+    behind = arrival(airport, "A2", 235, 8400)
+    step = landing.step(0.0, behind.state, lambda: Scene(0.0, behind, (ahead,)))
+    assert step.decision is not None
+    assert any(w.startswith(ORBIT_EVENT) for _, w in landing.events)
+    assert ctx.reference_path(behind).leg_at(ctx.progress(behind)) == ORBIT_LEG
