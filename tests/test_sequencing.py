@@ -57,13 +57,14 @@ def test_only_the_aircraft_behind_flies_a_360_and_the_path_resumes_after_it(ctx,
     ahead = arrival(airport, "A1", 200, 8000)
     behind = arrival(airport, "A2", 200 + 35, 8400)     # a similar arrival, a little further out
     seq = {a.id: Sequencer(ctx.params.sequencing, ctx, a.id, 1) for a in (ahead, behind)}
-    gap = seq["A2"].gap_ahead(Scene(0.0, behind, (ahead,)))
-    assert gap is not None and gap[1] == "A1" and 0 < gap[0] < ctx.params.landing_gap_s
-    assert seq["A1"].gap_ahead(Scene(0.0, ahead, (behind,))) is None       # first in the order
+    need = seq["A2"].delay_needed(Scene(0.0, behind, (ahead,)))
+    assert need is not None and need[1] == "A1"
+    assert 0.5 * seq["A2"].orbit_time(Scene(0.0, behind, (ahead,))) < need[0] < ctx.params.landing_gap_s
+    assert seq["A1"].delay_needed(Scene(0.0, ahead, (behind,))) is None     # first in the order
     assert seq["A1"].check(Scene(0.0, ahead, (behind,))) is None
     before = ctx.reference_path(behind)
     why = seq["A2"].check(Scene(0.0, behind, (ahead,)))
-    assert why.startswith(ORBIT_EVENT) and "behind A1" in why
+    assert why.startswith(ORBIT_EVENT) and "needed behind A1" in why
     flying = ctx.reference_path(behind)
     assert flying is not before and flying.leg_at(ctx.progress(behind)) == ORBIT_LEG
     # the 360 lasts its time on the vehicle clock (it is not asked again meanwhile) ...
@@ -89,7 +90,7 @@ def test_at_most_max_orbits_per_arrival_and_none_once_in_the_pattern(ctx, airpor
     # on the downwind (past the arrival legs) the tree's gap and the go-around are left to do it:
     # the same aircraft, as close behind, once its progress is on the downwind
     s2 = Sequencer(ctx.params.sequencing, ctx, "A2", 1)
-    s2.gap_ahead = lambda scene: (10.0, "A1")
+    s2.delay_needed = lambda scene: (70.0, "A1")
     fresh = arrival(airport, "A2", 235, 8400)
     ctx.forget("A2")
     path = ctx.reference_path(fresh)
@@ -114,8 +115,8 @@ def test_everyone_agrees_on_the_order(ctx, airport):
     behind_of = {}
     for a in agents:
         s = Sequencer(ctx.params.sequencing, ctx, a.id, 1)
-        gap = s.gap_ahead(Scene(0.0, a, tuple(o for o in agents if o is not a)))
-        behind_of[a.id] = gap[1] if gap else None
+        need = s.delay_needed(Scene(0.0, a, tuple(o for o in agents if o is not a)))
+        behind_of[a.id] = need[1] if need else None
     assert sum(v is None for v in behind_of.values()) == 1                 # one is first
     for who, ahead in behind_of.items():
         assert ahead is None or behind_of[ahead] != who
@@ -141,3 +142,24 @@ def test_a_pilot_sequences_only_with_real_landings(ctx, airport, params):
     assert step.decision is not None
     assert any(w.startswith(ORBIT_EVENT) for _, w in landing.events)
     assert ctx.reference_path(behind).leg_at(ctx.progress(behind)) == ORBIT_LEG
+
+
+def test_the_third_in_a_close_trail_waits_for_two_landings_and_a_small_delay_is_left_to_the_tree(ctx, airport):
+    """In trail on one radial 500 m apart: the second needs most of a landing
+    gap, the third the gap after the second's slot as well (the chain of
+    slots, worked out alike by everyone); one that needs less than half a
+    360 flies none (the tree's landing gap extends or slows for it)."""
+    a, b, c = (arrival(airport, ident, 200, r) for ident, r in (("A1", 8000), ("A2", 8500), ("A3", 9000)))
+    gap = ctx.params.landing_gap_s
+    seq = Sequencer(ctx.params.sequencing, ctx, "A3", 1)
+    second = Sequencer(ctx.params.sequencing, ctx, "A2", 1).delay_needed(Scene(0.0, b, (a, c)))
+    third = seq.delay_needed(Scene(0.0, c, (a, b)))
+    assert second[1] == "A1" and third[1] == "A2"
+    assert 0 < second[0] < gap < third[0] < 2 * gap
+    assert third[0] == pytest.approx(second[0] + gap - (seq.eta(c) - seq.eta(b)), abs=1e-6)
+    # far enough behind: a small delay, no 360
+    late = arrival(airport, "A4", 200, 8000 + 600 * 5)
+    s4 = Sequencer(ctx.params.sequencing, ctx, "A4", 1)
+    need = s4.delay_needed(Scene(0.0, late, (a,)))
+    assert need is not None and 0 < need[0] < 0.5 * s4.orbit_time(Scene(0.0, late, (a,)))
+    assert s4.check(Scene(0.0, late, (a,))) is None

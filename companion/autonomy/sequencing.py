@@ -9,10 +9,11 @@ their time to the threshold along the published pattern from where each
 was first seen (the path the planner assumes for others), from their
 progress along it. The ego judges itself on its own such path, not on the
 one it flies with its 360s, so every aircraft judges everyone alike and
-they agree on the order (ties go to the lower id). An aircraft in its 360
-keeps its place along that path while the time passes, so the ones behind
-it wait too. One that is less than the landing gap behind the aircraft ahead,
-still on an arrival leg, flies a 360 to the pattern side: its reference
+they agree on the order (ties go to the lower id), and on the chain of
+landing slots a landing gap apart that follows from it. An aircraft in its
+360 keeps its place along its path while the time passes, so the ones
+behind it wait too. One whose slot is at least half a 360 later than it
+would arrive, still on an arrival leg, flies a 360 to the pattern side: its reference
 path gets the orbit, which the tree then follows. At most `max_orbits` per
 arrival; after that the tree's landing gap and the go-around remain.
 """
@@ -117,39 +118,49 @@ class Sequencer:
         self._hints[agent.id] = k
         return time_to_threshold(path, k)
 
-    def gap_ahead(self, scene: Scene) -> tuple[float, str] | None:
-        """(seconds, who): how far the ego is behind the aircraft just ahead of
-        it in the order of arrival at its runway; None if it is first."""
-        ego = scene.ego
-        mine = self.eta(ego)
-        ahead = []
-        for o in scene.others:
-            if not o.airborne or o.goal != ego.goal:
-                continue
-            other = self.eta(o)
-            if other < mine or (other == mine and o.id < ego.id):
-                ahead.append((mine - other, o.id))
-        return min(ahead) if ahead else None
+    def delay_needed(self, scene: Scene) -> tuple[float, str] | None:
+        """(seconds, who): the delay the ego needs to land a landing gap after
+        the aircraft just ahead of it in the order of arrival at its runway,
+        that one's own needed delay included (each slot is the earlier of its
+        time to the threshold and a gap after the slot before: everyone works
+        out the same chain from the same positions); None if it is first."""
+        ego, gap = scene.ego, self.ctx.params.landing_gap_s
+        order = sorted((self.eta(a), a.id) for a in (ego, *scene.others)
+                       if a is ego or (a.airborne and a.goal == ego.goal))
+        slot, ahead = -math.inf, None
+        for eta, who in order:
+            slot = max(eta, slot + gap)
+            if who == ego.id:
+                return None if ahead is None else (slot - eta, ahead)
+            ahead = who
+        return None
 
     def check(self, scene: Scene) -> str | None:
         """What the sequence asks now, as an event: a 360 begun (ORBIT_EVENT)
-        if the ego is too close behind the one ahead and still arriving, or
-        the one under way over (ORBIT_DONE); None if nothing."""
+        while still arriving, when the delay the ego needs is at least half
+        the 360's time (less is left to the tree's landing gap), or the one
+        under way over (ORBIT_DONE); None if nothing."""
         ctx, ego = self.ctx, scene.ego
-        gap = self.gap_ahead(scene)               # every time: the progress along the paths moves on
+        need = self.delay_needed(scene)          # every time: the progress along the paths moves on
         if self.orbit is not None:
             if scene.time + 1e-9 < self.orbit.ends_at:
                 return None
             self.end_orbit()
             return ORBIT_DONE
-        if self.orbits >= self.rules.max_orbits:
+        if self.orbits >= self.rules.max_orbits or need is None:
             return None
         if ctx.reference_path(ego).leg_at(ctx.progress(ego, keep=False)) not in ARRIVAL_LEGS:
             return None
-        if gap is None or gap[0] >= ctx.params.landing_gap_s:
+        if need[0] < 0.5 * self.orbit_time(scene):
             return None
         self.fly_orbit(scene)
-        return f"{ORBIT_EVENT} ({gap[0]:.0f} s behind {gap[1]})"
+        return f"{ORBIT_EVENT} ({need[0]:.0f} s of delay needed behind {need[1]})"
+
+    def orbit_time(self, scene: Scene) -> float:
+        """Seconds a 360 from here takes (at the path's speed here)."""
+        path = self.ctx.reference_path(scene.ego)
+        speed = float(path.speed[self.ctx.progress(scene.ego, keep=False)])
+        return 2 * math.pi * speed / (G * math.tan(self.rules.bank))
 
     def fly_orbit(self, scene: Scene) -> None:
         """The ego's reference path from here: the 360, then the rest of it
