@@ -241,6 +241,16 @@ def test_the_guard_watches_a_climb_out_and_escapes_traffic_on_its_heading(ctx, a
     assert any(w.startswith("escape:") and "climbing out: separation from T" in w for w in whats)
     assert NEW_PATTERN in whats and not busy.decision_due(1.0) and busy.decision_due(20.0)
     assert abs(math.remainder(step.targets.heading - rw.heading, 2 * math.pi)) > math.radians(5)
+    # still low over the runway, the escape is flown to its end: not a new climb-out (and a new
+    # escape from it) every second; after it, still low there, the missed approach again
+    for t in range(1, 20):
+        later = replace(own, t=float(t))
+        scene = Scene(float(t), Agent("OWN", later, "26"), (Agent("T", ahead, "08"),))
+        busy.step(float(t), later, lambda scene=scene: scene)
+        assert not busy.climbing_out and busy.escapes == 1 and busy.go_arounds == 1, t
+    later = replace(own, t=20.0)
+    busy.step(20.0, later, lambda: Scene(20.0, Agent("OWN", later, "26"), ()))
+    assert busy.climbing_out and busy.go_arounds == 2
 
 
 def test_a_second_re_plan_that_still_loses_the_same_neighbour_escalates_to_an_escape(ctx, airport, rules):

@@ -87,6 +87,7 @@ class PlannerPilot:
         self._unresolved: tuple[str, float] | None = None   # (neighbour, when) a re-plan did not resolve
         self._gate_armed = True           # the stabilised-approach gate; off after its go-around until above it
         self.go_arounds = 0               # every kind: at the gate, a missed approach, off the AUTO landing
+        self._escaping_until = -float("inf")  # an escape from a climb-out is flown to its end
 
     # -- the step -----------------------------------------------------------------------
     def step(self, t: float, own: AircraftState, scene: Callable[[], Scene],
@@ -115,7 +116,8 @@ class PlannerPilot:
                 self.handed_over = True
                 self._event(t, "short final: AUTO landing")
                 return PilotStep(hand_over=True)
-            if missed_approach(L.runway, own, elev, L.approach):
+            # (not while the escape from a climb-out is flown: the climb-out would take it back)
+            if missed_approach(L.runway, own, elev, L.approach) and t + 1e-9 >= self._escaping_until:
                 return self._climb_out(t, own)
         if t + 1e-9 < self.next_t:
             return PilotStep()
@@ -285,7 +287,7 @@ class PlannerPilot:
         self.new_pattern(t)               # planned when the escape's 20 s are flown
         self._gate_armed = False
         self.executor.start(action, own)
-        self.next_decision = t + self.interval
+        self.next_decision = self._escaping_until = t + self.interval
         g.planned(t, own, action, sc.others, sc.wind_en)
         return PilotStep(self.executor.targets(t))
 
