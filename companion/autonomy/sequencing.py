@@ -13,9 +13,10 @@ they agree on the order (ties go to the lower id), and on the chain of
 landing slots a landing gap apart that follows from it. An aircraft in its
 360 keeps its place along its path while the time passes, so the ones
 behind it wait too. One whose slot is at least half a 360 later than it
-would arrive, still on an arrival leg, flies a 360 to the pattern side: its reference
-path gets the orbit, which the tree then follows. At most `max_orbits` per
-arrival; after that the tree's landing gap and the go-around remain.
+would arrive, still on an arrival leg, flies a 360 to the pattern side: its
+reference path gets the orbit, which the tree then follows. At most
+`max_orbits` per arrival; after that, and for smaller delays, the tree's
+landing gap and the go-around remain.
 """
 from __future__ import annotations
 
@@ -112,16 +113,17 @@ class Sequencer:
             self._paths[agent.id] = path
             self._hints.pop(agent.id, None)
         k = self.ctx.reference.locate(agent.state, path, self._hints.get(agent.id))
-        if path.leg_at(k) == "rollout":          # flown past the threshold: it went round
-            del self._paths[agent.id]
-            return self.eta(agent)
+        if path.leg_at(k) == "rollout":          # flown past the threshold: it went round, a new one
+            path = self.ctx.airport.pattern_path(self.ctx.runway(agent), agent.state, self.ctx.rules)
+            self._paths[agent.id] = path
+            k = self.ctx.reference.locate(agent.state, path, None)
         self._hints[agent.id] = k
         return time_to_threshold(path, k)
 
     def delay_needed(self, scene: Scene) -> tuple[float, str] | None:
         """(seconds, who): the delay the ego needs to land a landing gap after
         the aircraft just ahead of it in the order of arrival at its runway,
-        that one's own needed delay included (each slot is the earlier of its
+        that one's own needed delay included (each slot is the later of its
         time to the threshold and a gap after the slot before: everyone works
         out the same chain from the same positions); None if it is first."""
         ego, gap = scene.ego, self.ctx.params.landing_gap_s

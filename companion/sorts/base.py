@@ -79,8 +79,9 @@ class GuardParams:
 @dataclass(frozen=True)
 class SequencingParams:
     """The runway sequence kept beyond the tree's horizon (companion.autonomy.
-    sequencing): a 360 on the arrival leg when less than the landing gap
-    behind the aircraft ahead in the order of arrival."""
+    sequencing): a 360 on the arrival leg when the aircraft's landing slot,
+    a landing gap after the one before it in the order of arrival, is at
+    least half a 360 later than it would arrive."""
     enabled: bool = True
     max_orbits: int = 2              # 360s for spacing per arrival (then the tree's gap and the go-around)
     bank: float = math.radians(20)   # the 360's bank: its radius at the path's speed
