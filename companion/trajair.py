@@ -1,4 +1,4 @@
-"""TrajAir files at the data boundary (research/sorts.md §10).
+"""TrajAir files at the data boundary (the format the TrajAir dataset and cmubig/sorts use).
 
 A TrajAir scene file is space-separated text, no header, one row per
 aircraft per second: `Frame ID x y z Headwind Crosswind`, with x, y, z in km

@@ -17,7 +17,7 @@ from sitl_harness import Client, free_udp_port, scenario_file, start_sitl, stop_
 
 @pytest.fixture
 def private_home(tmp_path, monkeypatch):
-    """MAVSDK and MAVProxy write caches into $HOME (research/mavlink.md pitfall 17)."""
+    """MAVSDK and MAVProxy write caches into $HOME."""
     home = tmp_path / "home"
     home.mkdir()
     monkeypatch.setenv("HOME", str(home))

@@ -7,7 +7,7 @@ at a time; a newer one supersedes it), retried after `ack_timeout_s`, and
 its result counted. GUIDED targets go out as COMMAND_INT with the frame
 stated: 43000 airspeed (frame GLOBAL, unused), 43001 altitude above home
 (GLOBAL_RELATIVE_ALT, what every ArduPlane since 4.1 accepts), 43002
-heading (GLOBAL, unused). Research: ../shared/research/mavlink.md, 2.
+heading (GLOBAL, unused), as ArduPlane's GCS_MAVLink handles them.
 """
 from __future__ import annotations
 

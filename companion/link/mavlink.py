@@ -2,7 +2,7 @@
 the ardupilotmega dialect, explicit ids, robust parsing.
 
 pymavlink frames MAVLink 1 unless MAVLINK20 is in the environment before
-its first import, and defaults to ids 255/0 (research/mavlink.md 1.1, 6):
+its first import, and defaults to ids 255/0 (pymavlink's mavutil):
 import mavutil from here, never directly.
 """
 from __future__ import annotations

@@ -4,7 +4,7 @@ Each target is heard by the ownship's receiver about once a second; a
 squitter can be lost (dropout), arrives `latency_s` late, and carries GNSS
 position noise. Like ArduPilot's AP_ADSB the vehicle forwards its table at
 `rate_hz` per target with `tslc` = seconds since that target was last
-heard, and drops a target it has not heard for 5 s (research/mavlink.md 2.4).
+heard, and drops a target it has not heard for 5 s.
 """
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
 """The MAVLink endpoint of one simulated aircraft, acting as ArduPlane does.
 
 What it implements, and where it knowingly differs from ArduPlane, is in
-the README (section "The SITL's MAVLink endpoint"); the ArduPlane facts it
-copies are in research/mavlink.md sections 1-2. It is polled by the SITL
+the README (section "The SITL's MAVLink endpoint"), with the ArduPlane
+behaviour it copies. It is polled by the SITL
 loop on sim time: `poll(now)` drains the socket, answers, and sends the
 streams that are due. All message times (`time_boot_ms`, SYSTEM_TIME) are
 sim time, so a companion plans against an accelerated SITL at sim speed.

@@ -1,6 +1,6 @@
 """The guided autopilot of a simulated aircraft: ArduPlane's modes on PI loops.
 
-Modes (ArduPlane's semantics, research/mavlink.md section 2):
+Modes (ArduPlane's semantics):
   GUIDED  tracks the companion's targets: airspeed (43000), altitude at a
           climb rate (43001), heading or course with a lateral-acceleration
           limit (43002). Without a heading target it circles the point where
@@ -15,7 +15,7 @@ Modes (ArduPlane's semantics, research/mavlink.md section 2):
 Every mode change clears the guided targets, as ArduPlane's Mode::enter does;
 setting the mode it is already in changes nothing.
 
-The inner loops are those of research/jsbsim.md section 4.2 (bank on
+The inner loops are PI loops on the c172p's FCS commands (bank on
 aileron, climb rate on pitch on elevator, airspeed on throttle), plus speed
 priority: at full throttle a speed deficit takes back commanded climb, so an
 aircraft never trades its airspeed for a climb it cannot make. Their gains

@@ -1,7 +1,7 @@
 """Touchdown, landing roll and crash detection for an FDM that has none.
 
 JSBSim bounces a 6000 ft/min impact 760 ft back into the air and carries on
-(research/jsbsim.md section 6), so the SITL judges every ground contact
+(it has no crash model), so the SITL judges every ground contact
 itself: the sink rate at first contact, attitude while on the ground, a
 sustained load factor, and where the wheels touched (a runway, or not).
 """

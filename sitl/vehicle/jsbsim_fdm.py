@@ -2,7 +2,7 @@
 in, SI state out. Nothing here decides anything; the autopilot flies it and
 sitl.vehicle.ground_contact judges its contacts with the ground.
 
-The facts this relies on are in research/jsbsim.md: silence JSBSim before
+The facts about the jsbsim package this relies on: silence JSBSim before
 the first FGFDMExec; trim in calm air, then add the wind by re-running the
 initial conditions with the wind-shifted ground velocity (run_ic and trim
 reset the wind); never re-write set-running on a running engine; geodetic,
