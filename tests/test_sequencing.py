@@ -44,6 +44,9 @@ def test_the_orbit_is_a_full_circle_to_the_pattern_side_then_the_rest_of_the_pat
     centre = circle[:, :2].mean(axis=0)
     assert np.allclose(np.hypot(*(circle[:, :2] - centre).T), radius, rtol=0.02)
     assert np.allclose(circle[0, :2], [a.state.east, a.state.north])
+    # it sets off along the aircraft's heading (compass: east = sin, north = cos)
+    step = circle[1, :2] - circle[0, :2]
+    assert float(np.dot(step, [math.sin(a.state.heading), math.cos(a.state.heading)])) > 0.9 * np.hypot(*step)
     # left traffic turns left: the centre is on the left of the aircraft's heading
     left = np.array([-math.cos(a.state.heading), math.sin(a.state.heading)])
     assert rw.pattern_side == 1 and float(np.dot(centre - circle[0, :2], left)) == pytest.approx(radius, rel=0.02)

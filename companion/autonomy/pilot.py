@@ -229,6 +229,7 @@ class PlannerPilot:
         self.next_decision = None
         self.next_t = 0.0
         self.handed_over = False
+        self._escaping_until = -float("inf")   # an escape in flight is abandoned with the rest
 
     # -- pieces ----------------------------------------------------------------------------
     def _decide(self, scene: Scene) -> Decision:

@@ -9,7 +9,9 @@ their time to the threshold along the published pattern from where each
 was first seen (the path the planner assumes for others), from their
 progress along it. The ego judges itself on its own such path, not on the
 one it flies with its 360s, so every aircraft judges everyone alike and
-they agree on the order (ties go to the lower id), and on the chain of
+they agree on the order (ties, rare in seconds of flight, go to the lower
+id; a companion knows itself by its own id and the others by their ICAO
+addresses, so its tie-break is its own), and on the chain of
 landing slots a landing gap apart that follows from it. An aircraft in its
 360 keeps its place along its path while the time passes, so the ones
 behind it wait too. One whose slot is at least half a 360 later than it
@@ -98,9 +100,11 @@ class Sequencer:
         self._hints: dict[str, int] = {}
 
     def new_arrival(self) -> None:
+        """A new pattern (a go-around): new 360s allowed. The ego's published
+        path is kept: it is renewed as everyone else's is, when the ego has
+        flown past the threshold (as the others see it, so all judge it alike)."""
         self.orbits = 0
         self.orbit = None
-        self._paths.pop(self.id, None)
 
     def eta(self, agent: Agent) -> float:
         """Seconds to the threshold along the agent's published pattern from

@@ -309,8 +309,9 @@ class PlanningContext:
         it was last time (see ReferencePath.nearest_index). An aircraft still
         flying when its path is used up (past the threshold: it did not
         land) goes around: a new pattern is planned from where it is.
-        `keep=False` only looks: the search's memory and the path stay as
-        they were (so a look leaves the next decision as it would have been)."""
+        `keep=False` only looks: the search's memory stays as it was and no
+        go-around is inferred (a path missing or for another runway is still
+        made, as the next decision would make it from the same state)."""
         path = self.reference_path(agent)
         k = self.reference.locate(agent.state, path, self._progress.get(agent.id))
         if not keep:
