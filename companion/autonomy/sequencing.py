@@ -111,18 +111,22 @@ class Sequencer:
         where it was first seen (or began a new one), from its progress."""
         path = self._paths.get(agent.id)
         if path is None or path.runway != agent.goal:
-            # the published pattern for everyone, the ego too (its own may be a type's wider one):
-            # every aircraft judges every other alike
-            path = self.ctx.airport.pattern_path(self.ctx.runway(agent), agent.state, self.ctx.rules)
-            self._paths[agent.id] = path
-            self._hints.pop(agent.id, None)
+            path = self._publish(agent)
         k = self.ctx.reference.locate(agent.state, path, self._hints.get(agent.id))
         if path.leg_at(k) == "rollout":          # flown past the threshold: it went round, a new one
-            path = self.ctx.airport.pattern_path(self.ctx.runway(agent), agent.state, self.ctx.rules)
-            self._paths[agent.id] = path
+            path = self._publish(agent)
             k = self.ctx.reference.locate(agent.state, path, None)
         self._hints[agent.id] = k
         return time_to_threshold(path, k)
+
+    def _publish(self, agent: Agent) -> ReferencePath:
+        """The published pattern for everyone, the ego too (its own may be a
+        type's wider one), from where the agent is: every aircraft judges
+        every other alike."""
+        path = self.ctx.airport.pattern_path(self.ctx.runway(agent), agent.state, self.ctx.rules)
+        self._paths[agent.id] = path
+        self._hints.pop(agent.id, None)
+        return path
 
     def delay_needed(self, scene: Scene) -> tuple[float, str] | None:
         """(seconds, who): the delay the ego needs to land a landing gap after
