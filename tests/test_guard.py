@@ -280,3 +280,26 @@ def test_a_second_re_plan_that_still_loses_the_same_neighbour_escalates_to_an_es
     assert plain.replans == 2 and plain.escapes == 0
     assert escalating.replans == 2 and escalating.escapes == 1
     assert any("second plan in a row" in w for _, w in escalating.events)
+
+
+def test_after_the_vehicle_rebooted_the_guard_watches_on_the_new_clock(ctx, airport, rules):
+    """A re-plan at vehicle second 500, then the autopilot reboots and its
+    clock begins again: the guard must not wait for second 510 of the old
+    clock before it may re-plan again."""
+    own = _arrival(airport, t=494.0)
+    pilot = _pilot(ctx, airport, rules, own)
+    assert pilot.step(494.0, own, lambda: _scene(494.0, own, [])).decision is not None
+    ahead = own.heading
+
+    def head_on(t, o):
+        e, n = o.east + 3000 * math.sin(ahead), o.north + 3000 * math.cos(ahead)
+        return Agent("T9", AircraftState(t, e, n, o.alt, (ahead + math.pi) % (2 * math.pi), 45.0), "26")
+    own500 = replace(own, t=500.0)
+    assert pilot.step(500.0, own500, lambda: _scene(500.0, own500, [head_on(500.0, own500)])).decision is not None
+    assert pilot.replans == 1
+    pilot.resume(3.0)                          # the clock began again
+    own3 = replace(own, t=3.0)
+    assert pilot.step(3.0, own3, lambda: _scene(3.0, own3, [])).decision is not None   # decided afresh
+    own9 = replace(own, t=9.0)
+    assert pilot.step(9.0, own9, lambda: _scene(9.0, own9, [head_on(9.0, own9)])).decision is not None
+    assert pilot.replans == 2

@@ -93,7 +93,7 @@ def test_at_most_max_orbits_per_arrival_and_none_once_in_the_pattern(ctx, airpor
     # on the downwind (past the arrival legs) the tree's gap and the go-around are left to do it:
     # the same aircraft, as close behind, once its progress is on the downwind
     s2 = Sequencer(ctx.params.sequencing, ctx, "A2", 1)
-    s2.delay_needed = lambda scene: (70.0, "A1")
+    s2.delay_needed = lambda scene, others=None: (70.0, "A1")
     fresh = arrival(airport, "A2", 235, 8400)
     ctx.forget("A2")
     path = ctx.reference_path(fresh)
@@ -166,3 +166,77 @@ def test_the_third_in_a_close_trail_waits_for_two_landings_and_a_small_delay_is_
     need = s4.delay_needed(Scene(0.0, late, (a,)))
     assert need is not None and 0 < need[0] < 0.5 * s4.orbit_time(Scene(0.0, late, (a,)))
     assert s4.check(Scene(0.0, late, (a,))) is None
+
+
+def _on_the_runway(airport, ident, height_m, past_threshold_m=300.0, speed=25.0):
+    """An aircraft past the threshold of 26 on its heading (a receiver takes one
+    rolling out at 25 m/s for airborne: only slower ones count as on the ground)."""
+    rw = airport.runway("26")
+    e, n = np.asarray(rw.threshold) + past_threshold_m * np.asarray(rw.along)
+    from companion.types import AircraftState
+    return Agent(ident, AircraftState(0.0, float(e), float(n), airport.field_elevation + height_m,
+                                      rw.heading, speed), "26", airborne=True)
+
+
+def test_an_aircraft_rolling_out_has_landed_for_the_sequence_and_one_going_round_arrives_again(ctx, airport):
+    """Seen on its arrival, then past the threshold low: out of the order, not a
+    new arrival from the runway (a phantom the one behind would wait for). Past
+    the threshold and climbing through the guard's floor: it went round, a new
+    arrival on a new pattern."""
+    lander = arrival(airport, "T1", 200, 8000)
+    behind = arrival(airport, "A2", 235, 8400)
+    s = Sequencer(ctx.params.sequencing, ctx, "A2", 1)
+    assert s.delay_needed(Scene(0.0, behind, (lander,)))[1] == "T1"
+    path = s._paths["T1"]                    # followed along its published pattern to the threshold
+    final = int(np.flatnonzero(path.leg == path.leg_names.index("rollout"))[0])
+    for k in range(0, final, 10):
+        e, n, z = path.points[k]
+        s.eta(Agent("T1", lander.state.__class__(0.0, float(e), float(n), float(z), float(path.track[k]),
+                                                 lander.state.airspeed), "26"))
+    rolling = _on_the_runway(airport, "T1", 1.0)
+    assert s.eta(rolling) is None
+    assert s.delay_needed(Scene(0.0, behind, (rolling,))) is None
+    assert s.check(Scene(0.0, behind, (rolling,))) is None                 # no 360 for it
+    climbing = _on_the_runway(airport, "T1", 2 * ctx.params.guard.ignore_below_m, speed=38.0)
+    eta = s.eta(climbing)
+    assert eta is not None and eta > 120.0                                  # round the pattern again
+
+
+def test_the_sequence_counts_every_aircraft_known_not_only_the_planners_nearest(ctx, airport):
+    """The companion's scene holds its nearest few tracks; the order of arrival
+    is kept with every aircraft heard (the pilot passes them as `everyone`)."""
+    rw = airport.runway("26")
+    pilot = PlannerPilot("A2", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead, 1.0,
+                         Landing(airport, rw, ApproachProfile.load()))
+    ahead = arrival(airport, "T1", 200, 8000)
+    behind = arrival(airport, "A2", 235, 8400)
+    assert pilot.sequencer.check(Scene(0.0, behind, ()), [ahead]).startswith(ORBIT_EVENT)
+    pilot.sequencer.end_orbit()
+    ctx.forget("A2")
+    alone = PlannerPilot("A2", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead, 1.0,
+                         Landing(airport, rw, ApproachProfile.load()))
+    alone.step(0.0, behind.state, lambda: Scene(0.0, behind, ()))
+    assert not any(w.startswith(ORBIT_EVENT) for _, w in alone.events)    # the scene alone: nobody ahead
+    ctx.forget("A2")
+    told = PlannerPilot("A2", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead, 1.0,
+                        Landing(airport, rw, ApproachProfile.load()))
+    told.step(0.0, behind.state, lambda: Scene(0.0, behind, ()), lambda: [ahead])
+    assert any(w.startswith(ORBIT_EVENT) and "behind T1" in w for _, w in told.events)
+
+
+def test_a_resume_ends_the_360_under_way_and_says_so(ctx, airport):
+    """After a pause (a reboot begins the vehicle clock again) a 360 timed on
+    the old clock would never end: the resume ends it, as an event a replay
+    follows, and the path it interrupted is flown again."""
+    rw = airport.runway("26")
+    pilot = PlannerPilot("A2", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead, 1.0,
+                         Landing(airport, rw, ApproachProfile.load()))
+    ahead = arrival(airport, "A1", 200, 8000, t=400.0)
+    behind = arrival(airport, "A2", 235, 8400, t=400.0)
+    pilot.step(400.0, behind.state, lambda: Scene(400.0, behind, (ahead,)))
+    assert pilot.sequencer.orbit is not None and pilot.sequencer.orbit.ends_at > 400.0
+    pilot.resume(2.0)
+    assert pilot.sequencer.orbit is None and pilot.events[-1] == (2.0, ORBIT_DONE)
+    assert ctx.reference_path(behind).leg_at(ctx.progress(behind, keep=False)) != ORBIT_LEG
+    pilot.resume(3.0)                                                       # nothing under way: nothing said
+    assert pilot.events[-1] == (2.0, ORBIT_DONE)

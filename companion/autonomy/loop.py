@@ -307,7 +307,8 @@ class CompanionLoop:
 
     def _resume_flying(self, why: str) -> None:
         if self.pilot is not None:
-            self.pilot.resume()
+            self.pilot.resume(self.t if self.t is not None else 0.0)
+            self._pilot_events()
         self.link.commander.reset_refusals()
         self._go(State.FLYING, why)
 
@@ -330,7 +331,8 @@ class CompanionLoop:
             self._reboots = self.link.reboots
             self._next_status = 0.0
             if self.pilot is not None:
-                self.pilot.resume()
+                self.pilot.resume(t)
+                self._pilot_events()
         self.link.traffic.expire(t)
         mode = self.link.mode
         if mode != self._mode_seen:
@@ -475,7 +477,9 @@ class CompanionLoop:
         def scene():
             used.append(self._scene(t, own))
             return used[-1]
-        step = self.pilot.step(t, own, scene)
+        # the sequence is kept with every aircraft heard, not only the planner's nearest
+        step = self.pilot.step(t, own, scene, lambda: self.link.traffic.agents(
+            t, own.position, self.link.wind(), self.runway.ident, nearest=None))
         self._pilot_events()
         if step.hand_over:
             self._hand_over(t)

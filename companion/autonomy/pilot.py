@@ -28,7 +28,7 @@ from ..types import Agent, AircraftState, GuidedTargets, Scene
 from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_conflict, missed_approach,
                        short_final, unstabilised)
 from .guard import SeparationGuard
-from .sequencing import Sequencer
+from .sequencing import ORBIT_DONE, Sequencer
 
 log = logging.getLogger(__name__)
 NEW_PATTERN = "new pattern from here"     # the event replays start a new reference path at
@@ -125,7 +125,9 @@ class PlannerPilot:
         decision = None
         if self.decision_due(t):
             sc = scene()
-            spacing = self.sequencer.check(sc) if self.sequencer is not None else None
+            # the sequence is kept with every aircraft known, not only the planner's nearest few
+            spacing = (self.sequencer.check(sc, everyone() if everyone is not None else None)
+                       if self.sequencer is not None else None)
             if spacing is not None:
                 self._event(t, spacing)
             decision = self._decide(sc)
@@ -222,14 +224,21 @@ class PlannerPilot:
         """The handover could not happen yet (no landing mission on board): fly on."""
         self.handed_over = False
 
-    def resume(self) -> None:
-        """After a pause (the pilot took over, the link dropped): the
-        primitive in flight is stale, decide afresh now; a handover that was
-        under way is over (the vehicle is back in GUIDED)."""
+    def resume(self, t: float) -> None:
+        """After a pause (the pilot took over, the link dropped, the vehicle
+        rebooted and its clock began again): the primitive in flight is stale,
+        decide afresh now; a handover that was under way is over (the vehicle
+        is back in GUIDED); so is a 360 for spacing (the sequence is judged
+        again at the decision). Nothing waits on a time of the old clock."""
         self.next_decision = None
         self.next_t = 0.0
         self.handed_over = False
         self._escaping_until = -float("inf")   # an escape in flight is abandoned with the rest
+        self._replanned_at = -float("inf")
+        self._unresolved = None
+        if self.sequencer is not None and self.sequencer.orbit is not None:
+            self.sequencer.end_orbit()
+            self._event(t, ORBIT_DONE)         # a replay ends it here too
 
     # -- pieces ----------------------------------------------------------------------------
     def _decide(self, scene: Scene) -> Decision:

@@ -106,15 +106,20 @@ class Sequencer:
         self.orbits = 0
         self.orbit = None
 
-    def eta(self, agent: Agent) -> float:
+    def eta(self, agent: Agent) -> float | None:
         """Seconds to the threshold along the agent's published pattern from
-        where it was first seen (or began a new one), from its progress."""
+        where it was first seen (or began a new one), from its progress; None
+        once it is past the threshold low (it has landed, though a receiver
+        may still take it for airborne while it rolls out fast)."""
         path = self._paths.get(agent.id)
         if path is None or path.runway != agent.goal:
             path = self._publish(agent)
         k = self.ctx.reference.locate(agent.state, path, self._hints.get(agent.id))
-        if path.leg_at(k) == "rollout":          # flown past the threshold: it went round, a new one
-            path = self._publish(agent)
+        if path.leg_at(k) == "rollout":
+            if agent.state.alt - self.ctx.airport.field_elevation < self.ctx.params.guard.ignore_below_m:
+                self._hints[agent.id] = k
+                return None
+            path = self._publish(agent)          # flown past the threshold and up: it went round, a new one
             k = self.ctx.reference.locate(agent.state, path, None)
         self._hints[agent.id] = k
         return time_to_threshold(path, k)
@@ -128,15 +133,19 @@ class Sequencer:
         self._hints.pop(agent.id, None)
         return path
 
-    def delay_needed(self, scene: Scene) -> tuple[float, str] | None:
+    def delay_needed(self, scene: Scene, others: list[Agent] | None = None) -> tuple[float, str] | None:
         """(seconds, who): the delay the ego needs to land a landing gap after
         the aircraft just ahead of it in the order of arrival at its runway,
         that one's own needed delay included (each slot is the later of its
         time to the threshold and a gap after the slot before: everyone works
-        out the same chain from the same positions); None if it is first."""
+        out the same chain from the same positions); None if it is first.
+        `others`: every aircraft known (default the scene's, which may hold
+        only the nearest few)."""
         ego, gap = scene.ego, self.ctx.params.landing_gap_s
-        order = sorted((self.eta(a), a.id) for a in (ego, *scene.others)
-                       if a is ego or (a.airborne and a.goal == ego.goal))
+        others = scene.others if others is None else others
+        etas = ((self.eta(a), a.id) for a in (ego, *others)
+                if a is ego or (a.airborne and a.goal == ego.goal and a.id != ego.id))
+        order = sorted((eta, who) for eta, who in etas if eta is not None)
         slot, ahead = -math.inf, None
         for eta, who in order:
             slot = max(eta, slot + gap)
@@ -145,13 +154,14 @@ class Sequencer:
             ahead = who
         return None
 
-    def check(self, scene: Scene) -> str | None:
+    def check(self, scene: Scene, others: list[Agent] | None = None) -> str | None:
         """What the sequence asks now, as an event: a 360 begun (ORBIT_EVENT)
         while still arriving, when the delay the ego needs is at least half
         the 360's time (less is left to the tree's landing gap), or the one
-        under way over (ORBIT_DONE); None if nothing."""
+        under way over (ORBIT_DONE); None if nothing. `others` as in
+        delay_needed."""
         ctx, ego = self.ctx, scene.ego
-        need = self.delay_needed(scene)          # every time: the progress along the paths moves on
+        need = self.delay_needed(scene, others)  # every time: the progress along the paths moves on
         if self.orbit is not None:
             if scene.time + 1e-9 < self.orbit.ends_at:
                 return None
