@@ -105,6 +105,11 @@ FINAL_LATERAL_M = 150.0  # this near the centreline, or farther out within a fun
 FINAL_FUNNEL = 1.0 / 6.0  # of 1:6 (9.5 deg): the AUTO landing captured 200-400 m offsets from
                           # 1-2.5 km in every wind of `sitl landings` (a wider window than 150 m)
 FINAL_HEADING = math.radians(25)   # and headed within this of the runway
+# already in the pattern (Airport.pattern_leg): on the downwind or base leg within this of it, ...
+JOINED_LATERAL_M = 700.0
+JOINED_HEADING = math.radians(40)  # ... headed along it within this, ...
+JOINED_HEIGHT_M = units.ft_to_m(400)   # ... within this of pattern altitude (on base: not above it by more,
+JOINED_BASE_MIN_FRACTION = 0.5     # nor lower than this share of it: lower, a new pattern is a go-around)
 
 
 @dataclass(frozen=True)
@@ -227,7 +232,8 @@ class Airport:
 
     # -- reference paths ------------------------------------------------------
     def pattern_route(self, runway: Runway, start: np.ndarray, rules: PatternRules,
-                      heading: float | None = None, entry: str = "45") -> list["Waypoint"]:
+                      heading: float | None = None, entry: str = "45",
+                      alt: float | None = None) -> list["Waypoint"]:
         """Waypoints from `start` (east, north) to land on `runway`, by the AIM.
 
         entry "45" (the default): a 45-degree entry to midfield downwind.
@@ -237,7 +243,9 @@ class Airport:
         entry "straight_in": to a final approach point on the extended
         centreline, then final. An aircraft already established on final
         (aligned, near the centreline, within the straight-in distance)
-        continues straight in whatever the entry."""
+        continues straight in whatever the entry. With its altitude `alt`
+        known, one already flying the downwind or the base leg (`pattern_leg`)
+        flies the pattern on from there."""
         g = self._geometry(runway, rules)
         su, sv = runway.to_runway(start[0], start[1])
         wps: list[Waypoint] = []
@@ -247,6 +255,12 @@ class Airport:
         if aligned and 0 < -su <= rules.straight_in_distance and \
                 abs(sv) <= max(rules.gate.max_lateral, -su * math.tan(rules.straight_in_offset)):
             return self._final_legs(runway, rules, wps)
+        joined = (self.pattern_leg(runway, start[0], start[1], alt, heading, rules)
+                  if entry == "45" and heading is not None and alt is not None else None)
+        if joined == "downwind":
+            return self._downwind_to_landing(runway, rules, wps, from_u=su)
+        if joined == "base":
+            return self._base_to_landing(runway, rules, wps, su)
         if entry == "straight_in":
             faf = -rules.straight_in_distance
             if su > faf + 500.0:       # not yet behind the approach end: go round to it
@@ -326,20 +340,53 @@ class Airport:
             wps.append(Waypoint(float(e), float(n), float(alt), leg, speed))
         return add
 
-    def _downwind_to_landing(self, runway: Runway, rules: PatternRules, wps: list) -> list:
+    def pattern_leg(self, runway: Runway, east: float, north: float, alt: float, heading: float,
+                    rules: PatternRules) -> str | None:
+        """"downwind" or "base" for an aircraft flying that leg of `runway`'s
+        pattern (near it, headed along it, at its height), else None."""
+        g = self._geometry(runway, rules)
+        u, v = runway.to_runway(east, north)
+        along = math.sin(heading) * runway.along[0] + math.cos(heading) * runway.along[1]
+        across = math.sin(heading) * runway.toward_pattern[0] + math.cos(heading) * runway.toward_pattern[1]
+        lined_up = math.cos(JOINED_HEADING)
+        height = alt - self.field_elevation
+        if (abs(v - g["d"]) < JOINED_LATERAL_M and g["u_base"] - JOINED_LATERAL_M < u < runway.length
+                and along < -lined_up and abs(alt - g["tpa"]) < JOINED_HEIGHT_M):
+            return "downwind"
+        if (g["u_base"] - JOINED_LATERAL_M < u < 0 and 0 < v < g["d"] + JOINED_LATERAL_M and across < -lined_up
+                and JOINED_BASE_MIN_FRACTION * (g["tpa"] - self.field_elevation) < height
+                < g["tpa"] - self.field_elevation + JOINED_HEIGHT_M):
+            return "base"
+        return None
+
+    def _downwind_to_landing(self, runway: Runway, rules: PatternRules, wps: list,
+                             from_u: float | None = None) -> list:
         """Downwind at pattern altitude to abeam the threshold, then descend
-        through base and final to the threshold crossing height."""
+        through base and final to the threshold crossing height. `from_u`:
+        flown from there on the downwind (past abeam the threshold, or past
+        the usual base turn: base now), not from the 45 entry's join."""
         g = self._geometry(runway, rules)
         add = self._adder(runway, wps)
         d, tpa, tch, u_base = g["d"], g["tpa"], g["tch"], g["u_base"]
-        add(0.0, d, tpa, "downwind", rules.pattern_speed)
+        if from_u is None or from_u > 0.0:
+            add(0.0, d, tpa, "downwind", rules.pattern_speed)
         base_run = abs(u_base)
         total = base_run + d + base_run
 
         def alt_at(s):
             return tpa + (tch - tpa) * s / total
-        add(u_base, d, alt_at(base_run), "downwind", rules.pattern_speed)
-        add(u_base, 0.0, alt_at(base_run + d), "base", rules.final_speed)
+        turn_base = u_base if from_u is None or from_u > u_base else from_u
+        if turn_base == u_base:
+            add(u_base, d, alt_at(base_run), "downwind", rules.pattern_speed)
+        add(turn_base, 0.0, alt_at(base_run + d), "base", rules.final_speed)
+        return self._final_legs(runway, rules, wps)
+
+    def _base_to_landing(self, runway: Runway, rules: PatternRules, wps: list, u: float) -> list:
+        """On the base leg at `u` along the runway: base on to the centreline, then final."""
+        g = self._geometry(runway, rules)
+        base_run = abs(g["u_base"])
+        alt = g["tpa"] + (g["tch"] - g["tpa"]) * (base_run + g["d"]) / (2 * base_run + g["d"])
+        self._adder(runway, wps)(u, 0.0, alt, "base", rules.final_speed)
         return self._final_legs(runway, rules, wps)
 
     def _final_legs(self, runway: Runway, rules: PatternRules, wps: list) -> list:
@@ -355,7 +402,8 @@ class Airport:
         coordinated-turn model at the rules' bank and speeds."""
         if isinstance(runway, str):
             runway = self.runway(runway)
-        route = self.pattern_route(runway, np.array([start.east, start.north]), rules, start.heading)
+        route = self.pattern_route(runway, np.array([start.east, start.north]), rules, start.heading,
+                                   alt=start.alt)
         return fly_route(route, start, rules.max_bank, rules.max_climb_rate,
                          rules.intercept_distance, runway.ident, dt)
 

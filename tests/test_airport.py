@@ -160,3 +160,72 @@ def test_reference_path_from_a_recorded_track():
     assert path.distance_to(np.array([[100.0, 30.0, 700.0]]))[0] == pytest.approx(30.0)
     with pytest.raises(ValueError, match="increase"):
         ReferencePath.from_track(pts, np.zeros(50))
+
+
+def _legs(path):
+    order = []
+    for k in path.leg:
+        name = path.leg_names[k]
+        if not order or order[-1] != name:
+            order.append(name)
+    return order
+
+
+def _joined_start(ap, rw, rules, u, v, heading, alt):
+    from companion.types import AircraftState
+    e, n = rw.from_runway(u, v)
+    return AircraftState(0.0, float(e), float(n), alt, heading % (2 * math.pi), rules.pattern_speed)
+
+
+@pytest.mark.parametrize("ap_name", ["kbtp", "second"])
+def test_an_aircraft_already_on_the_downwind_or_base_flies_the_pattern_on(airport, second_airport, rules, ap_name):
+    """First seen (or engaged) on the downwind or the base leg, an aircraft
+    flies the pattern on from there, not a crossover and a teardrop back to
+    the 45 entry (which took 4-5 min instead of 1-2)."""
+    ap = airport if ap_name == "kbtp" else second_airport
+    for rw in ap.runways:
+        g = ap._geometry(rw, rules)
+        tpa, d = g["tpa"], g["d"]
+        downwind = rw.heading + math.pi
+        for u in (rw.length / 2, -300.0, g["u_base"] - 300.0):     # midfield, past abeam, extended
+            s = _joined_start(ap, rw, rules, u, d + 200, downwind + math.radians(15), tpa - 50)
+            assert ap.pattern_leg(rw, s.east, s.north, s.alt, s.heading, rules) == "downwind"
+            path = ap.pattern_path(rw, s, rules)
+            assert _legs(path)[-3:] == ["base", "final", "rollout"]
+            assert set(_legs(path)) <= {"downwind", "base", "final", "rollout"}
+            # it stays by the downwind line until its base turn, and lands within two minutes or so
+            uu, vv = rw.to_runway(path.points[:, 0], path.points[:, 1])
+            on_dw = path.leg == path.leg_names.index("downwind")
+            assert np.all(np.abs(vv[on_dw] - d) < 400)
+            assert np.all(np.diff(uu[on_dw]) < 1.0)                 # never back the way it came
+            end = int(np.flatnonzero(path.leg == path.leg_names.index("rollout"))[0])
+            assert path.time[end] < (u - g["u_base"] + 2 * d + abs(g["u_base"])) / rules.final_speed
+        # on the base leg, headed for the centreline, a few hundred feet below pattern altitude
+        e0, n0 = rw.from_runway(g["u_base"], d * 0.6)
+        e1, n1 = rw.from_runway(g["u_base"], 0.0)
+        s = _joined_start(ap, rw, rules, g["u_base"], d * 0.6, math.atan2(e1 - e0, n1 - n0), tpa - 60)
+        assert ap.pattern_leg(rw, s.east, s.north, s.alt, s.heading, rules) == "base"
+        assert _legs(ap.pattern_path(rw, s, rules)) == ["base", "final", "rollout"]
+
+
+def test_not_in_the_pattern_is_an_arrival_and_a_low_base_a_go_around(airport, rules):
+    """Far above pattern altitude, headed the wrong way, or low on base (where a
+    new pattern is a go-around, not the approach continued): the 45 entry as
+    before. Without the altitude (the pattern pilots' routes) nothing changes."""
+    rw = airport.runway("26")
+    g = airport._geometry(rw, rules)
+    downwind = rw.heading + math.pi
+    e0, n0 = rw.from_runway(g["u_base"], g["d"] / 2)
+    e1, n1 = rw.from_runway(g["u_base"], 0.0)
+    to_centreline = math.atan2(e1 - e0, n1 - n0)
+    assert airport.pattern_leg(rw, e0, n0, g["tpa"] - 60, to_centreline, rules) == "base"
+    cases = [(rw.length / 2, g["d"], downwind, g["tpa"] + 300),         # 1000 ft above it
+             (rw.length / 2, g["d"], rw.heading, g["tpa"]),             # the upwind's heading
+             (g["u_base"], g["d"] / 2, to_centreline, airport.field_elevation + 60)]   # 200 ft on base
+    for u, v, heading, alt in cases:
+        s = _joined_start(airport, rw, rules, u, v, heading, alt)
+        assert airport.pattern_leg(rw, s.east, s.north, s.alt, s.heading, rules) is None
+        assert "entry45" in _legs(airport.pattern_path(rw, s, rules))
+    s = _joined_start(airport, rw, rules, rw.length / 2, g["d"], downwind, g["tpa"])
+    route = airport.pattern_route(rw, np.array([s.east, s.north]), rules, s.heading)
+    assert [w.leg for w in route][:3] == ["crossover", "arrival", "entry45"]
