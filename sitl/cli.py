@@ -29,7 +29,7 @@ from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig
 from sitl.experiments.backends import BACKENDS
 from sitl.experiments.compare import attach_versus_sorts
 from sitl.experiments.report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
-from sitl.experiments.run_folder import RunFolder, code_digest, file_digest
+from sitl.experiments.run_folder import RunFolder, code_digest, file_digest, runtime_versions
 from sitl.experiments.selfplay import PILOTS, Setup, iter_episodes, now, pair_summary, summarise
 
 log = logging.getLogger("sitl")
@@ -357,7 +357,8 @@ def _manifest(args, setup, planner: str, agents: int, params) -> dict:
             "world": args.world, "social": params.social_model if planner in SOCIAL or setup.mix else None,
             "mix": list(setup.mix) if setup.mix else None, "turbulence": args.turbulence,
             "companions": args.companions if args.world == "mavlink" else None,
-            "inputs": {k: file_digest(v) for k, v in files.items()}, "code": code_digest()}
+            "inputs": {k: file_digest(v) for k, v in files.items()}, "code": code_digest(),
+            "versions": runtime_versions()}
 
 
 def _run_summary(results, setup, agents: int, args, params, wall_s: float) -> dict:

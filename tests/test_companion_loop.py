@@ -606,3 +606,17 @@ def test_the_watchdogs_loiter_just_after_a_restart_in_guided_is_not_a_pilots(air
     link.mode = "LOITER"                       # now someone else's
     fly(loop, link, 2)
     assert loop.state is State.STANDBY
+
+
+def test_the_gates_go_around_is_told_to_the_ground_station(airport, rules, ctx):
+    """Below the stabilised-approach gate off the final: the go-around is the
+    companion's own, and the crew hears of it like a missed approach."""
+    rw = airport.runway("26")
+    e, n = rw.from_runway(-2500.0, 1000.0)
+    low = AircraftState(0.0, float(e), float(n), airport.field_elevation + units.ft_to_m(250),
+                        (rw.heading + math.pi / 2) % (2 * math.pi), units.kt_to_mps(80))
+    loop, link, records = make(airport, rules, ctx, low)
+    fly(loop, link, 3)
+    events = [r["what"] for r in records if r["type"] == "event"]
+    assert any(w.startswith("unstabilised") and w.endswith("go around") for w in events), events
+    assert any(t.startswith("SoRTS: unstabilised") for t in link.texts), link.texts

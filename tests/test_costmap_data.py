@@ -139,3 +139,40 @@ def test_the_cached_map_is_built_once_per_set_of_files(costmap, airport, params,
     other = tmp_path / "sorts.toml"
     other.write_text(DEFAULT_SORTS_PARAMS.read_text().replace("c1 = 2.0", "c1 = 2.5"))
     assert cm.cached_map(airport_file, DEFAULT_PATTERN_RULES, other, tmp_path) != first and len(builds) == 2
+
+
+def test_the_cache_key_covers_every_module_the_build_imports():
+    """A cached map is rebuilt when any module it was built with changes: the
+    build's own module and, transitively, every module of the package it
+    imports at module level (the paths are flown with the route follower and
+    the turn model)."""
+    import ast
+    from pathlib import Path
+
+    from companion.sorts import costmap as cm
+    root = Path(cm.__file__).parent.parent          # companion/
+
+    def imports(path: Path) -> set[Path]:
+        out = set()
+        for node in ast.parse(path.read_text()).body:   # module level only
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = path.parent
+                for _ in range(node.level - 1):
+                    base = base.parent
+                names = [node.module] if node.module else [a.name for a in node.names]
+                for name in names:
+                    target = base.joinpath(*name.split("."))
+                    for f in (target.with_suffix(".py"), target / "__init__.py"):
+                        if f.is_file():
+                            out.add(f.resolve())
+        return out
+
+    seen, todo = set(), [Path(cm.__file__).resolve()]
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        todo.extend(imports(f))
+    seen = {f for f in seen if f.name != "__init__.py"}
+    assert seen <= {Path(p).resolve() for p in cm._BUILT_BY}, sorted(str(f.relative_to(root)) for f in seen)

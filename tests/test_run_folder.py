@@ -57,6 +57,13 @@ def test_resume_refuses_a_folder_of_another_experiment(tmp_path):
     r = sitl(*[a if a != "12" else "13" for a in short], "--out", str(out), "--resume")
     assert r.returncode == 2 and "holds another experiment (seed was 12, now 13)" in r.stderr
     assert "Traceback" not in r.stderr
+    # another install of the numerical packages may fly the same code differently: not resumed across
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["versions"]["numpy"] and manifest["versions"]["jsbsim"] and manifest["versions"]["python"]
+    manifest["versions"]["numpy"] = "0.0.1"
+    (out / MANIFEST).write_text(json.dumps(manifest))
+    r = sitl(*short, "--out", str(out), "--resume")
+    assert r.returncode == 2 and "holds another experiment (versions was" in r.stderr and "0.0.1" in r.stderr
     (out / MANIFEST).unlink()
     r = sitl(*short, "--out", str(out), "--resume")
     assert r.returncode == 2 and "run.json is missing" in r.stderr and "Traceback" not in r.stderr

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..autonomy.pilot import GO_AROUND_EVENTS
 from ..autonomy.records import state_from_record
 from ..plotting import draw_runways, finish_map, plt
 from .flightlog import FlightLog
@@ -49,7 +50,7 @@ def plot_flight(folder: Path, out: Path | None = None) -> Path:
             marker = "x" if d.get("fallback") else "."
             ax.plot(own[i, 1] / 1000, own[i, 2] / 1000, marker, color="k", ms=5)
         for r in log.of_type("event"):
-            if r["what"].startswith(("go around", "missed approach")):
+            if r["what"].startswith(GO_AROUND_EVENTS):
                 i = min(np.searchsorted(own[:, 0], r["t"]), len(own) - 1)
                 ax.plot(own[i, 1] / 1000, own[i, 2] / 1000, "^", color="tab:red", ms=8)
         for r in log.of_type("state"):

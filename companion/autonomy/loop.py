@@ -533,7 +533,7 @@ class CompanionLoop:
         events = self.pilot.events
         for when, what in events[self._events_seen:]:
             self.emit({"type": "event", "t": when, "what": what})
-            if what.startswith(("missed approach", "fallback", "escape")):
+            if what.startswith(("missed approach", "unstabilised", "fallback", "escape")):
                 self.say(ML.MAV_SEVERITY_WARNING, f"SoRTS: {what}")
         self._events_seen = len(events)
 

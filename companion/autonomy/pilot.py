@@ -33,6 +33,8 @@ from .sequencing import ORBIT_DONE, Sequencer
 log = logging.getLogger(__name__)
 NEW_PATTERN = "new pattern from here"     # the event replays start a new reference path at
 GATE_REARM_M = 15.0                       # above the gate by this, its go-around is over
+# how the events of a go-around of each kind begin: off the AUTO landing, the missed approach, the gate's
+GO_AROUND_EVENTS = ("go around", "missed approach", "unstabilised")
 
 
 @dataclass(frozen=True)

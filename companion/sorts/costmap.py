@@ -269,8 +269,11 @@ def _runway_classes(airport: Airport, wind: np.ndarray) -> list[int]:
 
 
 CACHE = Path("runs") / "cache"      # where built maps are kept
-# files whose code decides what the map holds: a cached map is rebuilt when they change
-_BUILT_BY = (Path(__file__), Path(__file__).parent.parent / "airport.py", Path(__file__).parent.parent / "route.py")
+# files whose code decides what the map holds (the build and every module it flies the paths
+# with): a cached map is rebuilt when any of them changes
+_BUILT_BY = (Path(__file__),) + tuple(Path(__file__).parent.parent / f for f in (
+    "airport.py", "route.py", "kinematics.py", "refpath.py", "geo.py", "units.py", "types.py", "config.py",
+    "trajair.py"))
 
 
 def cached_map(airport_file: str | Path, rules_file: str | Path, params_file: str | Path,

@@ -3,7 +3,9 @@ so a run that is stopped loses nothing, and `--resume` carries on from the
 episodes already there.
 
 `run.json` names what the episodes depend on (planner, agents, seed, world,
-the digests of every input file and of the code). A resumed run must match
+the digests of every input file and of the code, the versions of the
+numerical packages: the same code flew the demo differently on two installs
+a numpy, torch or JSBSim release apart). A resumed run must match
 it in every field, or the folder would hold two different experiments under
 one summary. `episodes.jsonl` holds one finished episode a line; a last line
 cut short by a kill is dropped and that episode is flown again.
@@ -20,6 +22,8 @@ log = logging.getLogger("sitl")
 MANIFEST = "run.json"
 EPISODES = "episodes.jsonl"
 _CODE_PACKAGES = ("companion", "sitl")
+# the packages whose arithmetic the flights depend on
+_NUMERICAL_PACKAGES = ("numpy", "torch", "jsbsim", "pymavlink")
 
 
 class RunFolderError(ValueError):
@@ -42,6 +46,19 @@ def code_digest() -> str:
             h.update(str(f.relative_to(root.parent)).encode())
             h.update(f.read_bytes())
     return h.hexdigest()[:16]
+
+
+def runtime_versions() -> dict:
+    """Python's and the numerical packages' versions, as installed."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+    out = {"python": platform.python_version()}
+    for name in _NUMERICAL_PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
 
 
 class RunFolder:
