@@ -29,7 +29,7 @@ from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig
 from sitl.experiments.backends import BACKENDS
 from sitl.experiments.compare import attach_versus_sorts
 from sitl.experiments.report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
-from sitl.experiments.run_folder import RunFolder, code_digest, file_digest, runtime_versions
+from sitl.experiments.run_folder import ARCHIVE, RunFolder, archive_run, code_digest, file_digest, runtime_versions
 from sitl.experiments.selfplay import PILOTS, Setup, iter_episodes, now, pair_summary, summarise
 
 log = logging.getLogger("sitl")
@@ -236,6 +236,10 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("b", type=Path, help="run folder B")
     cp.add_argument("--resamples", type=int, default=10000, help="bootstrap resamples over episodes")
     cp.add_argument("--out", type=Path, help="also write the table (and FILE.json) here")
+    ar = sub.add_parser("archive", help="finished self-play runs kept small for a repository: summary, "
+                                        "manifest and episodes without their tracks, gzipped")
+    ar.add_argument("runs", type=Path, nargs="+", help="run folders (summary.json, run.json, episodes.jsonl)")
+    ar.add_argument("--into", type=Path, required=True, help="folder the archives go in, one per run")
     tb = sub.add_parser("table", help="merge summary.json files into the paper-layout table")
     tb.add_argument("summaries", type=Path, nargs="+", help="summary.json files or run folders")
     tb.add_argument("--out", type=Path, help="write the table here (default: print it)")
@@ -460,7 +464,7 @@ def cmd_table(args) -> int:
             raise ValueError(f"{f}: no such summary file") from None
         except json.JSONDecodeError as exc:
             raise ValueError(f"{f}: not valid JSON ({exc})") from None
-        if (f.parent / "episodes.jsonl").exists():     # a run folder: its episodes can be paired
+        if (f.parent / "episodes.jsonl").exists() or (f.parent / ARCHIVE).exists():   # episodes to pair
             paired.append((summaries[-1], load_run(f.parent)[1]))
     attach_versus_sorts(paired)
     text = table_markdown(summaries)
@@ -472,6 +476,14 @@ def cmd_table(args) -> int:
         args.out.write_text(text)
     else:
         print(text, end="")
+    return 0
+
+
+def cmd_archive(args) -> int:
+    for run in args.runs:
+        dest = archive_run(run, args.into)
+        size = sum(f.stat().st_size for f in dest.iterdir())
+        print(f"{run} -> {dest} ({size / 1000:.0f} kB)")
     return 0
 
 
@@ -615,7 +627,7 @@ def cmd_bench(args) -> int:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
-    commands = {"selfplay": cmd_selfplay, "table": cmd_table, "traffic": cmd_traffic,
+    commands = {"selfplay": cmd_selfplay, "table": cmd_table, "archive": cmd_archive, "traffic": cmd_traffic,
                 "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench,
                 "landings": cmd_landings, "relay": cmd_relay, "link-sweep": cmd_link_sweep, "compare": cmd_compare, "primitive-fidelity": cmd_primitive_fidelity}
     from companion.link.mavlink import LinkError

@@ -95,3 +95,44 @@ def test_a_line_cut_short_at_the_end_is_flown_again_but_one_broken_inside_is_an_
     (tmp_path / MANIFEST).write_text("{broken")
     with pytest.raises(RunFolderError, match="run.json is not valid JSON"):
         RunFolder(tmp_path, MANIFEST_OF).start(resume=True, episodes=5)
+
+
+def test_an_archived_run_is_small_and_tables_and_compares_as_the_run(tmp_path, capsys):
+    """`sitl archive` keeps a finished run in a few kB (no tracks, no per-decision
+    latencies); `sitl table` and `sitl compare` give the same output from it."""
+    import gzip
+
+    from sitl.cli import main
+
+    def run(*args):
+        capsys.readouterr()
+        code = main(list(map(str, args)))
+        out, err = capsys.readouterr()
+        return code, out, err
+    out, kept = tmp_path / "run", tmp_path / "kept"
+    assert run("selfplay", "--planner", "sorts,pattern", "--agents", "2", "--episodes", "3", "--seed", "4",
+               "--jobs", "1", "--plots", "0", "--out", out)[0] == 0
+    runs = [out / "sorts-learned_2", out / "pattern_2"]
+    assert run("archive", *runs, "--into", kept)[0] == 0
+    archived = [kept / p.name for p in runs]
+    for a, p in zip(archived, runs):
+        assert sorted(f.name for f in a.iterdir()) == ["episodes.jsonl.gz", "run.json", "summary.json"]
+        assert (a / "summary.json").read_text() == (p / "summary.json").read_text()
+        whole = [json.loads(x) for x in _lines(p)]
+        slim = [json.loads(x) for x in gzip.open(a / "episodes.jsonl.gz", "rt").read().splitlines()]
+        assert [e["episode"] for e in slim] == [e["episode"] for e in whole]
+        assert all("track" not in ag and "decision_ms" not in ag and "outcome" in ag
+                   for e in slim for ag in e["agents"])
+        assert (a / "episodes.jsonl.gz").stat().st_size < (p / EPISODES).stat().st_size / 5
+    table = run("table", *archived)
+    assert table[0] == 0 and "| Human (pattern pilots) |" in table[1]
+    assert table[1] == run("table", *runs)[1]
+    assert run("compare", *archived)[1] == run("compare", *runs)[1]
+    # a stopped run (no summary yet) is not archived; nothing is written for it
+    (runs[1] / "summary.json").unlink()
+    code, _, err = run("archive", runs[1], "--into", tmp_path / "more")
+    assert code == 2 and "no summary.json: not a finished self-play run" in err and not (tmp_path / "more").exists()
+    # a broken archive is named
+    (archived[0] / "episodes.jsonl.gz").write_bytes(b"not gzip")
+    code, _, err = run("compare", *archived)
+    assert code == 2 and "episodes.jsonl.gz: not a readable archive" in err

@@ -31,10 +31,13 @@ class CompareError(ValueError):
 
 
 def load_run(folder: Path) -> tuple[dict, dict[int, dict]]:
+    from .run_folder import RunFolderError, read_episode_lines
     folder = Path(folder)
     try:
         summary = json.loads((folder / "summary.json").read_text())
-        lines = (folder / "episodes.jsonl").read_text().splitlines()
+        lines = read_episode_lines(folder)
+    except RunFolderError as exc:
+        raise CompareError(str(exc)) from None
     except FileNotFoundError as exc:
         raise CompareError(f"{folder}: not a self-play run ({Path(exc.filename).name} missing)") from None
     except json.JSONDecodeError as exc:

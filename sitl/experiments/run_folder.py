@@ -12,15 +12,22 @@ cut short by a kill is dropped and that episode is flown again.
 """
 from __future__ import annotations
 
+import gzip
 import hashlib
 import json
 import logging
+import shutil
 from pathlib import Path
 
 log = logging.getLogger("sitl")
 
 MANIFEST = "run.json"
 EPISODES = "episodes.jsonl"
+SUMMARY = "summary.json"
+ARCHIVE = "episodes.jsonl.gz"      # an archived run's episodes, without their bulky series
+# per agent: the flown track, the reference and every decision's latency (the summary keeps the
+# latency percentiles); what an archive leaves out
+BULKY = ("track", "reference", "decision_ms")
 _CODE_PACKAGES = ("companion", "sitl")
 # the packages whose arithmetic the flights depend on
 _NUMERICAL_PACKAGES = ("numpy", "torch", "jsbsim", "pymavlink")
@@ -154,3 +161,48 @@ class RunFolder:
         tmp = self.out / (MANIFEST + ".tmp")
         tmp.write_text(json.dumps({**self.manifest, "elapsed_s": round(elapsed_s, 1)}, indent=2) + "\n")
         tmp.replace(self.out / MANIFEST)
+
+
+def archive_run(folder: Path, into: Path) -> Path:
+    """A finished run kept small enough for a repository: `into/<run's name>/`
+    with its summary.json and run.json as they are and its episodes,
+    without the bulky per-agent series, gzipped (a 100-episode JSBSim row:
+    about 20 kB). `sitl table` and `sitl compare` read it as a run."""
+    folder, into = Path(folder), Path(into)
+    for name in (SUMMARY, MANIFEST, EPISODES):
+        if not (folder / name).is_file():
+            raise RunFolderError(f"{folder}: no {name}: not a finished self-play run "
+                                 f"(a stopped one is finished with --resume)")
+    dest = into / folder.name
+    if dest.resolve() == folder.resolve():
+        raise RunFolderError(f"{folder}: archived into itself; give another --into")
+    dest.mkdir(parents=True, exist_ok=True)
+    lines = []
+    for k, line in enumerate((folder / EPISODES).read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            ep = json.loads(line)
+            ep["agents"] = [{key: v for key, v in a.items() if key not in BULKY} for a in ep["agents"]]
+        except (json.JSONDecodeError, KeyError, TypeError, AttributeError):
+            raise RunFolderError(f"{folder / EPISODES}: line {k} is not an episode record") from None
+        lines.append(json.dumps(ep))
+    tmp = dest / (ARCHIVE + ".tmp")
+    with gzip.open(tmp, "wt") as fh:
+        fh.write("\n".join(lines) + "\n")
+    tmp.replace(dest / ARCHIVE)
+    for name in (SUMMARY, MANIFEST):
+        shutil.copyfile(folder / name, dest / name)
+    return dest
+
+
+def read_episode_lines(folder: Path) -> list[str]:
+    """A run's episode lines: episodes.jsonl, or an archive's episodes.jsonl.gz."""
+    folder = Path(folder)
+    if (folder / EPISODES).exists() or not (folder / ARCHIVE).exists():
+        return (folder / EPISODES).read_text().splitlines()
+    try:
+        with gzip.open(folder / ARCHIVE, "rt") as fh:
+            return fh.read().splitlines()
+    except (OSError, EOFError) as exc:
+        raise RunFolderError(f"{folder / ARCHIVE}: not a readable archive ({exc})") from None
