@@ -115,7 +115,7 @@ def test_an_archived_run_is_small_and_tables_and_compares_as_the_run(tmp_path, c
     runs = [out / "sorts-learned_2", out / "pattern_2"]
     assert run("archive", *runs, "--into", kept)[0] == 0
     archived = [kept / p.name for p in runs]
-    for a, p in zip(archived, runs):
+    for a, p in zip(archived, runs, strict=True):
         assert sorted(f.name for f in a.iterdir()) == ["episodes.jsonl.gz", "run.json", "summary.json"]
         assert (a / "summary.json").read_text() == (p / "summary.json").read_text()
         whole = [json.loads(x) for x in _lines(p)]
