@@ -150,6 +150,10 @@ def cmd_train_social(args) -> int:
     airport, rules, params, _ = _load(args)
     if args.epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
+    if args.out.is_dir():
+        raise ValueError(f"--out {args.out}: is a folder, expected a weights file (.pt)")
+    if args.out.exists():
+        raise ValueError(f"--out {args.out}: exists; not overwritten (give another file, or remove it)")
     folders = split_folders(args.data)
     n_files = sum(len(trajair_files(folders[s])) for s in ("train", "val") if s in folders)
     with tqdm(total=n_files, desc="samples", unit="file", disable=None, file=sys.stderr) as bar:

@@ -2,7 +2,9 @@
 into one clear line and exit code 2 (never a traceback for bad input)."""
 from __future__ import annotations
 
+import argparse
 import logging
+import math
 import sys
 from typing import Callable
 
@@ -12,8 +14,48 @@ from .sorts.social_model import SocialModelError
 from .trajair import TrajAirError
 
 USER_ERRORS = (ConfigError, CostMapError, TrajAirError, SocialModelError, ValueError, KeyError,
-               FileNotFoundError,
-               PermissionError, IsADirectoryError)
+               FileNotFoundError, FileExistsError, NotADirectoryError,
+               PermissionError, IsADirectoryError, OverflowError)
+
+
+def _number(text: str, ok, what: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if not math.isfinite(x) or not ok(x):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+    return x
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (NaN and inf refused)."""
+    return _number(text, lambda x: x > 0, "a finite number > 0")
+
+
+def nonnegative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    return _number(text, lambda x: x >= 0, "a finite number >= 0")
+
+
+def fraction(text: str) -> float:
+    """argparse type: a finite number in [0, 1]."""
+    return _number(text, lambda x: 0 <= x <= 1, "a number from 0 to 1")
+
+
+def _message(exc: BaseException) -> str:
+    if isinstance(exc, KeyError) and exc.args:
+        return str(exc.args[0])
+    if isinstance(exc, FileExistsError) and exc.filename is not None:     # mkdir over a file
+        return f"{exc.filename}: is a file, expected a folder"
+    if isinstance(exc, NotADirectoryError) and exc.filename is not None:
+        return f"{exc.filename}: part of this path is a file, expected a folder"
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        # the path first, as the other messages have it (FileExistsError: a file where a folder is needed)
+        return f"{exc.filename}: {exc.strerror.lower()}"
+    if isinstance(exc, OverflowError):
+        return f"a number too large to compute with ({exc}); check the values given"
+    return str(exc)
 
 
 def setup_logging(verbose: bool) -> None:
@@ -31,6 +73,5 @@ def run_main(prog: str, main: Callable[[], int], extra_errors: tuple = ()) -> in
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
     except USER_ERRORS + tuple(extra_errors) as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"{prog}: error: {msg}", file=sys.stderr)
+        print(f"{prog}: error: {_message(exc)}", file=sys.stderr)
         return 2

@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.arrivals import ring_capacity
-from companion.cli_util import run_main, setup_logging
+from companion.cli_util import fraction, nonnegative_float, positive_float, run_main, setup_logging
 from companion.aircraft import ApproachProfile, Performance
 from companion.sorts.costmap import CostMap, cached_map
 from companion.sorts import PlannerParams, make_social
@@ -37,6 +37,13 @@ PLANNERS = ("sorts", "ablation", "daa", *PILOTS)
 SOCIAL = ("sorts", "ablation")          # the planners that use the social module
 
 
+MAX_RANGE = 10_000
+
+
+def _agent_counts(text: str) -> list[int]:
+    return _int_list(text, 2, "agent counts of 2 or more, like 2 or 2-5 or 2,3")
+
+
 def _int_list(text: str, minimum: int = 1, what: str = "agent counts like 2 or 2-5 or 2,3") -> list[int]:
     bad = argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
     out = []
@@ -44,6 +51,8 @@ def _int_list(text: str, minimum: int = 1, what: str = "agent counts like 2 or 2
         for part in text.split(","):
             if "-" in part:
                 lo, hi = part.split("-", 1)
+                if int(hi) - int(lo) > MAX_RANGE:     # checked before the range is built
+                    raise ValueError(part)
                 out.extend(range(int(lo), int(hi) + 1))
             else:
                 out.append(int(part))
@@ -52,6 +61,16 @@ def _int_list(text: str, minimum: int = 1, what: str = "agent counts like 2 or 2
     if not out or any(n < minimum for n in out):
         raise bad
     return out
+
+
+def _nonnegative_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return n
 
 
 def _index_list(text: str) -> list[int]:
@@ -107,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="sorts | ablation | daa (reference following with DO-365 DAA bands) | "
                          "pattern (rule-based pilots: the 'Human' row) | pattern-avoid (the pilots with "
                          "ArduPlane's ADS-B avoidance), or several comma-separated (default sorts)")
-    sp.add_argument("--agents", type=_int_list, help="agents per episode: 2, 2-5 or 2,4 (default 2)")
+    sp.add_argument("--agents", type=_agent_counts, help="agents per episode: 2, 2-5 or 2,4 (default 2)")
     sp.add_argument("--mix", type=_mix, metavar="PLANNER:N,...",
                     help="mixed traffic in one episode, e.g. sorts:1,pattern:3 (A1 flown by SoRTS, "
                          "A2-A4 by pattern pilots); reported per planner, losses per pair with who "
@@ -132,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--resume", action="store_true",
                     help="carry on a stopped run in --out: keep its finished episodes, fly the rest "
                          "(refused if the run's settings, inputs or code differ)")
-    sp.add_argument("--plots", type=int, default=4, help="episodes to plot per run")
+    sp.add_argument("--plots", type=_nonnegative_int, default=4, help="episodes to plot per run")
     sp.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     sp.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
     sp.add_argument("--params", type=Path, default=DEFAULT_SORTS_PARAMS, help="planner parameters")
@@ -145,18 +164,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the planners' social module (default: params' [social] model)")
     tf = sub.add_parser("traffic", help="pattern pilots alone: continuous arrivals and departures")
     tf.add_argument("--aircraft", type=int, default=6, help="most aircraft airborne at once")
-    tf.add_argument("--hours", type=float, default=2.0)
+    tf.add_argument("--hours", type=positive_float, default=2.0)
     tf.add_argument("--seed", type=int, default=0)
     tf.add_argument("--wind-from", type=float, default=250.0, help="deg, where the wind blows from")
-    tf.add_argument("--wind-kt", type=float, default=8.0)
-    tf.add_argument("--gust-kt", type=float, default=3.0, help="gust standard deviation (0: steady)")
-    tf.add_argument("--departures", type=float, default=0.3, help="fraction of new aircraft departing")
+    tf.add_argument("--wind-kt", type=nonnegative_float, default=8.0)
+    tf.add_argument("--gust-kt", type=nonnegative_float, default=3.0, help="gust standard deviation (0: steady)")
+    tf.add_argument("--departures", type=fraction, default=0.3, help="fraction of new aircraft departing")
     tf.add_argument("--out", type=Path, default=Path("runs/traffic"))
     tf.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     tf.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
     tf.add_argument("--pilots", type=Path, default=DEFAULT_PILOTS)
     gd = sub.add_parser("gen-data", help="synthetic TrajAir-format traffic flown by pattern pilots")
-    gd.add_argument("--hours", type=float, required=True, help="hours of scenes to generate")
+    gd.add_argument("--hours", type=positive_float, required=True, help="hours of scenes to generate")
     gd.add_argument("--seed", type=int, default=0)
     gd.add_argument("--out", type=Path, required=True)
     gd.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
@@ -185,7 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     rn.add_argument("--keep-running", action="store_true",
                     help="run for the whole duration even when every aircraft is done")
     bn = sub.add_parser("bench", help="real-time factor of the JSBSim world, 1 and 6 aircraft")
-    bn.add_argument("--sim-seconds", type=float, default=300.0)
+    bn.add_argument("--sim-seconds", type=positive_float, default=300.0)
     bn.add_argument("--aircraft", type=_int_list, default=[1, 6])
     rl = sub.add_parser("relay", help="a bad UDP link between the SITL and a companion: loss, delay, jitter, "
                                       "duplication, reordering, outages")
@@ -201,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--outage-every", type=float, metavar="S", help="cut the link every S seconds ...")
     rl.add_argument("--outage-for", type=float, default=10.0, metavar="S", help="... for this long (default 10)")
     rl.add_argument("--seed", type=int, default=0)
-    rl.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    rl.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     ls = sub.add_parser("link-sweep", help="the companion flown through each link impairment, several flights "
                                            "each: landing rate and closest approach")
     ls.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
@@ -209,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--seed", type=int, default=1)
     ls.add_argument("--speedup", type=float, default=8.0, help="the SITL's pace (no lockstep)")
     ls.add_argument("--cases", help="comma-separated impairment names (default: all; see README)")
-    ls.add_argument("--max-wall", type=float, default=600.0, metavar="S", help="give up on a flight after S s")
+    ls.add_argument("--max-wall", type=positive_float, default=600.0, metavar="S", help="give up on a flight after S s")
     ls.add_argument("--out", type=Path, default=Path("runs/link-sweep"))
     ld = sub.add_parser("landings", help="AUTO landings from a final approach in a set of winds")
     ld.add_argument("--runway", default="26")
@@ -425,6 +444,9 @@ def cmd_gen_data(args) -> int:
     if args.hours <= 0 or args.jobs < 1:
         raise ValueError("--hours must be > 0 and --jobs >= 1")
     _check_backend(args)
+    if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
+        raise ValueError(f"--out {args.out}: not an empty folder; scenes are written only into a new or "
+                         f"empty one (a dataset must hold what its manifest says; nothing was changed)")
     airport = load_airport(args.airport)
     setup = GenSetup(airport, PatternRules.load(args.pattern_rules), PilotConfig.load(args.pilots),
                      args.out)
@@ -464,6 +486,10 @@ def cmd_table(args) -> int:
             raise ValueError(f"{f}: no such summary file") from None
         except json.JSONDecodeError as exc:
             raise ValueError(f"{f}: not valid JSON ({exc})") from None
+        except UnicodeDecodeError:
+            raise ValueError(f"{f}: not a text file (a JSON summary expected)") from None
+        if not isinstance(summaries[-1], dict) or "planner" not in summaries[-1] or "agents" not in summaries[-1]:
+            raise ValueError(f"{f}: not a self-play run summary (a JSON object with its planner and agents)")
         if (f.parent / "episodes.jsonl").exists() or (f.parent / ARCHIVE).exists():   # episodes to pair
             paired.append((summaries[-1], load_run(f.parent)[1]))
     attach_versus_sorts(paired)

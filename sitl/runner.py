@@ -66,6 +66,9 @@ def run_scenario(args) -> int:
             raise ValueError(f"--crowd must be within 0..{MAX_CROWD} aircraft, got {crowd}")
         scenario = replace(scenario, crowd=replace(scenario.crowd, aircraft=crowd))
     out = args.out or Path("runs") / "sitl" / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if (out / "summary.json").exists() or (out / "trajectory.csv").exists():
+        raise ValueError(f"--out {out}: holds the outputs of another SITL run; give another folder "
+                         f"(nothing was changed)")
     clock = clock_from_args(args)
     sim = Simulation(scenario, out, clock)
     print(f"sitl: scenario {scenario.name} ({scenario.source}), runway {sim.runway.ident}, "

@@ -13,7 +13,7 @@ from ..airport import Airport, PatternRules, load_airport
 from ..link.mavlink import ML, mavutil
 from ..link.traffic import ICAO_MAX
 from ..link.vehicle import adsb_report
-from .records import TLOG, RecordsError, read_records
+from .records import TLOG, RecordsError, check_planning_header, read_records
 
 
 @dataclass
@@ -52,6 +52,7 @@ class FlightLog:
     def read(folder: Path, airport: Airport | None = None) -> "FlightLog":
         folder = Path(folder)
         log = FlightLog(folder, read_records(folder))
+        check_planning_header(folder, log.header)
         tlog = folder / TLOG
         if tlog.is_file():
             log._read_tlog(tlog, airport or log.airport())

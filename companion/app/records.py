@@ -20,6 +20,10 @@ TLOG = "flight.tlog"
 SUMMARY = "summary.json"
 
 
+# the files a flight planned with, named in its header (plot and replay load them again)
+HEADER_FILES = ("airport", "pattern_rules", "planner_params", "aircraft")
+
+
 class RecordsError(ValueError):
     """A log folder or its records cannot be read."""
 
@@ -50,7 +54,10 @@ def read_records(folder: Path) -> list[dict]:
     path = Path(folder) / DECISIONS
     if not path.is_file():
         raise RecordsError(f"{folder}: no {DECISIONS} (is this a companion log folder?)")
-    lines = path.read_text().splitlines()
+    try:
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError:
+        raise RecordsError(f"{path}: not a text file (JSON lines expected)") from None
     out = []
     for i, line in enumerate(lines, 1):
         if not line.strip():
@@ -67,3 +74,19 @@ def read_records(folder: Path) -> list[dict]:
     if not out or out[0].get("type") != "header":
         raise RecordsError(f"{path}: does not start with a header record")
     return out
+
+
+def check_planning_header(folder: Path, header: dict) -> dict:
+    """The header of a flight to plan again (replay) or draw (plot): the files
+    it planned with named, as text; a clear error naming the key if not."""
+    path = Path(folder) / DECISIONS
+    for key in HEADER_FILES:
+        if not isinstance(header.get(key), str) or not header[key]:
+            raise RecordsError(f"{path}: line 1: the header's {key!r} must name a file, got {header.get(key)!r}")
+    if header.get("costmap") is not None and not isinstance(header["costmap"], str):
+        raise RecordsError(f"{path}: line 1: the header's 'costmap' must name a file or be null, "
+                           f"got {header['costmap']!r}")
+    for key in ("planner", "own_id"):
+        if not isinstance(header.get(key), str):
+            raise RecordsError(f"{path}: line 1: the header's {key!r} must be text, got {header.get(key)!r}")
+    return header

@@ -19,13 +19,13 @@ from pathlib import Path
 from ..autonomy.pilot import NEW_PATTERN
 from ..autonomy.records import scene_from_record, state_from_record
 from ..autonomy.sequencing import ORBIT_DONE, ORBIT_EVENT, Sequencer
-from .records import RecordsError, read_records
+from .records import RecordsError, check_planning_header, read_records
 from .run import Planning
 
 
 def replay(folder: Path, limit: int | None = None) -> dict:
     records = read_records(folder)
-    h = records[0]
+    h = check_planning_header(folder, records[0])
     try:
         planning = Planning.from_files(h["airport"], h["pattern_rules"], h["planner_params"], h["aircraft"],
                                        h.get("costmap"), h["planner"])

@@ -42,6 +42,10 @@ def load_run(folder: Path) -> tuple[dict, dict[int, dict]]:
         raise CompareError(f"{folder}: not a self-play run ({Path(exc.filename).name} missing)") from None
     except json.JSONDecodeError as exc:
         raise CompareError(f"{folder}/summary.json: not JSON ({exc.msg})") from None
+    except UnicodeDecodeError:
+        raise CompareError(f"{folder}: summary.json or its episodes are not text") from None
+    if not isinstance(summary, dict):
+        raise CompareError(f"{folder}/summary.json: not a run summary (a JSON object)")
     episodes = {}
     for i, line in enumerate(lines, 1):
         try:
@@ -50,6 +54,9 @@ def load_run(folder: Path) -> tuple[dict, dict[int, dict]]:
             if i == len(lines):
                 break                       # a run killed mid-write: its last line
             raise CompareError(f"{folder}/episodes.jsonl: line {i} is not JSON") from None
+        if not isinstance(e, dict) or not isinstance(e.get("episode"), int) or not isinstance(e.get("agents"), list):
+            raise CompareError(f"{folder}/episodes.jsonl: line {i} is not an episode record "
+                               f"(an episode number and its agents)")
         episodes[int(e["episode"])] = e
     return summary, episodes
 

@@ -13,6 +13,7 @@ in LOITER meanwhile).
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -56,6 +57,8 @@ CASES = (
 def fly_once(case: LinkCase, scenario: Path, seed: int, speedup: float, out: Path, costmap: Path,
              max_wall_s: float) -> dict:
     out.mkdir(parents=True, exist_ok=True)
+    if (out / "sitl").exists():       # this flight's earlier outputs, as the companion's folder: replaced
+        shutil.rmtree(out / "sitl")
     companion_port = free_udp_port()
     relay = UdpRelay(free_udp_port(), companion_port).start()
     relay.impair(case.impairment(speedup, seed))

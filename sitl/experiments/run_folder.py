@@ -84,6 +84,10 @@ class RunFolder:
         episodes (those below `episodes`) a stopped run of the same
         experiment left. Returns them by episode number."""
         self.out.mkdir(parents=True, exist_ok=True)
+        held = self._held()
+        if not resume and held:
+            raise RunFolderError(f"{self.out} already holds a run ({held}): carry it on with --resume, "
+                                 f"or give another --out (nothing was changed)")
         if resume and (self.out / EPISODES).exists():
             self._check_manifest()
             self.done = {e: ep for e, ep in self._read_episodes().items() if e < episodes}
@@ -97,6 +101,16 @@ class RunFolder:
         if self.done:
             print(f"{self.out}: resuming, {len(self.done)} of {episodes} episodes already flown")
         return self.done
+
+    def _held(self) -> str:
+        """What a run left in the folder ('' if nothing): never overwritten unasked."""
+        path = self.out / EPISODES
+        if path.exists() and path.stat().st_size > 0:
+            n = sum(1 for line in path.read_bytes().splitlines() if line.strip())
+            return f"{n} episode{'s' if n != 1 else ''} in {EPISODES}"
+        if (self.out / SUMMARY).exists():
+            return SUMMARY
+        return ""
 
     def _check_manifest(self) -> None:
         path = self.out / MANIFEST
