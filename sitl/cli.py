@@ -493,7 +493,11 @@ def cmd_table(args) -> int:
         if (f.parent / "episodes.jsonl").exists() or (f.parent / ARCHIVE).exists():   # episodes to pair
             paired.append((summaries[-1], load_run(f.parent)[1]))
     attach_versus_sorts(paired)
-    text = table_markdown(summaries)
+    try:
+        text = table_markdown(summaries)
+    except KeyError as exc:
+        raise ValueError(f"a summary has no {exc.args[0]!r}: written by another version of `sitl selfplay`? "
+                         f"(flown again, or --resume'd, it is written anew)") from None
     if args.plot:
         from sitl.experiments.report import plot_rates
         args.plot.parent.mkdir(parents=True, exist_ok=True)

@@ -132,3 +132,11 @@ def test_broken_summaries_and_flight_headers_are_named(tmp_path, capsys):
     toml.write_bytes(b"\x00\xff\xfe binary")
     code, err = run(companion_main, capsys, "check", "--connect", "udpin:127.0.0.1:0", "--config", toml)
     assert code == 2 and f"{toml}: not a text file (TOML expected)" in err
+
+
+def test_damaged_weights_are_named_without_torchs_pickle_advice(tmp_path, capsys):
+    bad = tmp_path / "w.pt"
+    bad.write_bytes(b"garbage")
+    code, err = run(companion_main, capsys, "eval-social", "--weights", bad, "--data", tmp_path)
+    assert code == 2 and f"{bad}: not a readable social-model weights file (damaged" in err
+    assert "weights_only" not in err

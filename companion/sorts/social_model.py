@@ -85,8 +85,9 @@ def load_weights(path: str | Path, layout: FeatureLayout, primitives: PrimitiveS
         saved_layout = json.loads(blob["layout"])
         saved_prims = json.loads(blob["primitives"])
     except Exception as exc:   # pickle, zip and key errors: one clear message
-        raise SocialModelError(f"{path}: not a readable social-model weights file "
-                               f"({type(exc).__name__}: {exc}); {how}") from None
+        # (torch's own text, many lines about its pickle settings, would only mislead here)
+        raise SocialModelError(f"{path}: not a readable social-model weights file (damaged, or not written "
+                               f"by train-social: {type(exc).__name__}); {how}") from None
     if fmt != WEIGHTS_FORMAT:
         raise SocialModelError(f"{path}: weights format {fmt}, this version reads {WEIGHTS_FORMAT}")
     if saved_prims != primitive_signature(primitives):
