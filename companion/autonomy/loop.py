@@ -51,7 +51,7 @@ from ..airport import Airport, Runway
 from ..link.mavlink import ML
 from ..types import Agent, AircraftState, GuidedTargets, MissionItem
 from .approach import LANDING_ITEM, landing_mission
-from .pilot import PlannerPilot
+from .pilot import ANNOUNCED_EVENTS, PlannerPilot
 from .records import decision_record, state_record, targets_record
 from .scene import build_scene
 
@@ -533,7 +533,7 @@ class CompanionLoop:
         events = self.pilot.events
         for when, what in events[self._events_seen:]:
             self.emit({"type": "event", "t": when, "what": what})
-            if what.startswith(("missed approach", "unstabilised", "fallback", "escape")):
+            if what.startswith(ANNOUNCED_EVENTS):
                 self.say(ML.MAV_SEVERITY_WARNING, f"SoRTS: {what}")
         self._events_seen = len(events)
 

@@ -35,6 +35,8 @@ NEW_PATTERN = "new pattern from here"     # the event replays start a new refere
 GATE_REARM_M = 15.0                       # above the gate by this, its go-around is over
 # how the events of a go-around of each kind begin: off the AUTO landing, the missed approach, the gate's
 GO_AROUND_EVENTS = ("go around", "missed approach", "unstabilised")
+# events the crew is told of as they happen (a go-around off the AUTO landing is told as it leaves it)
+ANNOUNCED_EVENTS = ("missed approach", "unstabilised", "fallback", "escape")
 
 
 @dataclass(frozen=True)
