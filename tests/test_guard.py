@@ -241,6 +241,11 @@ def test_the_guard_watches_a_climb_out_and_escapes_traffic_on_its_heading(ctx, a
     assert any(w.startswith("escape:") and "climbing out: separation from T" in w for w in whats)
     assert NEW_PATTERN in whats and not busy.decision_due(1.0) and busy.decision_due(20.0)
     assert abs(math.remainder(step.targets.heading - rw.heading, 2 * math.pi)) > math.radians(5)
+    # low (60 m), the escape climbs at least as the climb-out did: one flown level at 120 ft, then
+    # turned at 30 degrees there, flew into the ground on seed 91
+    climb_out = ctx.primitives.nearest(approach.go_around_speed, 0.0, approach.go_around_climb)
+    assert busy.executor.action is not None
+    assert ctx.primitives.climb_rate[busy.executor.action] >= ctx.primitives.climb_rate[climb_out] - 1e-9 > 0
     # still low over the runway, the escape is flown to its end: not a new climb-out (and a new
     # escape from it) every second; after it, still low there, the missed approach again
     for t in range(1, 20):
@@ -303,3 +308,28 @@ def test_after_the_vehicle_rebooted_the_guard_watches_on_the_new_clock(ctx, airp
     own9 = replace(own, t=9.0)
     assert pilot.step(9.0, own9, lambda: _scene(9.0, own9, [head_on(9.0, own9)])).decision is not None
     assert pilot.replans == 2
+
+
+def test_no_handover_while_the_escape_from_a_climb_out_is_flown(ctx, airport):
+    """Gone round on a short final, escaping traffic on the runway heading,
+    still low in the final funnel: no new handover until the escape is flown
+    (handed over again at once, the occupied runway sent it round again, five
+    times in 13 s on seed 91, and it ended in the ground)."""
+    from companion.aircraft import ApproachProfile
+    from companion.autonomy.pilot import Landing
+    rw = airport.runway("26")
+    approach = ApproachProfile.load()
+    e, n = rw.from_runway(-1000.0, 0.0)
+    own = AircraftState(0.0, float(e), float(n), airport.field_elevation + 45.0, rw.heading, 36.0)
+    e2, n2 = rw.from_runway(1200.0, 0.0)
+    ahead = Agent("T", AircraftState(0.0, float(e2), float(n2), airport.field_elevation + 60.0,
+                                     (rw.heading + math.pi) % (2 * math.pi), 40.0), "08")
+    p = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
+                     1.0, Landing(airport, rw, approach))
+    p.go_around(0.0, "runway occupied")
+    p.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), (ahead,)))
+    assert p.escapes == 1 and not p.climbing_out
+    for t in range(1, 19):
+        later = replace(own, t=float(t))
+        step = p.step(float(t), later, lambda later=later, t=t: Scene(float(t), Agent("OWN", later, "26"), (ahead,)))
+        assert not step.hand_over and not p.handed_over, t

@@ -240,3 +240,18 @@ def test_a_resume_ends_the_360_under_way_and_says_so(ctx, airport):
     assert ctx.reference_path(behind).leg_at(ctx.progress(behind, keep=False)) != ORBIT_LEG
     pilot.resume(3.0)                                                       # nothing under way: nothing said
     assert pilot.events[-1] == (2.0, ORBIT_DONE)
+
+
+def test_no_360_low(ctx, airport):
+    """A new pattern just after a go-around begins low: no 360 there (one at
+    120 ft AGL and 30 degrees of bank flew into the ground on seed 91); the
+    same arrival at its arrival height flies it."""
+    ahead = arrival(airport, "A1", 200, 8000)
+    behind = arrival(airport, "A2", 235, 8400)
+    s = Sequencer(ctx.params.sequencing, ctx, "A2", 1)
+    low = Agent("A2", behind.state.__class__(0.0, behind.state.east, behind.state.north,
+                                             airport.field_elevation + units.ft_to_m(150), behind.state.heading,
+                                             behind.state.airspeed), "26")
+    assert s.delay_needed(Scene(0.0, low, (ahead,))) is not None
+    assert s.check(Scene(0.0, low, (ahead,))) is None
+    assert s.check(Scene(0.0, behind, (ahead,))).startswith(ORBIT_EVENT)

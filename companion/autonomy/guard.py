@@ -103,10 +103,12 @@ class SeparationGuard:
         found = self._conflicts(self.tracks(own, wind_en)[int(action)], others, wind_en)
         return min(found, key=lambda c: c.in_s) if found else None
 
-    def escape(self, own: AircraftState, others, wind_en, floor_alt: float) -> tuple[int, float]:
+    def escape(self, own: AircraftState, others, wind_en, floor_alt: float,
+               min_climb: float | None = None) -> tuple[int, float]:
         """The flyable primitive that keeps the largest smallest separation from
-        every neighbour over the horizon (and above `floor_alt`); with it, that
-        separation (m)."""
+        every neighbour over the horizon (and above `floor_alt`; with
+        `min_climb`, among those climbing at least that: an escape from a
+        climb-out must not level off low); with it, that separation (m)."""
         tracks = self.tracks(own, wind_en)
         neighbours = self._neighbours(others, wind_en)
         worst = np.full(len(tracks), np.inf)
@@ -117,6 +119,8 @@ class SeparationGuard:
                 d = np.where(clear_v, np.inf, d)
             worst = np.minimum(worst, d.min(axis=1))
         ok = self.prims.flyable & (tracks[:, :, 2].min(axis=1) >= floor_alt)
+        if min_climb is not None and (ok & (self.prims.climb_rate >= min_climb - 1e-9)).any():
+            ok &= self.prims.climb_rate >= min_climb - 1e-9
         if not ok.any():
             ok = self.prims.flyable
         score = np.where(ok, worst, -np.inf)

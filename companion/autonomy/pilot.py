@@ -25,8 +25,8 @@ from ..aircraft import ApproachProfile
 from ..airport import Airport, Runway
 from ..sorts import Decision, Planner, PrimitiveExecutor, PrimitiveSet
 from ..types import Agent, AircraftState, GuidedTargets, Scene
-from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_conflict, missed_approach,
-                       short_final, unstabilised)
+from .approach import (CLIMB_OUT_CAPTURE_M, GoAroundRules, climb_out_done, climb_out_targets, landing_conflict,
+                       missed_approach, short_final, unstabilised)
 from .guard import SeparationGuard
 from .sequencing import ORBIT_DONE, Sequencer
 
@@ -116,12 +116,15 @@ class PlannerPilot:
                 self.new_pattern(t)
             elif own.alt - elev >= L.approach.stabilised_height + GATE_REARM_M:
                 self._gate_armed = True
-            if short_final(L.runway, own, elev, L.approach):
+            escaping = t + 1e-9 < self._escaping_until
+            # (not while the escape from a climb-out is flown: handed over again at once, low in the
+            # funnel, the occupied runway sent it round again, five times in 13 s on seed 91)
+            if short_final(L.runway, own, elev, L.approach) and not escaping:
                 self.handed_over = True
                 self._event(t, "short final: AUTO landing")
                 return PilotStep(hand_over=True)
             # (not while the escape from a climb-out is flown: the climb-out would take it back)
-            if missed_approach(L.runway, own, elev, L.approach) and t + 1e-9 >= self._escaping_until:
+            if missed_approach(L.runway, own, elev, L.approach) and not escaping:
                 return self._climb_out(t, own)
         if t + 1e-9 < self.next_t:
             return PilotStep()
@@ -297,7 +300,11 @@ class PlannerPilot:
         c = g.first_conflict(own, climb_out, sc.others, sc.wind_en)
         if c is None or c.in_s > g.rules.act_within_s:
             return step
-        action = self._escape(t, own, sc, f"climbing out: separation from {c.who} lost in {c.in_s:.0f} s")
+        # still low: the escape climbs as the climb-out did (one flown level at 120 ft AGL, then a
+        # 30-degree turn there, flew into the ground on seed 91)
+        low = own.alt < L.airport.field_elevation + L.approach.go_around_height - CLIMB_OUT_CAPTURE_M
+        action = self._escape(t, own, sc, f"climbing out: separation from {c.who} lost in {c.in_s:.0f} s",
+                              min_climb=self._climb_out_climb() if low else None)
         self.new_pattern(t)               # planned when the escape's 20 s are flown
         self._gate_armed = False
         self.executor.start(action, own)
@@ -305,10 +312,17 @@ class PlannerPilot:
         g.planned(t, own, action, sc.others, sc.wind_en)
         return PilotStep(self.executor.targets(t))
 
-    def _escape(self, t: float, own: AircraftState, sc: Scene, why: str) -> int:
+    def _climb_out_climb(self) -> float:
+        """The climb rate of the climb-out's nearest primitive (what an escape
+        from it keeps at least)."""
+        L = self.landing
+        prims = self.executor.primitives
+        return float(prims.climb_rate[prims.nearest(L.approach.go_around_speed, 0.0, L.approach.go_around_climb)])
+
+    def _escape(self, t: float, own: AircraftState, sc: Scene, why: str, min_climb: float | None = None) -> int:
         """The guard's last resort, counted and told as an event: the primitive
         chosen for separation alone."""
-        action, clear = self.guard.escape(own, sc.others, sc.wind_en, self.floor_alt)
+        action, clear = self.guard.escape(own, sc.others, sc.wind_en, self.floor_alt, min_climb)
         self.escapes += 1
         p = self.executor.primitives.describe(action)
         self._event(t, f"escape: {p['airspeed_kt']:.0f} kt, bank {p['bank_deg']:+.0f}, "

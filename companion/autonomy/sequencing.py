@@ -35,6 +35,9 @@ from ..units import G
 
 ARRIVAL_LEGS = ("arrival", "crossover", "entry45")   # where a 360 is flown; not in the pattern itself
 ORBIT_LEG = "orbit"
+# no 360 lower than this below pattern altitude: one begun at 120 ft AGL after a go-around, at 30 degrees
+# of bank, flew into the ground on seed 91
+ORBIT_BELOW_PATTERN_M = 300 * 0.3048
 ORBIT_EVENT = "360 for spacing"        # how the pilot tells it (a replay flies the 360 where it reads this)
 ORBIT_DONE = "360 done: back on the path"
 
@@ -171,6 +174,8 @@ class Sequencer:
             return None
         if ctx.reference_path(ego).leg_at(ctx.progress(ego, keep=False)) not in ARRIVAL_LEGS:
             return None
+        if ego.state.alt < ctx.airport.pattern_altitude - ORBIT_BELOW_PATTERN_M:
+            return None                       # low (a new pattern just after a go-around): no turning circle
         if need[0] < 0.5 * self.orbit_time(scene):
             return None
         self.fly_orbit(scene)
