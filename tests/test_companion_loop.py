@@ -412,10 +412,14 @@ def test_traffic_on_final_makes_the_companion_go_around(airport, rules, ctx):
     assert loop.pilot.go_arounds == 1 and "GUIDED" in link.modes_asked
     assert loop.state is State.FLYING
     fly(loop, link, 3)
-    assert loop.pilot.climbing_out
+    # the intruder is head-on on the runway heading: the climb-out gives way to the escape, which climbs
+    # as the climb-out did, and is not handed back to the AUTO landing while it is flown
+    events = [w for _, w in loop.pilot.events]
+    gone = max(i for i, w in enumerate(events) if w.startswith("go around"))
+    assert any(w.startswith("escape:") and "climbing out" in w for w in events[gone:]), events
+    assert not any(w.startswith("short final") for w in events[gone:]) and loop.state is State.FLYING
     t = link.sent[-1][2]
-    assert abs(math.remainder(t.heading - rw.heading, 2 * math.pi)) < 1e-6, "climb out on the runway heading"
-    assert t.altitude > own.alt
+    assert t.climb_rate > 0 and t.altitude > own.alt, "climbing, not landing"
     assert any(r["type"] == "event" and r["what"].startswith("go around") for r in records)
 
 

@@ -301,5 +301,8 @@ def test_in_process_sorts_traffic_goes_around_from_the_auto_landing_like_the_app
     assert own.autopilot.mode == "GUIDED" and not ctrl.landing and pilot.climbing_out
     for _ in range(200):
         world.step()
-    assert own.state.alt > alt - 20.0, "climbing out, not landing"
-    assert abs(math.remainder(own.state.heading - rw.heading, 2 * math.pi)) < math.radians(15)
+    assert own.state.alt > alt - 20.0 and own.state.climb_rate > 0, "climbing out, not landing"
+    assert not ctrl.landing and own.autopilot.mode == "GUIDED"
+    # on the runway heading, or, with the intruder head-on there, on the escape (which climbs too)
+    escaped = any(w.startswith("escape:") and "climbing out" in w for _, w in pilot.events)
+    assert escaped or abs(math.remainder(own.state.heading - rw.heading, 2 * math.pi)) < math.radians(15)
