@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.arrivals import ring_capacity
-from companion.cli_util import fraction, nonnegative_float, positive_float, run_main, setup_logging
+from companion.cli_util import fraction, nonnegative_float, nonnegative_int, positive_float, run_main, setup_logging
 from companion.aircraft import ApproachProfile, Performance
 from companion.sorts.costmap import CostMap, cached_map
 from companion.sorts import PlannerParams, make_social
@@ -61,16 +61,6 @@ def _int_list(text: str, minimum: int = 1, what: str = "agent counts like 2 or 2
     if not out or any(n < minimum for n in out):
         raise bad
     return out
-
-
-def _nonnegative_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = -1
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
-    return n
 
 
 def _index_list(text: str) -> list[int]:
@@ -151,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--resume", action="store_true",
                     help="carry on a stopped run in --out: keep its finished episodes, fly the rest "
                          "(refused if the run's settings, inputs or code differ)")
-    sp.add_argument("--plots", type=_nonnegative_int, default=4, help="episodes to plot per run")
+    sp.add_argument("--plots", type=nonnegative_int, default=4, help="episodes to plot per run")
     sp.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     sp.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
     sp.add_argument("--params", type=Path, default=DEFAULT_SORTS_PARAMS, help="planner parameters")
