@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from .app.config import DEFAULT_COMPANION
-from .cli_util import run_main, setup_logging
+from .cli_util import positive_float, run_main, setup_logging
 from .sorts.primitives import DEFAULT_SORTS_PARAMS
 
 
@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     dm = sub.add_parser("demo", help="the SITL and a companion over loopback MAVLink, flown to a landing")
     dm.add_argument("--out", type=Path, default=Path("runs/demo"))
     dm.add_argument("--scenario", type=Path, help="a SITL scenario (default: the SITL's default)")
-    dm.add_argument("--timeout", type=float, help="wall seconds before giving up (default 600, or the "
+    dm.add_argument("--timeout", type=positive_float, help="wall seconds before giving up (default 600, or the "
                                                    "scenario's length at --speedup)")
     dm.add_argument("--crowd", type=int, metavar="N", help="N more aircraft holding around the field, "
                                                           "heard as ADS-B (a crowded sky)")

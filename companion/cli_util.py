@@ -38,6 +38,11 @@ def nonnegative_float(text: str) -> float:
     return _number(text, lambda x: x >= 0, "a finite number >= 0")
 
 
+def compass_degrees(text: str) -> float:
+    """argparse type: a direction in degrees, 0 to 360."""
+    return _number(text, lambda x: 0 <= x <= 360, "degrees from 0 to 360")
+
+
 def fraction(text: str) -> float:
     """argparse type: a finite number in [0, 1]."""
     return _number(text, lambda x: 0 <= x <= 1, "a number from 0 to 1")
@@ -86,3 +91,19 @@ def run_main(prog: str, main: Callable[[], int], extra_errors: tuple = ()) -> in
     except USER_ERRORS + tuple(extra_errors) as exc:
         print(f"{prog}: error: {_message(exc)}", file=sys.stderr)
         return 2
+
+
+def port_number(text: str) -> int:
+    """argparse type: a UDP or TCP port, 1..65535."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number 1..65535, got {text!r}")
+    return n
+
+
+def seconds_upto(limit: float) -> Callable[[str], float]:
+    """argparse type: a duration from 0 to `limit` seconds."""
+    return lambda text: _number(text, lambda x: 0 <= x <= limit, f"seconds from 0 to {limit:g}")

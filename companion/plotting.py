@@ -2,12 +2,24 @@
 airport drawn once for every plot of the project."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402,F401  (re-exported for the plotting modules)
 
 from .airport import Airport  # noqa: E402
+
+
+def picture_path(out: Path, default_name: str) -> Path:
+    """Where a picture asked for as `out` is written: inside `out` under
+    default_name when it is a folder, with .png added when it names no
+    format (matplotlib would add it silently, and the path printed would be wrong)."""
+    out = Path(out)
+    if out.is_dir():
+        return out / default_name
+    return out if out.suffix else out.with_name(out.name + ".png")
 
 
 def finish_map(fig, ax, lim_km: float, title: str, path) -> None:

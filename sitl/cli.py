@@ -15,7 +15,8 @@ from tqdm import tqdm
 
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.arrivals import ring_capacity
-from companion.cli_util import fraction, nonnegative_float, nonnegative_int, positive_float, run_main, setup_logging
+from companion.cli_util import (compass_degrees, fraction, nonnegative_float, nonnegative_int, port_number, positive_float, run_main,
+                                seconds_upto, setup_logging)
 from companion.aircraft import ApproachProfile, Performance
 from companion.sorts.costmap import CostMap, cached_map
 from companion.sorts import PlannerParams, make_social
@@ -156,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     tf.add_argument("--aircraft", type=int, default=6, help="most aircraft airborne at once")
     tf.add_argument("--hours", type=positive_float, default=2.0)
     tf.add_argument("--seed", type=int, default=0)
-    tf.add_argument("--wind-from", type=float, default=250.0, help="deg, where the wind blows from")
+    tf.add_argument("--wind-from", type=compass_degrees, default=250.0, help="deg, where the wind blows from")
     tf.add_argument("--wind-kt", type=nonnegative_float, default=8.0)
     tf.add_argument("--gust-kt", type=nonnegative_float, default=3.0, help="gust standard deviation (0: steady)")
     tf.add_argument("--departures", type=fraction, default=0.3, help="fraction of new aircraft departing")
@@ -198,17 +199,18 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--aircraft", type=_int_list, default=[1, 6])
     rl = sub.add_parser("relay", help="a bad UDP link between the SITL and a companion: loss, delay, jitter, "
                                       "duplication, reordering, outages")
-    rl.add_argument("--listen", type=int, required=True, metavar="PORT",
+    rl.add_argument("--listen", type=port_number, required=True, metavar="PORT",
                     help="where the SITL sends (sitl run --endpoint udpout:127.0.0.1:PORT)")
-    rl.add_argument("--forward", type=int, required=True, metavar="PORT",
+    rl.add_argument("--forward", type=port_number, required=True, metavar="PORT",
                     help="where the companion listens (companion run --connect udpin:127.0.0.1:PORT)")
-    rl.add_argument("--loss", type=float, default=0.0, help="probability a datagram is lost (each way)")
-    rl.add_argument("--delay", type=float, default=0.0, metavar="S", help="added latency (each way)")
-    rl.add_argument("--jitter", type=float, default=0.0, metavar="S", help="plus a uniform 0..S")
-    rl.add_argument("--duplicate", type=float, default=0.0, help="probability a datagram is sent twice")
-    rl.add_argument("--reorder", type=float, default=0.0, help="probability one is held back 50 ms")
-    rl.add_argument("--outage-every", type=float, metavar="S", help="cut the link every S seconds ...")
-    rl.add_argument("--outage-for", type=float, default=10.0, metavar="S", help="... for this long (default 10)")
+    rl.add_argument("--loss", type=fraction, default=0.0, help="probability a datagram is lost (each way)")
+    rl.add_argument("--delay", type=seconds_upto(60), default=0.0, metavar="S", help="added latency (each way)")
+    rl.add_argument("--jitter", type=seconds_upto(60), default=0.0, metavar="S", help="plus a uniform 0..S")
+    rl.add_argument("--duplicate", type=fraction, default=0.0, help="probability a datagram is sent twice")
+    rl.add_argument("--reorder", type=fraction, default=0.0, help="probability one is held back 50 ms")
+    rl.add_argument("--outage-every", type=positive_float, metavar="S", help="cut the link every S seconds ...")
+    rl.add_argument("--outage-for", type=positive_float, default=10.0, metavar="S",
+                    help="... for this long (default 10)")
     rl.add_argument("--seed", type=int, default=0)
     rl.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     ls = sub.add_parser("link-sweep", help="the companion flown through each link impairment, several flights "
@@ -288,7 +290,9 @@ def cmd_selfplay(args) -> int:
     config = SelfPlayConfig.load(args.config)
     room = ring_capacity(config.min_bearing_separation)
     if room is not None and max(args.agents) > room:
-        raise ValueError(f"--agents {max(args.agents)}: at most {room} agents fit on the spawn ring "
+        given = f"--mix {','.join(f'{p}:{args.mix.count(p)}' for p in dict.fromkeys(args.mix))}" if args.mix \
+            else f"--agents {max(args.agents)}"
+        raise ValueError(f"{given}: {max(args.agents)} agents; at most {room} fit on the spawn ring "
                          f"{math.degrees(config.min_bearing_separation):.0f} deg apart ({config.source})")
     pilots = PilotConfig.load(args.pilots)
     # built from the airport once and kept in runs/cache (it is the same map every time)
@@ -489,9 +493,11 @@ def cmd_table(args) -> int:
         raise ValueError(f"a summary has no {exc.args[0]!r}: written by another version of `sitl selfplay`? "
                          f"(flown again, or --resume'd, it is written anew)") from None
     if args.plot:
+        from companion.plotting import picture_path
         from sitl.experiments.report import plot_rates
-        args.plot.parent.mkdir(parents=True, exist_ok=True)
-        plot_rates(summaries, args.plot)
+        plot = picture_path(args.plot, "rates.png")
+        plot.parent.mkdir(parents=True, exist_ok=True)
+        plot_rates(summaries, plot)
     if args.out:
         args.out.write_text(text)
     else:
@@ -518,9 +524,11 @@ def cmd_relay(args) -> int:
     from dataclasses import asdict
     from sitl.mavlink.relay import Impairment, UdpRelay
     imp = Impairment(args.loss, args.delay, args.jitter, args.duplicate, args.reorder, seed=args.seed)
-    if args.outage_every is not None and not args.outage_every > args.outage_for > 0:
-        raise ValueError(f"--outage-every ({args.outage_every}) must be longer than --outage-for "
-                         f"({args.outage_for}), both > 0")
+    if args.outage_every is not None and not args.outage_every > args.outage_for:
+        raise ValueError(f"--outage-every ({args.outage_every:g} s) must be longer than --outage-for "
+                         f"({args.outage_for:g} s)")
+    if args.listen == args.forward:
+        raise ValueError(f"--listen and --forward are both port {args.listen}: the relay would send to itself")
     relay = UdpRelay(args.listen, args.forward)
     try:
         relay.start()

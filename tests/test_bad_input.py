@@ -37,6 +37,10 @@ def digest(folder):
     (["traffic", "--departures", "1.5"], "number from 0 to 1"),
     (["gen-data", "--hours", "nan", "--out", "x"], "finite number > 0"),
     (["bench", "--sim-seconds", "0"], "finite number > 0"),
+    (["traffic", "--wind-from", "nan"], "degrees from 0 to 360"),
+    (["relay", "--listen", "70000", "--forward", "1"], "port number 1..65535"),
+    (["relay", "--loss", "2", "--listen", "1", "--forward", "2"], "number from 0 to 1"),
+    (["relay", "--delay", "-1", "--listen", "1", "--forward", "2"], "seconds from 0 to 60"),
 ])
 def test_numbers_out_of_range_are_refused_by_the_option(capsys, args, says):
     code, err = run(sitl_main, capsys, *args)
@@ -140,3 +144,10 @@ def test_damaged_weights_are_named_without_torchs_pickle_advice(tmp_path, capsys
     code, err = run(companion_main, capsys, "eval-social", "--weights", bad, "--data", tmp_path)
     assert code == 2 and f"{bad}: not a readable social-model weights file (damaged" in err
     assert "weights_only" not in err
+
+
+def test_a_relay_to_itself_and_a_demo_without_an_end_are_refused(tmp_path, capsys):
+    code, err = run(sitl_main, capsys, "relay", "--listen", "15002", "--forward", "15002")
+    assert code == 2 and "both port 15002" in err
+    code, err = run(companion_main, capsys, "demo", "--timeout", "nan", "--out", tmp_path / "demo")
+    assert code == 2 and "argument --timeout" in err and not (tmp_path / "demo").exists()

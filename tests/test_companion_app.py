@@ -65,6 +65,10 @@ def test_plot_draws_a_flight_from_its_log_folder(demo_run, tmp_path):
     res = companion("plot", str(out / "companion"), "--out", str(png))
     assert res.returncode == 0, res.stderr
     assert png.is_file() and png.stat().st_size > 20_000
+    into = tmp_path / "pictures"
+    into.mkdir()
+    res = companion("plot", str(out / "companion"), "--out", str(into))
+    assert res.returncode == 0 and res.stdout.strip() == str(into / "flight.png") and (into / "flight.png").is_file()
 
 
 @pytest.mark.slow
@@ -183,6 +187,15 @@ def test_a_log_folder_holding_a_flight_or_a_file_is_refused(tmp_path):
     for folder, why in (("old", "already holds a flight"), ("afile", "is a file")):
         res = companion("run", "--connect", "udpin:127.0.0.1:14999", "--log-dir", str(tmp_path / folder))
         assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize("args, says", [(["--connect", "udpin:0.0.0.0:abc"], "expected udpin:HOST:PORT"),
+                                        (["--connect", "udpin:127.0.0.1:14999", "--params", "none.toml"],
+                                         "none.toml: file not found")])
+def test_a_refused_start_leaves_no_log_folder(tmp_path, args, says):
+    res = companion("run", *args, "--log-dir", str(tmp_path / "flight"))
+    assert res.returncode == 2 and says in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "flight").exists()
 
 
 @pytest.mark.parametrize("args, message", [(["--crowd", "-2"], "--crowd must be within 0..500"),

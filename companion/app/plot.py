@@ -10,7 +10,7 @@ import numpy as np
 
 from ..autonomy.pilot import GO_AROUND_EVENTS
 from ..autonomy.records import state_from_record
-from ..plotting import draw_runways, finish_map, plt
+from ..plotting import draw_runways, finish_map, picture_path, plt
 from .flightlog import FlightLog
 
 STATE_COLOURS = {"WAITING": "0.6", "FLYING": "tab:blue", "LANDING": "tab:green", "LANDED": "tab:green",
@@ -20,7 +20,7 @@ STATE_COLOURS = {"WAITING": "0.6", "FLYING": "tab:blue", "LANDING": "tab:green",
 def plot_flight(folder: Path, out: Path | None = None) -> Path:
     log = FlightLog.read(folder)
     airport = log.airport()
-    out = out or Path(folder) / "flight.png"
+    out = picture_path(out, "flight.png") if out else Path(folder) / "flight.png"
     fig, ax = plt.subplots(figsize=(9, 9))
     draw_runways(ax, airport)
     lim = 3.0

@@ -20,6 +20,7 @@ from ..airport import Airport, PatternRules, Runway, load_airport
 from ..autonomy.approach import GoAroundRules
 from ..autonomy.loop import CompanionLoop, State
 from ..autonomy.pilot import Landing, PlannerPilot
+from ..link.mavlink import validate_url
 from ..link.vehicle import LinkConfig, MavlinkVehicle
 from ..sorts import PlannerParams, PlanningContext, make_planner
 from ..sorts.costmap import CostMap
@@ -105,14 +106,20 @@ class StatusLine:
         print("companion: " + " | ".join(parts), file=self.out, flush=True)
 
 
+def check_log_folder(folder: Path) -> Path:
+    """A flight's own folder can be made here: new, or without a flight in it
+    (two flights must not mix in one). Nothing is created."""
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"--log-dir {folder}: is a file, expected a folder")
+    if (folder / DECISIONS).exists():
+        raise ConfigError(f"--log-dir {folder}: already holds a flight ({DECISIONS}); give a new folder")
+    return folder
+
+
 def log_folder(folder: Path) -> Path:
-    """A flight's own folder: new, or empty (two flights must not mix in one)."""
+    """A flight's own folder, created (see check_log_folder)."""
     try:
-        if folder.exists() and not folder.is_dir():
-            raise ConfigError(f"--log-dir {folder}: is a file, expected a folder")
-        if (folder / DECISIONS).exists():
-            raise ConfigError(f"--log-dir {folder}: already holds a flight ({DECISIONS}); give a new folder")
-        folder.mkdir(parents=True, exist_ok=True)
+        check_log_folder(folder).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"--log-dir {folder}: cannot create it ({exc.strerror or exc})") from None
     return folder
@@ -132,15 +139,18 @@ def new_flight_folder(root: Path) -> Path:
 def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_landed: bool = False,
         max_wall_s: float | None = None, planner_params: Path | None = None,
         costmap: Path | None = None) -> int:
-    folder = log_folder(log_dir or new_flight_folder(cfg.log_dir))
+    # what can be refused without opening anything is refused before seconds of planning set-up,
+    # and a refused start leaves no log folder behind
+    validate_url(url)
+    folder = check_log_folder(log_dir or new_flight_folder(cfg.log_dir))
+    airport = load_airport(cfg.airport)
+    planning = Planning.build(cfg, planner_params, costmap)
+    folder = log_folder(folder)
     # a flight this link's companion left when it was killed: the loop picks it up if it is this one
     previous = unfinished_flight(folder.parent, url, folder, cfg.loop.restart_window_s)
-    airport = load_airport(cfg.airport)
-    # the link first: a bad URL is refused before seconds of planning set-up
     link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,
                                      cfg.command_retries, folder / TLOG, cfg.signing_key),
                           airport.frame, airport.field_elevation, cfg.traffic)
-    planning = Planning.build(cfg, planner_params, costmap)
     records = DecisionLog(folder)
     records.write({"type": "header", "connect": url, "config": cfg.source, "airport": str(cfg.airport),
                    "pattern_rules": str(cfg.pattern_rules), "planner": cfg.planner,
