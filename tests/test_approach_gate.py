@@ -73,7 +73,10 @@ def test_low_anywhere_off_the_final_is_unstabilised_but_not_above_the_gate_or_ov
         assert unstabilised(rw, s, airport.field_elevation, approach) is None
 
 
-def test_the_pilot_goes_around_at_the_gate_on_a_new_pattern_the_planner_flies(ctx, airport, rules, approach):
+def test_the_gates_go_around_climbs_out_then_the_planner_flies_a_new_pattern(ctx, airport, rules, approach):
+    """Below the gate off the final: climb out on the runway heading to the
+    go-around height (the planner's new pattern, left to fly from there, kept
+    one at 100 ft AGL for 150 s), then a new pattern from up there."""
     from companion.autonomy.pilot import NEW_PATTERN
     rw = airport.runway("26")
     own = on_final(airport, rw, 1200, glide_ft(approach, 1200), lateral=300.0)
@@ -82,16 +85,23 @@ def test_the_pilot_goes_around_at_the_gate_on_a_new_pattern_the_planner_flies(ct
     pilot = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
                          1.0, Landing(airport, rw, approach))
     step = pilot.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), ()))
-    assert not step.hand_over and not pilot.climbing_out
+    assert not step.hand_over and pilot.climbing_out and step.decision is None
     whats = [what for _, what in pilot.events]
     assert any(w.startswith("unstabilised: not established") and w.endswith("go around") for w in whats)
-    assert NEW_PATTERN in whats and pilot.go_arounds == 1
-    # the planner decided at once, on a new reference from here that climbs back to the pattern
-    assert step.decision is not None and step.targets is not None
-    path = ctx.reference_path(Agent("OWN", own, "26"))
-    assert path is not old_path and path.points[:, 2].max() > own.alt + units.ft_to_m(400)
+    assert NEW_PATTERN not in whats and pilot.go_arounds == 1
+    # the climb-out's targets: the runway heading, climbing to the go-around height
+    tg = step.targets
+    assert tg.heading == pytest.approx(rw.heading) and tg.climb_rate == pytest.approx(approach.go_around_climb)
+    assert tg.altitude == pytest.approx(airport.field_elevation + approach.go_around_height)
     # still below the gate a second later: one go-around, not one a second
-    pilot.step(1.0, own, lambda: Scene(1.0, Agent("OWN", own, "26"), ()))
+    step = pilot.step(1.0, own, lambda: Scene(1.0, Agent("OWN", own, "26"), ()))
+    assert pilot.go_arounds == 1 and pilot.climbing_out and step.targets.heading == pytest.approx(rw.heading)
+    # at the go-around height: a new pattern from there, which the planner decides on at once
+    up = replace(own, t=60.0, alt=airport.field_elevation + approach.go_around_height)
+    pilot.step(60.0, up, lambda: Scene(60.0, Agent("OWN", up, "26"), ()))
+    assert not pilot.climbing_out and NEW_PATTERN in [what for _, what in pilot.events]
+    step = pilot.step(60.0, up, lambda: Scene(60.0, Agent("OWN", up, "26"), ()))
+    assert step.decision is not None and ctx.reference_path(Agent("OWN", up, "26")) is not old_path
     assert pilot.go_arounds == 1
     # aligned instead: the handover to the AUTO landing
     pilot2 = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,

@@ -47,6 +47,13 @@ STABLE_SLOW_MARGIN = units.kt_to_mps(10)      # slower by this: not stabilised
 STABLE_BELOW_PATH_M = units.ft_to_m(150)      # lower than the glide path by this: not stabilised
 
 
+def on_speed(state: AircraftState, approach: ApproachProfile) -> bool:
+    """Near the approach speed: the stabilised approach's speed criterion,
+    for the handover as for the gate."""
+    return approach.approach_speed - STABLE_SLOW_MARGIN <= state.airspeed <= \
+        approach.approach_speed + STABLE_SPEED_MARGIN
+
+
 def unstabilised(runway: Runway, state: AircraftState, field_elevation: float,
                  approach: ApproachProfile) -> str | None:
     """The stabilised-approach gate: below `stabilised_height` an aircraft is
@@ -66,10 +73,9 @@ def unstabilised(runway: Runway, state: AircraftState, field_elevation: float,
         err = abs(math.remainder(state.heading - runway.heading, 2 * math.pi))
         return (f"not established at {ft:.0f} ft AGL ({-u:.0f} m out, {abs(v):.0f} m off the "
                 f"centreline, {math.degrees(err):.0f} deg off its heading)")
-    if state.airspeed > approach.approach_speed + STABLE_SPEED_MARGIN:
-        return f"fast at {ft:.0f} ft AGL ({units.mps_to_kt(state.airspeed):.0f} kt)"
-    if state.airspeed < approach.approach_speed - STABLE_SLOW_MARGIN:
-        return f"slow at {ft:.0f} ft AGL ({units.mps_to_kt(state.airspeed):.0f} kt)"
+    if not on_speed(state, approach):
+        fast = state.airspeed > approach.approach_speed
+        return f"{'fast' if fast else 'slow'} at {ft:.0f} ft AGL ({units.mps_to_kt(state.airspeed):.0f} kt)"
     glide_height = (approach.aim_distance - u) * math.tan(approach.glide_slope)
     if height < glide_height - STABLE_BELOW_PATH_M:
         return f"low at {ft:.0f} ft AGL ({units.m_to_ft(glide_height - height):.0f} ft below the glide path)"

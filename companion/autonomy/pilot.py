@@ -108,13 +108,14 @@ class PlannerPilot:
                 return self._watch_climb_out(t, own, scene, self._climb_out(t, own))
             why = unstabilised(L.runway, own, elev, L.approach) if self._gate_armed else None
             if why is not None:
-                # the go-around is the planner's: a new pattern from here, which climbs back to
-                # pattern altitude, flown among the traffic like any other (the guard on)
+                # climbed out first, then a new pattern from the go-around height. Left to the
+                # planner from the gate, one flew on at 100 ft AGL for 150 s (its new pattern's
+                # climbing moves pruned or costed away) and in light gusts into the ground; in
+                # calm air others sank to 77 ft (seed 91)
                 self._gate_armed = False
-                self.go_arounds += 1
-                self._event(t, f"unstabilised: {why}: go around")
-                self.new_pattern(t)
-            elif own.alt - elev >= L.approach.stabilised_height + GATE_REARM_M:
+                self._begin_climb_out(t, f"unstabilised: {why}: go around")
+                return self._watch_climb_out(t, own, scene, self._climb_out(t, own))
+            if own.alt - elev >= L.approach.stabilised_height + GATE_REARM_M:
                 self._gate_armed = True
             escaping = t + 1e-9 < self._escaping_until
             # (not while the escape from a climb-out is flown: handed over again at once, low in the
@@ -218,9 +219,14 @@ class PlannerPilot:
         """Abandon the landing handed over (a conflict on final): climb out on
         the runway heading, then a new pattern."""
         self.handed_over = False
+        self._begin_climb_out(t, f"go around: {why}")
+
+    def _begin_climb_out(self, t: float, what: str) -> None:
+        """Every go-around (the gate's, a missed approach, off the AUTO
+        landing) climbs out on the runway heading to the go-around height."""
         self.climbing_out = True
         self.go_arounds += 1
-        self._event(t, f"go around: {why}")
+        self._event(t, what)
 
     def watching_landing(self) -> None:
         """Handed over before this pilot existed (a restarted companion finds
@@ -274,9 +280,7 @@ class PlannerPilot:
         L = self.landing
         elev = L.airport.field_elevation
         if not self.climbing_out:
-            self.climbing_out = True
-            self.go_arounds += 1
-            self._event(t, "missed approach: climbing out on the runway heading")
+            self._begin_climb_out(t, "missed approach: climbing out on the runway heading")
         elif climb_out_done(own, elev, L.approach):
             self.climbing_out = False
             self._event(t, "climb-out done")
