@@ -48,15 +48,29 @@ def fraction(text: str) -> float:
     return _number(text, lambda x: 0 <= x <= 1, "a number from 0 to 1")
 
 
-def nonnegative_int(text: str) -> int:
-    """argparse type: a whole number >= 0."""
+def _whole(text: str, lo: int, hi: float, what: str) -> int:
     try:
         n = int(text)
     except ValueError:
-        n = -1
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+        n = None
+    if n is None or not lo <= n <= hi:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
     return n
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: a whole number >= 0."""
+    return _whole(text, 0, math.inf, "a whole number >= 0")
+
+
+def port_number(text: str) -> int:
+    """argparse type: a UDP or TCP port, 1..65535."""
+    return _whole(text, 1, 65535, "a port number 1..65535")
+
+
+def seconds_upto(limit: float) -> Callable[[str], float]:
+    """argparse type: a duration from 0 to `limit` seconds."""
+    return lambda text: _number(text, lambda x: 0 <= x <= limit, f"seconds from 0 to {limit:g}")
 
 
 def _message(exc: BaseException) -> str:
@@ -91,19 +105,3 @@ def run_main(prog: str, main: Callable[[], int], extra_errors: tuple = ()) -> in
     except USER_ERRORS + tuple(extra_errors) as exc:
         print(f"{prog}: error: {_message(exc)}", file=sys.stderr)
         return 2
-
-
-def port_number(text: str) -> int:
-    """argparse type: a UDP or TCP port, 1..65535."""
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if not 1 <= n <= 65535:
-        raise argparse.ArgumentTypeError(f"expected a port number 1..65535, got {text!r}")
-    return n
-
-
-def seconds_upto(limit: float) -> Callable[[str], float]:
-    """argparse type: a duration from 0 to `limit` seconds."""
-    return lambda text: _number(text, lambda x: 0 <= x <= limit, f"seconds from 0 to {limit:g}")

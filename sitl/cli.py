@@ -15,8 +15,8 @@ from tqdm import tqdm
 
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.arrivals import ring_capacity
-from companion.cli_util import (compass_degrees, fraction, nonnegative_float, nonnegative_int, port_number, positive_float, run_main,
-                                seconds_upto, setup_logging)
+from companion.cli_util import (compass_degrees, fraction, nonnegative_float, nonnegative_int, port_number,
+                                positive_float, run_main, seconds_upto, setup_logging)
 from companion.aircraft import ApproachProfile, Performance
 from companion.sorts.costmap import CostMap, cached_map
 from companion.sorts import PlannerParams, make_social
@@ -32,6 +32,7 @@ from sitl.experiments.compare import attach_versus_sorts
 from sitl.experiments.report import pick_episodes_to_plot, plot_episode, table_markdown, PLANNER_LABELS
 from sitl.experiments.run_folder import ARCHIVE, RunFolder, archive_run, code_digest, file_digest, runtime_versions
 from sitl.experiments.selfplay import PILOTS, Setup, iter_episodes, now, pair_summary, summarise
+from sitl.mavlink.relay import MAX_DELAY_S
 
 log = logging.getLogger("sitl")
 PLANNERS = ("sorts", "ablation", "daa", *PILOTS)
@@ -204,8 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--forward", type=port_number, required=True, metavar="PORT",
                     help="where the companion listens (companion run --connect udpin:127.0.0.1:PORT)")
     rl.add_argument("--loss", type=fraction, default=0.0, help="probability a datagram is lost (each way)")
-    rl.add_argument("--delay", type=seconds_upto(60), default=0.0, metavar="S", help="added latency (each way)")
-    rl.add_argument("--jitter", type=seconds_upto(60), default=0.0, metavar="S", help="plus a uniform 0..S")
+    rl.add_argument("--delay", type=seconds_upto(MAX_DELAY_S), default=0.0, metavar="S", help="added latency (each way)")
+    rl.add_argument("--jitter", type=seconds_upto(MAX_DELAY_S), default=0.0, metavar="S", help="plus a uniform 0..S")
     rl.add_argument("--duplicate", type=fraction, default=0.0, help="probability a datagram is sent twice")
     rl.add_argument("--reorder", type=fraction, default=0.0, help="probability one is held back 50 ms")
     rl.add_argument("--outage-every", type=positive_float, metavar="S", help="cut the link every S seconds ...")

@@ -69,6 +69,9 @@ DRAIN_PER_WAKEUP = 256          # datagrams read from one socket per select(), f
 RECEIVE_BUFFER = 4 << 20        # room for bursts while the sim or the companion is busy
 
 
+MAX_DELAY_S = 60.0      # the longest delay, jitter or reordering hold a link may be given
+
+
 @dataclass(frozen=True)
 class Impairment:
     """What the link does to each datagram, in either direction: lost with
@@ -90,8 +93,8 @@ class Impairment:
                 raise ValueError(f"{name} must be a probability 0..1, not {v!r}")
         for name in ("delay_s", "jitter_s", "reorder_s"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0.0 <= v <= 60.0):
-                raise ValueError(f"{name} must be 0..60 s, not {v!r}")
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= MAX_DELAY_S):
+                raise ValueError(f"{name} must be 0..{MAX_DELAY_S:g} s, not {v!r}")
 
     @property
     def active(self) -> bool:
