@@ -75,8 +75,8 @@ def test_low_anywhere_off_the_final_is_unstabilised_but_not_above_the_gate_or_ov
 
 def test_the_gates_go_around_climbs_out_then_the_planner_flies_a_new_pattern(ctx, airport, rules, approach):
     """Below the gate off the final: climb out on the runway heading to the
-    go-around height (the planner's new pattern, left to fly from there, kept
-    one at 100 ft AGL for 150 s), then a new pattern from up there."""
+    go-around height, then a new pattern from up there (left to the planner
+    from the gate, one aircraft flew 150 s at 100 ft AGL)."""
     from companion.autonomy.pilot import NEW_PATTERN
     rw = airport.runway("26")
     own = on_final(airport, rw, 1200, glide_ft(approach, 1200), lateral=300.0)

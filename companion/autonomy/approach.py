@@ -48,8 +48,9 @@ STABLE_BELOW_PATH_M = units.ft_to_m(150)      # lower than the glide path by thi
 
 
 def on_speed(state: AircraftState, approach: ApproachProfile) -> bool:
-    """Near the approach speed: the stabilised approach's speed criterion,
-    for the handover as for the gate."""
+    """Near the approach speed: the gate's speed criterion (not the
+    handover's: the planner does not plan its speed on the final, and with
+    it the demo's flight went round three times, fast at the gate)."""
     return approach.approach_speed - STABLE_SLOW_MARGIN <= state.airspeed <= \
         approach.approach_speed + STABLE_SPEED_MARGIN
 
