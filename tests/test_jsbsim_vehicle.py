@@ -219,15 +219,22 @@ class _DivingPlanner:
         return Decision(self.action, 0.0)
 
 
-def test_a_planner_low_over_the_runway_without_a_handover_goes_around(ctx):
-    """Past the threshold, low and not handed over to the AUTO landing: the
-    planner's pilot climbs out on the runway heading to the go-around height,
-    then plans a new pattern, instead of flying on into the ground."""
+@pytest.mark.parametrize("start_u, lateral, why", [
+    # over the runway already, outside the handover funnel (250 m here): the missed approach
+    (100.0, 300.0, "missed approach"),
+    # short of it, off the final: the stabilised-approach gate at 300 ft
+    (-1500.0, 300.0, "unstabilised"),
+])
+def test_a_planner_low_without_a_handover_goes_around(ctx, start_u, lateral, why):
+    """Low and not handed over to the AUTO landing, over the runway or below
+    the gate: the planner's pilot climbs out on the runway heading to the
+    go-around height, then plans a new pattern, instead of flying on into
+    the ground (the diving planner would)."""
     from companion.autonomy.pilot import Landing, PlannerPilot
     from sitl.traffic.controllers import TrafficController
     from sitl.world import World
     rw = AIRPORT.runway("26")
-    e, n = rw.from_runway(-1500.0, 300.0)   # outside the handover funnel (250 m here)
+    e, n = rw.from_runway(start_u, lateral)
     v = JSBSimVehicle("G", PARAMS, AIRPORT, seed=4)
     v.start_air(AircraftState(0, float(e), float(n), AIRPORT.field_elevation + units.ft_to_m(400),
                               rw.heading, units.kt_to_mps(80)))
@@ -240,8 +247,7 @@ def test_a_planner_low_over_the_runway_without_a_handover_goes_around(ctx):
     while world.time < 240 and v.crash is None and done_at is None:
         world.step()
         height = v.state.alt - AIRPORT.field_elevation
-        if rw.to_runway(v.state.east, v.state.north)[0] > 0:
-            lowest = min(lowest, height)
+        lowest = min(lowest, height)
         if pilot.climbing_out and height > units.ft_to_m(300):
             climb_headings.append(math.degrees(abs(math.remainder(v.state.heading - rw.heading,
                                                                   2 * math.pi))))
@@ -250,8 +256,9 @@ def test_a_planner_low_over_the_runway_without_a_handover_goes_around(ctx):
     assert v.crash is None, v.crash
     assert done_at is not None, "the climb-out should end at the go-around height"
     assert v.state.alt - AIRPORT.field_elevation > PARAMS.approach.go_around_height - 20.0
-    assert any("missed approach" in e for _, e in ctrl.events)
-    assert lowest > units.ft_to_m(30), f"sank to {units.m_to_ft(lowest):.0f} ft past the threshold"
+    assert any(e.startswith(why) for _, e in pilot.events), pilot.events
+    assert pilot.go_arounds == 1
+    assert lowest > units.ft_to_m(200), f"sank to {units.m_to_ft(lowest):.0f} ft"
     assert climb_headings and max(climb_headings) < 10.0, "the climb-out holds the runway heading"
     world.step()
     assert planner.calls[-1] >= done_at, "a new decision right after the climb-out"
