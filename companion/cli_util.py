@@ -63,6 +63,11 @@ def nonnegative_int(text: str) -> int:
     return _whole(text, 0, math.inf, "a whole number >= 0")
 
 
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    return _whole(text, 1, math.inf, "a whole number >= 1")
+
+
 def port_number(text: str) -> int:
     """argparse type: a UDP or TCP port, 1..65535."""
     return _whole(text, 1, 65535, "a port number 1..65535")

@@ -8,6 +8,7 @@ import math
 import os
 import sys
 import time
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from tqdm import tqdm
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.arrivals import ring_capacity
 from companion.cli_util import (compass_degrees, fraction, nonnegative_float, nonnegative_int, port_number,
-                                positive_float, run_main, seconds_upto, setup_logging)
+                                positive_float, positive_int, run_main, seconds_upto, setup_logging)
 from companion.aircraft import ApproachProfile, Performance
 from companion.sorts.costmap import CostMap, cached_map
 from companion.sorts import PlannerParams, make_social
@@ -227,6 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     ld.add_argument("--runway", default="26")
     ld.add_argument("--final-nm", type=float, default=3.0)
     ld.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"), default="none")
+    ld.add_argument("--seeds", type=positive_int, default=1, metavar="N",
+                    help="fly every wind N times, each with its own turbulence (gusts) seed 1..N")
     ld.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
     ld.add_argument("--aircraft-params", type=Path, default=DEFAULT_AIRCRAFT)
     pf = sub.add_parser("primitive-fidelity",
@@ -592,12 +595,20 @@ def cmd_landings(args) -> int:
         raise ValueError(f"--final-nm must be within 0.5..10, got {args.final_nm}")
     airport, params = load_airport(args.airport), AircraftParams.load(args.aircraft_params)
     airport.runway(args.runway)                     # a KeyError naming the runways if unknown
-    rows = [fly_landing(airport, params, args.runway, args.final_nm, rel, kt, args.turbulence)
-            for rel, kt in DEFAULT_WINDS]
-    for r in rows:
-        print(json.dumps(r), flush=True)
+    if args.seeds > 1 and args.turbulence == "none":
+        raise ValueError("--seeds N draws N turbulence seeds: give --turbulence light, moderate or severe")
+    rows = []
+    for seed in range(1, args.seeds + 1):
+        for rel, kt in DEFAULT_WINDS:
+            r = fly_landing(airport, params, args.runway, args.final_nm, rel, kt, args.turbulence, seed)
+            if args.seeds > 1:
+                r = {"seed": seed, **r}
+            print(json.dumps(r), flush=True)
+            rows.append(r)
     ok = [r for r in rows if r["outcome"] == "stopped"]
     print(f"landings: {len(ok)} of {len(rows)} stopped on the runway", file=sys.stderr)
+    for reason, n in Counter(r["crash"].split(":")[0] for r in rows if r["crash"]).most_common():
+        print(f"  {n} x {reason}", file=sys.stderr)
     return 0 if len(ok) == len(rows) else 1
 
 

@@ -313,3 +313,24 @@ def test_in_process_sorts_traffic_goes_around_from_the_auto_landing_like_the_app
     # on the runway heading, or, with the intruder head-on there, on the escape (which climbs too)
     escaped = any(w.startswith("escape:") and "climbing out" in w for _, w in pilot.events)
     assert escaped or abs(math.remainder(own.state.heading - rw.heading, 2 * math.pi)) < math.radians(15)
+
+
+@pytest.mark.parametrize("seed, wind_from_relative_deg, wind_kt", [(2, 90, 10), (8, 45, 13), (5, -90, 10)])
+def test_a_gusty_crosswind_rollout_stays_wings_level_on_its_wheels(seed, wind_from_relative_deg, wind_kt):
+    """Moderate turbulence in a crosswind, three gust seeds where the rollout
+    with the aileron neutral went onto one main wheel and the nose wheel and
+    struck the propeller (`sitl landings --turbulence moderate --seeds 20`)."""
+    from sitl.experiments.landings import fly_landing
+    r = fly_landing(AIRPORT, PARAMS, "26", 3.0, wind_from_relative_deg, wind_kt, "moderate", seed)
+    assert r["outcome"] == "stopped", r["crash"]
+    assert abs(r["stop_off_centreline_m"]) < 5
+
+
+def test_landings_seeds_need_turbulence_and_name_the_option():
+    import subprocess
+    import sys
+    from pathlib import Path
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "landings", "--seeds", "3"], capture_output=True,
+                         text=True, cwd=Path(__file__).resolve().parent.parent, timeout=120)
+    assert res.returncode != 0 and "--seeds" in res.stderr and "--turbulence" in res.stderr
+    assert "Traceback" not in res.stderr

@@ -41,6 +41,9 @@ NAV_WAYPOINT, NAV_LAND = ML.MAV_CMD_NAV_WAYPOINT, ML.MAV_CMD_NAV_LAND
 WAYPOINT_RADIUS = 150.0                       # m, a waypoint counts as reached
 ROLLOUT_ELEVATOR = 0.0                        # neutral: back stick at speed lifts it off again
 ROLLOUT_BRAKE_FAST = 0.3                      # brake above 12 m/s (full below)
+# nose wheel per deg/s of yaw rate (the rudder 3/4 of it): without it, gusts on the tail swung
+# the nose wider each cycle until the aircraft left the runway
+ROLLOUT_YAW_DAMPING = 0.04
 
 
 def clip(x, lo, hi):
@@ -307,7 +310,8 @@ class GuidedAutopilot:
         wanted = L.course - math.atan(xtrack / 40.0)
         heading_err = math.degrees(wrap_pi(wanted - s.yaw))
         authority = min(1.0, 8.0 / max(s.groundspeed, 1.0))     # gentle nose wheel when fast
-        steer = clip(0.08 * heading_err * authority, -1, 1)
+        yaw_rate = math.degrees(s.r)
+        steer = clip((0.08 * heading_err - ROLLOUT_YAW_DAMPING * yaw_rate) * authority, -1, 1)
         # flaps up and moderate brakes until slow (swept over ten winds, 0-10 kt crosswind):
         # braking at 50 kt with lift on the wings wheelbarrows the c172p onto its nose
         braking = s.t - L.touchdown_t > lp.brake_delay_s
@@ -317,8 +321,14 @@ class GuidedAutopilot:
             L.phase = "stopped"
             self.armed = False                      # LAND_DISARMDELAY
             self.nav.events.append((s.t, "landing: stopped, disarmed"))
-        rudder = clip(-0.06 * heading_err, -1, 1)
-        c = Controls(aileron=0.0, elevator=elevator, rudder=rudder, throttle=0.0, flaps=0.0,
+        rudder = clip(-0.06 * heading_err + 0.75 * ROLLOUT_YAW_DAMPING * yaw_rate, -1, 1)
+        # wings level on the wheels (aileron into the wind, as a pilot holds it): with the
+        # aileron neutral a crosswind gust lifted the upwind wing, put the aircraft on one
+        # main wheel and its nose wheel and pitched it onto the propeller (`sitl landings
+        # --turbulence moderate --seeds 20`: 11 nose strikes in 200 landings before, none after)
+        aileron = clip(self.bank_pi(-math.degrees(s.roll), dt) - self.p.gains.roll_damping * math.degrees(s.p),
+                       -1, 1)
+        c = Controls(aileron=aileron, elevator=elevator, rudder=rudder, throttle=0.0, flaps=0.0,
                      brake=brake, steer=steer)
         self.last_controls = c
         return c
