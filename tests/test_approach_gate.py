@@ -111,6 +111,49 @@ def test_the_gates_go_around_climbs_out_then_the_planner_flies_a_new_pattern(ctx
     assert pilot2.step(0.0, ok, lambda: Scene(0.0, Agent("OWN", ok, "26"), ())).hand_over
 
 
+def test_handed_over_the_gate_still_holds_on_speed_and_path_but_not_the_funnels_last_200_m(airport, approach):
+    """After the handover the AUTO landing flies the centreline: the gate asks
+    for speed and glide path only, down to the threshold (the funnel ends 200 m
+    before it, where the gate before a handover would say not established)."""
+    rw = airport.runway("26")
+    fast = on_final(airport, rw, 1200, glide_ft(approach, 1200), speed_kt=100.0)
+    high = on_final(airport, rw, 50, glide_ft(approach, 50) + 258)     # below the gate only this near
+    short = on_final(airport, rw, 100, glide_ft(approach, 100))
+    assert "fast" in unstabilised(rw, fast, airport.field_elevation, approach, handed_over=True)
+    assert "high" in unstabilised(rw, high, airport.field_elevation, approach, handed_over=True)
+    assert "not established" in unstabilised(rw, short, airport.field_elevation, approach)
+    assert unstabilised(rw, short, airport.field_elevation, approach, handed_over=True) is None
+
+
+def test_fast_on_the_final_slows_before_the_handover_and_goes_around_fast_below_the_gate(ctx, airport, rules,
+                                                                                        approach):
+    """Handed over at 106 kt above the gate, one aircraft flew the AUTO final at
+    95 kt, floated in the flare and ran off the end (light gusts, seed 91). In
+    the funnel the targets are slowed to the approach speed and the handover
+    waits until on speed; handed over, the gate still applies and its
+    go-around climbs out."""
+    from companion.autonomy.approach import FINAL_SPEED_MARGIN
+    rw = airport.runway("26")
+    fast = on_final(airport, rw, 2400, glide_ft(approach, 2400), speed_kt=106.0)
+    ctx.set_reference_path("OWN", airport.pattern_path("26", fast, rules))
+    pilot = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
+                         1.0, Landing(airport, rw, approach))
+    scene = lambda s: (lambda: Scene(s.t, Agent("OWN", s, "26"), ()))     # noqa: E731
+    step = pilot.step(0.0, fast, scene(fast))
+    assert not step.hand_over and step.decision is not None
+    assert step.targets.airspeed == pytest.approx(approach.approach_speed + FINAL_SPEED_MARGIN)
+    slowed = replace(on_final(airport, rw, 2000, glide_ft(approach, 2000), speed_kt=78.0), t=10.0)
+    assert pilot.step(10.0, slowed, scene(slowed)).hand_over
+    on_speed = replace(on_final(airport, rw, 1200, glide_ft(approach, 1200), speed_kt=70.0), t=20.0)
+    step = pilot.step(20.0, on_speed, scene(on_speed))
+    assert step.go_around is None and pilot.go_arounds == 0
+    gusted = replace(on_final(airport, rw, 1100, glide_ft(approach, 1100), speed_kt=95.0), t=21.0)
+    step = pilot.step(21.0, gusted, scene(gusted))
+    assert step.go_around is not None and step.go_around.startswith("unstabilised: fast")
+    assert pilot.climbing_out and pilot.go_arounds == 1 and not pilot.handed_over
+    assert step.targets.heading == pytest.approx(rw.heading)
+
+
 def _track(rw, airport, start_u, start_v, end_u, end_v, ft0, ft1, n=21):
     import numpy as np
     u, v = np.linspace(start_u, end_u, n), np.linspace(start_v, end_v, n)

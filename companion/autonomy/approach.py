@@ -9,7 +9,7 @@ traffic.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -55,12 +55,29 @@ def on_speed(state: AircraftState, approach: ApproachProfile) -> bool:
         approach.approach_speed + STABLE_SPEED_MARGIN
 
 
+FINAL_SPEED_MARGIN = units.kt_to_mps(10)      # established on the final: no faster than the approach speed + this
+
+
+def slowed_for_final(targets: GuidedTargets, runway: Runway, state: AircraftState,
+                     approach: ApproachProfile) -> GuidedTargets:
+    """Established on the final (in the funnel, aligned), a pilot slows to
+    the approach speed: the primitives' airspeeds are 60-120 kt, and handed
+    over at 100 kt the AUTO landing (idle on a 3 deg path, ~1 kt/s) was
+    still at 90 kt at the gate."""
+    cap = approach.approach_speed + FINAL_SPEED_MARGIN
+    if targets.airspeed <= cap or not runway.in_final_funnel(state.east, state.north, state.heading):
+        return targets
+    return replace(targets, airspeed=cap)
+
+
 def unstabilised(runway: Runway, state: AircraftState, field_elevation: float,
-                 approach: ApproachProfile) -> str | None:
+                 approach: ApproachProfile, handed_over: bool = False) -> str | None:
     """The stabilised-approach gate: below `stabilised_height` an aircraft is
     on the final, established for the handover (aligned, not high), not low
     on the glide path and near the approach speed; anywhere else that low
     (a base turned too low, a descent short of the field) it goes around.
+    Handed over to the AUTO landing (which flies the centreline to the
+    threshold), it is on speed and neither high nor low on the glide path.
     Over the runway the missed approach decides. None: stabilised, or above
     the gate."""
     height = state.alt - field_elevation
@@ -70,7 +87,7 @@ def unstabilised(runway: Runway, state: AircraftState, field_elevation: float,
     if 0.0 <= u <= runway.length and abs(v) < MISSED_LATERAL_M:
         return None                              # over the runway: the missed approach's case
     ft = units.m_to_ft(height)
-    if not short_final(runway, state, field_elevation, approach):
+    if not handed_over and not short_final(runway, state, field_elevation, approach):
         err = abs(math.remainder(state.heading - runway.heading, 2 * math.pi))
         return (f"not established at {ft:.0f} ft AGL ({-u:.0f} m out, {abs(v):.0f} m off the "
                 f"centreline, {math.degrees(err):.0f} deg off its heading)")
@@ -80,6 +97,8 @@ def unstabilised(runway: Runway, state: AircraftState, field_elevation: float,
     glide_height = (approach.aim_distance - u) * math.tan(approach.glide_slope)
     if height < glide_height - STABLE_BELOW_PATH_M:
         return f"low at {ft:.0f} ft AGL ({units.m_to_ft(glide_height - height):.0f} ft below the glide path)"
+    if height > glide_height + SHORT_FINAL_ABOVE_PATH_M:      # (before the handover: short_final's)
+        return f"high at {ft:.0f} ft AGL ({units.m_to_ft(height - glide_height):.0f} ft above the glide path)"
     return None
 
 

@@ -26,7 +26,7 @@ from ..airport import Airport, Runway
 from ..sorts import Decision, Planner, PrimitiveExecutor, PrimitiveSet
 from ..types import Agent, AircraftState, GuidedTargets, Scene
 from .approach import (CLIMB_OUT_CAPTURE_M, GoAroundRules, climb_out_done, climb_out_targets, landing_conflict,
-                       missed_approach, short_final, unstabilised)
+                       missed_approach, on_speed, short_final, slowed_for_final, unstabilised)
 from .guard import SeparationGuard
 from .sequencing import ORBIT_DONE, Sequencer
 
@@ -120,7 +120,9 @@ class PlannerPilot:
             escaping = t + 1e-9 < self._escaping_until
             # (not while the escape from a climb-out is flown: handed over again at once, low in the
             # funnel, the occupied runway sent it round again, five times in 13 s on seed 91)
-            if short_final(L.runway, own, elev, L.approach) and not escaping:
+            # handed over on speed only: the AUTO landing (idle on its glide path) slows ~1 kt/s,
+            # and in the funnel the targets are already slowed for the final
+            if short_final(L.runway, own, elev, L.approach) and on_speed(own, L.approach) and not escaping:
                 self.handed_over = True
                 self._event(t, "short final: AUTO landing")
                 return PilotStep(hand_over=True)
@@ -145,7 +147,10 @@ class PlannerPilot:
             alarm = self.guard.check(t, own, sc.others, sc.wind_en)
             if alarm is not None:
                 decision = self._replan(t, own, sc, alarm.why)
-        return PilotStep(self.executor.targets(t), decision=decision)
+        targets = self.executor.targets(t)
+        if self.landing is not None and targets is not None and not t + 1e-9 < self._escaping_until:
+            targets = slowed_for_final(targets, self.landing.runway, own, self.landing.approach)
+        return PilotStep(targets, decision=decision)
 
     def _fly_decision(self, t: float, own: AircraftState, sc: Scene, decision: Decision) -> None:
         self.decisions.append(decision)
@@ -187,13 +192,21 @@ class PlannerPilot:
     def _watch_final(self, t, own, scene, everyone, wind_en) -> PilotStep:
         """Handed over, still in the air: another aircraft closing on the final,
         or the runway occupied as we arrive, is a go-around (the autopilot's
-        own ADS-B avoidance does nothing in the landing stage)."""
+        own ADS-B avoidance does nothing in the landing stage); so is an AUTO
+        approach that is not stabilised by the gate (handed over fast above
+        it, one flew the AUTO final at 95 kt, floated and ran off the end)."""
         L = self.landing
         if L is None or own.alt - L.airport.field_elevation < L.go_around.lowest or t + 1e-9 < self.next_t:
             return PilotStep()
         self.next_t = t + self.period_s
-        others = everyone() if everyone is not None else list(scene().others)
-        why = landing_conflict(L.runway, own, others, L.airport.field_elevation, L.go_around, wind_en)
+        elev = L.airport.field_elevation
+        why = unstabilised(L.runway, own, elev, L.approach, handed_over=True) if self._gate_armed else None
+        if why is not None:
+            self._gate_armed = False
+            why = f"unstabilised: {why}"
+        else:
+            others = everyone() if everyone is not None else list(scene().others)
+            why = landing_conflict(L.runway, own, others, elev, L.go_around, wind_en)
         if why is None:
             return PilotStep()
         self.go_around(t, why)
