@@ -250,6 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("a", type=Path, help="run folder A (summary.json, episodes.jsonl)")
     cp.add_argument("b", type=Path, help="run folder B")
     cp.add_argument("--resamples", type=int, default=10000, help="bootstrap resamples over episodes")
+    cp.add_argument("--agents", metavar="A2,A3,...", type=_agent_ids,
+                    help="pair only these aircraft of every episode (e.g. the pilots A2-A4 of a mixed run "
+                         "against the same pilots of an all-pilot run)")
     cp.add_argument("--out", type=Path, help="also write the table (and FILE.json) here")
     ar = sub.add_parser("archive", help="finished self-play runs kept small for a repository: summary, "
                                         "manifest and episodes without their tracks, gzipped")
@@ -459,11 +462,19 @@ def cmd_gen_data(args) -> int:
     return 0
 
 
+def _agent_ids(text: str) -> tuple[str, ...]:
+    """argparse type: aircraft ids, comma-separated (A2,A3,A4)."""
+    ids = tuple(x.strip() for x in text.split(","))
+    if not all(ids):
+        raise argparse.ArgumentTypeError(f"expected aircraft ids separated by commas (A2,A3,A4), got {text!r}")
+    return ids
+
+
 def cmd_compare(args) -> int:
     from sitl.experiments.compare import compare, table
     if not 100 <= args.resamples <= 1_000_000:
         raise ValueError(f"--resamples must be within 100..1000000, got {args.resamples}")
-    result = compare(args.a, args.b, args.resamples)
+    result = compare(args.a, args.b, args.resamples, agents=args.agents)
     text = table(result)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

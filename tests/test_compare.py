@@ -63,6 +63,22 @@ def test_only_the_episodes_both_flew_are_paired_and_a_cut_last_line_is_skipped(t
     assert compare(a, b)["episodes"] == 6
 
 
+def test_some_aircraft_of_each_episode_are_paired_alone(tmp_path):
+    """The pilots A2-A3 of a mixed run (A1 another planner) against the same
+    pilots of an all-pilot run: A1 does not count on either side."""
+    pilots = run(tmp_path / "pilots", ["tls"] * 20, planner="pattern")
+    mixed = run(tmp_path / "mixed", ["lss"] * 20, planner="mix")
+    whole = compare(pilots, mixed)["rates"]["success"]
+    assert whole["difference"] == pytest.approx(1 / 3, abs=1e-4)
+    r = compare(pilots, mixed, agents=("A2", "A3"))
+    s = r["rates"]["success"]
+    assert s["a"] == 0.5 and s["b"] == 1.0 and s["episodes_b_higher"] == 20 and s["significant"]
+    assert r["agent_flights"] == 40 and "A2,A3" in r["a"]
+    assert "| 20 / 0 | < 0.0001 |" in table(r)          # 2 / 2^20, not printed as 0
+    with pytest.raises(CompareError, match="no agent A4"):
+        compare(pilots, mixed, agents=("A2", "A4"))
+
+
 def test_runs_that_cannot_be_paired_are_refused(tmp_path):
     a = run(tmp_path / "a", ["ss"] * 4)
     with pytest.raises(CompareError, match="different seeds"):

@@ -71,10 +71,29 @@ def sign_test(wins: int, losses: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
-def compare(a_dir: Path, b_dir: Path, resamples: int = 10000, seed: int = 0) -> dict:
+def compare(a_dir: Path, b_dir: Path, resamples: int = 10000, seed: int = 0,
+            agents: tuple[str, ...] | None = None) -> dict:
+    """`agents` (e.g. A2, A3, A4): only those aircraft of each episode, as the
+    pilots of a mixed run against the same pilots of an all-pilot run."""
     sa, ea = load_run(a_dir)
     sb, eb = load_run(b_dir)
-    return compare_episodes(sa, ea, sb, eb, _label(sa, a_dir), _label(sb, b_dir), resamples, seed)
+    label_a, label_b = _label(sa, a_dir), _label(sb, b_dir)
+    if agents:
+        ea, eb = _only(ea, agents, a_dir), _only(eb, agents, b_dir)
+        label_a, label_b = (f"{x}, {','.join(agents)}" for x in (label_a, label_b))
+    return compare_episodes(sa, ea, sb, eb, label_a, label_b, resamples, seed)
+
+
+def _only(episodes: dict[int, dict], agents: tuple[str, ...], folder: Path) -> dict[int, dict]:
+    out = {}
+    for k, e in episodes.items():
+        kept = [a for a in e["agents"] if a.get("id") in agents]
+        if len(kept) != len(agents):
+            missing = sorted(set(agents) - {a.get("id") for a in kept})
+            raise CompareError(f"{folder}: episode {k} has no agent {', '.join(missing)} "
+                               f"(it flew {', '.join(str(a.get('id')) for a in e['agents'])})")
+        out[k] = {**e, "agents": kept}
+    return out
 
 
 def compare_episodes(sa: dict, ea: dict[int, dict], sb: dict, eb: dict[int, dict], label_a: str, label_b: str,
@@ -136,6 +155,10 @@ def _label(summary: dict, folder: Path) -> str:
     return f"{summary.get('planner', '?')} ({summary.get('world', '?')}, {Path(folder).name})"
 
 
+def _p(p: float) -> str:
+    return "< 0.0001" if p < 1e-4 else f"{p:.3g}"
+
+
 def table(result: dict) -> str:
     lines = [f"A = {result['a']}, B = {result['b']}: seed {result['seed']}, {result['episodes']} paired episodes, "
              f"{result['agent_flights']} agent flights each", "",
@@ -145,6 +168,6 @@ def table(result: dict) -> str:
         lo, hi = r["ci95"]
         lines.append(f"| {name} | {100 * r['a']:.1f} % | {100 * r['b']:.1f} % | "
                      f"{100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] | "
-                     f"{r['episodes_b_higher']} / {r['episodes_a_higher']} | {r['p_value']:.3g} | "
+                     f"{r['episodes_b_higher']} / {r['episodes_a_higher']} | {_p(r['p_value'])} | "
                      f"{'significant' if r['significant'] else 'not significant'} at {ALPHA:g} |")
     return "\n".join(lines) + "\n"
