@@ -117,10 +117,12 @@ def test_handed_over_the_gate_still_holds_on_speed_and_path_but_not_the_funnels_
     before it, where the gate before a handover would say not established)."""
     rw = airport.runway("26")
     fast = on_final(airport, rw, 1200, glide_ft(approach, 1200), speed_kt=100.0)
-    high = on_final(airport, rw, 50, glide_ft(approach, 50) + 258)     # below the gate only this near
+    # 250 ft above the path is below the 300-ft gate only with an aim point nearer than the c172p's
+    near_aim = replace(approach, aim_distance=150.0)
+    high = on_final(airport, rw, 50, glide_ft(near_aim, 50) + 258)
     short = on_final(airport, rw, 100, glide_ft(approach, 100))
     assert "fast" in unstabilised(rw, fast, airport.field_elevation, approach, handed_over=True)
-    assert "high" in unstabilised(rw, high, airport.field_elevation, approach, handed_over=True)
+    assert "high" in unstabilised(rw, high, airport.field_elevation, near_aim, handed_over=True)
     assert "not established" in unstabilised(rw, short, airport.field_elevation, approach)
     assert unstabilised(rw, short, airport.field_elevation, approach, handed_over=True) is None
 

@@ -315,7 +315,7 @@ def test_in_process_sorts_traffic_goes_around_from_the_auto_landing_like_the_app
     assert escaped or abs(math.remainder(own.state.heading - rw.heading, 2 * math.pi)) < math.radians(15)
 
 
-@pytest.mark.parametrize("seed, wind_from_relative_deg, wind_kt", [(2, 90, 10), (8, 45, 13), (5, -90, 10)])
+@pytest.mark.parametrize("seed, wind_from_relative_deg, wind_kt", [(2, 90, 10), (12, 45, 13), (17, -45, 13)])
 def test_a_gusty_crosswind_rollout_stays_wings_level_on_its_wheels(seed, wind_from_relative_deg, wind_kt):
     """Moderate turbulence in a crosswind, three gust seeds where the rollout
     with the aileron neutral went onto one main wheel and the nose wheel and

@@ -208,15 +208,15 @@ def test_primitive_fidelity_flies_the_chosen_primitives_in_jsbsim(tmp_path, para
 
 
 def test_the_c172p_planner_spaces_its_landing_by_the_runway_time_the_type_needs(params):
-    """On c172p dynamics the runway is busy ~80 s behind a landing (stop,
+    """On c172p dynamics the runway is busy ~85 s behind a landing (stop,
     taxi clear, the follower's go-around window): the planner for the type
     lands no sooner behind another; the rule switched off stays off."""
     from dataclasses import replace as rep
     from companion.aircraft import Performance
     perf = Performance.load()
-    assert perf.landing_spacing_s == 80
+    assert perf.landing_spacing_s == 85
     assert params.landing_gap_s == 30, "the kinematic world's planner keeps its own gap"
-    assert params.for_aircraft(perf).landing_gap_s == 80
+    assert params.for_aircraft(perf).landing_gap_s == 85
     assert rep(params, landing_gap_s=120.0).for_aircraft(perf).landing_gap_s == 120
     assert rep(params, landing_gap_s=0.0).for_aircraft(perf).landing_gap_s == 0
     assert params.for_aircraft(rep(perf, landing_spacing_s=0.0)).landing_gap_s == 30

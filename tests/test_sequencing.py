@@ -19,9 +19,9 @@ from companion.types import Agent, Scene
 
 @pytest.fixture
 def ctx(params, airport, rules, costmap):
-    """The planner for the c172p: its 80-s landing gap is what the sequence keeps."""
+    """The planner for the c172p: its 85-s landing gap is what the sequence keeps."""
     typed = params.for_aircraft(Performance.load(), ApproachProfile.load())
-    assert typed.landing_gap_s == 80
+    assert typed.landing_gap_s == 85
     return PlanningContext(typed, airport, rules, costmap)
 
 
