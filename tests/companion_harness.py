@@ -159,8 +159,11 @@ class Flight:
     (directly, or at `vehicle_port` where a relay or MAVProxy forwards)."""
 
     def __init__(self, tmp: Path, scenario: Scenario, costmap: Path, pace=("--fast", "--lockstep"),
-                 config: Path | None = None):
+                 config: Path | None = None, max_wall_s: float = 400.0):
+        """`max_wall_s`: the companion gives up after this much wall time (a guard
+        against a hung flight, not a speed test; `finish` waits a little longer)."""
         self.tmp, self.scenario, self.costmap, self.pace, self.config = tmp, scenario, costmap, pace, config
+        self.max_wall_s = max_wall_s
         self.companion_port = free_udp_port()
         self.vehicle_port = self.companion_port          # the SITL sends straight to the companion ...
         self.procs: list[subprocess.Popen] = []
@@ -188,7 +191,7 @@ class Flight:
 
     def _start_companion(self, out: str = "companion.out") -> None:
         cmd = [sys.executable, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{self.companion_port}",
-               "--log-dir", str(self.log_dir), "--exit-when-landed", "--max-wall", "400",
+               "--log-dir", str(self.log_dir), "--exit-when-landed", "--max-wall", f"{self.max_wall_s:g}",
                "--costmap", str(self.costmap)]
         if self.config:
             cmd += ["--config", str(self.config)]
@@ -235,11 +238,11 @@ class Flight:
                 out.append(f"--- {name}:\n" + "\n".join(p.read_text().splitlines()[-12:]))
         return "\n".join(out)
 
-    def finish(self, timeout: float = 300.0) -> Result:
+    def finish(self, timeout: float | None = None) -> Result:
         """Wait for the companion to end (landed, or its wall limit), stop the
         SITL, and read both summaries."""
         try:
-            self.companion.wait(timeout)
+            self.companion.wait(timeout if timeout is not None else self.max_wall_s + 30.0)
         except subprocess.TimeoutExpired:
             self.companion.terminate()
             self.companion.wait(30)

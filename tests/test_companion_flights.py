@@ -453,8 +453,11 @@ def test_n_a_crowded_sky_of_a_hundred_aircraft(tmp_path, costmap_file):
     holds more than fifty at a time, the planner gets the nearest four by a
     distance that weighs height, targets still go out every vehicle
     second, no decision overruns its deadline, and it lands."""
+    # a hundred aircraft in the SITL and the companion's table slow the flight to ~4x real time:
+    # the wall limit is the guard against a hung flight, set for a flight with a go-around
     f = fly(tmp_path, costmap_file, Scenario(crowd="aircraft = 100", traffic=[
-        Aircraft("T1", "pattern", 230, 5, 2800, 95), Aircraft("T2", "pattern", 350, 4.5, 3200, 95)]))
+        Aircraft("T1", "pattern", 230, 5, 2800, 95), Aircraft("T2", "pattern", 350, 4.5, 3200, 95)]),
+        max_wall_s=900.0)
     r = f.finish()
     r.assert_landed_safely()
     r.assert_flew_to_landing()
