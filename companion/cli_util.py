@@ -68,6 +68,14 @@ def positive_int(text: str) -> int:
     return _whole(text, 1, math.inf, "a whole number >= 1")
 
 
+def aircraft_ids(text: str) -> tuple[str, ...]:
+    """argparse type: aircraft ids, comma-separated (A2,A3,A4)."""
+    ids = tuple(x.strip() for x in text.split(","))
+    if not all(ids):
+        raise argparse.ArgumentTypeError(f"expected aircraft ids separated by commas (A2,A3,A4), got {text!r}")
+    return ids
+
+
 def port_number(text: str) -> int:
     """argparse type: a UDP or TCP port, 1..65535."""
     return _whole(text, 1, 65535, "a port number 1..65535")

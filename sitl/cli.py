@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.arrivals import ring_capacity
-from companion.cli_util import (compass_degrees, fraction, nonnegative_float, nonnegative_int, port_number,
+from companion.cli_util import (aircraft_ids, compass_degrees, fraction, nonnegative_float, nonnegative_int, port_number,
                                 positive_float, positive_int, run_main, seconds_upto, setup_logging)
 from companion.aircraft import ApproachProfile, Performance
 from companion.sorts.costmap import CostMap, cached_map
@@ -250,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("a", type=Path, help="run folder A (summary.json, episodes.jsonl)")
     cp.add_argument("b", type=Path, help="run folder B")
     cp.add_argument("--resamples", type=int, default=10000, help="bootstrap resamples over episodes")
-    cp.add_argument("--agents", metavar="A2,A3,...", type=_agent_ids,
+    cp.add_argument("--agents", metavar="A2,A3,...", type=aircraft_ids,
                     help="pair only these aircraft of every episode (e.g. the pilots A2-A4 of a mixed run "
                          "against the same pilots of an all-pilot run)")
     cp.add_argument("--out", type=Path, help="also write the table (and FILE.json) here")
@@ -460,14 +460,6 @@ def cmd_gen_data(args) -> int:
     print(f"{len(m['scenes'])} scenes, {m['hours']} h, {rows} rows (aircraft-seconds), "
           f"splits {m['splits']}, {nmac} NMAC -> {args.out}")
     return 0
-
-
-def _agent_ids(text: str) -> tuple[str, ...]:
-    """argparse type: aircraft ids, comma-separated (A2,A3,A4)."""
-    ids = tuple(x.strip() for x in text.split(","))
-    if not all(ids):
-        raise argparse.ArgumentTypeError(f"expected aircraft ids separated by commas (A2,A3,A4), got {text!r}")
-    return ids
 
 
 def cmd_compare(args) -> int:

@@ -148,7 +148,7 @@ class PlannerPilot:
             if alarm is not None:
                 decision = self._replan(t, own, sc, alarm.why)
         targets = self.executor.targets(t)
-        if self.landing is not None and targets is not None and not t + 1e-9 < self._escaping_until:
+        if self.landing is not None and not t + 1e-9 < self._escaping_until:
             targets = slowed_for_final(targets, self.landing.runway, own, self.landing.approach)
         return PilotStep(targets, decision=decision)
 

@@ -326,12 +326,15 @@ class GuidedAutopilot:
         # aileron neutral a crosswind gust lifted the upwind wing, put the aircraft on one
         # main wheel and its nose wheel and pitched it onto the propeller (`sitl landings
         # --turbulence moderate --seeds 20`: 11 nose strikes in 200 landings before, none after)
-        aileron = clip(self.bank_pi(-math.degrees(s.roll), dt) - self.p.gains.roll_damping * math.degrees(s.p),
-                       -1, 1)
-        c = Controls(aileron=aileron, elevator=elevator, rudder=rudder, throttle=0.0, flaps=0.0,
+        c = Controls(aileron=self._aileron(s, dt, 0.0), elevator=elevator, rudder=rudder, throttle=0.0, flaps=0.0,
                      brake=brake, steer=steer)
         self.last_controls = c
         return c
+
+    def _aileron(self, s: FdmSample, dt: float, bank_cmd_deg: float, ff: float = 0.0) -> float:
+        """The bank loop: bank error on aileron, damped by the roll rate."""
+        return clip(self.bank_pi(bank_cmd_deg - math.degrees(s.roll), dt, ff=ff)
+                    - self.p.gains.roll_damping * math.degrees(s.p), -1, 1)
 
     # -- navigation helpers -----------------------------------------------------------
     @staticmethod
@@ -364,8 +367,7 @@ class GuidedAutopilot:
             measured = s.course if (use_course and s.groundspeed > 5.0) else s.yaw
             err = math.degrees(wrap_pi(track - measured))
             bank_cmd = clip(g.heading_to_bank * err, -math.degrees(bank_limit), math.degrees(bank_limit))
-        aileron = clip(self.bank_pi(bank_cmd - math.degrees(s.roll), dt, ff=tr.aileron)
-                       - g.roll_damping * math.degrees(s.p), -1, 1)
+        aileron = self._aileron(s, dt, bank_cmd, ff=tr.aileron)
         rudder = clip(tr.rudder - g.yaw_damping * math.degrees(s.beta), -1, 1)
         # speed target, slewed at the commanded acceleration
         accel = self.guided.airspeed_accel if self.nav.mode == "GUIDED" else 0.0
