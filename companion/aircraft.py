@@ -17,6 +17,7 @@ from . import units
 from .config import Section, load_toml, params_path
 
 DEFAULT_AIRCRAFT = params_path("aircraft", "c172p.toml")
+FINAL_SPEED_MARGIN = units.kt_to_mps(10)   # established on the final: no faster than the approach speed + this
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,12 @@ class ApproachProfile:
     go_around_climb: float     # m/s, the climb-out's climb rate
     base_extension: float = 0.0  # m this type extends the downwind before base (a wider, longer final)
     stabilised_height: float = 152.4  # m AGL: below it, established on the final or go around
+
+    @property
+    def final_speed_cap(self) -> float:
+        """m/s: established on the final (and low near it) no faster than
+        this: the approach speed + 10 kt."""
+        return self.approach_speed + FINAL_SPEED_MARGIN
 
     @staticmethod
     def from_section(la: Section) -> "ApproachProfile":

@@ -110,6 +110,8 @@ JOINED_LATERAL_M = 700.0
 JOINED_HEADING = math.radians(40)  # ... headed along it within this, ...
 JOINED_HEIGHT_M = units.ft_to_m(400)   # ... within this of pattern altitude (on base: not above it by more,
 JOINED_BASE_MIN_FRACTION = 0.5     # nor lower than this share of it: lower, a new pattern is a go-around)
+# a circuit begun past the usual crosswind turn (a long climb-out) turns crosswind this far ahead
+CROSSWIND_AHEAD_M = 300.0
 
 
 @dataclass(frozen=True)
@@ -292,13 +294,18 @@ class Airport:
         add(g["join"][0], g["join"][1], g["tpa"], "entry45", rules.pattern_speed)
         return self._downwind_to_landing(runway, rules, wps)
 
-    def circuit_route(self, runway: Runway, rules: PatternRules) -> list["Waypoint"]:
+    def circuit_route(self, runway: Runway, rules: PatternRules,
+                      from_u: float | None = None) -> list["Waypoint"]:
         """After a go-around (or a touch-and-go): climb out over the runway,
-        crosswind at the departure end, downwind, base, final."""
+        crosswind at the departure end, downwind, base, final. `from_u`:
+        where along the runway the aircraft is now; one already past the
+        usual crosswind turn turns crosswind just ahead of where it is."""
         g = self._geometry(runway, rules)
         wps: list[Waypoint] = []
         add = self._adder(runway, wps)
         climb_out = runway.length + g["d"] * 0.6
+        if from_u is not None:
+            climb_out = max(climb_out, from_u + CROSSWIND_AHEAD_M)
         add(climb_out, 0.0, g["tpa"] - units.ft_to_m(300), "upwind", rules.pattern_speed)
         add(climb_out, g["d"], g["tpa"], "crosswind", rules.pattern_speed)
         return self._downwind_to_landing(runway, rules, wps)
@@ -404,6 +411,18 @@ class Airport:
             runway = self.runway(runway)
         route = self.pattern_route(runway, np.array([start.east, start.north]), rules, start.heading,
                                    alt=start.alt)
+        return fly_route(route, start, rules.max_bank, rules.max_climb_rate,
+                         rules.intercept_distance, runway.ident, dt)
+
+
+    def circuit_path(self, runway: Runway | str, start: AircraftState, rules: PatternRules,
+                     dt: float = 1.0) -> ReferencePath:
+        """The circuit (`circuit_route`) from `start`, flown as `pattern_path`
+        flies a route: what follows a go-around's climb-out."""
+        if isinstance(runway, str):
+            runway = self.runway(runway)
+        u, _ = runway.to_runway(start.east, start.north)
+        route = self.circuit_route(runway, rules, from_u=float(u))
         return fly_route(route, start, rules.max_bank, rules.max_climb_rate,
                          rules.intercept_distance, runway.ident, dt)
 

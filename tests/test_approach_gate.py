@@ -4,6 +4,7 @@ around, wherever it is."""
 import math
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from companion import units
@@ -73,11 +74,11 @@ def test_low_anywhere_off_the_final_is_unstabilised_but_not_above_the_gate_or_ov
         assert unstabilised(rw, s, airport.field_elevation, approach) is None
 
 
-def test_the_gates_go_around_climbs_out_then_the_planner_flies_a_new_pattern(ctx, airport, rules, approach):
+def test_the_gates_go_around_climbs_out_then_the_planner_flies_the_circuit(ctx, airport, rules, approach):
     """Below the gate off the final: climb out on the runway heading to the
-    go-around height, then a new pattern from up there (left to the planner
+    go-around height, then the circuit from up there (left to the planner
     from the gate, one aircraft flew 150 s at 100 ft AGL)."""
-    from companion.autonomy.pilot import NEW_PATTERN
+    from companion.autonomy.pilot import NEW_CIRCUIT, NEW_PATTERN
     rw = airport.runway("26")
     own = on_final(airport, rw, 1200, glide_ft(approach, 1200), lateral=300.0)
     ctx.set_reference_path("OWN", airport.pattern_path("26", own, rules))
@@ -96,12 +97,15 @@ def test_the_gates_go_around_climbs_out_then_the_planner_flies_a_new_pattern(ctx
     # still below the gate a second later: one go-around, not one a second
     step = pilot.step(1.0, own, lambda: Scene(1.0, Agent("OWN", own, "26"), ()))
     assert pilot.go_arounds == 1 and pilot.climbing_out and step.targets.heading == pytest.approx(rw.heading)
-    # at the go-around height: a new pattern from there, which the planner decides on at once
+    # at the go-around height: the circuit from there, which the planner decides on at once
     up = replace(own, t=60.0, alt=airport.field_elevation + approach.go_around_height)
     pilot.step(60.0, up, lambda: Scene(60.0, Agent("OWN", up, "26"), ()))
-    assert not pilot.climbing_out and NEW_PATTERN in [what for _, what in pilot.events]
+    assert not pilot.climbing_out and NEW_CIRCUIT in [what for _, what in pilot.events]
+    assert NEW_PATTERN not in [what for _, what in pilot.events]
     step = pilot.step(60.0, up, lambda: Scene(60.0, Agent("OWN", up, "26"), ()))
-    assert step.decision is not None and ctx.reference_path(Agent("OWN", up, "26")) is not old_path
+    path = ctx.reference_path(Agent("OWN", up, "26"))
+    assert step.decision is not None and path is not old_path
+    assert [path.leg_names[k] for k in dict.fromkeys(path.leg)][:3] == ["upwind", "crosswind", "downwind"]
     assert pilot.go_arounds == 1
     # aligned instead: the handover to the AUTO landing
     pilot2 = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
@@ -109,6 +113,34 @@ def test_the_gates_go_around_climbs_out_then_the_planner_flies_a_new_pattern(ctx
     e, n = rw.from_runway(-1200, 0.0)
     ok = replace(own, east=float(e), north=float(n))
     assert pilot2.step(0.0, ok, lambda: Scene(0.0, Agent("OWN", ok, "26"), ())).hand_over
+
+
+def test_a_climb_out_ended_short_of_the_threshold_flies_the_circuit_not_a_straight_in(ctx, airport, rules,
+                                                                                      approach):
+    """A go-around at the gate 1.7 km out reaches its height still short of
+    the threshold, aligned: a pattern from there would be a straight-in from
+    750 ft AGL over the threshold (it dived and climbed out again, seed 11 of
+    the lossy-link flight). The circuit flies upwind past the departure end,
+    turns crosswind and downwind, and comes back at pattern altitude."""
+    rw = airport.runway("26")
+    up = on_final(airport, rw, 150, 750)
+    assert airport.pattern_path(rw, up, rules).leg_names[airport.pattern_path(rw, up, rules).leg[0]] == "final"
+    path = airport.circuit_path(rw, up, rules)
+    u, v = rw.to_runway(path.points[:, 0], path.points[:, 1])
+    legs = [path.leg_names[k] for k in path.leg]
+    crosswind = legs.index("crosswind")
+    assert legs[0] == "upwind" and u[crosswind] > rw.length, "crosswind past the departure end"
+    downwind = [i for i, leg in enumerate(legs) if leg == "downwind"]
+    assert all(abs(v[i] - rules.downwind_offset) < 100.0 for i in downwind if 0 < u[i] < rw.length)
+    abeam = min(downwind, key=lambda i: abs(u[i] - rw.length / 2))
+    assert path.points[abeam, 2] == pytest.approx(airport.pattern_altitude, abs=5.0)
+    assert legs[-1] == "rollout" and "final" in legs
+    # past the usual crosswind turn already (a long climb-out): crosswind just ahead, no turn back
+    far = on_final(airport, rw, -(rw.length + 1500.0), 800)
+    far_path = airport.circuit_path(rw, far, rules)
+    u_far, _ = rw.to_runway(far_path.points[:, 0], far_path.points[:, 1])
+    turn = [far_path.leg_names[k] for k in far_path.leg].index("crosswind")
+    assert 0 < turn and np.all(np.diff(u_far[:turn + 1]) > 0), "straight on to the crosswind turn"
 
 
 def test_handed_over_the_gate_still_holds_on_speed_and_path_but_not_the_funnels_last_200_m(airport, approach):
@@ -134,7 +166,7 @@ def test_fast_on_the_final_slows_before_the_handover_and_goes_around_fast_below_
     the funnel the targets are slowed to the approach speed and the handover
     waits until on speed; handed over, the gate still applies and its
     go-around climbs out."""
-    from companion.autonomy.approach import FINAL_SPEED_MARGIN
+    from companion.aircraft import FINAL_SPEED_MARGIN
     rw = airport.runway("26")
     fast = on_final(airport, rw, 2400, glide_ft(approach, 2400), speed_kt=106.0)
     ctx.set_reference_path("OWN", airport.pattern_path("26", fast, rules))

@@ -12,6 +12,7 @@ import time
 import pytest
 
 from companion.app.config import CompanionConfig
+from companion.autonomy.pilot import NEW_CIRCUIT
 from companion.config import ConfigError, params_path
 from companion_harness import Aircraft, Flight, Scenario, read_records
 from sitl_harness import ROOT, free_udp_port
@@ -48,10 +49,10 @@ def test_companion_demo_lands_safely_and_writes_its_outputs(demo_run):
 def test_replay_reproduces_every_decision_of_the_demo(demo_run):
     out, _ = demo_run
     # the demo's flight keeps its runway sequence with a 360 and goes around: the replay must
-    # follow both (the 360's path, the new pattern) to match every decision
+    # follow both (the 360's path, the circuit after the climb-out) to match every decision
     events = [json.loads(line).get("what", "") for line in (out / "companion" / "decisions.jsonl").open()
               if '"event"' in line]
-    assert any(e.startswith("360 for spacing") for e in events) and "new pattern from here" in events
+    assert any(e.startswith("360 for spacing") for e in events) and NEW_CIRCUIT in events
     res = companion("replay", str(out / "companion"))
     assert res.returncode == 0, res.stderr
     report = json.loads(res.stdout)

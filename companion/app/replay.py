@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from ..autonomy.pilot import NEW_PATTERN
+from ..autonomy.pilot import NEW_CIRCUIT, NEW_PATTERN
 from ..autonomy.records import scene_from_record, state_from_record
 from ..autonomy.sequencing import ORBIT_DONE, ORBIT_EVENT, Sequencer
 from .records import RecordsError, check_planning_header, read_records
@@ -35,7 +35,7 @@ def replay(folder: Path, limit: int | None = None) -> dict:
     airport, rules, params, ctx, planner = (planning.airport, planning.rules, planning.params, planning.ctx,
                                             planning.planner)
     out = {"decisions": 0, "matched": 0, "fallbacks": 0, "escapes": 0, "mismatches": []}
-    sequencer, orbit_due, orbit_over = None, False, False
+    sequencer, orbit_due, orbit_over, circuit_due = None, False, False, False
     for rec in records:
         kind = rec.get("type")
         if kind == "reference":
@@ -43,10 +43,11 @@ def replay(folder: Path, limit: int | None = None) -> dict:
             ctx.set_rules(own, replace(rules, base_extension=float(rec.get("base_extension_m", 0.0))))
             ctx.set_reference_path(own, airport.pattern_path(rec["runway"], state_from_record(rec["start"]),
                                                              ctx.rules_of(own)))
-        elif kind == "event" and rec.get("what") == NEW_PATTERN:
+        elif kind == "event" and rec.get("what") in (NEW_PATTERN, NEW_CIRCUIT):
             ctx.forget(own)
             if sequencer is not None:
                 sequencer.new_arrival()
+            circuit_due = rec["what"] == NEW_CIRCUIT     # the circuit from the next decision's state
         elif kind == "event" and str(rec.get("what", "")).startswith(ORBIT_EVENT):
             orbit_due = sequencer is not None      # flown from the scene of the decision that follows
         elif kind == "event" and rec.get("what") == ORBIT_DONE:
@@ -58,6 +59,9 @@ def replay(folder: Path, limit: int | None = None) -> dict:
             if orbit_due:
                 sequencer.fly_orbit(scene)
             orbit_due = orbit_over = False
+            if circuit_due:
+                ctx.rejoin_circuit(scene.ego)
+                circuit_due = False
             if rec.get("fallback"):
                 out["fallbacks"] += 1
                 ctx.reference_action(scene)        # as the flight did: it moves the progress on

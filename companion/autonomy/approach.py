@@ -55,16 +55,13 @@ def on_speed(state: AircraftState, approach: ApproachProfile) -> bool:
         approach.approach_speed + STABLE_SPEED_MARGIN
 
 
-FINAL_SPEED_MARGIN = units.kt_to_mps(10)      # established on the final: no faster than the approach speed + this
-
-
 def slowed_for_final(targets: GuidedTargets, runway: Runway, state: AircraftState,
                      approach: ApproachProfile) -> GuidedTargets:
     """Established on the final (in the funnel, aligned), a pilot slows to
     the approach speed: the primitives' airspeeds are 60-120 kt, and handed
     over at 100 kt the AUTO landing (idle on a 3 deg path, ~1 kt/s) was
     still at 90 kt at the gate."""
-    cap = approach.approach_speed + FINAL_SPEED_MARGIN
+    cap = approach.final_speed_cap
     if targets.airspeed <= cap or not runway.in_final_funnel(state.east, state.north, state.heading):
         return targets
     return replace(targets, airspeed=cap)

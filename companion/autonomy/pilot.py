@@ -32,6 +32,7 @@ from .sequencing import ORBIT_DONE, Sequencer
 
 log = logging.getLogger(__name__)
 NEW_PATTERN = "new pattern from here"     # the event replays start a new reference path at
+NEW_CIRCUIT = "new circuit from the climb-out"   # ... or, after a climb-out, the circuit from the next decision
 GATE_REARM_M = 15.0                       # above the gate by this, its go-around is over
 # how the events of a go-around of each kind begin: off the AUTO landing, the missed approach, the gate's
 GO_AROUND_EVENTS = ("go around", "missed approach", "unstabilised")
@@ -74,6 +75,7 @@ class PlannerPilot:
         self.next_t = 0.0
         self.handed_over = False
         self.climbing_out = False
+        self._circuit_due = False         # the climb-out is done: the next decision flies the circuit from there
         self.decisions: list[Decision] = []
         self.events: list[tuple[float, str]] = []
         ctx = planner.ctx
@@ -140,6 +142,9 @@ class PlannerPilot:
                        if self.sequencer is not None else None)
             if spacing is not None:
                 self._event(t, spacing)
+            if self._circuit_due:
+                self._circuit_due = False
+                self.planner.ctx.rejoin_circuit(sc.ego)
             decision = self._decide(sc)
             self._fly_decision(t, own, sc, decision)
         elif self.guard is not None and t - self._replanned_at >= self.guard.rules.replan_interval_s - 1e-9:
@@ -218,15 +223,17 @@ class PlannerPilot:
     def seconds_to_decision(self, t: float) -> float:
         return 0.0 if self.next_decision is None else max(self.next_decision - t, 0.0)
 
-    def new_pattern(self, t: float) -> None:
+    def new_pattern(self, t: float, circuit: bool = False) -> None:
         """Forget the reference path (a new pattern is planned from where the
-        aircraft is) and decide at the next step."""
+        aircraft is; `circuit`: after a climb-out, the circuit from there)
+        and decide at the next step."""
         self.planner.ctx.forget(self.id)
         if self.sequencer is not None:
             self.sequencer.new_arrival()
         self.next_decision = None
         self.handed_over = self.climbing_out = False
-        self._event(t, NEW_PATTERN)
+        self._circuit_due = circuit
+        self._event(t, NEW_CIRCUIT if circuit else NEW_PATTERN)
 
     def go_around(self, t: float, why: str) -> None:
         """Abandon the landing handed over (a conflict on final): climb out on
@@ -297,7 +304,10 @@ class PlannerPilot:
         elif climb_out_done(own, elev, L.approach):
             self.climbing_out = False
             self._event(t, "climb-out done")
-            self.new_pattern(t)
+            # the circuit, as pilots rejoin: a new pattern from a climb-out that ended aligned short of
+            # the threshold (a go-around at the gate 1.7 km out) was a straight-in from 750 ft AGL, and
+            # another go-around
+            self.new_pattern(t, circuit=True)
             self.next_t = t
             return PilotStep()
         return PilotStep(climb_out_targets(L.runway, elev, L.approach))

@@ -28,6 +28,15 @@ from .reference import ReferenceModule, ReferenceParams
 from .separation import SeparationVolume
 from .social import ConstantVelocityParams, ConstantVelocitySocial, SocialModule
 
+# off the final the tree keeps this far above the stabilised-approach gate: allowed down to the
+# gate's height exactly, aircraft dipped a foot below it in the autopilot's altitude capture and went
+# round (58 of the 147 go-arounds of the light-turbulence row at e395ff9, all at 299-300 ft AGL)
+STABILISED_FLOOR_MARGIN_M = units.ft_to_m(100)
+# below the gate + this, before the threshold and within this of it, no faster than the gate allows
+# (in that row 29 were 'fast at 300 ft' in the funnel at 85-119 kt: too late to slow down)
+SLOW_DOWN_ABOVE_GATE_M = units.ft_to_m(300)
+SLOW_DOWN_WITHIN_M = 4000.0
+
 
 @dataclass(frozen=True)
 class MctsParams:
@@ -132,6 +141,7 @@ class PlannerParams:
     daa: DaaParams = DaaParams()  # the DAA baseline's (companion.sorts.daa)
     stabilised_floor: bool = False   # with a type's approach: nothing below its stabilised-approach gate off the final
     stabilised_height: float = 0.0   # m AGL: that gate (set by for_aircraft; 0: no such floor)
+    final_speed_cap: float = 0.0     # m/s: with that gate, nothing faster low near the final (0: no cap)
     sequencing: SequencingParams = SequencingParams()   # with real landings: 360s to keep the runway sequence
 
     def for_aircraft(self, performance, approach=None) -> "PlannerParams":
@@ -141,13 +151,15 @@ class PlannerParams:
         landing gap switched off (0) stays off. Given the type's approach
         (companion.aircraft.ApproachProfile) and `stabilised_floor`, the tree
         does not descend below the stabilised-approach gate off the final,
-        where the aircraft would have to go around."""
+        where the aircraft would have to go around, nor low near the final
+        faster than the gate allows."""
         gap = self.landing_gap_s
         if gap > 0:
             gap = max(gap, performance.landing_spacing_s)
-        gate = approach.stabilised_height if approach is not None and self.stabilised_floor else 0.0
+        floor = approach is not None and self.stabilised_floor
         return replace(self, primitives=self.primitives.for_aircraft(performance), landing_gap_s=gap,
-                       stabilised_height=gate)
+                       stabilised_height=approach.stabilised_height if floor else 0.0,
+                       final_speed_cap=approach.final_speed_cap if floor else 0.0)
 
     @staticmethod
     def load(path: str | Path = DEFAULT_SORTS_PARAMS) -> "PlannerParams":
@@ -337,6 +349,15 @@ class PlanningContext:
         p_r = self.reference_prior(scene.ego, scene.wind_en)[2]
         return int(np.argmax(np.where(self.primitives.flyable, p_r, -1.0)))
 
+    def rejoin_circuit(self, agent: Agent) -> None:
+        """After a go-around: the agent's reference is the circuit from where
+        it is (upwind, crosswind past the departure end, downwind, base,
+        final), as pilots fly it; a pattern entry from a climb-out still
+        aligned short of the threshold would be a straight-in from far above
+        the glide path."""
+        self._paths[agent.id] = self.airport.circuit_path(self.runway(agent), agent.state, self.rules_of(agent.id))
+        self._progress.pop(agent.id, None)
+
     def forget(self, agent_id: str) -> None:
         self._paths.pop(agent_id, None)
         self._progress.pop(agent_id, None)
@@ -344,22 +365,33 @@ class PlanningContext:
     def floor(self) -> float:
         return self.airport.field_elevation + self.params.min_height
 
-    def above_floor(self, pos: np.ndarray, gate: np.ndarray, runway: Runway | None = None) -> np.ndarray:
+    def above_floor(self, pos: np.ndarray, gate: np.ndarray, runway: Runway | None = None,
+                    airspeed: np.ndarray | None = None) -> np.ndarray:
         """(A,) primitives whose tracks (A, T+1, 3) stay above the floor until
         they cross the landing gate (`gate`: the sample index of the crossing,
         0 for none; Runway.gate_crossing). With a stabilised-approach gate and
-        the `runway` landed on: nor below that gate (or, already lower, below
-        where they start) outside the final approach funnel."""
+        the `runway` landed on: nor below that gate plus a margin (or, already
+        lower, below where they start) outside the final approach funnel; and
+        given the tracks' `airspeed` (A,), none faster than the gate allows
+        below the slow-down height near the final."""
         j = np.arange(pos.shape[1])[None, :]
         before_gate = (gate[:, None] == 0) | (j < gate[:, None])
         z = pos[:, :, 2]
         low = (z < self.floor()) & before_gate
-        if self.params.stabilised_height > 0 and runway is not None:
-            gate_z = np.minimum(self.airport.field_elevation + self.params.stabilised_height, z[:, :1])
+        p = self.params
+        if p.stabilised_height > 0 and runway is not None:
+            elev = self.airport.field_elevation
+            gate_z = np.minimum(elev + p.stabilised_height + STABILISED_FLOOR_MARGIN_M, z[:, :1])
             step = np.diff(pos[:, :, :2], axis=1)
             track = np.arctan2(step[..., 0], step[..., 1])      # the ground track into each sample
             final = runway.in_final_funnel(pos[:, 1:, 0], pos[:, 1:, 1], track)
             low[:, 1:] |= (z[:, 1:] < gate_z - 1e-6) & ~final & before_gate[:, 1:]
+            if airspeed is not None and p.final_speed_cap > 0:
+                u, v = runway.to_runway(pos[:, 1:, 0], pos[:, 1:, 1])
+                near = (u < 0.0) & (u > -SLOW_DOWN_WITHIN_M) & (np.abs(v) < SLOW_DOWN_WITHIN_M)
+                slow_down = near & (z[:, 1:] < elev + p.stabilised_height + SLOW_DOWN_ABOVE_GATE_M)
+                fast = np.asarray(airspeed) > p.final_speed_cap + 1e-6
+                low[:, 1:] |= slow_down & fast[:, None] & before_gate[:, 1:]
         return ~low[:, 1:].any(axis=1)
 
 

@@ -51,13 +51,14 @@ class DaaPlanner:
             pos, _ = prims.rollout_state(ego.state, scene.wind_en)
             mine = pos[kept[0]: kept[0] + 1]
             gate = ctx.runway(ego).gate_crossing(mine, ctx.rules.gate, elev)
-            if np.isinf(self._bands(scene, mine)[0][0]) and ctx.above_floor(mine, gate, ctx.runway(ego))[0]:
+            if np.isinf(self._bands(scene, mine)[0][0]) and ctx.above_floor(mine, gate, ctx.runway(ego),
+                                                                             prims.airspeed[kept[0]: kept[0] + 1])[0]:
                 return Decision(kept[0], timer() - t0, 0, None, info={"band": "none", "kept": True})
         pos, _, p_r = ctx.reference_prior(ego, scene.wind_en)
         first, inside, closest, horizon = self._bands(scene, pos)
         # the floor as SoRTS keeps it: nothing below it before the landing gate
         gate = ctx.runway(ego).gate_crossing(pos, ctx.rules.gate, elev)
-        flyable = prims.flyable & ctx.above_floor(pos, gate, ctx.runway(ego))
+        flyable = prims.flyable & ctx.above_floor(pos, gate, ctx.runway(ego), prims.airspeed)
         if not flyable.any():
             flyable = prims.flyable
         clear = flyable & np.isinf(first)

@@ -470,7 +470,7 @@ class SortsPlanner:
         ok = ~far & ctx.primitives.flyable
         if not floor:
             return ok
-        return ctx.above_floor(pos, gate, runway) & ok
+        return ctx.above_floor(pos, gate, runway, ctx.primitives.airspeed) & ok
 
     def _clear_of(self, pos: np.ndarray, others: np.ndarray) -> np.ndarray:
         """(A,) True where primitive tracks lose separation with any of `others`."""
