@@ -212,16 +212,43 @@ def test_with_the_stabilised_floor_the_tree_descends_below_the_gate_only_on_the_
         _track(rw, airport, -1500, 0, -900, 0, 350, 250),         # on the final, aligned
         _track(rw, airport, -1500, 900, -1500, 300, 250, 250),    # off the final, already low, level
         _track(rw, airport, -1500, 900, -1500, 300, 250, 200),    # ... and descending further
-        _track(rw, airport, -1500, 900, -1500, 300, 600, 400),    # above the gate
+        _track(rw, airport, -1500, 900, -1500, 300, 600, 400),    # above the gate and its margin
+        _track(rw, airport, -1500, 900, -1500, 300, 450, 350),    # above the gate, into its 100-ft margin
     ])
     gate = np.zeros(len(tracks), dtype=int)
     perf = Performance.load()
     on = PlanningContext(replace(params, stabilised_floor=True).for_aircraft(perf, approach), airport, rules)
     assert on.params.stabilised_height == pytest.approx(units.ft_to_m(300))
-    assert on.above_floor(tracks, gate, rw).tolist() == [False, True, True, False, True]
+    assert on.above_floor(tracks, gate, rw).tolist() == [False, True, True, False, True, False]
     for p in (params.for_aircraft(perf, approach), replace(params, stabilised_floor=True).for_aircraft(perf),
               params):
         assert PlanningContext(p, airport, rules).above_floor(tracks, gate, rw).all()
     # headed across the final inside the funnel is not on the final
     across = _track(rw, airport, -1200, 150, -1200, -150, 350, 250)[None]
     assert not on.above_floor(across, np.zeros(1, dtype=int), rw)[0]
+
+
+def test_with_the_stabilised_floor_nothing_fast_low_near_the_final(params, airport, rules, approach):
+    """Handed to the gate at 85-119 kt, aircraft went round 'fast at 300 ft':
+    too late to slow down. With the floor, below the gate + 300 ft near the
+    final no track is faster than the approach speed + 10 kt (75 kt for the
+    c172p); higher, beyond the threshold, or given no airspeeds, all stay."""
+    import numpy as np
+    from companion.aircraft import Performance
+    from companion.sorts import PlanningContext
+    rw = airport.runway("26")
+    on = PlanningContext(replace(params, stabilised_floor=True).for_aircraft(Performance.load(), approach),
+                         airport, rules)
+    assert on.params.final_speed_cap == pytest.approx(units.kt_to_mps(75))
+    speeds = units.kt_to_mps(np.array([110.0, 70.0]))
+    gate = np.zeros(2, dtype=int)
+
+    def kept(*track):
+        t = _track(rw, airport, *track)
+        return on.above_floor(np.stack([t, t]), gate, rw, speeds).tolist()
+    assert kept(-2500, 1300, -2500, 500, 700, 550) == [False, True]       # a base leg, descending to 550 ft
+    assert kept(-1800, 0, -1200, 0, 500, 450) == [False, True]           # on the final, in the funnel
+    assert kept(-2500, 1300, -2500, 500, 1000, 950) == [True, True]      # the same base leg up high
+    assert kept(rw.length + 200, 0, rw.length + 1500, 0, 450, 550) == [True, True]   # climbing out
+    t = _track(rw, airport, -2500, 1300, -2500, 500, 700, 550)
+    assert on.above_floor(np.stack([t, t]), gate, rw).tolist() == [True, True]
