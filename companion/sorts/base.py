@@ -28,12 +28,12 @@ from .reference import ReferenceModule, ReferenceParams
 from .separation import SeparationVolume
 from .social import ConstantVelocityParams, ConstantVelocitySocial, SocialModule
 
-# off the final the tree keeps this far above the stabilised-approach gate: allowed down to the
-# gate's height exactly, aircraft dipped a foot below it in the autopilot's altitude capture and went
-# round (58 of the 147 go-arounds of the light-turbulence row at e395ff9, all at 299-300 ft AGL)
+# off the final the tree keeps this far above the stabilised-approach gate, so that the autopilot's
+# capture of a level planned at the floor (and gusts) do not take the aircraft through the gate
 STABILISED_FLOOR_MARGIN_M = units.ft_to_m(100)
 # below the gate + this, before the threshold and within this of it, no faster than the gate allows
-# (in that row 29 were 'fast at 300 ft' in the funnel at 85-119 kt: too late to slow down)
+# (29 of the 147 go-arounds of the light-turbulence row at e395ff9, flown without the floor, were
+# 'fast at 300 ft' in the funnel at 85-119 kt: too late to slow down)
 SLOW_DOWN_ABOVE_GATE_M = units.ft_to_m(300)
 SLOW_DOWN_WITHIN_M = 4000.0
 
