@@ -414,7 +414,6 @@ class Airport:
         return fly_route(route, start, rules.max_bank, rules.max_climb_rate,
                          rules.intercept_distance, runway.ident, dt)
 
-
     def circuit_path(self, runway: Runway | str, start: AircraftState, rules: PatternRules,
                      dt: float = 1.0) -> ReferencePath:
         """The circuit (`circuit_route`) from `start`, flown as `pattern_path`

@@ -14,7 +14,7 @@ from companion.autonomy.pilot import Landing, PlannerPilot
 from companion.autonomy.sequencing import ORBIT_DONE, ORBIT_EVENT, ORBIT_LEG, Sequencer, with_orbit
 from companion.aircraft import Performance
 from companion.sorts import PlanningContext, make_planner
-from companion.types import Agent, Scene
+from companion.types import Agent, AircraftState, Scene
 
 
 @pytest.fixture
@@ -173,7 +173,6 @@ def _on_the_runway(airport, ident, height_m, past_threshold_m=300.0, speed=25.0)
     rolling out at 25 m/s for airborne: only slower ones count as on the ground)."""
     rw = airport.runway("26")
     e, n = np.asarray(rw.threshold) + past_threshold_m * np.asarray(rw.along)
-    from companion.types import AircraftState
     return Agent(ident, AircraftState(0.0, float(e), float(n), airport.field_elevation + height_m,
                                       rw.heading, speed), "26", airborne=True)
 
@@ -255,3 +254,30 @@ def test_no_360_low(ctx, airport):
     assert s.delay_needed(Scene(0.0, low, (ahead,))) is not None
     assert s.check(Scene(0.0, low, (ahead,))) is None
     assert s.check(Scene(0.0, behind, (ahead,))).startswith(ORBIT_EVENT)
+
+
+def test_after_a_climb_out_the_sequence_is_judged_along_the_circuit(ctx, airport):
+    """A climb-out ending 800 m past the departure end with an arrival ahead:
+    planned as a new pattern from there (a crossover of the field) the
+    sequence asked a 360, which the circuit then replaced; judged along the
+    circuit (its upwind leg is no arrival leg) it asks none, and the
+    aircraft flies the circuit."""
+    rw = airport.runway("26")
+    approach = ApproachProfile.load()
+    e, n = rw.from_runway(rw.length + 800.0, 0.0)
+    up = AircraftState(0.0, float(e), float(n), airport.field_elevation + approach.go_around_height, rw.heading,
+                       approach.go_around_speed)
+    ego = Agent("A2", up, "26")
+    ahead = arrival(airport, "A1", 200, 3000)
+    scene = Scene(0.0, ego, (ahead,))
+    # the new pattern from there would have had its 360
+    assert Sequencer(ctx.params.sequencing, PlanningContext(ctx.params, airport, ctx.rules), "A2",
+                     rw.pattern_side).check(scene).startswith(ORBIT_EVENT)
+    pilot = PlannerPilot("A2", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead, 1.0,
+                         Landing(airport, rw, approach))
+    pilot.go_around(0.0, "a test")
+    pilot.step(0.0, up, lambda: scene)                     # at the go-around height: the climb-out is done
+    step = pilot.step(0.0, up, lambda: scene)
+    assert step.decision is not None
+    assert not any(w.startswith(ORBIT_EVENT) for _, w in pilot.events), pilot.events
+    assert ctx.reference_path(ego).leg_at(ctx.progress(ego, keep=False)) == "upwind"

@@ -54,14 +54,14 @@ def replay(folder: Path, limit: int | None = None) -> dict:
             orbit_over = sequencer is not None
         elif kind == "decision":
             scene = scene_from_record(rec["scene"])
+            if circuit_due:                        # before the sequence, as the flight did
+                ctx.rejoin_circuit(scene.ego)
+                circuit_due = False
             if orbit_over:
                 sequencer.end_orbit()
             if orbit_due:
                 sequencer.fly_orbit(scene)
             orbit_due = orbit_over = False
-            if circuit_due:
-                ctx.rejoin_circuit(scene.ego)
-                circuit_due = False
             if rec.get("fallback"):
                 out["fallbacks"] += 1
                 ctx.reference_action(scene)        # as the flight did: it moves the progress on

@@ -137,14 +137,14 @@ class PlannerPilot:
         decision = None
         if self.decision_due(t):
             sc = scene()
+            if self._circuit_due:        # first: the sequence is judged along the circuit
+                self._circuit_due = False
+                self.planner.ctx.rejoin_circuit(sc.ego)
             # the sequence is kept with every aircraft known, not only the planner's nearest few
             spacing = (self.sequencer.check(sc, everyone() if everyone is not None else None)
                        if self.sequencer is not None else None)
             if spacing is not None:
                 self._event(t, spacing)
-            if self._circuit_due:
-                self._circuit_due = False
-                self.planner.ctx.rejoin_circuit(sc.ego)
             decision = self._decide(sc)
             self._fly_decision(t, own, sc, decision)
         elif self.guard is not None and t - self._replanned_at >= self.guard.rules.replan_interval_s - 1e-9:
