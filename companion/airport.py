@@ -411,19 +411,21 @@ class Airport:
             runway = self.runway(runway)
         route = self.pattern_route(runway, np.array([start.east, start.north]), rules, start.heading,
                                    alt=start.alt)
-        return fly_route(route, start, rules.max_bank, rules.max_climb_rate,
-                         rules.intercept_distance, runway.ident, dt)
+        return _flown(route, start, rules, runway, dt)
 
-    def circuit_path(self, runway: Runway | str, start: AircraftState, rules: PatternRules,
+    def circuit_path(self, runway: Runway, start: AircraftState, rules: PatternRules,
                      dt: float = 1.0) -> ReferencePath:
         """The circuit (`circuit_route`) from `start`, flown as `pattern_path`
-        flies a route: what follows a go-around's climb-out."""
-        if isinstance(runway, str):
-            runway = self.runway(runway)
+        flies its route: what follows a go-around's climb-out."""
         u, _ = runway.to_runway(start.east, start.north)
-        route = self.circuit_route(runway, rules, from_u=float(u))
-        return fly_route(route, start, rules.max_bank, rules.max_climb_rate,
-                         rules.intercept_distance, runway.ident, dt)
+        return _flown(self.circuit_route(runway, rules, from_u=float(u)), start, rules, runway, dt)
+
+
+def _flown(route: list[Waypoint], start: AircraftState, rules: PatternRules, runway: Runway,
+           dt: float) -> ReferencePath:
+    """A route flown from `start` with the coordinated-turn model at the rules' bank and climb."""
+    return fly_route(route, start, rules.max_bank, rules.max_climb_rate, rules.intercept_distance,
+                     runway.ident, dt)
 
 
 # --------------------------------------------------------------------------

@@ -124,7 +124,8 @@ def test_a_climb_out_ended_short_of_the_threshold_flies_the_circuit_not_a_straig
     turns crosswind and downwind, and comes back at pattern altitude."""
     rw = airport.runway("26")
     up = on_final(airport, rw, 150, 750)
-    assert airport.pattern_path(rw, up, rules).leg_names[airport.pattern_path(rw, up, rules).leg[0]] == "final"
+    straight_in = airport.pattern_path(rw, up, rules)
+    assert straight_in.leg_names[straight_in.leg[0]] == "final"
     path = airport.circuit_path(rw, up, rules)
     u, v = rw.to_runway(path.points[:, 0], path.points[:, 1])
     legs = [path.leg_names[k] for k in path.leg]

@@ -49,10 +49,11 @@ class DaaPlanner:
         if kept is not None and scene.time - kept[1] < prims.duration - 1e-9:
             # the guidance law's primitive, flown on: still above the floor and clear? (one primitive)
             pos, _ = prims.rollout_state(ego.state, scene.wind_en)
-            mine = pos[kept[0]: kept[0] + 1]
+            one = slice(kept[0], kept[0] + 1)
+            mine = pos[one]
             gate = ctx.runway(ego).gate_crossing(mine, ctx.rules.gate, elev)
-            if np.isinf(self._bands(scene, mine)[0][0]) and ctx.above_floor(mine, gate, ctx.runway(ego),
-                                                                             prims.airspeed[kept[0]: kept[0] + 1])[0]:
+            if np.isinf(self._bands(scene, mine)[0][0]) and \
+                    ctx.above_floor(mine, gate, ctx.runway(ego), prims.airspeed[one])[0]:
                 return Decision(kept[0], timer() - t0, 0, None, info={"band": "none", "kept": True})
         pos, _, p_r = ctx.reference_prior(ego, scene.wind_en)
         first, inside, closest, horizon = self._bands(scene, pos)
