@@ -190,7 +190,6 @@ def test_fast_on_the_final_slows_before_the_handover_and_goes_around_fast_below_
 
 
 def _track(rw, airport, start_u, start_v, end_u, end_v, ft0, ft1, n=21):
-    import numpy as np
     u, v = np.linspace(start_u, end_u, n), np.linspace(start_v, end_v, n)
     e, nn = rw.from_runway(u, v)
     z = airport.field_elevation + units.ft_to_m(np.linspace(ft0, ft1, n))
@@ -204,7 +203,6 @@ def test_with_the_stabilised_floor_the_tree_descends_below_the_gate_only_on_the_
     leg is pruned, the same descent on the final is not, an aircraft already
     lower (after a go-around) may hold its height, and with the floor off (or
     no approach: the kinematic world) nothing changes."""
-    import numpy as np
     from companion.aircraft import Performance
     from companion.sorts import PlanningContext
     rw = airport.runway("26")
@@ -234,7 +232,6 @@ def test_with_the_stabilised_floor_nothing_fast_low_near_the_final(params, airpo
     too late to slow down. With the floor, below the gate + 300 ft near the
     final no track is faster than the approach speed + 10 kt (75 kt for the
     c172p); higher, beyond the threshold, or given no airspeeds, all stay."""
-    import numpy as np
     from companion.aircraft import Performance
     from companion.sorts import PlanningContext
     rw = airport.runway("26")
