@@ -455,7 +455,7 @@ def test_n_a_crowded_sky_of_a_hundred_aircraft(tmp_path, costmap_file):
     second, no decision overruns its deadline, and it lands."""
     # a hundred aircraft in the SITL and the companion's table slow the flight to ~4x real time:
     # the wall limit is the guard against a hung flight, set for a flight with a go-around
-    f = fly(tmp_path, costmap_file, Scenario(crowd="aircraft = 100", traffic=[
+    f = fly(tmp_path, costmap_file, Scenario(crowd="aircraft = 100", own_spawn=(100, 4.0, 2800), traffic=[
         Aircraft("T1", "pattern", 230, 5, 2800, 95), Aircraft("T2", "pattern", 350, 4.5, 3200, 95)]),
         max_wall_s=900.0)
     r = f.finish()
