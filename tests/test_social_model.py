@@ -98,6 +98,16 @@ def test_train_and_evaluate_from_generated_data(tmp_path):
     assert report["learned"]["top5"] >= report["learned"]["top1"]
 
 
+def test_train_social_refuses_one_scene_it_cannot_hold_a_validation_scene_out_of(tmp_path):
+    data = tmp_path / "data"
+    (data / "train").mkdir(parents=True)        # one aircraft, two minutes of a straight track (TrajAir rows)
+    (data / "train" / "scene_00000.txt").write_text("".join(
+        f"{t} 1 {-6.0 + 0.045 * t:.4f} 0.3000 1.0000 -4.00 3.00\n" for t in range(1, 121)))
+    r = run("companion.cli", "train-social", "--data", str(data), "--out", str(tmp_path / "w.pt"))
+    assert r.returncode == 2 and "1 training scene(s) and no val/ folder" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "w.pt").exists()
+
+
 def test_train_social_refuses_a_folder_without_train(tmp_path):
     r = run("companion.cli", "train-social", "--data", str(tmp_path), "--out", str(tmp_path / "w.pt"))
     assert r.returncode == 2 and "no train/ folder" in r.stderr and "Traceback" not in r.stderr

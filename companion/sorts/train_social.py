@@ -55,6 +55,10 @@ def load_split_samples(data, airport: Airport, layout: FeatureLayout, prims: Pri
     scenes = {s: load_scenes(folders[s]) for s in splits if s in folders}
     if "val" in splits and "val" not in scenes:       # hold out a tenth of the training scenes
         train = scenes["train"]
+        if len(train) < 2:
+            raise TrajAirError(f"{folders['train']}: {len(train)} training scene(s) and no val/ folder: "
+                               "a validation scene is held out of train/, so it needs at least 2 "
+                               "(generate more hours, or add a val/ folder)")
         cut = max(1, len(train) // 10)
         scenes["val"], scenes["train"] = train[:cut], train[cut:]
     return {s: build_samples(sc, airport, layout, prims, stride_s, progress) for s, sc in scenes.items()}
