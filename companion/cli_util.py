@@ -10,7 +10,7 @@ from typing import Callable
 
 from .config import ConfigError
 from .sorts.costmap import CostMapError
-from .sorts.social_model import SocialModelError
+from .sorts.social import SocialModelError
 from .trajair import TrajAirError
 
 USER_ERRORS = (ConfigError, CostMapError, TrajAirError, SocialModelError, ValueError, KeyError,

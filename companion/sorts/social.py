@@ -21,6 +21,11 @@ from ..types import Scene
 from .primitives import PrimitiveSet, error_distribution, track_errors
 
 
+class SocialModelError(ValueError):
+    """Weights missing, unreadable, or made for another setup (here, not in
+    social_model.py, so that naming the error does not import torch)."""
+
+
 class SocialModule(Protocol):
     name: str
 

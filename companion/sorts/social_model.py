@@ -19,12 +19,9 @@ from ..airport import Airport
 from ..types import Scene
 from .features import FeatureLayout, encode, goal_index, primitive_signature
 from .primitives import PrimitiveSet
+from .social import SocialModelError
 
 WEIGHTS_FORMAT = 1
-
-
-class SocialModelError(ValueError):
-    """Weights missing, unreadable, or made for another setup."""
 
 
 class SocialNet(nn.Module):
