@@ -197,7 +197,7 @@ def _track(rw, airport, start_u, start_v, end_u, end_v, ft0, ft1, n=21):
 
 
 def test_with_the_stabilised_floor_the_tree_descends_below_the_gate_only_on_the_final(params, airport, rules,
-                                                                                          approach):
+                                                                                          approach, costmap):
     """Below the type's gate (300 ft) off the final the aircraft would have to
     go around, so no planned track goes there: a descent through it on a base
     leg is pruned, the same descent on the final is not, an aircraft already
@@ -216,18 +216,18 @@ def test_with_the_stabilised_floor_the_tree_descends_below_the_gate_only_on_the_
     ])
     gate = np.zeros(len(tracks), dtype=int)
     perf = Performance.load()
-    on = PlanningContext(replace(params, stabilised_floor=True).for_aircraft(perf, approach), airport, rules)
+    on = PlanningContext(replace(params, stabilised_floor=True).for_aircraft(perf, approach), airport, rules, costmap)
     assert on.params.stabilised_height == pytest.approx(units.ft_to_m(300))
     assert on.above_floor(tracks, gate, rw).tolist() == [False, True, True, False, True, False]
     for p in (params.for_aircraft(perf, approach), replace(params, stabilised_floor=True).for_aircraft(perf),
               params):
-        assert PlanningContext(p, airport, rules).above_floor(tracks, gate, rw).all()
+        assert PlanningContext(p, airport, rules, costmap).above_floor(tracks, gate, rw).all()
     # headed across the final inside the funnel is not on the final
     across = _track(rw, airport, -1200, 150, -1200, -150, 350, 250)[None]
     assert not on.above_floor(across, np.zeros(1, dtype=int), rw)[0]
 
 
-def test_with_the_stabilised_floor_nothing_fast_low_near_the_final(params, airport, rules, approach):
+def test_with_the_stabilised_floor_nothing_fast_low_near_the_final(params, airport, rules, approach, costmap):
     """Handed to the gate at 85-119 kt, aircraft went round 'fast at 300 ft':
     too late to slow down. With the floor, below the gate + 300 ft near the
     final no track is faster than the approach speed + 10 kt (75 kt for the
@@ -236,7 +236,7 @@ def test_with_the_stabilised_floor_nothing_fast_low_near_the_final(params, airpo
     from companion.sorts import PlanningContext
     rw = airport.runway("26")
     on = PlanningContext(replace(params, stabilised_floor=True).for_aircraft(Performance.load(), approach),
-                         airport, rules)
+                         airport, rules, costmap)
     assert on.params.final_speed_cap == pytest.approx(units.kt_to_mps(75))
     speeds = units.kt_to_mps(np.array([110.0, 70.0]))
     gate = np.zeros(2, dtype=int)

@@ -271,7 +271,7 @@ def test_after_a_climb_out_the_sequence_is_judged_along_the_circuit(ctx, airport
     ahead = arrival(airport, "A1", 200, 3000)
     scene = Scene(0.0, ego, (ahead,))
     # the new pattern from there would have had its 360
-    assert Sequencer(ctx.params.sequencing, PlanningContext(ctx.params, airport, ctx.rules), "A2",
+    assert Sequencer(ctx.params.sequencing, PlanningContext(ctx.params, airport, ctx.rules, ctx.costmap), "A2",
                      rw.pattern_side).check(scene).startswith(ORBIT_EVENT)
     pilot = PlannerPilot("A2", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead, 1.0,
                          Landing(airport, rw, approach))
