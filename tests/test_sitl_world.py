@@ -110,3 +110,19 @@ def test_selfplay_in_the_jsbsim_world_lands_every_agent(tmp_path):
     for agent in episode["agents"]:            # through the gate, then the AUTO landing to a stop
         assert agent["touchdown"] is not None and agent["crash"] is None
         assert agent["touchdown"]["runway"] == episode["runway"]
+
+
+def test_sorts_traffic_plans_with_the_cached_cost_map_built_once(tmp_path, monkeypatch, costmap):
+    """A scenario's SoRTS traffic loads the cost map kept for the airport's
+    files: a second start of the SITL does not build it again."""
+    from companion.sorts import costmap as cm
+    builds = []
+    monkeypatch.setattr(cm.CostMap, "build", staticmethod(lambda *a, **k: builds.append(a) or costmap))
+    monkeypatch.chdir(tmp_path)                        # the cache (runs/cache) in the test's folder
+    sc = load_scenario()
+    sc = replace(sc, aircraft=tuple(replace(a, controller="sorts") for a in sc.aircraft if a.controller != "mavlink"))
+    for run in ("first", "second"):
+        sim = Simulation(sc, tmp_path / run, ClockConfig(speedup=None))
+        ctx = sim._planning[1]
+        assert np.array_equal(ctx.costmap.grid, costmap.grid)
+    assert len(builds) == 1 and len(list((tmp_path / "runs" / "cache").glob("costmap-*.npz"))) == 1
