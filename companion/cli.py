@@ -114,15 +114,16 @@ def _load(args):
 def cmd_bench(args) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from .bench import bench_report, closed_loop_latency
-    from .sorts.costmap import CostMap
-    airport, rules, params, costmap = _load(args)
-    costmap = costmap or CostMap.build(airport, rules, params.costmap)
+    from .sorts.costmap import CostMap, cached_map
     try:
         counts = [int(x) for x in args.agents.split(",")]
     except ValueError:
         raise ValueError(f"--agents: expected comma-separated integers, got {args.agents!r}") from None
     if args.decisions < 1 or any(n < 1 for n in counts):
         raise ValueError("--decisions and --agents must be >= 1")
+    airport, rules, params, costmap = _load(args)
+    costmap = costmap or CostMap.load(cached_map(args.airport, args.pattern_rules, args.params), airport,
+                                      params.costmap)
     cases = {f"{n}_agents": closed_loop_latency(airport, rules, params, costmap, args.planner, n,
                                                 args.decisions, args.seed) for n in counts}
     report = bench_report(cases, params)

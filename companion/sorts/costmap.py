@@ -153,6 +153,7 @@ class CostMap:
               trajair: Iterable[str | Path] = ()) -> "CostMap":
         """From generated FAA pattern arrivals (all bearings, distances,
         heights, downwind offsets, to each runway) plus TrajAir folders."""
+        files = {folder: trajair_files(folder) for folder in trajair}    # a bad folder refused before the build
         cm = CostMap.empty(airport, params)
         bearings = np.arange(0.0, 2 * math.pi - 1e-9, params.arrival_bearing_step)
         n_paths = 0
@@ -168,9 +169,9 @@ class CostMap:
                             cm.add_track(airport.pattern_path(rw, start, r).points, ri)
                             n_paths += 1
         cm.meta["sources"].append(f"{n_paths} generated pattern arrivals")
-        for folder in trajair:
+        for folder, folder_files in files.items():
             n_tracks = 0
-            for f in trajair_files(folder):
+            for f in folder_files:
                 table = read_trajair_file(f)
                 for _frames, xyz, wind in table.tracks().values():
                     pts = to_local_track(airport.trajair_frame, xyz)
