@@ -10,17 +10,7 @@ import pytest
 from companion.cli import main as companion_main
 from sitl.cli import main as sitl_main
 
-
-def run(main, capsys, *args):
-    """(exit code, stderr) of a command run in this process."""
-    capsys.readouterr()
-    try:
-        code = main([str(a) for a in args])
-    except SystemExit as exc:           # argparse's own refusals
-        code = exc.code
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    return code, err
+from cli_harness import run
 
 
 def digest(folder):

@@ -106,11 +106,13 @@ def test_selfplay_command_writes_its_outputs(tmp_path):
     (["run", "--crowd", "-1"], "--crowd must be within 0..500"),
     (["run", "--seed", "-3"], "--seed must be >= 0"),
 ])
-def test_bad_command_lines_get_a_clear_error_not_a_traceback(tmp_path, args, message):
-    r = sitl(*args, "--out", str(tmp_path)) if args[0] in ("selfplay", "link-sweep", "run") else sitl(*args)
-    assert r.returncode == 2
-    assert message in r.stderr
-    assert "Traceback" not in r.stderr
+def test_bad_command_lines_get_a_clear_error_not_a_traceback(tmp_path, capsys, args, message):
+    from cli_harness import run
+    from sitl.cli import main
+    code, err = run(main, capsys, *args, "--out", tmp_path) if args[0] in ("selfplay", "link-sweep", "run") \
+        else run(main, capsys, *args)
+    assert code == 2
+    assert message in err
 
 
 def test_a_broken_config_file_is_named(tmp_path):
