@@ -114,7 +114,7 @@ def _load(args):
 def cmd_bench(args) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from .bench import bench_report, closed_loop_latency
-    from .sorts.costmap import CostMap, cached_map
+    from .sorts.costmap import load_cached
     try:
         counts = [int(x) for x in args.agents.split(",")]
     except ValueError:
@@ -122,8 +122,7 @@ def cmd_bench(args) -> int:
     if args.decisions < 1 or any(n < 1 for n in counts):
         raise ValueError("--decisions and --agents must be >= 1")
     airport, rules, params, costmap = _load(args)
-    costmap = costmap or CostMap.load(cached_map(args.airport, args.pattern_rules, args.params), airport,
-                                      params.costmap)
+    costmap = costmap or load_cached(airport, args.pattern_rules, args.params, params.costmap)
     cases = {f"{n}_agents": closed_loop_latency(airport, rules, params, costmap, args.planner, n,
                                                 args.decisions, args.seed) for n in counts}
     report = bench_report(cases, params)

@@ -19,7 +19,7 @@ from companion.arrivals import ring_capacity
 from companion.cli_util import (aircraft_ids, compass_degrees, fraction, nonnegative_float, nonnegative_int, port_number,
                                 positive_float, positive_int, run_main, seconds_upto, setup_logging)
 from companion.aircraft import ApproachProfile, Performance
-from companion.sorts.costmap import CostMap, cached_map
+from companion.sorts.costmap import CostMap, load_cached
 from companion.sorts import PlannerParams, make_social
 from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
 
@@ -303,8 +303,8 @@ def cmd_selfplay(args) -> int:
                          f"{math.degrees(config.min_bearing_separation):.0f} deg apart ({config.source})")
     pilots = PilotConfig.load(args.pilots)
     # built from the airport once and kept in runs/cache (it is the same map every time)
-    costmap = CostMap.load(args.costmap or cached_map(args.airport, args.pattern_rules, args.params),
-                           airport, params.costmap)
+    costmap = CostMap.load(args.costmap, airport, params.costmap) if args.costmap else \
+        load_cached(airport, args.pattern_rules, args.params, params.costmap)
     runs = [(p, n) for n in args.agents for p in args.planner]
     single = len(runs) == 1
     if any(p in SOCIAL for p in (args.mix or args.planner)):

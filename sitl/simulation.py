@@ -128,14 +128,13 @@ class Simulation:
         from companion.autonomy.pilot import Landing, PlannerPilot
         from companion.airport import DEFAULT_PATTERN_RULES
         from companion.sorts import PlannerParams, PlanningContext, make_planner
-        from companion.sorts.costmap import CostMap, cached_map
+        from companion.sorts.costmap import load_cached
         from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
         if self._planning is None:
             src = sc.aircraft_params.source
             params = PlannerParams.load().for_aircraft(Performance.load(src), ApproachProfile.load(src))
             # the map built once for these files and kept (seconds at every start otherwise)
-            costmap = CostMap.load(cached_map(ap.source, DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS), ap,
-                                   params.costmap)
+            costmap = load_cached(ap, DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS, params.costmap)
             self._planning = (params, PlanningContext(params, ap, PatternRules.load(), costmap))
         params, ctx = self._planning
         # the type's pattern (the downwind extended), also after a go-around

@@ -9,7 +9,10 @@ import pytest
 from companion import units
 
 from sitl.experiments.config import SelfPlayConfig
+from sitl.cli import main as sitl_main
 from sitl.experiments.selfplay import OUTCOMES, Setup, run_episode, run_episodes, summarise
+
+from cli_harness import run as run_in_process
 
 
 @pytest.fixture(scope="module")
@@ -107,10 +110,8 @@ def test_selfplay_command_writes_its_outputs(tmp_path):
     (["run", "--seed", "-3"], "--seed must be >= 0"),
 ])
 def test_bad_command_lines_get_a_clear_error_not_a_traceback(tmp_path, capsys, args, message):
-    from cli_harness import run
-    from sitl.cli import main
-    code, err = run(main, capsys, *args, "--out", tmp_path) if args[0] in ("selfplay", "link-sweep", "run") \
-        else run(main, capsys, *args)
+    out = ("--out", tmp_path) if args[0] in ("selfplay", "link-sweep", "run") else ()
+    code, err = run_in_process(sitl_main, capsys, *args, *out)
     assert code == 2
     assert message in err
 

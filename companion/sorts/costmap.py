@@ -153,7 +153,7 @@ class CostMap:
               trajair: Iterable[str | Path] = ()) -> "CostMap":
         """From generated FAA pattern arrivals (all bearings, distances,
         heights, downwind offsets, to each runway) plus TrajAir folders."""
-        files = {folder: trajair_files(folder) for folder in trajair}    # a bad folder refused before the build
+        folders = [(folder, trajair_files(folder)) for folder in trajair]   # a bad folder refused before the build
         cm = CostMap.empty(airport, params)
         bearings = np.arange(0.0, 2 * math.pi - 1e-9, params.arrival_bearing_step)
         n_paths = 0
@@ -169,7 +169,7 @@ class CostMap:
                             cm.add_track(airport.pattern_path(rw, start, r).points, ri)
                             n_paths += 1
         cm.meta["sources"].append(f"{n_paths} generated pattern arrivals")
-        for folder, folder_files in files.items():
+        for folder, folder_files in folders:
             n_tracks = 0
             for f in folder_files:
                 table = read_trajair_file(f)
@@ -292,3 +292,9 @@ def cached_map(airport_file: str | Path, rules_file: str | Path, params_file: st
         built.save(tmp)
         os.replace(tmp, path)            # whole or absent, whoever wins
     return path
+
+
+def load_cached(airport: Airport, rules_file: str | Path, params_file: str | Path,
+                params: CostMapParams) -> CostMap:
+    """The map `cached_map` keeps for the airport's file and these files, loaded."""
+    return CostMap.load(cached_map(airport.source, rules_file, params_file), airport, params)
