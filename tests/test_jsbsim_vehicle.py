@@ -116,6 +116,28 @@ def test_auto_landing_from_a_3nm_final_stops_on_the_runway():
                       "landing: stopped, disarmed"]
 
 
+def test_a_stopped_aircraft_is_held_at_rest_until_armed_again():
+    """JSBSim's gear once rocked a stopped c172p in a 10-kt wind onto its nose;
+    parked, it stands still, its clock runs on, and armed it flies on in time."""
+    wind = (5.0, 0.9)                                        # 10 kt down runway 26
+    v, rw = final_approach(wind=wind)
+    fly(v, 400, wind, until=lambda x: x.landed)
+    assert v.landed and v.parked
+    stood, t_stop = v.sample, v.sample.t
+    fly(v, 60, wind)
+    s = v.sample
+    assert v.crash is None and v.landed
+    assert (s.lat, s.lon, s.alt, s.pitch, s.roll, s.yaw) == (stood.lat, stood.lon, stood.alt,
+                                                             stood.pitch, stood.roll, stood.yaw)
+    assert s.groundspeed == 0.0 and s.q == 0.0 and s.nz == 1.0
+    assert s.t == pytest.approx(t_stop + 60.0, abs=1e-6) and v.state.t == s.t
+    v.autopilot.armed = True                                 # a new flight from where it stood
+    assert not v.parked
+    fly(v, 1, wind)
+    assert v.sample.t == pytest.approx(t_stop + 61.0, abs=1e-6)
+    assert v.crash is None
+
+
 @pytest.mark.parametrize("out_m, off_m, wind", [(1800.0, 290.0, (3.0, 1.0)), (1000.0, 160.0, (-2.0, 4.0))])
 def test_the_auto_landing_captures_the_centreline_from_the_handover_funnels_edge(out_m, off_m, wind):
     """Handed over within the short-final funnel (1:6 beyond 900 m), off the

@@ -34,6 +34,7 @@ class JSBSimVehicle:
         self._sample: FdmSample | None = None
         self._state: AircraftState | None = None
         self._steps = 0
+        self._held_s = 0.0        # time held at rest, not flown by the FDM (its clock lags by this)
 
     def close(self) -> None:
         self.fdm.close()
@@ -49,6 +50,7 @@ class JSBSimVehicle:
         self._begin("LOITER", on_ground=True, armed=False)
 
     def _begin(self, mode: str, on_ground: bool, armed: bool = True) -> None:
+        self._held_s = 0.0
         s = self.fdm.sample()
         fr = self.airport.frame
         home = (fr.lat0_deg, fr.lon0_deg, self.airport.field_elevation)
@@ -92,9 +94,12 @@ class JSBSimVehicle:
         if self.crash is not None:            # a wreck stays where it came to rest
             return
         f, ap, mon = self.fdm, self.autopilot, self.monitor
-        f.set_wind(wind_en)
         div = self.params.autopilot_divider
         n = max(1, round(dt / f.dt))
+        if self.parked:
+            self._hold_at_rest(n * f.dt)
+            return
+        f.set_wind(wind_en)
         for i in range(n):
             if self._steps % div == 0:
                 f.set_controls(ap.update(self._sample, div * f.dt))
@@ -102,18 +107,37 @@ class JSBSimVehicle:
             self._steps += 1
             near = f.agl_ft_node.get_double_value() * FT_M < NEAR_GROUND_M
             if near or self._steps % div == 0 or i == n - 1:
-                s = f.sample()
+                s = self._read()
                 self._sample = s
                 east, north = ap.local(s) if near else (0.0, 0.0)
                 crash = mon.update(s, east, north)
             else:
-                crash = mon.update_load(f.fdm["accelerations/Nz"], f.time)
+                crash = mon.update_load(f.fdm["accelerations/Nz"], f.time + self._held_s)
             if crash is not None:
-                self._sample = f.sample()
+                self._sample = self._read()
                 self.crash = crash
                 ap.armed = False
                 log.warning("%s crashed at t=%.1f s: %s", self.id, crash.t, crash.reason)
                 break
+        self._state = None
+
+    def _read(self) -> FdmSample:
+        s = self.fdm.sample()
+        return replace(s, t=s.t + self._held_s) if self._held_s else s
+
+    @property
+    def parked(self) -> bool:
+        """Stopped and disarmed after a landing: held at rest, no longer flown.
+        JSBSim's gear can rock a c172p standing with its brakes set in wind until
+        the ground monitor judges a nose strike (seed 404, 5 agents, episode 94:
+        stopped in a 10-kt wind, then pitch +2 to +9.5 deg every 3 s, then -14 deg).
+        Armed again, it flies on from where it stood."""
+        return self.landed and not self.autopilot.armed
+
+    def _hold_at_rest(self, seconds: float) -> None:
+        self._held_s += seconds
+        self._sample = replace(self._sample, t=self._sample.t + seconds, vn=0.0, ve=0.0, vd=0.0,
+                               p=0.0, q=0.0, r=0.0, yaw_rate=0.0, climb=0.0, groundspeed=0.0, nz=1.0)
         self._state = None
 
     @property
