@@ -236,26 +236,36 @@ def test_the_guard_watches_a_climb_out_and_escapes_traffic_on_its_heading(ctx, a
     assert clear.climbing_out and step.targets.heading == pytest.approx(rw.heading)
     busy = pilot_climbing_out()
     step = busy.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), (Agent("T", ahead, "08"),)))
-    assert not busy.climbing_out and busy.escapes == 1
+    assert busy.climbing_out and busy.escapes == 1           # the go-around goes on after the escape
     whats = [w for _, w in busy.events]
     assert any(w.startswith("escape:") and "climbing out: separation from T" in w for w in whats)
-    assert NEW_PATTERN in whats and not busy.decision_due(1.0) and busy.decision_due(20.0)
+    assert NEW_PATTERN not in whats
     assert abs(math.remainder(step.targets.heading - rw.heading, 2 * math.pi)) > math.radians(5)
     # low (60 m), the escape climbs at least as the climb-out did: one flown level at 120 ft, then
     # turned at 30 degrees there, flew into the ground on seed 91
     climb_out = ctx.primitives.nearest(approach.go_around_speed, 0.0, approach.go_around_climb)
     assert busy.executor.action is not None
     assert ctx.primitives.climb_rate[busy.executor.action] >= ctx.primitives.climb_rate[climb_out] - 1e-9 > 0
-    # still low over the runway, the escape is flown to its end: not a new climb-out (and a new
-    # escape from it) every second; after it, still low there, the missed approach again
+    # still low over the runway, the escape is flown to its end: not a new escape every second
+    escape_end = busy.executor.targets(20.0)
     for t in range(1, 20):
         later = replace(own, t=float(t))
         scene = Scene(float(t), Agent("OWN", later, "26"), (Agent("T", ahead, "08"),))
-        busy.step(float(t), later, lambda scene=scene: scene)
-        assert not busy.climbing_out and busy.escapes == 1 and busy.go_arounds == 1, t
-    later = replace(own, t=20.0)
-    busy.step(20.0, later, lambda: Scene(20.0, Agent("OWN", later, "26"), ()))
-    assert busy.climbing_out and busy.go_arounds == 2
+        flown = busy.step(float(t), later, lambda scene=scene: scene)
+        assert busy.escapes == 1 and busy.go_arounds == 1, t
+        assert flown.targets == busy.executor.targets(float(t)), t
+    # after it, still low: the same go-around climbs on, the way the escape ended (planned from
+    # 203 ft AGL, a new pattern descended into the ground: seed 21, MAVLink world, episode 12)
+    later = replace(own, t=20.0, heading=escape_end.heading)
+    flown = busy.step(20.0, later, lambda: Scene(20.0, Agent("OWN", later, "26"), ()))
+    assert busy.climbing_out and busy.go_arounds == 1 and busy.escapes == 1
+    assert flown.targets.heading == pytest.approx(escape_end.heading)
+    assert flown.targets.altitude == pytest.approx(airport.field_elevation + approach.go_around_height)
+    assert flown.targets.climb_rate > 0
+    # at the go-around height the climb-out is over: a new pattern from where it is (not the circuit)
+    high = replace(later, t=21.0, alt=airport.field_elevation + approach.go_around_height)
+    busy.step(21.0, high, lambda: Scene(21.0, Agent("OWN", high, "26"), ()))
+    assert not busy.climbing_out and busy.events[-1][1] == NEW_PATTERN and busy.decision_due(21.0)
 
 
 def test_a_second_re_plan_that_still_loses_the_same_neighbour_escalates_to_an_escape(ctx, airport, rules):
@@ -328,7 +338,7 @@ def test_no_handover_while_the_escape_from_a_climb_out_is_flown(ctx, airport):
                      1.0, Landing(airport, rw, approach))
     p.go_around(0.0, "runway occupied")
     p.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), (ahead,)))
-    assert p.escapes == 1 and not p.climbing_out
+    assert p.escapes == 1
     for t in range(1, 19):
         later = replace(own, t=float(t))
         step = p.step(float(t), later, lambda later=later, t=t: Scene(float(t), Agent("OWN", later, "26"), (ahead,)))

@@ -18,7 +18,7 @@ the arrival leg to keep the runway sequence.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 from ..aircraft import ApproachProfile
@@ -94,6 +94,7 @@ class PlannerPilot:
         self._gate_armed = True           # the stabilised-approach gate; off after its go-around until above it
         self.go_arounds = 0               # every kind: at the gate, a missed approach, off the AUTO landing
         self._escaping_until = -float("inf")  # an escape from a climb-out is flown to its end
+        self._climb_out_heading: float | None = None   # after such an escape: the climb-out's heading
 
     # -- the step -----------------------------------------------------------------------
     def step(self, t: float, own: AircraftState, scene: Callable[[], Scene],
@@ -232,6 +233,7 @@ class PlannerPilot:
             self.sequencer.new_arrival()
         self.next_decision = None
         self.handed_over = self.climbing_out = False
+        self._climb_out_heading = None
         self._circuit_due = circuit
         self._event(t, NEW_CIRCUIT if circuit else NEW_PATTERN)
 
@@ -245,6 +247,7 @@ class PlannerPilot:
         """Every go-around (the gate's, a missed approach, off the AUTO
         landing) climbs out on the runway heading to the go-around height."""
         self.climbing_out = True
+        self._climb_out_heading = None            # on the runway heading
         self.go_arounds += 1
         self._event(t, what)
 
@@ -299,6 +302,8 @@ class PlannerPilot:
     def _climb_out(self, t: float, own: AircraftState) -> PilotStep:
         L = self.landing
         elev = L.airport.field_elevation
+        if t + 1e-9 < self._escaping_until:          # an escape from the climb-out: flown to its end
+            return PilotStep(self.executor.targets(t))
         if not self.climbing_out:
             self._begin_climb_out(t, "missed approach: climbing out on the runway heading")
         elif climb_out_done(own, elev, L.approach):
@@ -306,20 +311,25 @@ class PlannerPilot:
             self._event(t, "climb-out done")
             # the circuit, as pilots rejoin: a new pattern from a climb-out that ended aligned short of
             # the threshold (a go-around at the gate 1.7 km out) was a straight-in from 750 ft AGL, and
-            # another go-around
-            self.new_pattern(t, circuit=True)
+            # another go-around. After an escape it is wherever the escape took it: a new pattern
+            self.new_pattern(t, circuit=self._climb_out_heading is None)
             self.next_t = t
             return PilotStep()
-        return PilotStep(climb_out_targets(L.runway, elev, L.approach))
+        targets = climb_out_targets(L.runway, elev, L.approach)
+        if self._climb_out_heading is not None:
+            targets = replace(targets, heading=self._climb_out_heading)
+        return PilotStep(targets)
 
     def _watch_climb_out(self, t: float, own: AircraftState, scene: Callable[[], Scene],
                          step: PilotStep) -> PilotStep:
         """The guard during a climb-out (two aircraft going around at once fly
         the same runway heading): once a second the climb-out is probed as
         its nearest primitive; a loss predicted within `act_within_s` turns it
-        into an escape, then a new pattern from there."""
+        into an escape (flown to its end, as it was chosen for separation over
+        its 20 s), then, still below the go-around height, the climb-out again
+        on the heading the escape ended on; higher, a new pattern from there."""
         g = self.guard
-        if g is None or not self.climbing_out or t + 1e-9 < self.next_t:
+        if g is None or not self.climbing_out or t + 1e-9 < self.next_t or t + 1e-9 < self._escaping_until:
             return step
         self.next_t = t + self.period_s
         L, sc = self.landing, scene()
@@ -332,11 +342,17 @@ class PlannerPilot:
         low = own.alt < L.airport.field_elevation + L.approach.go_around_height - CLIMB_OUT_CAPTURE_M
         action = self._escape(t, own, sc, f"climbing out: separation from {c.who} lost in {c.in_s:.0f} s",
                               min_climb=self._climb_out_climb() if low else None)
-        self.new_pattern(t)               # planned when the escape's 20 s are flown
         self._gate_armed = False
         self.executor.start(action, own)
         self.next_decision = self._escaping_until = t + self.interval
         g.planned(t, own, action, sc.others, sc.wind_en)
+        if low:
+            # after the escape the climb-out goes on, the way the escape ended, to the go-around
+            # height: planned from where the escape left it, 203 ft AGL 1 km from the field, a new
+            # pattern descended into the ground (seed 21, 3 agents, MAVLink world, episode 12)
+            self._climb_out_heading = self.executor.targets(self._escaping_until).heading
+        else:
+            self.new_pattern(t)           # planned when the escape's 20 s are flown
         return PilotStep(self.executor.targets(t))
 
     def _climb_out_climb(self) -> float:
