@@ -194,6 +194,31 @@ def test_when_every_searched_move_loses_separation_the_least_bad_is_flown(ctx, p
         f"flew {closest[d.action]:.0f} m of closest approach; {closest.max():.0f} m was possible"
 
 
+@pytest.mark.parametrize("aircraft_aware", [False, True])
+def test_low_off_the_final_with_nothing_above_the_floor_it_climbs(params, airport, rules, costmap, aircraft_aware):
+    """80 ft AGL, 1.2 km short of runway 08 and 400 m beside its centreline,
+    headed away from it: no primitive stays above the 100-ft floor, so
+    separation and the reference cannot choose. A 30-degree turn down toward
+    the runway from here flew into the ground (seed 21, MAVLink world, episode
+    12); the least bad move is the one that stays highest."""
+    from companion.aircraft import ApproachProfile, Performance
+    from companion.sorts import PlanningContext
+    p = params.for_aircraft(Performance.load(), ApproachProfile.load()) if aircraft_aware else params
+    ctx = PlanningContext(p, airport, rules, costmap)
+    rw = airport.runway("08")
+    e, n = rw.from_runway(-1150.0, -400.0)
+    ego = AircraftState(0.0, float(e), float(n), airport.field_elevation + units.ft_to_m(80),
+                        math.radians(315), units.kt_to_mps(75), -2.0)
+    far = AircraftState(0.0, -1850.0, 830.0, airport.field_elevation + 280.0, math.radians(265), 45.0)
+    d = make_planner("sorts", ctx).decide(Scene(0.0, Agent("e", ego, "08"), (Agent("A1", far, "08"),)))
+    prims = ctx.primitives
+    pos, _ = prims.rollout_state(ego)
+    assert not ctx.above_floor(pos, rw.gate_crossing(pos, ctx.rules.gate, airport.field_elevation)).any()
+    lowest = np.where(prims.flyable, pos[:, 1:, 2].min(axis=1), -np.inf)
+    assert lowest[d.action] >= lowest.max() - 5.0, (prims.describe(d.action), d.info)
+    assert prims.climb_rate[d.action] > 0
+
+
 def test_robust_first_move_keeps_separation_whatever_the_other_does(params, airport, rules, costmap):
     """`robust_first_move = true`, crossing at 1.4 km: where some first move
     keeps 300 m against every move the other aircraft could make in the same

@@ -40,6 +40,7 @@ from .separation import excursion, min_horizontal_distance, time_to_closest_appr
 
 EGO, PARTNER = 0, 1
 _NEG = -np.inf
+LEAST_BAD_HEIGHT_TOLERANCE_M = 5.0   # nothing above the floor: primitives this near the highest are as good
 
 
 def same_strip(a, b) -> bool:
@@ -555,9 +556,10 @@ class SortsPlanner:
         return a, float(root.q[a])
 
     def _least_bad(self, root: _Node) -> int:
-        """No primitive keeps separation: among the flyable ones (all, if none
-        is), the one whose closest approach to anyone is largest (capped, so
-        that ties fall to the reference), ties to the best p_r."""
+        """No primitive keeps separation: among the flyable ones (if none is,
+        those whose lowest point is highest), the one whose closest approach
+        to anyone is largest (capped, so that ties fall to the reference),
+        ties to the best p_r."""
         pos = root.pos
         closest = np.full(len(pos), 5000.0)
         bg = self._background.tracks(0)
@@ -567,7 +569,14 @@ class SortsPlanner:
             guess = self.ctx.primitives.rollout_motion(self._partner.state, self._scene.wind_en)
             closest = np.minimum(closest, min_horizontal_distance(pos, guess[None]))
         flyable = self._flyable(pos, root.gate, runway=self._runways[EGO])
-        score = np.where(flyable if flyable.any() else True, closest + root.p_r, -np.inf)
+        if not flyable.any():
+            # nothing stays above the floor (already low, off the final): height first. Ranked by
+            # separation and the reference alone, a 30-degree turn down toward the runway at 80 ft
+            # AGL 1.9 km out flew into the ground (seed 21, 3 agents, MAVLink world, episode 12)
+            can = self._flyable(pos, root.gate, floor=False)
+            lowest = np.where(can if can.any() else True, pos[:, 1:, 2].min(axis=1), -np.inf)
+            flyable = lowest >= lowest.max() - LEAST_BAD_HEIGHT_TOLERANCE_M
+        score = np.where(flyable, closest + root.p_r, -np.inf)
         return int(np.argmax(score))
 
 
