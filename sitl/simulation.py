@@ -29,7 +29,7 @@ from companion.types import AircraftState
 from sitl.clock import ClockConfig, Pacer
 from sitl.traffic.controllers import MavlinkControlled, TrafficController
 from sitl.traffic.crowd import CrowdWatch, spawn_crowd
-from sitl.mavlink.lockstep import Lockstep
+from sitl.mavlink.lockstep import LINGER_S, Lockstep
 from sitl.experiments.config import SelfPlayConfig
 from sitl.vehicle.ground_contact import touchdown_summary
 from sitl.vehicle.jsbsim_fdm import Turbulence
@@ -40,7 +40,6 @@ from sitl.world import World
 
 log = logging.getLogger(__name__)
 TICK_S = 0.05
-LINGER_S = 5.0            # sim seconds run on once every aircraft is done
 
 
 @dataclass

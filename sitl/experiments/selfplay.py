@@ -35,7 +35,7 @@ from sitl.experiments.companions import CompanionProcess, free_udp_port
 from sitl.traffic.controllers import MavlinkControlled, PlannedFlight, RolloutController, TrafficController
 from sitl.experiments.config import SelfPlayConfig
 from sitl.vehicle.ground_contact import touchdown_summary
-from sitl.mavlink.lockstep import Lockstep
+from sitl.mavlink.lockstep import LINGER_S, Lockstep
 from sitl.vehicle.kinematic import KinematicAircraft
 from sitl.traffic.avoidance import AvoidanceParams, AvoidingPilot
 from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle
@@ -259,6 +259,16 @@ def _fly_episode(world, setup, records, separation, before, flying, max_time, ru
     for a in world.active():
         if a.airborne:
             records[a.id].end, records[a.id].end_time = "timeout", world.time
+    if endpoints and not flying():
+        # every aircraft down: linger, as `sitl run` does, so that a companion whose aircraft
+        # stopped last sees the stop and the disarm (it ended LANDING in 5 of 20 episodes)
+        until = world.time + LINGER_S
+        while world.time < until - 1e-9:
+            for ep in endpoints.values():
+                ep.poll(world.time)
+            world.step()
+            if abs(world.time - round(world.time)) < 1e-6:
+                lockstep.barrier(world.time)
 
 
 def _episode_record(setup, world, records, separation, controllers, companions, paths, runway,

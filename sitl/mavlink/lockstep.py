@@ -13,6 +13,9 @@ import time
 from typing import Callable
 
 log = logging.getLogger(__name__)
+# sim seconds run on once every aircraft is done, so that the companions see the landing
+# (stopped, disarmed) and end LANDED rather than LANDING
+LINGER_S = 5.0
 
 
 class Lockstep:
