@@ -268,6 +268,39 @@ def test_the_guard_watches_a_climb_out_and_escapes_traffic_on_its_heading(ctx, a
     assert not busy.climbing_out and busy.events[-1][1] == NEW_PATTERN and busy.decision_due(21.0)
 
 
+def test_an_escape_from_a_climb_out_that_runs_into_new_traffic_escapes_again(ctx, airport):
+    """The escape is watched too: traffic that appears head-on on its track
+    is a second escape, not before `replan_interval_s` after the first (no
+    new escape every second), and the go-around still climbs on after it."""
+    from companion.aircraft import ApproachProfile
+    from companion.autonomy.pilot import Landing
+    rw = airport.runway("26")
+    approach = ApproachProfile.load()
+    e, n = rw.from_runway(500.0, 0.0)
+    own = AircraftState(0.0, float(e), float(n), airport.field_elevation + 60.0, rw.heading, 38.0)
+    e2, n2 = rw.from_runway(1700.0, 0.0)
+    ahead = Agent("T", AircraftState(0.0, float(e2), float(n2), airport.field_elevation + 70.0,
+                                     (rw.heading + math.pi) % (2 * math.pi), 40.0), "08")
+    p = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
+                     1.0, Landing(airport, rw, approach))
+    p.go_around(0.0, "runway occupied")
+    p.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), (ahead,)))
+    assert p.escapes == 1 and p.climbing_out
+    track = p.guard.tracks(own, (0.0, 0.0))[p.executor.action]       # the escape, 1 Hz
+    d = track[17, :2] - track[15, :2]
+    towards = math.atan2(-d[0], -d[1]) % (2 * math.pi)
+    new = Agent("N", AircraftState(0.0, float(track[16, 0]), float(track[16, 1]), float(track[16, 2]),
+                                   towards, 40.0), "26")
+    interval = ctx.params.guard.replan_interval_s
+    for t in range(1, 12):
+        later = replace(own, t=float(t))
+        scene = Scene(float(t), Agent("OWN", later, "26"), (ahead, replace(new, state=replace(new.state, t=float(t)))))
+        p.step(float(t), later, lambda scene=scene: scene)
+        assert p.escapes == (1 if t < interval else 2), t
+    assert p.climbing_out and p.go_arounds == 1
+    assert any("separation from N" in w for _, w in p.events), p.events
+
+
 def test_a_second_re_plan_that_still_loses_the_same_neighbour_escalates_to_an_escape(ctx, airport, rules):
     """Head-on at 3 km, a planner that flies straight on: the first re-plan
     (32 s out) leaves the conflict; ten seconds later the second still

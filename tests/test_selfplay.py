@@ -201,9 +201,12 @@ def test_turbulence_reaches_every_aircraft_of_a_jsbsim_episode(airport, rules, p
 def test_a_mavlink_world_episode_lands_the_companions_aircraft_and_it_sees_the_landing(
         tmp_path, airport, rules, params, costmap):
     """`--world mavlink`: A1 is flown by a `companion run` process over loopback
-    MAVLink among in-process SoRTS traffic, in lockstep. Seed 21, episode 1:
-    A1 stops last, and the episode lingers until its companion has seen the
-    stop and the disarm (it ended LANDING, not LANDED, before)."""
+    MAVLink among in-process SoRTS traffic, in lockstep. Seed 21, episode 1,
+    where A1 stopped last (on an idle machine): the episode lingers until its
+    companion has seen the stop and the disarm (it ended LANDING, not LANDED,
+    before). Who stops last is not asserted: the companion's planner has a
+    wall-clock budget, so a loaded machine may fly it otherwise; LANDED must
+    hold whichever it is."""
     from companion.aircraft import ApproachProfile, Performance
     from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
     from sitl.vehicle.aircraft_params import AircraftParams
@@ -218,7 +221,6 @@ def test_a_mavlink_world_episode_lands_the_companions_aircraft_and_it_sees_the_l
     assert agents["A1"]["flown_by"] == "companion" and agents["A2"]["flown_by"] == "in-process"
     assert all(a["outcome"] == "success" and not a["los"] and not a["nmac"] for a in agents.values()), \
         {k: a["outcome"] for k, a in agents.items()}
-    assert agents["A1"]["end_time_s"] > agents["A2"]["end_time_s"], "A1 lands last in this episode"
     summary = json.loads((tmp_path / "companions" / "s21_e001_A1" / "summary.json").read_text())
     assert summary["state"] == "LANDED", summary["states"][-2:]
     assert summary["failsafes"] == 0 and summary["decisions"] > 10

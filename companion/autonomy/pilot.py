@@ -25,7 +25,7 @@ from ..aircraft import ApproachProfile
 from ..airport import Airport, Runway
 from ..sorts import Decision, Planner, PrimitiveExecutor, PrimitiveSet
 from ..types import Agent, AircraftState, GuidedTargets, Scene
-from .approach import (CLIMB_OUT_CAPTURE_M, GoAroundRules, climb_out_done, climb_out_targets, landing_conflict,
+from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_conflict,
                        missed_approach, on_speed, short_final, slowed_for_final, unstabilised)
 from .guard import SeparationGuard
 from .sequencing import ORBIT_DONE, Sequencer
@@ -93,7 +93,8 @@ class PlannerPilot:
         self._unresolved: tuple[str, float] | None = None   # (neighbour, when) a re-plan did not resolve
         self._gate_armed = True           # the stabilised-approach gate; off after its go-around until above it
         self.go_arounds = 0               # every kind: at the gate, a missed approach, off the AUTO landing
-        self._escaping_until = -float("inf")  # an escape from a climb-out is flown to its end
+        self._escaping_until = -float("inf")  # an escape from a climb-out is flown to its end ...
+        self._escaped_at = -float("inf")      # ... unless it too runs into a conflict
         self._climb_out_heading: float | None = None   # after such an escape: the climb-out's heading
 
     # -- the step -----------------------------------------------------------------------
@@ -120,17 +121,16 @@ class PlannerPilot:
                 return self._watch_climb_out(t, own, scene, self._climb_out(t, own))
             if own.alt - elev >= L.approach.stabilised_height + GATE_REARM_M:
                 self._gate_armed = True
-            escaping = t + 1e-9 < self._escaping_until
-            # (not while the escape from a climb-out is flown: handed over again at once, low in the
-            # funnel, the occupied runway sent it round again, five times in 13 s on seed 91)
+            # (an escape from a climb-out is part of the climb-out, above: no handover while it is
+            # flown; handed over again at once, low in the funnel, the occupied runway sent one
+            # round again five times in 13 s on seed 91)
             # handed over on speed only: the AUTO landing (idle on its glide path) slows ~1 kt/s,
             # and in the funnel the targets are already slowed for the final
-            if short_final(L.runway, own, elev, L.approach) and on_speed(own, L.approach) and not escaping:
+            if short_final(L.runway, own, elev, L.approach) and on_speed(own, L.approach):
                 self.handed_over = True
                 self._event(t, "short final: AUTO landing")
                 return PilotStep(hand_over=True)
-            # (not while the escape from a climb-out is flown: the climb-out would take it back)
-            if missed_approach(L.runway, own, elev, L.approach) and not escaping:
+            if missed_approach(L.runway, own, elev, L.approach):
                 return self._climb_out(t, own)
         if t + 1e-9 < self.next_t:
             return PilotStep()
@@ -154,7 +154,7 @@ class PlannerPilot:
             if alarm is not None:
                 decision = self._replan(t, own, sc, alarm.why)
         targets = self.executor.targets(t)
-        if self.landing is not None and not t + 1e-9 < self._escaping_until:
+        if self.landing is not None:
             targets = slowed_for_final(targets, self.landing.runway, own, self.landing.approach)
         return PilotStep(targets, decision=decision)
 
@@ -323,36 +323,37 @@ class PlannerPilot:
     def _watch_climb_out(self, t: float, own: AircraftState, scene: Callable[[], Scene],
                          step: PilotStep) -> PilotStep:
         """The guard during a climb-out (two aircraft going around at once fly
-        the same runway heading): once a second the climb-out is probed as
-        its nearest primitive; a loss predicted within `act_within_s` turns it
-        into an escape (flown to its end, as it was chosen for separation over
-        its 20 s), then, still below the go-around height, the climb-out again
-        on the heading the escape ended on; higher, a new pattern from there."""
+        the same runway heading): once a second the climb-out is probed as its
+        nearest primitive, or, while an escape from it is flown, the escape; a
+        loss predicted within `act_within_s` is an escape (a new one at most
+        every `replan_interval_s`). The escape climbs as the climb-out did, and
+        after it the climb-out goes on, the way the escape ended, to the
+        go-around height: the go-around ends only there."""
         g = self.guard
-        if g is None or not self.climbing_out or t + 1e-9 < self.next_t or t + 1e-9 < self._escaping_until:
+        if g is None or not self.climbing_out or t + 1e-9 < self.next_t:
             return step
         self.next_t = t + self.period_s
+        escaping = t + 1e-9 < self._escaping_until
+        if escaping and t - self._escaped_at < g.rules.replan_interval_s - 1e-9:
+            return step
         L, sc = self.landing, scene()
-        climb_out = self.executor.primitives.nearest(L.approach.go_around_speed, 0.0, L.approach.go_around_climb)
-        c = g.first_conflict(own, climb_out, sc.others, sc.wind_en)
+        probe = (self.executor.action if escaping else
+                 self.executor.primitives.nearest(L.approach.go_around_speed, 0.0, L.approach.go_around_climb))
+        c = g.first_conflict(own, probe, sc.others, sc.wind_en)
         if c is None or c.in_s > g.rules.act_within_s:
             return step
-        # still low: the escape climbs as the climb-out did (one flown level at 120 ft AGL, then a
-        # 30-degree turn there, flew into the ground on seed 91)
-        low = own.alt < L.airport.field_elevation + L.approach.go_around_height - CLIMB_OUT_CAPTURE_M
+        # climbing, as the climb-out did: one flown level at 120 ft AGL, then a 30-degree turn
+        # there, flew into the ground (seed 91)
         action = self._escape(t, own, sc, f"climbing out: separation from {c.who} lost in {c.in_s:.0f} s",
-                              min_climb=self._climb_out_climb() if low else None)
+                              min_climb=self._climb_out_climb())
         self._gate_armed = False
         self.executor.start(action, own)
+        self._escaped_at = t
         self.next_decision = self._escaping_until = t + self.interval
         g.planned(t, own, action, sc.others, sc.wind_en)
-        if low:
-            # after the escape the climb-out goes on, the way the escape ended, to the go-around
-            # height: planned from where the escape left it, 203 ft AGL 1 km from the field, a new
-            # pattern descended into the ground (seed 21, 3 agents, MAVLink world, episode 12)
-            self._climb_out_heading = self.executor.targets(self._escaping_until).heading
-        else:
-            self.new_pattern(t)           # planned when the escape's 20 s are flown
+        # a new pattern planned from where the escape left it, 203 ft AGL 1 km from the field,
+        # descended into the ground (seed 21, 3 agents, MAVLink world, episode 12)
+        self._climb_out_heading = self.executor.targets(self._escaping_until).heading
         return PilotStep(self.executor.targets(t))
 
     def _climb_out_climb(self) -> float:

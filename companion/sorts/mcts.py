@@ -570,7 +570,8 @@ class SortsPlanner:
             closest = np.minimum(closest, min_horizontal_distance(pos, guess[None]))
         flyable = self._flyable(pos, root.gate, runway=self._runways[EGO])
         if not flyable.any():
-            # nothing stays above the floor (already low, off the final): height first. Ranked by
+            # nothing stays above the floor (already low, off the final) or in the planning area:
+            # height first. Ranked by
             # separation and the reference alone, a 30-degree turn down toward the runway at 80 ft
             # AGL 1.9 km out flew into the ground (seed 21, 3 agents, MAVLink world, episode 12)
             can = self._flyable(pos, root.gate, floor=False)
