@@ -268,23 +268,31 @@ def test_the_guard_watches_a_climb_out_and_escapes_traffic_on_its_heading(ctx, a
     assert not busy.climbing_out and busy.events[-1][1] == NEW_PATTERN and busy.decision_due(21.0)
 
 
+def _gone_round_with_traffic_ahead(ctx, airport, own_at, ahead_at):
+    """A planner's pilot gone round on runway 26 at `own_at` (m along the
+    runway from its threshold, m AGL, m/s), traffic head-on on the runway
+    heading at `ahead_at` (m along, m AGL), after its first step."""
+    from companion.aircraft import ApproachProfile
+    from companion.autonomy.pilot import Landing
+    rw = airport.runway("26")
+    (u, h, v), (u2, h2) = own_at, ahead_at
+    e, n = rw.from_runway(u, 0.0)
+    own = AircraftState(0.0, float(e), float(n), airport.field_elevation + h, rw.heading, v)
+    e2, n2 = rw.from_runway(u2, 0.0)
+    ahead = Agent("T", AircraftState(0.0, float(e2), float(n2), airport.field_elevation + h2,
+                                     (rw.heading + math.pi) % (2 * math.pi), 40.0), "08")
+    p = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
+                     1.0, Landing(airport, rw, ApproachProfile.load()))
+    p.go_around(0.0, "runway occupied")
+    p.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), (ahead,)))
+    return p, own, ahead
+
+
 def test_an_escape_from_a_climb_out_that_runs_into_new_traffic_escapes_again(ctx, airport):
     """The escape is watched too: traffic that appears head-on on its track
     is a second escape, not before `replan_interval_s` after the first (no
     new escape every second), and the go-around still climbs on after it."""
-    from companion.aircraft import ApproachProfile
-    from companion.autonomy.pilot import Landing
-    rw = airport.runway("26")
-    approach = ApproachProfile.load()
-    e, n = rw.from_runway(500.0, 0.0)
-    own = AircraftState(0.0, float(e), float(n), airport.field_elevation + 60.0, rw.heading, 38.0)
-    e2, n2 = rw.from_runway(1700.0, 0.0)
-    ahead = Agent("T", AircraftState(0.0, float(e2), float(n2), airport.field_elevation + 70.0,
-                                     (rw.heading + math.pi) % (2 * math.pi), 40.0), "08")
-    p = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
-                     1.0, Landing(airport, rw, approach))
-    p.go_around(0.0, "runway occupied")
-    p.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), (ahead,)))
+    p, own, ahead = _gone_round_with_traffic_ahead(ctx, airport, (500.0, 60.0, 38.0), (1700.0, 70.0))
     assert p.escapes == 1 and p.climbing_out
     track = p.guard.tracks(own, (0.0, 0.0))[p.executor.action]       # the escape, 1 Hz
     d = track[17, :2] - track[15, :2]
@@ -358,19 +366,7 @@ def test_no_handover_while_the_escape_from_a_climb_out_is_flown(ctx, airport):
     still low in the final funnel: no new handover until the escape is flown
     (handed over again at once, the occupied runway sent it round again, five
     times in 13 s on seed 91, and it ended in the ground)."""
-    from companion.aircraft import ApproachProfile
-    from companion.autonomy.pilot import Landing
-    rw = airport.runway("26")
-    approach = ApproachProfile.load()
-    e, n = rw.from_runway(-1000.0, 0.0)
-    own = AircraftState(0.0, float(e), float(n), airport.field_elevation + 45.0, rw.heading, 36.0)
-    e2, n2 = rw.from_runway(1200.0, 0.0)
-    ahead = Agent("T", AircraftState(0.0, float(e2), float(n2), airport.field_elevation + 60.0,
-                                     (rw.heading + math.pi) % (2 * math.pi), 40.0), "08")
-    p = PlannerPilot("OWN", make_planner("sorts", ctx), ctx.primitives, ctx.params.executor_lead,
-                     1.0, Landing(airport, rw, approach))
-    p.go_around(0.0, "runway occupied")
-    p.step(0.0, own, lambda: Scene(0.0, Agent("OWN", own, "26"), (ahead,)))
+    p, own, ahead = _gone_round_with_traffic_ahead(ctx, airport, (-1000.0, 45.0, 36.0), (1200.0, 60.0))
     assert p.escapes == 1
     for t in range(1, 19):
         later = replace(own, t=float(t))
