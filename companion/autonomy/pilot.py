@@ -93,8 +93,7 @@ class PlannerPilot:
         self._unresolved: tuple[str, float] | None = None   # (neighbour, when) a re-plan did not resolve
         self._gate_armed = True           # the stabilised-approach gate; off after its go-around until above it
         self.go_arounds = 0               # every kind: at the gate, a missed approach, off the AUTO landing
-        self._escaping_until = -float("inf")  # an escape from a climb-out is flown to its end ...
-        self._escaped_at = -float("inf")      # ... unless it too runs into a conflict
+        self._escaped_at = -float("inf")      # an escape from a climb-out began (flown for `interval`)
         self._climb_out_heading: float | None = None   # after such an escape: the climb-out's heading
 
     # -- the step -----------------------------------------------------------------------
@@ -269,7 +268,7 @@ class PlannerPilot:
         self.next_decision = None
         self.next_t = 0.0
         self.handed_over = False
-        self._escaping_until = -float("inf")   # an escape in flight is abandoned with the rest
+        self._escaped_at = -float("inf")       # an escape in flight is abandoned with the rest
         self._replanned_at = -float("inf")
         self._unresolved = None
         if self.sequencer is not None and self.sequencer.orbit is not None:
@@ -302,7 +301,7 @@ class PlannerPilot:
     def _climb_out(self, t: float, own: AircraftState) -> PilotStep:
         L = self.landing
         elev = L.airport.field_elevation
-        if t + 1e-9 < self._escaping_until:          # an escape from the climb-out: flown to its end
+        if self._escaping(t):                        # an escape from the climb-out: flown to its end
             return PilotStep(self.executor.targets(t))
         if not self.climbing_out:
             self._begin_climb_out(t, "missed approach: climbing out on the runway heading")
@@ -333,7 +332,7 @@ class PlannerPilot:
         if g is None or not self.climbing_out or t + 1e-9 < self.next_t:
             return step
         self.next_t = t + self.period_s
-        escaping = t + 1e-9 < self._escaping_until
+        escaping = self._escaping(t)
         if escaping and t - self._escaped_at < g.rules.replan_interval_s - 1e-9:
             return step
         L, sc = self.landing, scene()
@@ -349,12 +348,16 @@ class PlannerPilot:
         self._gate_armed = False
         self.executor.start(action, own)
         self._escaped_at = t
-        self.next_decision = self._escaping_until = t + self.interval
+        self.next_decision = t + self.interval
         g.planned(t, own, action, sc.others, sc.wind_en)
         # a new pattern planned from where the escape left it, 203 ft AGL 1 km from the field,
         # descended into the ground (seed 21, 3 agents, MAVLink world, episode 12)
-        self._climb_out_heading = self.executor.targets(self._escaping_until).heading
+        self._climb_out_heading = self.executor.targets(t + self.interval).heading
         return PilotStep(self.executor.targets(t))
+
+    def _escaping(self, t: float) -> bool:
+        """An escape from the climb-out is being flown (its one primitive)."""
+        return t + 1e-9 < self._escaped_at + self.interval
 
     def _climb_out_climb(self) -> float:
         """The climb rate of the climb-out's nearest primitive (what an escape

@@ -571,9 +571,9 @@ class SortsPlanner:
         flyable = self._flyable(pos, root.gate, runway=self._runways[EGO])
         if not flyable.any():
             # nothing stays above the floor (already low, off the final) or in the planning area:
-            # height first. Ranked by
-            # separation and the reference alone, a 30-degree turn down toward the runway at 80 ft
-            # AGL 1.9 km out flew into the ground (seed 21, 3 agents, MAVLink world, episode 12)
+            # height first. Ranked by separation and the reference alone, a 30-degree turn down
+            # toward the runway at 80 ft AGL 1.9 km out flew into the ground (seed 21, 3 agents,
+            # MAVLink world, episode 12)
             can = self._flyable(pos, root.gate, floor=False)
             lowest = np.where(can if can.any() else True, pos[:, 1:, 2].min(axis=1), -np.inf)
             flyable = lowest >= lowest.max() - LEAST_BAD_HEIGHT_TOLERANCE_M

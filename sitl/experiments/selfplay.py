@@ -207,13 +207,8 @@ def _fly_episode(world, setup, records, separation, before, flying, max_time, ru
                  endpoints, companions, lockstep, pairs) -> None:
     cfg, ap, rules = setup.config, setup.airport, setup.rules
     while flying() and world.time < max_time - 1e-9:
-        for ep in endpoints.values():
-            ep.poll(world.time)
-        world.step()
-        if jsbsim and abs(world.time - round(world.time)) > 1e-6:
+        if not _tick(world, endpoints, lockstep) and jsbsim:
             continue              # outcomes and separation once per second, as in the kinematic world
-        if endpoints:
-            lockstep.barrier(world.time)
         now = [a for a in world.active() if a.airborne]
         for a in now:
             records[a.id].track.append(a.state.position.tolist())
@@ -264,11 +259,19 @@ def _fly_episode(world, setup, records, separation, before, flying, max_time, ru
         # stopped last sees the stop and the disarm (it ended LANDING in 5 of 20 episodes)
         until = world.time + LINGER_S
         while world.time < until - 1e-9:
-            for ep in endpoints.values():
-                ep.poll(world.time)
-            world.step()
-            if abs(world.time - round(world.time)) < 1e-6:
-                lockstep.barrier(world.time)
+            _tick(world, endpoints, lockstep)
+
+
+def _tick(world, endpoints, lockstep) -> bool:
+    """One world step, the vehicle endpoints polled before it; at a whole
+    second (returned True) the companions are waited for (lockstep)."""
+    for ep in endpoints.values():
+        ep.poll(world.time)
+    world.step()
+    whole = abs(world.time - round(world.time)) < 1e-6
+    if whole and endpoints:
+        lockstep.barrier(world.time)
+    return whole
 
 
 def _episode_record(setup, world, records, separation, controllers, companions, paths, runway,
