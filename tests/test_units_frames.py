@@ -37,6 +37,25 @@ def test_geodetic_local_round_trip_is_millimetre_exact():
     assert np.allclose(a3, alt)
 
 
+def test_one_point_in_floats_converts_as_the_array_path_does():
+    """The SITL's per-tick scalar path and pymap3d's array path agree, out to
+    50 km and at any altitude, and are each other's inverse."""
+    frame = LocalFrame(40.7766, -79.9510, 380.0)
+    rng = np.random.default_rng(1)
+    east, north = rng.uniform(-50000, 50000, (2, 40))
+    alt = rng.uniform(0, 5000, 40)
+    lat, lon, _ = frame.to_geodetic(east, north, alt)
+    for i in range(len(east)):
+        one = frame.to_geodetic(float(east[i]), float(north[i]), float(alt[i]))
+        assert all(isinstance(x, float) for x in one)
+        assert one[0] == pytest.approx(lat[i], abs=1e-9) and one[1] == pytest.approx(lon[i], abs=1e-9)
+        assert one[2] == alt[i]
+        e, n, _ = frame.to_local(one[0], one[1], one[2])
+        assert abs(e - east[i]) < 1e-3 and abs(n - north[i]) < 1e-3
+    with pytest.raises(ValueError, match="finite"):
+        frame.to_geodetic(float("nan"), 0.0, 100.0)
+
+
 def test_local_frame_axes_point_east_and_north():
     frame = LocalFrame(40.0, -80.0, 0.0)
     lat, lon, _ = frame.to_geodetic(1000.0, 0.0, 0.0)
