@@ -55,6 +55,34 @@ def test_a_directory_is_not_a_config(tmp_path):
         PlannerParams.load(tmp_path)
 
 
+def test_every_section_of_the_planner_file_reaches_the_planner(tmp_path):
+    """Each setting changed in the file is the planner's (a section parsed but
+    lost on the way, as [sequencing] once was, would fly the defaults)."""
+    import math
+    edits = [(r"^background_check = true", "background_check = false"),
+             (r"^enabled = true(\s+#[^\n]*)?\nhorizon_s = 40", "enabled = false\nhorizon_s = 35"),
+             (r"^landing_gap_s = 30", "landing_gap_s = 45"),
+             (r"^stabilised_floor = false", "stabilised_floor = true"),
+             (r"^enabled = true\nmax_orbits = 2", "enabled = false\nmax_orbits = 1"),
+             (r"^bank_deg = 20", "bank_deg = 25"),
+             (r"^period_s = 1 ", "period_s = 2 "),
+             (r"^lambda = 0.3", "lambda = 0.4")]
+    text = params_path("sorts.toml").read_text()
+    for old, new in edits:
+        assert re.search(old, text, flags=re.M), f"{old!r} not in sorts.toml"
+        text = re.sub(old, new, text, count=1, flags=re.M)
+    f = tmp_path / "sorts.toml"
+    f.write_text(text)
+    p = PlannerParams.load(f)
+    assert p.mcts.background_check is False
+    assert p.guard.enabled is False and p.guard.horizon_s == 35
+    assert p.landing_gap_s == 45 and p.stabilised_floor is True
+    assert p.sequencing.enabled is False and p.sequencing.max_orbits == 1
+    assert p.sequencing.bank == pytest.approx(math.radians(25))
+    assert p.daa.period_s == 2 and p.ablation_lambda == 0.4
+    assert p.stabilised_height == 0.0 and p.final_speed_cap == 0.0   # set only for an aircraft type
+
+
 def test_shipped_files_load():
     assert PlannerParams.load().primitives.size == 252
     assert SelfPlayConfig.load().spawn_radius == 10000

@@ -207,8 +207,12 @@ class PlannerParams:
         daa = DaaParams.from_section(cfg.section("daa", required=False))
         sequencing = SequencingParams.from_section(cfg.section("sequencing", required=False))
         cfg.done()
-        return PlannerParams(prims, mcts, sep, min_height, offtrack, lead, ref, model, weights, cv,
-                             lam, cm, str(path), guard, landing_gap, daa, stabilised_floor, 0.0, sequencing)
+        # by name: given by position, [sequencing] once landed in final_speed_cap and was ignored
+        return PlannerParams(primitives=prims, mcts=mcts, separation=sep, min_height=min_height,
+                             offtrack_radius=offtrack, executor_lead=lead, reference=ref, social_model=model,
+                             social_weights=weights, social_cv=cv, ablation_lambda=lam, costmap=cm,
+                             source=str(path), guard=guard, landing_gap_s=landing_gap, daa=daa,
+                             stabilised_floor=stabilised_floor, sequencing=sequencing)
 
 
 def _frozen(a, dtype) -> np.ndarray:
