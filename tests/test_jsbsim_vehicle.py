@@ -116,6 +116,25 @@ def test_auto_landing_from_a_3nm_final_stops_on_the_runway():
                       "landing: stopped, disarmed"]
 
 
+@pytest.mark.parametrize("wind_from_deg, wind_kt", [(5.1, 3.0), (341.7, 9.9)])
+def test_the_brakes_are_eased_near_the_stop(wind_from_deg, wind_kt):
+    """Held full to walking pace, JSBSim's gear pitched the c172p at ~3 kt
+    onto its propeller in these winds (seed 404's episodes 71 and 94: -115
+    deg/s in 0.05 s); eased off below 3 m/s, the nose comes down gently."""
+    from companion.geo import wind_vector
+    wind = wind_vector(math.radians(wind_from_deg), units.kt_to_mps(wind_kt))
+    v, rw = final_approach(wind=wind)
+    nose_down = []
+
+    def slow_on_the_wheels(x):
+        if x.sample.wow and x.sample.groundspeed < 6.0:
+            nose_down.append(math.degrees(x.sample.q))
+        return x.landed
+    fly(v, 400, wind, until=slow_on_the_wheels)
+    assert v.crash is None and v.landed
+    assert nose_down and min(nose_down) > -5.0
+
+
 def test_a_stopped_aircraft_is_held_at_rest_until_armed_again():
     """JSBSim's gear once rocked a stopped c172p in a 10-kt wind onto its nose;
     parked, it stands still, its clock runs on, and armed it flies on in time."""

@@ -40,7 +40,11 @@ HEADING_COURSE, HEADING_HEADING = 0, 1        # MAVLink HEADING_TYPE
 NAV_WAYPOINT, NAV_LAND = ML.MAV_CMD_NAV_WAYPOINT, ML.MAV_CMD_NAV_LAND
 WAYPOINT_RADIUS = 150.0                       # m, a waypoint counts as reached
 ROLLOUT_ELEVATOR = 0.0                        # neutral: back stick at speed lifts it off again
-ROLLOUT_BRAKE_FAST = 0.3                      # brake above 12 m/s (full below)
+ROLLOUT_BRAKE_FAST = 0.3                      # brake above 12 m/s (full below) ...
+# ... and eased off again near the stop, as pilots do: held full to walking pace, JSBSim's
+# gear pitched a c172p at 2.7 kt onto its propeller (-115 deg/s in 0.05 s; seed 404)
+ROLLOUT_BRAKE_EASE_BELOW = 3.0                # m/s
+ROLLOUT_BRAKE_NEAR_STOP = 0.3
 # nose wheel per deg/s of yaw rate (the rudder 3/4 of it): without it, gusts on the tail swung
 # the nose wider each cycle until the aircraft left the runway
 ROLLOUT_YAW_DAMPING = 0.04
@@ -315,7 +319,9 @@ class GuidedAutopilot:
         # flaps up and moderate brakes until slow (swept over ten winds, 0-10 kt crosswind):
         # braking at 50 kt with lift on the wings wheelbarrows the c172p onto its nose
         braking = s.t - L.touchdown_t > lp.brake_delay_s
-        brake = 0.0 if not braking else (ROLLOUT_BRAKE_FAST if s.groundspeed > 12.0 else 1.0)
+        brake = 0.0 if not braking else (ROLLOUT_BRAKE_FAST if s.groundspeed > 12.0 else
+                                         1.0 if s.groundspeed > ROLLOUT_BRAKE_EASE_BELOW else
+                                         ROLLOUT_BRAKE_NEAR_STOP)
         elevator = ROLLOUT_ELEVATOR
         if L.phase != "stopped" and s.groundspeed < lp.stopped_speed:
             L.phase = "stopped"
