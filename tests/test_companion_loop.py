@@ -389,10 +389,16 @@ def test_short_final_hands_over_to_the_auto_landing_then_landed(airport, rules, 
     assert link.items == [2] and link.modes_asked == ["AUTO"] and link.mode == "AUTO"
     assert [r for r in records if r["type"] == "mode"][-1]["by"] == "companion"
     link.landed_state = ML.MAV_LANDED_STATE_ON_GROUND
-    link.aircraft.state = AircraftState(link.t, link.aircraft.state.east, link.aircraft.state.north,
-                                        airport.field_elevation, link.aircraft.state.heading, 0.5)
     link.aircraft.targets = None
-    link.aircraft.step = lambda dt, wind: link.aircraft.state      # stopped
+
+    def rolling(speed):
+        link.aircraft.state = AircraftState(link.t, link.aircraft.state.east, link.aircraft.state.north,
+                                            airport.field_elevation, link.aircraft.state.heading, speed)
+        link.aircraft.step = lambda dt, wind: link.aircraft.state
+    rolling(1.5)                                                   # on the runway, still rolling
+    fly(loop, link, 2)
+    assert loop.state is State.LANDING and not loop.done
+    rolling(0.2)                                                   # stopped
     fly(loop, link, 2)
     assert loop.state is State.LANDED and loop.done
     assert states(records) == ["WAITING", "FLYING", "LANDING", "LANDED"]

@@ -57,6 +57,9 @@ from .scene import build_scene
 
 log = logging.getLogger(__name__)
 
+# LANDED is stopped: on the ground and slower than this (m/s). At 2 m/s, with the brakes eased
+# near the stop, the companion called it landed (and exited) while the aircraft still rolled
+STOPPED_MPS = 0.5
 
 
 class State(enum.Enum):
@@ -604,8 +607,7 @@ class CompanionLoop:
         if own is None:
             return
         landed = self.link.landed_state == ML.MAV_LANDED_STATE_ON_GROUND or not self.link.armed
-        speed = self.link.ownship.fix.ve ** 2 + self.link.ownship.fix.vn ** 2
-        if landed and speed < 4.0:
+        if landed and math.hypot(self.link.ownship.fix.ve, self.link.ownship.fix.vn) < STOPPED_MPS:
             self._go(State.LANDED, f"stopped on runway {self.runway.ident}")
             self.done = True
             return
