@@ -421,3 +421,34 @@ def test_a_request_restarts_the_timeout_and_the_tries(link):
     up.poll()
     assert [m.get_type() for m in link.sent()] == ["MISSION_COUNT"]
     assert up.state == "uploading"
+
+
+def test_the_vehicle_uploads_with_the_links_configured_patience():
+    """A slow link configured with a long ack timeout and more retries gets them
+    for the mission upload too; never less than the upload's own defaults."""
+    from companion.airport import load_airport
+    from companion.link.vehicle import LinkConfig, MavlinkVehicle
+    from sitl_harness import free_udp_port
+    ap = load_airport()
+    now = [0.0]
+    url = f"udpout:127.0.0.1:{free_udp_port()}"
+    slow = MavlinkVehicle(LinkConfig(url, ack_timeout_s=4.0, retries=7), ap.frame, ap.field_elevation,
+                          clock=lambda: now[0])
+    fast = MavlinkVehicle(LinkConfig(url, ack_timeout_s=0.2, retries=0), ap.frame, ap.field_elevation,
+                          clock=lambda: now[0])
+    try:
+        for v in (slow, fast):
+            v.upload_mission(items())
+        now[0] = 3.9
+        for v in (slow, fast):
+            v.poll()
+        assert slow.upload._tries == 1 and fast.upload._tries == 2     # 1.5 s is the least
+        for step in range(1, 40):
+            now[0] = 3.9 + step * 4.0
+            for v in (slow, fast):
+                v.poll()
+        assert fast.upload.state == "failed" and "5 tries" in fast.upload.error
+        assert slow.upload.state == "failed" and "8 tries" in slow.upload.error
+    finally:
+        slow.close()
+        fast.close()

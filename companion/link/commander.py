@@ -208,13 +208,18 @@ class Commander:
         return self.last_ack if self.last_ack and self.last_ack[0] == command_name(command) else None
 
 
+MISSION_TIMEOUT_S = 1.5     # the mission upload's own patience, whatever the commands' ack timeout
+MISSION_RETRIES = 4
+
+
 class MissionUpload:
     """The mission protocol's upload: MISSION_COUNT, the vehicle asks for each
     item (MISSION_REQUEST_INT), then MISSION_ACK. Resent when the vehicle is
     silent for `timeout_s`, abandoned after `retries`."""
 
     def __init__(self, mav, target_system: int, target_component: int, items: list[MissionItem],
-                 clock: Callable[[], float], timeout_s: float = 1.5, retries: int = 4):
+                 clock: Callable[[], float], timeout_s: float = MISSION_TIMEOUT_S,
+                 retries: int = MISSION_RETRIES):
         self.mav = mav
         self.target = (target_system, target_component)
         self.items = items

@@ -23,7 +23,7 @@ from typing import Callable
 
 from ..geo import LocalFrame, wind_vector
 from ..types import GuidedTargets, MissionItem
-from .commander import Commander, MissionUpload
+from .commander import MISSION_RETRIES, MISSION_TIMEOUT_S, Commander, MissionUpload
 from . import signing
 from .mavlink import ML, PLANE_MODE_NAMES, PLANE_MODES, LinkError, connect, read_messages
 from .ownship import Ownship
@@ -448,7 +448,11 @@ class MavlinkVehicle:
 
     def upload_mission(self, items: list[MissionItem]) -> None:
         ts, tc = self.target or self.commander.target
-        self.upload = MissionUpload(self.conn.mav, ts, tc, items, self.clock)
+        # a slow link's configured patience applies to the mission protocol too, never below its own
+        cfg = self.config
+        self.upload = MissionUpload(self.conn.mav, ts, tc, items, self.clock,
+                                    timeout_s=max(MISSION_TIMEOUT_S, cfg.ack_timeout_s),
+                                    retries=max(MISSION_RETRIES, cfg.retries))
 
     @property
     def mission_state(self) -> str | None:
