@@ -128,6 +128,25 @@ def test_sigterm_stops_the_companion_with_its_summary(tmp_path):
     assert json.loads((tmp_path / "log" / "summary.json").read_text())["stopped_by"] == "SIGTERM"
 
 
+
+def test_a_stop_during_the_set_up_ends_cleanly_and_opens_nothing(tmp_path, capsys):
+    """systemd or Ctrl-C in the seconds of planning set-up: a clean exit, no log folder, no link."""
+    import os
+    import threading
+
+    from companion.app.run import run
+
+    def stop_once_handled():
+        while signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
+            time.sleep(0.001)
+        os.kill(os.getpid(), signal.SIGTERM)
+    before = signal.getsignal(signal.SIGTERM)
+    threading.Thread(target=stop_once_handled, daemon=True).start()
+    rc = run(f"udpin:127.0.0.1:{free_udp_port()}", CompanionConfig.load(), tmp_path / "log")
+    assert rc == 0 and "stopped by SIGTERM during set-up" in capsys.readouterr().out
+    assert not (tmp_path / "log").exists()
+    assert signal.getsignal(signal.SIGTERM) == before
+
 @pytest.mark.parametrize("url, why", [("carrier-pigeon:1:2", "unknown MAVLink URL"),
                                       ("udpout:no-such-host.invalid:14550", "cannot resolve host"),
                                       ("udpin:127.0.0.1:99999", "HOST:PORT")])

@@ -37,8 +37,9 @@ def listen(url: str, cfg: CompanionConfig, listen_s: float, clock: Callable[[], 
     """Connect, heartbeat as the companion, ask for the streams and the
     parameters, and listen up to `listen_s` (less once every answer is in)."""
     airport = load_airport(cfg.airport)
-    link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,
-                                     cfg.command_retries, signing_key=cfg.signing_key), airport.frame, airport.field_elevation, cfg.traffic)
+    link = MavlinkVehicle(LinkConfig(url, system=cfg.system_id, target_system=cfg.target_system,
+                                     ack_timeout_s=cfg.ack_timeout_s, retries=cfg.command_retries,
+                                     signing_key=cfg.signing_key), airport.frame, airport.field_elevation, cfg.traffic)
     t0, asked_at, beat = clock(), None, -math.inf
     try:
         while clock() - t0 < listen_s:

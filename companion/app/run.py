@@ -143,13 +143,33 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
     # and a refused start leaves no log folder behind
     validate_url(url)
     folder = check_log_folder(log_dir or new_flight_folder(cfg.log_dir))
+    stop = {"signal": None}
+
+    def on_signal(signum, frame):
+        stop["signal"] = signum
+    # from before the set-up's seconds: a stop then (systemd, Ctrl-C) ends the run with its summary,
+    # not with a kill that leaves a flight folder without one
+    handlers = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _fly(url, cfg, folder, stop, exit_when_landed, max_wall_s, planner_params, costmap)
+    finally:
+        for s_, h in handlers.items():
+            signal.signal(s_, h)
+
+
+def _fly(url: str, cfg: CompanionConfig, folder: Path, stop: dict, exit_when_landed: bool,
+         max_wall_s: float | None, planner_params: Path | None, costmap: Path | None) -> int:
     airport = load_airport(cfg.airport)
     planning = Planning.build(cfg, planner_params, costmap)
+    if stop["signal"] is not None:            # nothing opened yet: nothing to record
+        print(f"companion: stopped by {signal.Signals(stop['signal']).name} during set-up", flush=True)
+        return 0
     folder = log_folder(folder)
     # a flight this link's companion left when it was killed: the loop picks it up if it is this one
     previous = unfinished_flight(folder.parent, url, folder, cfg.loop.restart_window_s)
-    link = MavlinkVehicle(LinkConfig(url, cfg.system_id, cfg.target_system, cfg.ack_timeout_s,
-                                     cfg.command_retries, folder / TLOG, cfg.signing_key),
+    link = MavlinkVehicle(LinkConfig(url, system=cfg.system_id, target_system=cfg.target_system,
+                                     ack_timeout_s=cfg.ack_timeout_s, retries=cfg.command_retries,
+                                     tlog=folder / TLOG, signing_key=cfg.signing_key),
                           airport.frame, airport.field_elevation, cfg.traffic)
     records = DecisionLog(folder)
     records.write({"type": "header", "connect": url, "config": cfg.source, "airport": str(cfg.airport),
@@ -166,11 +186,6 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
               f"(runway {previous.runway}, t={previous.t:.0f} s): picked up if it is this flight", flush=True)
     status = StatusLine()
     notify = Notifier(time.monotonic)             # systemd, when it started us
-    stop = {"signal": None}
-
-    def on_signal(signum, frame):
-        stop["signal"] = signum
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     print(f"companion: connecting to {url}; logs in {folder}", flush=True)
     notify.ready(f"connecting to {url}")
     wall0, cpu0 = time.monotonic(), time.process_time()
@@ -208,10 +223,8 @@ def run(url: str, cfg: CompanionConfig, log_dir: Path | None = None, exit_when_l
         part = folder / (SUMMARY + ".part")          # whole or not at all: a kill mid-write
         part.write_text(json.dumps(summary, indent=2) + "\n")
         part.replace(folder / SUMMARY)
-        # only now: a SIGTERM while the summary is written (self-play stops a companion that has
-        # just landed) must not kill the process before it is on disk
-        for s_, h in previous.items():
-            signal.signal(s_, h)
+        # the handlers are restored by run() only after this: a SIGTERM while the summary is written
+        # (self-play stops a companion that has just landed) must not kill it before it is on disk
     print(f"companion: {summary['state']} after {summary['decisions']} decisions "
           f"({summary['fallbacks']} fallbacks, {summary['failsafes']} failsafes); "
           f"CPU {summary['cpu_percent']:.0f} %, RSS {summary['rss_mb']:.0f} MB; logs in {folder}", flush=True)
