@@ -95,18 +95,19 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     w.done()
 
     a = cfg.section("adsb", required=False)
-    adsb = AdsbConfig(a.number("rate_hz", 1.0, min=0.1, max=10),
-                      a.number("position_noise_m", 0.0, min=0, max=1000),
-                      a.number("altitude_noise_m", 0.0, min=0, max=1000),
-                      a.number("latency_s", 0.0, min=0, max=10),
-                      a.number("dropout", 0.0, min=0, max=0.95))
+    adsb = AdsbConfig(rate_hz=a.number("rate_hz", 1.0, min=0.1, max=10),
+                      position_noise_m=a.number("position_noise_m", 0.0, min=0, max=1000),
+                      altitude_noise_m=a.number("altitude_noise_m", 0.0, min=0, max=1000),
+                      latency_s=a.number("latency_s", 0.0, min=0, max=10),
+                      dropout=a.number("dropout", 0.0, min=0, max=0.95))
     a.done()
     c = cfg.section("crowd", required=False)
-    crowd = CrowdConfig(c.integer("aircraft", 0, min=0, max=MAX_CROWD), c.number("inner_nm", 3.0, min=0, max=50),
-                        c.number("outer_nm", 10.0, min=0.5, max=60),
-                        c.range("altitude_ft", [4000, 8000], min=-1000),
-                        c.number("orbit_radius_m", 1500, min=200, max=20000),
-                        c.number("airspeed_kt", 100, min=40, max=500))
+    crowd = CrowdConfig(aircraft=c.integer("aircraft", 0, min=0, max=MAX_CROWD),
+                        inner_nm=c.number("inner_nm", 3.0, min=0, max=50),
+                        outer_nm=c.number("outer_nm", 10.0, min=0.5, max=60),
+                        altitude_ft=c.range("altitude_ft", [4000, 8000], min=-1000),
+                        orbit_radius_m=c.number("orbit_radius_m", 1500, min=200, max=20000),
+                        airspeed_kt=c.number("airspeed_kt", 100, min=40, max=500))
     if crowd.outer_nm <= crowd.inner_nm:
         raise c.error("outer_nm", f"must be more than inner_nm ({crowd.inner_nm:g}), got {crowd.outer_nm:g}")
     c.done()

@@ -85,7 +85,7 @@ class GuardParams:
         return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)   # built from a file section: by name only
 class SequencingParams:
     """The runway sequence kept beyond the tree's horizon (companion.autonomy.
     sequencing): a 360 on the arrival leg when the aircraft's landing slot,
@@ -97,13 +97,14 @@ class SequencingParams:
 
     @staticmethod
     def from_section(sec) -> "SequencingParams":
-        p = SequencingParams(sec.boolean("enabled", True), sec.integer("max_orbits", 2, min=0, max=5),
-                             math.radians(sec.number("bank_deg", 20.0, min=5, max=30)))
+        p = SequencingParams(enabled=sec.boolean("enabled", True),
+                             max_orbits=sec.integer("max_orbits", 2, min=0, max=5),
+                             bank=math.radians(sec.number("bank_deg", 20.0, min=5, max=30)))
         sec.done()
         return p
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DaaParams:
     """The DAA baseline's (companion.sorts.daa)."""
     period_s: float = 1.0                 # how often the bands are computed (a decision each time)
@@ -113,10 +114,10 @@ class DaaParams:
 
     @staticmethod
     def from_section(sec) -> "DaaParams":
-        p = DaaParams(sec.number("period_s", 1.0, min=0.5, max=20),
-                      sec.number("alert_en_route_s", 55.0, min=1, max=300),
-                      sec.number("alert_terminal_s", 45.0, min=1, max=300),
-                      units.ft_to_m(sec.number("ignore_below_ft", 100.0, min=0)))
+        p = DaaParams(period_s=sec.number("period_s", 1.0, min=0.5, max=20),
+                      alert_en_route_s=sec.number("alert_en_route_s", 55.0, min=1, max=300),
+                      alert_terminal_s=sec.number("alert_terminal_s", 45.0, min=1, max=300),
+                      ignore_below_m=units.ft_to_m(sec.number("ignore_below_ft", 100.0, min=0)))
         sec.done()
         return p
 

@@ -23,7 +23,7 @@ EMITTER_LIGHT = 1             # ADSB_EMITTER_TYPE_LIGHT (< 15500 lb)
 SQUAWK_VFR = 1200
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)   # built from a file section: by name only
 class AdsbConfig:
     rate_hz: float = 1.0
     position_noise_m: float = 0.0     # 1-sigma, horizontal

@@ -24,7 +24,7 @@ from sitl.vehicle.kinematic import KinematicAircraft
 MAX_CROWD = 500            # aircraft: kinematic and cheap, but every receiver hears each once a second
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)   # built from a file section: by name only
 class CrowdConfig:
     aircraft: int = 0
     inner_nm: float = 3.0               # no orbit centre nearer the field than this ...
