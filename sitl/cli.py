@@ -543,7 +543,7 @@ def cmd_relay(args) -> int:
         raise ValueError(f"cannot listen on UDP port {args.listen}: {exc.strerror or exc}") from None
     relay.impair(imp)
     stop = {"now": False}
-    signal.signal(signal.SIGTERM, lambda *a: stop.update(now=True))
+    previous = signal.signal(signal.SIGTERM, lambda *a: stop.update(now=True))
     print(f"relay: 127.0.0.1:{relay.listen_port} -> 127.0.0.1:{args.forward}; {imp}", flush=True)
     t0 = time.monotonic()
     next_cut = t0 + args.outage_every if args.outage_every else None
@@ -557,6 +557,7 @@ def cmd_relay(args) -> int:
         pass
     finally:
         relay.stop()
+        signal.signal(signal.SIGTERM, previous)
     print(json.dumps(asdict(relay.stats)), flush=True)
     return 0
 

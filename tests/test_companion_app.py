@@ -136,11 +136,12 @@ def test_a_stop_during_the_set_up_ends_cleanly_and_opens_nothing(tmp_path, capsy
 
     from companion.app.run import run
 
+    before = signal.getsignal(signal.SIGTERM)      # not always the default in a test worker
+
     def stop_once_handled():
-        while signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
+        while signal.getsignal(signal.SIGTERM) is before:     # until run() has its own
             time.sleep(0.001)
         os.kill(os.getpid(), signal.SIGTERM)
-    before = signal.getsignal(signal.SIGTERM)
     threading.Thread(target=stop_once_handled, daemon=True).start()
     rc = run(f"udpin:127.0.0.1:{free_udp_port()}", CompanionConfig.load(), tmp_path / "log")
     assert rc == 0 and "stopped by SIGTERM during set-up" in capsys.readouterr().out
