@@ -4,11 +4,14 @@ all through the real pymavlink encoder and decoded back."""
 from __future__ import annotations
 
 import math
+import socket
 
 import pytest
 
+from companion.airport import load_airport
 from companion.link.commander import Commander, MissionUpload
 from companion.link.mavlink import ML
+from companion.link.vehicle import LinkConfig, MavlinkVehicle
 from companion.types import GuidedTargets, MissionItem
 from companion.units import G
 
@@ -426,29 +429,46 @@ def test_a_request_restarts_the_timeout_and_the_tries(link):
 def test_the_vehicle_uploads_with_the_links_configured_patience():
     """A slow link configured with a long ack timeout and more retries gets them
     for the mission upload too; never less than the upload's own defaults."""
-    from companion.airport import load_airport
-    from companion.link.vehicle import LinkConfig, MavlinkVehicle
-    from sitl_harness import free_udp_port
     ap = load_airport()
     now = [0.0]
-    url = f"udpout:127.0.0.1:{free_udp_port()}"
-    slow = MavlinkVehicle(LinkConfig(url, ack_timeout_s=4.0, retries=7), ap.frame, ap.field_elevation,
-                          clock=lambda: now[0])
-    fast = MavlinkVehicle(LinkConfig(url, ack_timeout_s=0.2, retries=0), ap.frame, ap.field_elevation,
-                          clock=lambda: now[0])
+    ears = {}
+
+    def vehicle(name, **link):
+        ear = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)    # where its messages arrive
+        ear.bind(("127.0.0.1", 0))
+        ear.setblocking(False)
+        ears[name] = (ear, ML.MAVLink(None))
+        url = f"udpout:127.0.0.1:{ear.getsockname()[1]}"
+        return MavlinkVehicle(LinkConfig(url, **link), ap.frame, ap.field_elevation, clock=lambda: now[0])
+
+    def mission_counts(name) -> int:
+        ear, decoder = ears[name]
+        n = 0
+        while True:
+            try:
+                data = ear.recv(65536)
+            except BlockingIOError:
+                return n
+            n += sum(m.get_type() == "MISSION_COUNT" for m in decoder.parse_buffer(data) or [])
+
+    slow = vehicle("slow", ack_timeout_s=4.0, retries=7)
+    fast = vehicle("fast", ack_timeout_s=0.2, retries=0)
     try:
         for v in (slow, fast):
             v.upload_mission(items())
         now[0] = 3.9
         for v in (slow, fast):
             v.poll()
-        assert slow.upload._tries == 1 and fast.upload._tries == 2     # 1.5 s is the least
+        assert mission_counts("slow") == 1 and mission_counts("fast") == 2     # 1.5 s is the least
         for step in range(1, 40):
             now[0] = 3.9 + step * 4.0
             for v in (slow, fast):
                 v.poll()
         assert fast.upload.state == "failed" and "5 tries" in fast.upload.error
         assert slow.upload.state == "failed" and "8 tries" in slow.upload.error
+        assert mission_counts("fast") == 5 - 2 and mission_counts("slow") == 8 - 1
     finally:
-        slow.close()
-        fast.close()
+        for v in (slow, fast):
+            v.close()
+        for ear, _ in ears.values():
+            ear.close()

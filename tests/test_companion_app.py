@@ -4,14 +4,17 @@ URL, log folders) refused in one line without a traceback."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
 
 from companion.app.config import CompanionConfig
+from companion.app.run import run
 from companion.autonomy.pilot import NEW_CIRCUIT
 from companion.config import ConfigError, params_path
 from companion_harness import Aircraft, Flight, Scenario, read_records
@@ -128,14 +131,8 @@ def test_sigterm_stops_the_companion_with_its_summary(tmp_path):
     assert json.loads((tmp_path / "log" / "summary.json").read_text())["stopped_by"] == "SIGTERM"
 
 
-
 def test_a_stop_during_the_set_up_ends_cleanly_and_opens_nothing(tmp_path, capsys):
     """systemd or Ctrl-C in the seconds of planning set-up: a clean exit, no log folder, no link."""
-    import os
-    import threading
-
-    from companion.app.run import run
-
     before = signal.getsignal(signal.SIGTERM)      # not always the default in a test worker
 
     def stop_once_handled():
@@ -147,6 +144,7 @@ def test_a_stop_during_the_set_up_ends_cleanly_and_opens_nothing(tmp_path, capsy
     assert rc == 0 and "stopped by SIGTERM during set-up" in capsys.readouterr().out
     assert not (tmp_path / "log").exists()
     assert signal.getsignal(signal.SIGTERM) == before
+
 
 @pytest.mark.parametrize("url, why", [("carrier-pigeon:1:2", "unknown MAVLink URL"),
                                       ("udpout:no-such-host.invalid:14550", "cannot resolve host"),
