@@ -4,16 +4,16 @@ all through the real pymavlink encoder and decoded back."""
 from __future__ import annotations
 
 import math
-import socket
 
 import pytest
 
 from companion.airport import load_airport
 from companion.link.commander import Commander, MissionUpload
-from companion.link.mavlink import ML
+from companion.link.mavlink import ML, connect, read_messages
 from companion.link.vehicle import LinkConfig, MavlinkVehicle
 from companion.types import GuidedTargets, MissionItem
 from companion.units import G
+from sitl_harness import free_udp_port
 
 SPEED, ALTITUDE, HEADING = (ML.MAV_CMD_GUIDED_CHANGE_SPEED, ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
                             ML.MAV_CMD_GUIDED_CHANGE_HEADING)
@@ -434,22 +434,13 @@ def test_the_vehicle_uploads_with_the_links_configured_patience():
     ears = {}
 
     def vehicle(name, **link):
-        ear = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)    # where its messages arrive
-        ear.bind(("127.0.0.1", 0))
-        ear.setblocking(False)
-        ears[name] = (ear, ML.MAVLink(None))
-        url = f"udpout:127.0.0.1:{ear.getsockname()[1]}"
-        return MavlinkVehicle(LinkConfig(url, **link), ap.frame, ap.field_elevation, clock=lambda: now[0])
+        port = free_udp_port()
+        ears[name] = connect(f"udpin:127.0.0.1:{port}", 1, 1)       # where its messages arrive
+        return MavlinkVehicle(LinkConfig(f"udpout:127.0.0.1:{port}", **link), ap.frame, ap.field_elevation,
+                              clock=lambda: now[0])
 
     def mission_counts(name) -> int:
-        ear, decoder = ears[name]
-        n = 0
-        while True:
-            try:
-                data = ear.recv(65536)
-            except BlockingIOError:
-                return n
-            n += sum(m.get_type() == "MISSION_COUNT" for m in decoder.parse_buffer(data) or [])
+        return sum(m.get_type() == "MISSION_COUNT" for m in read_messages(ears[name]))
 
     slow = vehicle("slow", ack_timeout_s=4.0, retries=7)
     fast = vehicle("fast", ack_timeout_s=0.2, retries=0)
@@ -470,5 +461,5 @@ def test_the_vehicle_uploads_with_the_links_configured_patience():
     finally:
         for v in (slow, fast):
             v.close()
-        for ear, _ in ears.values():
+        for ear in ears.values():
             ear.close()
