@@ -338,6 +338,30 @@ def test_a_second_re_plan_that_still_loses_the_same_neighbour_escalates_to_an_es
     assert any("second plan in a row" in w for _, w in escalating.events)
 
 
+def test_with_escalation_off_an_escape_is_never_called_a_second_plan_in_a_row(ctx, airport, rules):
+    """Escalation off (`escalate_within_s = 0`): a re-plan that leaves a
+    head-on conflict 20 s away, then the same neighbour already inside the
+    separation volume at the next re-plan (0 s). That escape is the plain
+    one ("on the plan"); a loss 0 s away once counted as escalation."""
+    from dataclasses import replace as rep
+    own = _arrival(airport)
+    ahead = own.heading
+    back = (ahead + math.pi) % (2 * math.pi)
+    ctx.params = rep(ctx.params, guard=rep(ctx.params.guard, escalate_within_s=0.0))
+    ctx.set_reference_path("OWN", airport.pattern_path("26", own, rules))
+    pilot = PlannerPilot("OWN", FlyOn(ctx), ctx.primitives, ctx.params.executor_lead)
+    pilot.step(0.0, own, lambda: _scene(0.0, own, []))
+    for t, gap in ((1.0, 2100.0), (11.0, 200.0)):
+        me = rep(own, t=t, east=own.east + (t - 1) * own.airspeed * math.sin(ahead),
+                 north=own.north + (t - 1) * own.airspeed * math.cos(ahead))
+        it = Agent("T9", AircraftState(t, me.east + gap * math.sin(ahead), me.north + gap * math.cos(ahead),
+                                       own.alt, back, 45.0), "26")
+        pilot.step(t, me, lambda t=t, me=me, it=it: _scene(t, me, [it]))
+    assert pilot.replans == 2 and pilot.escapes == 1, pilot.events
+    escapes = [w for _, w in pilot.events if w.startswith("escape")]
+    assert len(escapes) == 1 and "lost in 0 s on the plan" in escapes[0], escapes
+
+
 def test_after_the_vehicle_rebooted_the_guard_watches_on_the_new_clock(ctx, airport, rules):
     """A re-plan at vehicle second 500, then the autopilot reboots and its
     clock begins again: the guard must not wait for second 510 of the old

@@ -183,9 +183,10 @@ class PlannerPilot:
         g = self.guard
         still = g.first_conflict(own, d.action, sc.others, sc.wind_en)
         before, self._unresolved = self._unresolved, (still.who, t) if still is not None else None
-        # escalation: the re-plan before this one, for the same neighbour, did not resolve it either
-        again = (still is not None and still.in_s <= g.rules.escalate_within_s and before is not None
-                 and before[0] == still.who and t - before[1] <= 2 * g.rules.replan_interval_s + 1e-9)
+        # escalation (when on): the re-plan before this one, for the same neighbour, did not resolve it either
+        again = (g.rules.escalate_within_s > 0 and still is not None and still.in_s <= g.rules.escalate_within_s
+                 and before is not None and before[0] == still.who
+                 and t - before[1] <= 2 * g.rules.replan_interval_s + 1e-9)
         if still is not None and (still.in_s <= g.rules.escape_within_s or again):
             action = self._escape(t, own, sc, f"separation from {still.who} lost in {still.in_s:.0f} s on the "
                                               f"{'second plan in a row' if again else 'plan'}")
