@@ -309,30 +309,33 @@ def test_an_escape_from_a_climb_out_that_runs_into_new_traffic_escapes_again(ctx
     assert any("separation from N" in w for _, w in p.events), p.events
 
 
+def _head_on(ctx, airport, rules, escalate_within_s, gaps):
+    """A planner that flies straight on, and traffic T9 head-on at 45 m/s:
+    at each (t, gap) it is gap metres ahead of the ownship. The pilot, after."""
+    own = _arrival(airport)
+    ahead = own.heading
+    back = (ahead + math.pi) % (2 * math.pi)
+    ctx.params = replace(ctx.params, guard=replace(ctx.params.guard, escalate_within_s=escalate_within_s))
+    ctx.set_reference_path("OWN", airport.pattern_path("26", own, rules))
+    pilot = PlannerPilot("OWN", FlyOn(ctx), ctx.primitives, ctx.params.executor_lead)
+    pilot.step(0.0, own, lambda: _scene(0.0, own, []))
+    for t, gap in gaps:
+        me = replace(own, t=t, east=own.east + (t - 1) * own.airspeed * math.sin(ahead),
+                     north=own.north + (t - 1) * own.airspeed * math.cos(ahead))
+        it = Agent("T9", AircraftState(t, me.east + gap * math.sin(ahead), me.north + gap * math.cos(ahead),
+                                       own.alt, back, 45.0), "26")
+        pilot.step(t, me, lambda t=t, me=me, it=it: _scene(t, me, [it]))
+    return pilot
+
+
 def test_a_second_re_plan_that_still_loses_the_same_neighbour_escalates_to_an_escape(ctx, airport, rules):
     """Head-on at 3 km, a planner that flies straight on: the first re-plan
     (32 s out) leaves the conflict; ten seconds later the second still
     loses it in 21 s. Without escalation the escape waits for 15 s; with
     `escalate_within_s = 25` the second re-plan escapes."""
-    from dataclasses import replace as rep
-    own = _arrival(airport)
-    ahead = own.heading
-    e, n = own.east + 3000 * math.sin(ahead), own.north + 3000 * math.cos(ahead)
-    back = (ahead + math.pi) % (2 * math.pi)
-
-    def fly(escalate):
-        ctx.params = rep(ctx.params, guard=rep(ctx.params.guard, escalate_within_s=escalate))
-        ctx.set_reference_path("OWN", airport.pattern_path("26", own, rules))
-        pilot = PlannerPilot("OWN", FlyOn(ctx), ctx.primitives, ctx.params.executor_lead)
-        pilot.step(0.0, own, lambda: _scene(0.0, own, []))
-        for t in (1.0, 11.0):     # the two aircraft as they close head-on, neither turning
-            me = rep(own, t=t, east=own.east + (t - 1) * own.airspeed * math.sin(ahead),
-                     north=own.north + (t - 1) * own.airspeed * math.cos(ahead))
-            it = Agent("T9", AircraftState(t, e - (t - 1) * 45 * math.sin(ahead), n - (t - 1) * 45 * math.cos(ahead),
-                                           own.alt, back, 45.0), "26")
-            pilot.step(t, me, lambda t=t, me=me, it=it: _scene(t, me, [it]))
-        return pilot
-    plain, escalating = fly(0.0), fly(25.0)
+    closing = _arrival(airport).airspeed + 45.0
+    gaps = [(t, 3000.0 - (t - 1) * closing) for t in (1.0, 11.0)]     # the two aircraft as they close
+    plain, escalating = _head_on(ctx, airport, rules, 0.0, gaps), _head_on(ctx, airport, rules, 25.0, gaps)
     assert plain.replans == 2 and plain.escapes == 0
     assert escalating.replans == 2 and escalating.escapes == 1
     assert any("second plan in a row" in w for _, w in escalating.events)
@@ -343,20 +346,7 @@ def test_with_escalation_off_an_escape_is_never_called_a_second_plan_in_a_row(ct
     head-on conflict 20 s away, then the same neighbour already inside the
     separation volume at the next re-plan (0 s). That escape is the plain
     one ("on the plan"); a loss 0 s away once counted as escalation."""
-    from dataclasses import replace as rep
-    own = _arrival(airport)
-    ahead = own.heading
-    back = (ahead + math.pi) % (2 * math.pi)
-    ctx.params = rep(ctx.params, guard=rep(ctx.params.guard, escalate_within_s=0.0))
-    ctx.set_reference_path("OWN", airport.pattern_path("26", own, rules))
-    pilot = PlannerPilot("OWN", FlyOn(ctx), ctx.primitives, ctx.params.executor_lead)
-    pilot.step(0.0, own, lambda: _scene(0.0, own, []))
-    for t, gap in ((1.0, 2100.0), (11.0, 200.0)):
-        me = rep(own, t=t, east=own.east + (t - 1) * own.airspeed * math.sin(ahead),
-                 north=own.north + (t - 1) * own.airspeed * math.cos(ahead))
-        it = Agent("T9", AircraftState(t, me.east + gap * math.sin(ahead), me.north + gap * math.cos(ahead),
-                                       own.alt, back, 45.0), "26")
-        pilot.step(t, me, lambda t=t, me=me, it=it: _scene(t, me, [it]))
+    pilot = _head_on(ctx, airport, rules, 0.0, [(1.0, 2100.0), (11.0, 200.0)])
     assert pilot.replans == 2 and pilot.escapes == 1, pilot.events
     escapes = [w for _, w in pilot.events if w.startswith("escape")]
     assert len(escapes) == 1 and "lost in 0 s on the plan" in escapes[0], escapes
