@@ -7,7 +7,7 @@ from pathlib import Path
 
 from companion import units
 from companion.aircraft import DEFAULT_AIRCRAFT, ApproachProfile, Performance, pattern_extension
-from companion.config import load_toml
+from companion.config import ConfigError, load_toml, resolve
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,17 @@ class Gains:
 
 
 @dataclass(frozen=True)
+class ArduPlaneSettings:
+    """How this type is flown by the ArduPlane SITL firmware (sitl.arduplane)."""
+    defaults: tuple[Path, ...]     # its parameter files, layered in order
+    boot_s: float                  # firmware s before the hand-over, the aircraft flown straight meanwhile
+    heartbeat_within_s: float      # firmware s: no heartbeat by then is an error
+    ready_within_s: float          # firmware s: the EKF ready and the set-up done by then
+    frame_timeout_s: float         # wall s without a servo frame: the firmware has hung
+    first_frame_timeout_s: float   # wall s for its first one (it starts up)
+
+
+@dataclass(frozen=True)
 class AircraftParams:
     model: str
     rate_hz: int
@@ -77,6 +88,7 @@ class AircraftParams:
     crash: CrashLimits
     gains: Gains
     source: str
+    arduplane: ArduPlaneSettings | None = None
 
     @property
     def autopilot_divider(self) -> int:
@@ -134,5 +146,28 @@ class AircraftParams:
         pt = cfg.section("pattern", required=False)
         approach = replace(approach, base_extension=pattern_extension(pt))
         pt.done()
+        arduplane = _arduplane(cfg.section("arduplane", required=False), Path(path))
         cfg.done()
-        return AircraftParams(model, rate, ap_rate, cg, limits, approach, landing, crash, gains, str(path))
+        return AircraftParams(model, rate, ap_rate, cg, limits, approach, landing, crash, gains, str(path),
+                              arduplane)
+
+
+def _arduplane(a, path: Path) -> ArduPlaneSettings | None:
+    if not a.keys():
+        a.done()
+        return None
+    files = []
+    for name in a.strings("defaults", required=True):
+        f = resolve(path, name)
+        if not f.is_file():
+            raise ConfigError(f"{path}: key 'arduplane.defaults': {name!r}: no such file ({f})")
+        files.append(f.resolve())
+    if not files:
+        raise a.error("defaults", "name at least one ArduPlane parameter file")
+    out = ArduPlaneSettings(tuple(files), a.number("boot_s", 40.0, min=5.0, max=600.0),
+                            a.number("heartbeat_within_s", 20.0, min=1.0, max=600.0),
+                            a.number("ready_within_s", 120.0, min=5.0, max=1800.0),
+                            a.number("frame_timeout_s", 10.0, min=0.5, max=600.0),
+                            a.number("first_frame_timeout_s", 30.0, min=1.0, max=600.0))
+    a.done()
+    return out

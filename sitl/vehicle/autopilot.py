@@ -50,6 +50,18 @@ ROLLOUT_BRAKE_NEAR_STOP = 0.3
 ROLLOUT_YAW_DAMPING = 0.04
 
 
+def rollout_brake(groundspeed: float, since_touchdown_s: float, delay_s: float) -> float:
+    """The toe brakes on the landing roll, as the c172p is braked here:
+    none for `delay_s` after touchdown, moderate while fast (braking at 50 kt
+    with lift on the wings wheelbarrows it onto its nose), full to walking
+    pace, then eased to the stop."""
+    if since_touchdown_s <= delay_s:
+        return 0.0
+    if groundspeed > 12.0:
+        return ROLLOUT_BRAKE_FAST
+    return 1.0 if groundspeed > ROLLOUT_BRAKE_EASE_BELOW else ROLLOUT_BRAKE_NEAR_STOP
+
+
 def clip(x, lo, hi):
     return lo if x < lo else hi if x > hi else x
 
@@ -318,10 +330,7 @@ class GuidedAutopilot:
         steer = clip((0.08 * heading_err - ROLLOUT_YAW_DAMPING * yaw_rate) * authority, -1, 1)
         # flaps up and moderate brakes until slow (swept over ten winds, 0-10 kt crosswind):
         # braking at 50 kt with lift on the wings wheelbarrows the c172p onto its nose
-        braking = s.t - L.touchdown_t > lp.brake_delay_s
-        brake = 0.0 if not braking else (ROLLOUT_BRAKE_FAST if s.groundspeed > 12.0 else
-                                         1.0 if s.groundspeed > ROLLOUT_BRAKE_EASE_BELOW else
-                                         ROLLOUT_BRAKE_NEAR_STOP)
+        brake = rollout_brake(s.groundspeed, s.t - L.touchdown_t, lp.brake_delay_s)
         elevator = ROLLOUT_ELEVATOR
         if L.phase != "stopped" and s.groundspeed < lp.stopped_speed:
             L.phase = "stopped"
