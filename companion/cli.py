@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--speedup", type=float, metavar="X",
                     help="pace the SITL at X times real time (1: real time), in lockstep; default as fast "
                          "as the companion answers")
+    dm.add_argument("--autopilot", metavar="NAME", default="sitl",
+                    help="who flies the ownship: sitl (the SITL's guided autopilot, the default) or "
+                         "arduplane[:PATH] (ArduPilot's ArduPlane SITL firmware; PATH defaults to $ARDUPLANE_SITL)")
 
     c = sub.add_parser("costmap", help="build the cost map and save it to a file")
     common(c)
@@ -245,7 +248,8 @@ def cmd_replay(args) -> int:
 
 def cmd_demo(args) -> int:
     from .app.demo import demo
-    return demo(args.out, args.scenario, args.timeout, crowd=args.crowd, speedup=args.speedup)
+    return demo(args.out, args.scenario, args.timeout, crowd=args.crowd, speedup=args.speedup,
+                autopilot=args.autopilot)
 
 
 def main(argv=None) -> int:

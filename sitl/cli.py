@@ -193,6 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="N aircraft holding around the field, heard as ADS-B (override the scenario's [crowd])")
     rn.add_argument("--endpoint", action="append", metavar="[ID=]URL",
                     help="override a MAVLink aircraft's URL (the first one, or ID's); repeatable")
+    rn.add_argument("--autopilot", action="append", metavar="[ID=]NAME",
+                    help="who flies a MAVLink aircraft (the first one, or ID's): sitl (the SITL's own guided "
+                         "autopilot) or arduplane[:PATH] (ArduPilot's ArduPlane SITL firmware; PATH defaults "
+                         "to $ARDUPLANE_SITL); repeatable")
     rn.add_argument("--out", type=Path, help="output folder (default runs/sitl/NAME-TIME)")
     rn.add_argument("--keep-running", action="store_true",
                     help="run for the whole duration even when every aircraft is done")

@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from sitl.clock import ClockConfig
-from sitl.scenario import load_scenario
+from sitl.scenario import load_scenario, parse_autopilot
 from sitl.simulation import Simulation
 from sitl.traffic.crowd import MAX_CROWD
 
@@ -47,10 +47,31 @@ def with_endpoint(scenario, text: str):
     return replace(scenario, aircraft=aircraft)
 
 
+def with_autopilot(scenario, text: str):
+    """`--autopilot NAME` (the first MAVLink aircraft) or `--autopilot ID=NAME`."""
+    ident, _, name = text.rpartition("=") if "=" in text else ("", "", text)
+    autopilot, path = parse_autopilot(name, lambda why: ValueError(f"--autopilot {text!r}: {why}"))
+    mav = [a for a in scenario.aircraft if a.controller == "mavlink"]
+    if not mav:
+        raise ValueError(f"--autopilot {text!r}: the scenario has no mavlink aircraft")
+    target = mav[0] if not ident else next((a for a in mav if a.id == ident), None)
+    if target is None:
+        raise ValueError(f"--autopilot {text!r}: no mavlink aircraft {ident!r} "
+                         f"(there are {', '.join(a.id for a in mav)})")
+    if autopilot == "arduplane" and scenario.aircraft_params.arduplane is None:
+        raise ValueError(f"--autopilot {text!r}: the aircraft file {scenario.aircraft_params.source} has no "
+                         "[arduplane] section (the firmware's parameter files)")
+    aircraft = tuple(replace(a, autopilot=autopilot, autopilot_path=path) if a is target else a
+                     for a in scenario.aircraft)
+    return replace(scenario, aircraft=aircraft)
+
+
 def run_scenario(args) -> int:
     scenario = load_scenario(args.scenario)
     for text in args.endpoint or []:
         scenario = with_endpoint(scenario, text)
+    for text in getattr(args, "autopilot", None) or []:
+        scenario = with_autopilot(scenario, text)
     if args.duration is not None:
         if not args.duration > 0:
             raise ValueError(f"--duration must be > 0, got {args.duration}")
@@ -75,8 +96,13 @@ def run_scenario(args) -> int:
           f"{clock.describe()}, up to {scenario.duration_s:g} s", flush=True)
     for ident, url, sysid in sim.endpoints():
         print(f"sitl: {ident}: MAVLink endpoint {url} (sysid {sysid})", flush=True)
+    for ident, v in sim.firmwares():
+        link = "through the sim clock (lockstep)" if v.gate else "directly"
+        print(f"sitl: {ident}: ArduPlane SITL (pid {v.process.pid}, {v.process.launch.binary}) flies it; "
+              f"its SERIAL0 to {v.companion_url} {link}; a ground station on "
+              f"tcp:127.0.0.1:{v.ground_station_port()}", flush=True)
     for r in sim.records.values():
-        if r.endpoint is None:
+        if r.endpoint is None and r.firmware is None:
             print(f"sitl: {r.spec.id}: {r.spec.controller} traffic", flush=True)
     if sim.crowd:
         c = scenario.crowd

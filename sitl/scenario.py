@@ -25,6 +25,7 @@ from sitl.traffic.crowd import MAX_CROWD, CrowdConfig
 from sitl.vehicle.aircraft_params import AircraftParams
 
 CONTROLLERS = ("mavlink", "pattern", "sorts")
+AUTOPILOTS = ("sitl", "arduplane")   # who flies a mavlink aircraft: sitl/'s guided autopilot or the ArduPlane firmware
 TURBULENCE = ("none", "light", "moderate", "severe")
 DEFAULT_SCENARIO = params_path("scenarios", "kbtp_arrival.toml")
 
@@ -54,6 +55,8 @@ class AircraftSpec:
     entry: str = "45"              # pattern: "45" or "straight_in"
     runway: str | None = None      # traffic: the runway it lands on (None: the one the wind favours)
     lockstep: bool = True          # mavlink: waited for in lockstep (false: a person or a ground station flies it)
+    autopilot: str = "sitl"        # mavlink: sitl (the SITL's own) or arduplane (the ArduPlane SITL firmware)
+    autopilot_path: str | None = None   # arduplane: the binary (None: $ARDUPLANE_SITL)
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,8 @@ class Scenario:
     source: str
     signing_key: Path | None = None   # the endpoints sign and refuse unsigned or badly signed messages
     crowd: CrowdConfig = CrowdConfig()  # many aircraft holding around the field (sitl.traffic.crowd)
+    firmware: str = "4.6"               # the ArduPlane release the SITL's endpoints copy (sitl.mavlink.endpoint)
+    mis_restart: int = 0                # the endpoints' MIS_RESTART (1: AUTO always starts at item 1)
 
     @property
     def runway(self):
@@ -113,6 +118,8 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     c.done()
     m = cfg.section("mavlink", required=False)
     watchdog = m.number("watchdog_s", 5.0, min=0, max=600)
+    firmware = m.string("firmware", "4.6", choices=("4.5", "4.6"))
+    mis_restart = m.integer("mis_restart", 0, min=0, max=1)
     key_text = m.string("signing_key", "")
     signing_key = resolve(path, key_text) if key_text else None
     m.done()
@@ -132,7 +139,7 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     cfg.done()
     return Scenario(name, airport, params, duration, seed, wind_vector(wind_from, wind_speed),
                     wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path), signing_key,
-                    crowd)
+                    crowd, firmware, mis_restart)
 
 
 def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) -> AircraftSpec:
@@ -170,7 +177,21 @@ def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) 
     lockstep = s.boolean("lockstep", True)
     if not lockstep and controller != "mavlink":
         raise s.error("lockstep", f"only a mavlink aircraft is waited for in lockstep (controller is {controller!r})")
-    return AircraftSpec(ident, controller, spawn, url, sysid, mode, icao, entry, runway, lockstep)
+    autopilot, binary = parse_autopilot(s.string("autopilot", "sitl"), lambda why: s.error("autopilot", why))
+    if autopilot != "sitl" and controller != "mavlink":
+        raise s.error("autopilot", f"only a mavlink aircraft is flown by another autopilot (controller is {controller!r})")
+    if autopilot == "arduplane" and params.arduplane is None:
+        raise s.error("autopilot", f"the aircraft file {params.source} has no [arduplane] section "
+                      "(the firmware's parameter files)")
+    return AircraftSpec(ident, controller, spawn, url, sysid, mode, icao, entry, runway, lockstep, autopilot, binary)
+
+
+def parse_autopilot(text: str, error=ValueError) -> tuple[str, str | None]:
+    """`sitl`, `arduplane` or `arduplane:PATH` -> (name, path or None)."""
+    name, _, path = text.partition(":")
+    if name not in AUTOPILOTS or (path and name != "arduplane") or (name == "arduplane" and ":" in text and not path):
+        raise error(f"expected one of {', '.join(AUTOPILOTS)} or arduplane:PATH, got {text!r}")
+    return name, path or None
 
 
 def _spawn(s: Section, airport: Airport, params: AircraftParams) -> Spawn:

@@ -26,8 +26,10 @@ from companion.autonomy.monitor import SeparationMonitor
 from companion.trajair import wind_components, write_trajair_file
 from companion.types import AircraftState
 
+from sitl.arduplane.firmware import find_binary
+from sitl.arduplane.vehicle import ArduPlaneVehicle
 from sitl.clock import ClockConfig, Pacer
-from sitl.traffic.controllers import MavlinkControlled, TrafficController
+from sitl.traffic.controllers import ArduPlaneControlled, MavlinkControlled, TrafficController
 from sitl.traffic.crowd import CrowdWatch, spawn_crowd
 from sitl.mavlink.lockstep import LINGER_S, Lockstep
 from sitl.experiments.config import SelfPlayConfig
@@ -45,11 +47,16 @@ TICK_S = 0.05
 @dataclass
 class Record:
     spec: AircraftSpec
-    vehicle: JSBSimVehicle
-    endpoint: VehicleEndpoint | None
+    vehicle: JSBSimVehicle | ArduPlaneVehicle
+    endpoint: VehicleEndpoint | None      # the SITL's own MAVLink endpoint (autopilot "sitl")
     controller: object
     rows: list = field(default_factory=list)
     left_at: float | None = None
+
+    @property
+    def firmware(self) -> ArduPlaneVehicle | None:
+        """The aircraft flown by the ArduPlane SITL firmware."""
+        return self.vehicle if isinstance(self.vehicle, ArduPlaneVehicle) else None
 
 
 class Simulation:
@@ -65,6 +72,7 @@ class Simulation:
         self.runway = scenario.runway
         self.world = World(scenario.wind_en, tick_s)
         self.records: dict[str, Record] = {}
+        self._vehicles: list = []
         self.epoch = time.time()
         self._planning = None
         self._stop = False
@@ -73,8 +81,12 @@ class Simulation:
         metrics = SelfPlayConfig.load()          # the experiment's LoS and NMAC volumes, one home
         self.separation = SeparationMonitor((metrics.los, metrics.nmac))
         self._los_name, self._nmac_name = metrics.los.name, metrics.nmac.name
-        for k, spec in enumerate(scenario.aircraft):
-            self._add(k, spec)
+        try:
+            for k, spec in enumerate(scenario.aircraft):
+                self._add(k, spec)
+        except BaseException:
+            self.close()                  # no firmware left running after a failed start
+            raise
         self.crowd = spawn_crowd(self.world, scenario.crowd, self.runway.ident, scenario.seed)
         self.crowd_watch = CrowdWatch((metrics.los, metrics.nmac))
 
@@ -82,8 +94,17 @@ class Simulation:
     def _add(self, index: int, spec: AircraftSpec) -> None:
         sc, ap = self.scenario, self.airport
         turb = Turbulence.named(sc.turbulence, sc.wind_speed)
-        vehicle = JSBSimVehicle(spec.id, sc.aircraft_params, ap, seed=sc.seed * 1000 + index + 1,
-                                turbulence=turb)
+        seed = sc.seed * 1000 + index + 1
+        if spec.autopilot == "arduplane":
+            vehicle = ArduPlaneVehicle(
+                spec.id, sc.aircraft_params, ap, seed, turb, settings=sc.aircraft_params.arduplane,
+                binary=find_binary(spec.autopilot_path), companion_url=spec.url,
+                lockstep=self.clock.lockstep and spec.lockstep, lockstep_timeout_s=self.clock.lockstep_timeout_s,
+                connect_timeout_s=self.clock.connect_timeout_s, adsb=sc.adsb, sysid=spec.sysid, out_dir=self.out,
+                icao=spec.icao)
+        else:
+            vehicle = JSBSimVehicle(spec.id, sc.aircraft_params, ap, seed=seed, turbulence=turb)
+        self._vehicles.append(vehicle)
         sp = spec.spawn
         if sp.on_runway is not None:
             rw = ap.runway(sp.on_runway)
@@ -94,11 +115,14 @@ class Simulation:
             vehicle.start_air(AircraftState(0.0, e, n, sp.altitude, sp.heading, sp.airspeed),
                               sc.wind_en, mode=spec.mode if spec.controller == "mavlink" else "GUIDED")
         endpoint = None
-        if spec.controller == "mavlink":
+        if spec.autopilot == "arduplane":
+            controller = ArduPlaneControlled(vehicle)
+        elif spec.controller == "mavlink":
             controller = MavlinkControlled()
             tlog = str(self.out / f"{spec.id}.tlog") if self.out else None
             endpoint = VehicleEndpoint(vehicle, self.world, spec.url, spec.sysid,
-                                       EndpointConfig(sc.watchdog_s, sc.adsb, tlog, sc.signing_key),
+                                       EndpointConfig(sc.watchdog_s, sc.adsb, tlog, sc.signing_key, sc.firmware,
+                                                      sc.mis_restart),
                                        seed=sc.seed * 1000 + index, epoch_unix_s=self.epoch,
                                        icao=spec.icao)
             endpoint.lockstep = self.clock.lockstep and spec.lockstep
@@ -146,15 +170,24 @@ class Simulation:
     def endpoints(self) -> list[tuple[str, str, int]]:
         return [(r.spec.id, r.spec.url, r.spec.sysid) for r in self.records.values() if r.endpoint]
 
+    def firmwares(self) -> list[tuple[str, ArduPlaneVehicle]]:
+        return [(r.spec.id, r.firmware) for r in self.records.values() if r.firmware is not None]
+
     def stop(self) -> None:
         self._stop = True
+
+    def close(self) -> None:
+        """Every firmware stopped, every model's scratch folder removed."""
+        for v in self._vehicles:
+            v.close()
+        self._vehicles = []
 
     def done(self) -> bool:
         for r in self.records.values():
             v = r.vehicle
             if v.crash is not None or r.left_at is not None:
                 continue
-            if v.landed and (r.endpoint is not None or getattr(r.controller, "finished", False)):
+            if v.landed and (r.spec.controller == "mavlink" or getattr(r.controller, "finished", False)):
                 continue
             return False
         return True
@@ -212,6 +245,7 @@ class Simulation:
             for r in self.records.values():
                 if r.endpoint is not None:
                     r.endpoint.close()
+            self.close()
         return summary
 
     # -- records ------------------------------------------------------------------------
@@ -264,6 +298,7 @@ class Simulation:
                 "crowd": self.crowd_watch.summary(r.spec.id) if self.crowd else None,
                 "events": [[round(t, 1), e] for t, e in
                            list(v.autopilot.nav.events) + list(getattr(r.controller, "events", []))],
+                "firmware": None if r.firmware is None else firmware_summary(r.firmware),
                 "mavlink": None if ep is None else {
                     "url": r.spec.url, "sysid": r.spec.sysid, "received": ep.stats.received,
                     "sent": ep.stats.sent, "bad_frames": ep.stats.bad_frames,
@@ -310,3 +345,17 @@ class Simulation:
                     f"{self.scenario.name}: runway {self.runway.ident}, wind "
                     f"{summary['wind_from_deg']:.0f}° at {summary['wind_kt']:.0f} kt, "
                     f"{summary['sim_s']:.0f} s", notes)
+
+
+def firmware_summary(v: ArduPlaneVehicle) -> dict:
+    """The ArduPlane SITL firmware's part of an aircraft's record."""
+    g = v.gate
+    return {"binary": str(v.process.launch.binary), "pid": v.process.pid, "instance": v.instance,
+            "defaults": [str(p) for p in v.settings.defaults], "folder": str(v.process.folder),
+            "ground_station": f"tcp:127.0.0.1:{v.ground_station_port()}",
+            "physics_frames": v.physics.frames, "repeated_frames": v.physics.repeats,
+            "adsb_injected": v.harness.injected, "mode": v.harness.mode, "armed": v.harness.armed,
+            "lockstep": None if g is None else {"companion_heartbeats": g.heartbeats,
+                                                "system_times": g.system_times, "released": g.released,
+                                                "rejoined": g.rejoined, **g.datagrams},
+            "statustext": [[t, text] for t, text in v.harness.events]}

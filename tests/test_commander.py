@@ -103,11 +103,54 @@ def test_the_speed_target_is_an_airspeed_in_frame_global(cmd, link):
     assert m.param3 == 0.0
 
 
-def test_the_altitude_target_is_above_home_with_the_climb_rate(cmd, link):
+def altitude_sent(cmd, link, t, goal, rate, aircraft_alt):
+    cmd.send_targets(targets(altitude=goal, climb_rate=rate), HOME_ALT, aircraft_alt, t)
+    m = {m.command: m for m in link.sent()}[ALTITUDE]
+    assert m.frame == ML.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    assert m.param3 == 0.0, "a non-zero rate is ignored by ArduPlane 4.6-4.7 (issue #33846)"
+    return m.z + HOME_ALT
+
+
+def test_without_the_aircraft_altitude_the_goal_goes_out_above_home_as_a_step(cmd, link):
     m = sent_targets(cmd, link, altitude=700.0, climb_rate=3.5)[ALTITUDE]
     assert m.frame == ML.MAV_FRAME_GLOBAL_RELATIVE_ALT
-    assert m.param3 == pytest.approx(3.5, **FLOAT32)
+    assert m.param3 == 0.0
     assert m.z == pytest.approx(700.0 - HOME_ALT, **FLOAT32)
+
+
+def test_a_climb_goes_out_as_an_altitude_that_moves_at_the_rate_with_rate_0(cmd, link):
+    lead = cmd.altitude.lead_s
+    sent = [altitude_sent(cmd, link, t, 700.0, 2.0, 500.0 + 1.5 * t) for t in range(0, 120, 10)]
+    assert sent[0] == pytest.approx(500.0 + 2.0 * lead, abs=0.01)      # from the aircraft, `lead` ahead
+    assert sent[3] == pytest.approx(500.0 + 2.0 * (30 + lead), abs=0.01)   # at the asked rate, not the aircraft's
+    assert sent[-1] == pytest.approx(700.0, abs=0.01)                   # and never past the goal
+    assert max(sent) == pytest.approx(700.0, abs=0.01)
+
+
+def test_a_descent_moves_down_and_stops_at_the_goal(cmd, link):
+    sent = [altitude_sent(cmd, link, t, 400.0, 5.0, 600.0) for t in (0.0, 10.0, 100.0)]
+    assert sent[0] == pytest.approx(600.0 - 5.0 * cmd.altitude.lead_s, abs=0.01)
+    assert sent[1] == pytest.approx(600.0 - 5.0 * (10 + cmd.altitude.lead_s), abs=0.01)
+    assert sent[2] == pytest.approx(400.0, abs=0.01)
+
+
+def test_a_new_goal_starts_from_where_the_aircraft_is(cmd, link):
+    altitude_sent(cmd, link, 0.0, 700.0, 2.0, 500.0)
+    altitude_sent(cmd, link, 20.0, 700.0, 2.0, 530.0)
+    # the next primitive: a new goal, ramped from the aircraft's 535 m, not from the old ramp
+    assert altitude_sent(cmd, link, 21.0, 600.0, 2.0, 535.0) == pytest.approx(535.0 + 2.0 * cmd.altitude.lead_s,
+                                                                             abs=0.01)
+
+
+def test_a_rate_of_0_is_the_goal_at_once(cmd, link):
+    assert altitude_sent(cmd, link, 0.0, 700.0, 0.0, 500.0) == pytest.approx(700.0, abs=0.01)
+
+
+def test_cancel_starts_the_next_climb_from_the_aircraft_again(cmd, link):
+    altitude_sent(cmd, link, 0.0, 700.0, 2.0, 500.0)
+    cmd.cancel()
+    assert altitude_sent(cmd, link, 50.0, 700.0, 2.0, 520.0) == pytest.approx(520.0 + 2.0 * cmd.altitude.lead_s,
+                                                                             abs=0.01)
 
 
 @pytest.mark.parametrize("heading_rad, degrees", [

@@ -12,6 +12,7 @@ import pytest
 
 from companion import units
 from companion.aircraft import ApproachProfile
+from companion.autonomy.approach import FINAL_FIXES_M, HANDOVER_LEAD_M, LANDING_ITEM, landing_mission
 from companion.autonomy.loop import CompanionLoop, LoopConfig, State
 from companion.autonomy.pilot import Landing, PlannerPilot
 from companion.link.commander import AutopilotLimits
@@ -65,6 +66,8 @@ class FakeLink:
         self.mission_state = None
         self.reboots = 0
         self.current_item = None
+        self.item_asked_at = []
+        self.restarts_mission = False  # MIS_RESTART = 1: AUTO starts at item 1 whatever is current
         self.ownship = Ownship(airport.frame)
         self.traffic = TrafficTable(airport.frame, airport.field_elevation)
         self.commander = FakeCommander()
@@ -147,14 +150,20 @@ class FakeLink:
     def set_mode(self, name):
         self.modes_asked.append(name)
         if self.obey_modes:
+            if name == "AUTO" and self.mode != "AUTO" and self.restarts_mission:
+                self.current_item = 1
             self.mode = name
 
     def set_current_item(self, seq):
         self.items.append(seq)
+        self.item_asked_at.append(self.aircraft.state)
         self.current_item = seq
 
     def mission_current(self):
         return self.current_item
+
+    def set_auto_airspeed(self, tas):
+        self.auto_airspeeds = getattr(self, "auto_airspeeds", []) + [tas]
 
     def upload_mission(self, items):
         self.mission = items
@@ -382,11 +391,27 @@ def test_refused_commands_lead_to_standby_with_a_message(airport, rules, ctx):
     assert link.modes_asked[-1] == "LOITER", "not left in GUIDED on its last targets"
 
 
+def assert_the_fix_ahead_was_made_current(airport, link, runway="26"):
+    """The item made current at the handover: the first final fix at least
+    HANDOVER_LEAD_M ahead of the aircraft (ArduPlane's landing line then starts
+    on the centreline), never the NAV_LAND item from 2 km out."""
+    rw = airport.runway(runway)
+    (seq,), (state,) = link.items[-1:], link.item_asked_at[-1:]
+    u, _ = rw.to_runway(state.east, state.north)
+    mission = landing_mission(airport, rw, APPROACH)
+    assert mission[seq].command == ML.MAV_CMD_NAV_WAYPOINT and seq < LANDING_ITEM
+    fix_u = -FINAL_FIXES_M[seq - 1]
+    assert fix_u >= u + HANDOVER_LEAD_M, "the fix is ahead of the aircraft"
+    assert seq == 1 or -FINAL_FIXES_M[seq - 2] < u + HANDOVER_LEAD_M, "and it is the first one ahead"
+    return seq
+
+
 def test_short_final_hands_over_to_the_auto_landing_then_landed(airport, rules, ctx):
     loop, link, records = make(airport, rules, ctx, on_final(airport, distance=2500))
     fly(loop, link, 3)
     assert loop.state is State.LANDING
-    assert link.items == [2] and link.modes_asked == ["AUTO"] and link.mode == "AUTO"
+    assert len(link.items) == 1 and link.modes_asked == ["AUTO"] and link.mode == "AUTO"
+    assert_the_fix_ahead_was_made_current(airport, link)
     assert [r for r in records if r["type"] == "mode"][-1]["by"] == "companion"
     link.landed_state = ML.MAV_LANDED_STATE_ON_GROUND
     link.aircraft.targets = None
@@ -456,7 +481,20 @@ def test_a_pilot_taking_over_the_landing_and_handing_back_is_flown_again(airport
     fly(loop, link, 3)
     # the pilot flies again: still on the short final, it hands over anew
     assert states(records)[-3:] == ["STANDBY", "FLYING", "LANDING"]
-    assert link.items == [2] and link.modes_asked[-1] == "AUTO"
+    assert len(link.items) == 1 and link.modes_asked[-1] == "AUTO"
+    assert_the_fix_ahead_was_made_current(airport, link)
+
+
+def test_an_auto_that_starts_the_mission_over_is_put_back_on_the_fix(airport, rules, ctx):
+    """MIS_RESTART = 1: entering AUTO, ArduPlane flies item 1 (3 km out, behind
+    the aircraft) whatever was made current; in AUTO the companion makes the
+    fix current again, which ArduPlane flies at once."""
+    loop, link, records = make(airport, rules, ctx, on_final(airport, distance=2500))
+    link.restarts_mission = True
+    fly(loop, link, 6)
+    assert loop.state is State.LANDING and link.mode == "AUTO"
+    assert len(link.items) >= 2 and link.items[-1] == link.items[0] and link.current_item == link.items[0]
+    assert any(r["type"] == "event" and "MIS_RESTART" in r["what"] for r in records)
 
 
 def test_a_mode_change_during_a_failsafe_is_not_overridden(airport, rules, ctx):

@@ -161,7 +161,7 @@ def test_a_stopped_aircraft_is_held_at_rest_until_armed_again():
 def test_the_auto_landing_captures_the_centreline_from_the_handover_funnels_edge(out_m, off_m, wind):
     """Handed over within the short-final funnel (1:6 beyond 900 m), off the
     centreline by nearly its width: the AUTO landing lines up and stops on the runway."""
-    from companion.autonomy.approach import LANDING_ITEM, landing_mission, short_final
+    from companion.autonomy.approach import handover_item, landing_mission, short_final
     rw = AIRPORT.runway("26")
     ap = PARAMS.approach
     e, n = rw.from_runway(-out_m, off_m)
@@ -172,8 +172,9 @@ def test_the_auto_landing_captures_the_centreline_from_the_handover_funnels_edge
     assert not short_final(rw, far, AIRPORT.field_elevation, ap)
     v = JSBSimVehicle("L", PARAMS, AIRPORT, seed=5)
     v.start_air(start, wind_en=wind)
-    v.autopilot.set_mission(landing_mission(AIRPORT, rw, ap), current=LANDING_ITEM)
+    v.autopilot.set_mission(landing_mission(AIRPORT, rw, ap), current=handover_item(rw, start))
     assert v.autopilot.set_mode("AUTO", v.sample)
+    v.autopilot.airspeed_override = ap.approach_speed       # DO_CHANGE_SPEED, as the companion sends it in AUTO
     fly(v, 400, wind, until=lambda x: x.landed)
     assert v.crash is None and v.landed, v.autopilot.nav.events
     u, lateral = rw.to_runway(*v.state.position[:2])

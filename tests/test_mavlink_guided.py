@@ -12,10 +12,11 @@ ACCEPTED, DENIED, FAILED = ML.MAV_RESULT_ACCEPTED, ML.MAV_RESULT_DENIED, ML.MAV_
 REL = ML.MAV_FRAME_GLOBAL_RELATIVE_ALT
 
 
-@pytest.fixture
-def sitl(tmp_path):
+@pytest.fixture(params=["4.6"])
+def sitl(tmp_path, request):
     port = free_udp_port()
-    scen = scenario_file(tmp_path / "s.toml", f"udpout:127.0.0.1:{port}", mode="LOITER")
+    scen = scenario_file(tmp_path / "s.toml", f"udpout:127.0.0.1:{port}", mode="LOITER",
+                         extra=f'[mavlink]\nfirmware = "{request.param}"')
     proc = start_sitl(scen, tmp_path / "out", "--speedup", "15")
     client = Client(f"udpin:127.0.0.1:{port}")
     try:
@@ -31,6 +32,7 @@ def mode_of(client) -> int:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("sitl", ["4.5"], indirect=True)
 def test_guided_heading_climb_and_speed_settle_on_sim_time(sitl):
     c, proc, out = sitl
     assert mode_of(c) == PLANE_MODES["LOITER"]
@@ -61,7 +63,8 @@ def test_guided_heading_climb_and_speed_settle_on_sim_time(sitl):
     assert abs(rel - target_rel) < 10, (rel, target_rel)
     assert abs(hud.airspeed - target_speed) < 1.5, hud.airspeed
 
-    # a mode change clears the targets, and the commands are refused again
+    # a mode change clears the targets, and the commands are refused again (ArduPlane 4.5, which
+    # honours the climb rate: the endpoint copies it when the scenario says so)
     assert c.set_mode(PLANE_MODES["LOITER"]) == ACCEPTED
     assert c.command_int(43002, 0, 1, 10.0, 3.0) == FAILED
     assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED
@@ -100,3 +103,23 @@ def test_bad_parameters_are_denied(sitl):
     assert c.command_long(43001, 0, 0, 2.0, 0, 0, 0, nan) == DENIED
     # still flying, still answering
     assert c.command_int(43000, 0, 0, 42.0, 0) == ACCEPTED
+
+
+@pytest.mark.slow
+def test_as_arduplane_4_6_a_climb_rate_hardly_moves_the_aircraft_and_rate_0_is_a_step(sitl):
+    """ArduPlane 4.6-4.7 re-anchor 43001's demand at the aircraft's altitude on
+    every loop (issue #33846): measured on the real firmware, a 2 m/s rate moved
+    it 3-8 m in 60 s, the same command with rate 0 took it 91 m in 20 s."""
+    c, proc, out = sitl
+    assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED
+    c.wait("HEARTBEAT", lambda m: m.custom_mode == PLANE_MODES["GUIDED"])
+    c.pump(0.5)
+    rel0 = c.position().relative_alt / 1000.0
+    assert c.command_int(43001, REL, 0, 0, 2.0, z=rel0 + 150.0) == ACCEPTED
+    c.wait_sim(60)
+    moved = c.position().relative_alt / 1000.0 - rel0
+    assert abs(moved) < 15, f"a 2 m/s rate moved it {moved:.0f} m in 60 s (ArduPlane 4.6+: a few metres)"
+    rel1 = c.position().relative_alt / 1000.0
+    assert c.command_int(43001, REL, 0, 0, 0.0, z=rel1 + 60.0) == ACCEPTED
+    c.wait_sim(30)
+    assert c.position().relative_alt / 1000.0 - rel1 > 40, "rate 0 is a step the autopilot climbs at its limit"

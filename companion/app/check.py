@@ -39,6 +39,7 @@ def listen(url: str, cfg: CompanionConfig, listen_s: float, clock: Callable[[], 
     airport = load_airport(cfg.airport)
     link = MavlinkVehicle(LinkConfig(url, system=cfg.system_id, target_system=cfg.target_system,
                                      ack_timeout_s=cfg.ack_timeout_s, retries=cfg.command_retries,
+                                     altitude_lead_s=cfg.altitude_lead_s,
                                      signing_key=cfg.signing_key), airport.frame, airport.field_elevation, cfg.traffic)
     t0, asked_at, beat = clock(), None, -math.inf
     try:

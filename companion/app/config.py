@@ -25,6 +25,7 @@ class CompanionConfig:
     ack_timeout_s: float
     command_retries: int
     signing_key: Path | None    # MAVLink 2 signing key file (companion.link.signing), None: unsigned
+    altitude_lead_s: float      # the moving altitude target's lead (companion.link.altitude)
     loop: LoopConfig
     planner: str
     planner_params: Path
@@ -51,6 +52,7 @@ class CompanionConfig:
         retries = li.integer("command_retries", 2, min=0, max=20)
         key_text = li.string("signing_key", "")
         signing_key = resolve(path, key_text) if key_text else None
+        altitude_lead = li.number("altitude_lead_s", 6.0, min=0, max=60)
         li.done()
 
         en = cfg.section("engagement")
@@ -127,7 +129,8 @@ class CompanionConfig:
                           wind_wait_s=wind_wait, refusals_to_standby=refusals,
                           mode_change_timeout_s=mode_timeout, statustext_interval_s=statustext,
                           status_interval_s=status)
-        return CompanionConfig(str(path), system_id, target_system, ack, retries, signing_key, loop, planner,
+        return CompanionConfig(str(path), system_id, target_system, ack, retries, signing_key, altitude_lead,
+                               loop, planner,
                                planner_params, costmap, deadline, traffic, airport, rules, aircraft,
                                go_around, log_dir, status)
 

@@ -52,7 +52,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 30.0) -> None:
 
 
 def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None, crowd: int | None = None,
-         speedup: float | None = None) -> int:
+         speedup: float | None = None, autopilot: str = "sitl") -> int:
     if speedup is not None and not 0 < speedup <= 1000:
         raise ConfigError(f"--speedup must be within (0, 1000], got {speedup:g}")
     if crowd is not None and not 0 <= crowd <= 500:
@@ -81,6 +81,8 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     pace = ["--fast"] if speedup is None else ["--speedup", f"{speedup:g}"]
     extra = [] if crowd is None else ["--crowd", str(crowd)]
+    if autopilot != "sitl":
+        extra += ["--autopilot", autopilot]
     sitl = subprocess.Popen(
         [py, "-m", "sitl.cli", "run", "--scenario", str(scenario), *pace, "--lockstep",
          "--out", str(out / "sitl"), "--endpoint", f"udpout:127.0.0.1:{port}", *extra],
@@ -123,7 +125,18 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None
             th.join(5)
         bar.close()
     wall = time.monotonic() - wall0
+    refused = _sitl_refused(sitl.returncode, sitl_lines)
+    if refused:
+        raise ConfigError(refused)
     return report(out, wall, timed_out, comp_lines, sitl_lines, companion.returncode, sitl.returncode)
+
+
+def _sitl_refused(rc: int | None, lines: list[str]) -> str | None:
+    """The SITL's one-line error, when it refused its input (exit 2) before flying."""
+    if rc != 2:
+        return None
+    errors = [ln for ln in lines if ln.startswith("sitl: error")]
+    return errors[-1].removeprefix("sitl: error: ").removeprefix("sitl: error ") if errors else None
 
 
 def report(out: Path, wall: float, timed_out: bool, comp_lines, sitl_lines, comp_rc, sitl_rc) -> int:

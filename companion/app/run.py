@@ -169,6 +169,7 @@ def _fly(url: str, cfg: CompanionConfig, folder: Path, stop: dict, exit_when_lan
     previous = unfinished_flight(folder.parent, url, folder, cfg.loop.restart_window_s)
     link = MavlinkVehicle(LinkConfig(url, system=cfg.system_id, target_system=cfg.target_system,
                                      ack_timeout_s=cfg.ack_timeout_s, retries=cfg.command_retries,
+                                     altitude_lead_s=cfg.altitude_lead_s,
                                      tlog=folder / TLOG, signing_key=cfg.signing_key),
                           airport.frame, airport.field_elevation, cfg.traffic)
     records = DecisionLog(folder)

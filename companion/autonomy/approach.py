@@ -20,7 +20,12 @@ from ..link.mavlink import ML
 from ..sorts.separation import time_to_closest_approach
 from ..types import Agent, AircraftState, GuidedTargets, MissionItem
 
-APPROACH_FIX_M = 2000.0        # the landing line starts this far out on the extended centreline
+# fixes on the extended centreline (m before the threshold, on the glide path) ahead of the landing:
+# the handover makes the first one ahead of the aircraft current, so that ArduPlane's landing line
+# (from the previous waypoint to the aim point; from wherever the aircraft is when an item is made
+# current) is the centreline and not a line from the handover point across the runway
+FINAL_FIXES_M = (3000.0, 2000.0, 1400.0, 900.0, 500.0, 0.0)
+HANDOVER_LEAD_M = 250.0        # the fix handed over to is at least this far ahead of the aircraft
 # a handover happens in the final approach funnel (Runway.in_final_funnel) ...
 SHORT_FINAL_ABOVE_PATH_M = units.ft_to_m(250)   # ... and no higher than this above the glide path
 # a missed approach: over the runway, within this of the centreline and this
@@ -123,14 +128,14 @@ def climb_out_done(state: AircraftState, field_elevation: float, approach: Appro
 
 
 def landing_mission(airport: Airport, runway: Runway, approach: ApproachProfile) -> list[MissionItem]:
-    """Home, an approach fix on the extended centreline (on the glide slope),
-    and NAV_LAND on the centreline `aim_distance` past the threshold. Flown
-    from item 2 (the landing), the fix only defines the final course."""
+    """Home, the final fixes on the extended centreline (on the glide slope),
+    and NAV_LAND on the centreline `aim_distance` past the threshold.
+    Altitudes are MSL here; the upload sends them above home."""
     fr = airport.frame
     aim = approach.aim_distance
     items = [MissionItem(0, ML.MAV_CMD_NAV_WAYPOINT, fr.lat0_deg, fr.lon0_deg, airport.field_elevation)]
-    for seq, (u, cmd) in enumerate(((-APPROACH_FIX_M, ML.MAV_CMD_NAV_WAYPOINT),
-                                    (aim, ML.MAV_CMD_NAV_LAND)), 1):
+    legs = [(-d, ML.MAV_CMD_NAV_WAYPOINT) for d in FINAL_FIXES_M] + [(aim, ML.MAV_CMD_NAV_LAND)]
+    for seq, (u, cmd) in enumerate(legs, 1):
         e, n = runway.from_runway(u, 0.0)
         lat, lon, _ = fr.to_geodetic(float(e), float(n), airport.field_elevation)
         alt = airport.field_elevation + max(aim - u, 0.0) * math.tan(approach.glide_slope)
@@ -138,7 +143,18 @@ def landing_mission(airport: Airport, runway: Runway, approach: ApproachProfile)
     return items
 
 
-LANDING_ITEM = 2      # the mission item the handover flies first
+LANDING_ITEM = len(FINAL_FIXES_M) + 1     # NAV_LAND's place in the landing mission
+
+
+def handover_item(runway: Runway, state: AircraftState) -> int:
+    """The item AUTO flies first at a handover: the first final fix at least
+    HANDOVER_LEAD_M ahead of the aircraft (from it, the landing line is the
+    centreline), or the landing itself when the aircraft is past them all."""
+    u, _ = runway.to_runway(state.east, state.north)
+    for seq, d in enumerate(FINAL_FIXES_M, 1):
+        if -d >= u + HANDOVER_LEAD_M:
+            return seq
+    return LANDING_ITEM
 
 
 @dataclass(frozen=True)

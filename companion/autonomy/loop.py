@@ -50,7 +50,7 @@ from ..aircraft import ApproachProfile
 from ..airport import Airport, Runway
 from ..link.mavlink import ML
 from ..types import Agent, AircraftState, GuidedTargets, MissionItem
-from .approach import LANDING_ITEM, landing_mission
+from .approach import handover_item, landing_mission
 from .pilot import ANNOUNCED_EVENTS, PlannerPilot
 from .records import decision_record, state_record, targets_record
 from .scene import build_scene
@@ -103,6 +103,8 @@ class Link(Protocol):
     def send_targets(self, targets: GuidedTargets) -> None: ...
     def set_mode(self, name: str) -> None: ...
     def set_current_item(self, seq: int) -> None: ...
+
+    def set_auto_airspeed(self, eas: float) -> None: ...
     def mission_current(self) -> int | None: ...
     def upload_mission(self, items: list[MissionItem]) -> None: ...
     def reconnect(self) -> None: ...
@@ -485,7 +487,7 @@ class CompanionLoop:
             t, own.position, self.link.wind(), self.runway.ident, nearest=None))
         self._pilot_events()
         if step.hand_over:
-            self._hand_over(t)
+            self._hand_over(t, own)
             return
         if self.link.mission_state == "failed":
             # lost on a bad link: again now, not on the short final where it is needed
@@ -541,9 +543,10 @@ class CompanionLoop:
         self._events_seen = len(events)
 
     # -- the landing ----------------------------------------------------------------------
-    def _hand_over(self, t: float) -> None:
-        """Short final: the landing item made current (and confirmed: AUTO from
-        any other item would fly back out to the approach fix), then AUTO."""
+    def _hand_over(self, t: float, own: AircraftState) -> None:
+        """Short final: the first final fix ahead made current (and confirmed:
+        AUTO from any other item would fly back out), then AUTO; in AUTO,
+        the item is checked again (MIS_RESTART = 1 starts the mission over)."""
         state = self.link.mission_state
         if state != "done":
             if state in (None, "failed"):
@@ -553,16 +556,23 @@ class CompanionLoop:
                 self.link.send_targets(self.last_targets)
             return
         self._go(State.LANDING, f"short final, runway {self.runway.ident}: AUTO landing")
-        self.handover = {"stage": "current", "since": t, "wall": self.clock()}
-        self.link.set_current_item(LANDING_ITEM)
+        item = handover_item(self.runway, own)
+        self.handover = {"stage": "current", "since": t, "wall": self.clock(), "item": item}
+        self.link.set_current_item(item)
 
     def _advance_handover(self, t: float) -> None:
         h, c = self.handover, self.link.commander
-        if h is None or h["stage"] != "current":
+        if h is None:
             return
+        if h["stage"] == "auto":
+            self._check_auto_item(t)
+            return
+        if h["stage"] != "current":
+            return
+        item = h["item"]
         ack = c.acks.get(ML.MAV_CMD_DO_SET_MISSION_CURRENT)
         answered = ack is not None and ack[1] >= h["wall"]
-        if self.link.mission_current() == LANDING_ITEM or (answered and ack[0] == ML.MAV_RESULT_ACCEPTED):
+        if self.link.mission_current() == item or (answered and ack[0] == ML.MAV_RESULT_ACCEPTED):
             h["stage"] = "auto"
             self._ask_mode("AUTO")
         elif answered and ack[0] != ML.MAV_RESULT_ACCEPTED:
@@ -572,9 +582,33 @@ class CompanionLoop:
             self._go_around(t, "the landing item could not be made current")
         else:
             if ML.MAV_CMD_DO_SET_MISSION_CURRENT not in c.pending:
-                self.link.set_current_item(LANDING_ITEM)  # its retries all lost: ask again while there is time
+                self.link.set_current_item(item)  # its retries all lost: ask again while there is time
             if self.last_targets is not None:
                 self.link.send_targets(self.last_targets)     # still GUIDED: keep flying the final
+
+    def _check_auto_item(self, t: float) -> None:
+        """In AUTO, the mission where the handover put it: with MIS_RESTART = 1
+        ArduPlane starts the mission over at item 1 on entering AUTO (the
+        fix 3 km out, behind the aircraft); made current again in AUTO, it
+        flies it at once."""
+        h = self.handover
+        current = self.link.mode == "AUTO" and self.link.mission_current()
+        if current is None or current is False:
+            return
+        if not h.get("speed"):
+            # the fixes at the approach speed (AUTO flies waypoints at AIRSPEED_CRUISE, and entering
+            # AUTO reset any earlier DO_CHANGE_SPEED); the landing's own approach stage then takes over
+            h["speed"] = True
+            self.link.set_auto_airspeed(self.approach.approach_speed)
+        if current >= h["item"]:
+            h["stage"] = "landing"
+            return
+        if ML.MAV_CMD_DO_SET_MISSION_CURRENT not in self.link.commander.pending:
+            if not h.get("restarted"):
+                h["restarted"] = True
+                self.emit({"type": "event", "t": t, "what": f"AUTO started at item {current}, not {h['item']} "
+                                                            "(MIS_RESTART = 1?): made current again"})
+            self.link.set_current_item(h["item"])
 
     @property
     def go_arounds(self) -> int:

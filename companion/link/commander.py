@@ -19,6 +19,7 @@ from typing import Callable
 
 from ..types import GuidedTargets, MissionItem
 from ..units import G, tas_to_eas
+from .altitude import AltitudeProfile
 from .mavlink import ML
 
 log = logging.getLogger(__name__)
@@ -74,7 +75,7 @@ class Commander:
     autopilot; `clock` is wall time (ACK timeouts are about the link)."""
 
     def __init__(self, mav, target_system: int, target_component: int, clock: Callable[[], float],
-                 ack_timeout_s: float = 1.0, retries: int = 2):
+                 ack_timeout_s: float = 1.0, retries: int = 2, altitude_lead_s: float = 6.0):
         self.mav = mav
         self.target = (target_system, target_component)
         self.clock = clock
@@ -88,6 +89,7 @@ class Commander:
         self.refused: dict[int, int] = {}   # GUIDED target command -> refusals since it was last accepted
         self.last_refusal: str | None = None
         self.queue: deque[tuple[int, tuple]] = deque()   # set-up commands, one at a time
+        self.altitude = AltitudeProfile(altitude_lead_s)
 
     # -- sending ------------------------------------------------------------------------
     def _issue(self, command: int, send: Callable[[], None]) -> None:
@@ -128,17 +130,22 @@ class Commander:
             if self.queue and self.queue[0][0] == command:
                 break
 
-    def send_targets(self, targets: GuidedTargets, home_alt: float, altitude: float | None = None) -> None:
-        """The three GUIDED targets (ArduPlane 43000-43002). The airspeed is
-        true; ArduPlane holds equivalent airspeed, so it goes out as EAS at
-        `altitude` (m MSL, the aircraft's now)."""
+    def send_targets(self, targets: GuidedTargets, home_alt: float, altitude: float | None = None,
+                     t: float = 0.0) -> None:
+        """The three GUIDED targets (ArduPlane 43000-43002) at vehicle time
+        `t`. The airspeed is true; ArduPlane holds equivalent airspeed, so it
+        goes out as EAS at `altitude` (m MSL, the aircraft's now). The climb
+        goes out as a moving altitude with rate 0 (companion.link.altitude)."""
         lim = self.limits
         eas = tas_to_eas(targets.airspeed, altitude) if altitude is not None else targets.airspeed
         airspeed = min(max(eas, lim.airspeed_min + 0.01), lim.airspeed_max - 0.01)
         self.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, ML.MAV_FRAME_GLOBAL,
                          ML.SPEED_TYPE_AIRSPEED, airspeed, 0.0)
+        z = self.altitude.target(t, targets.altitude, targets.climb_rate, altitude) - home_alt
+        if abs(z) < 0.01:                 # ArduPlane DENIES a relative altitude of exactly 0
+            z = 0.01
         self.command_int(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                         0.0, 0.0, targets.climb_rate, z=targets.altitude - home_alt)
+                         0.0, 0.0, 0.0, z=z)
         heading = math.degrees(targets.heading) % 360.0
         if heading >= 359.995:            # float32 must not round it up to 360 (DENIED)
             heading = 0.0
@@ -154,11 +161,19 @@ class Commander:
     def set_current_item(self, seq: int) -> None:
         self.command_long(ML.MAV_CMD_DO_SET_MISSION_CURRENT, seq)
 
+    def set_auto_airspeed(self, eas: float) -> None:
+        """DO_CHANGE_SPEED in AUTO: the mission's legs at this indicated
+        (equivalent) airspeed, as an aircraft file's approach speed is given,
+        until the next mode change (which resets it)."""
+        eas = min(max(eas, self.limits.airspeed_min + 0.01), self.limits.airspeed_max - 0.01)
+        self.command_long(ML.MAV_CMD_DO_CHANGE_SPEED, ML.SPEED_TYPE_AIRSPEED, eas, -1.0)
+
     def cancel(self) -> None:
         """Stop retrying GUIDED targets (the link is gone, the companion stands
         by, or it handed over); set-up requests and mode changes carry on."""
         for command in GUIDED_COMMANDS:
             self.pending.pop(command, None)
+        self.altitude.reset()
 
     @property
     def refusals_in_a_row(self) -> int:
@@ -214,13 +229,22 @@ MISSION_RETRIES = 4
 
 class MissionUpload:
     """The mission protocol's upload: MISSION_COUNT, the vehicle asks for each
-    item (MISSION_REQUEST_INT), then MISSION_ACK. Resent when the vehicle is
-    silent for `timeout_s`, abandoned after `retries`."""
+    item (MISSION_REQUEST or _INT), then MISSION_ACK. Resent when the vehicle
+    is silent for `timeout_s`, abandoned after `retries`.
+
+    Item altitudes (MSL in MissionItem) go out above `home_alt` in
+    GLOBAL_RELATIVE_ALT_INT: ArduPlane flares at LAND_FLARE_ALT above the
+    landing point as its own altitude has it, and an absolute landing
+    altitude would move the flare by the error of the GPS altitude home was
+    set with (home itself, item 0, stays absolute). Without a home yet,
+    absolute."""
 
     def __init__(self, mav, target_system: int, target_component: int, items: list[MissionItem],
                  clock: Callable[[], float], timeout_s: float = MISSION_TIMEOUT_S,
-                 retries: int = MISSION_RETRIES):
+                 retries: int = MISSION_RETRIES, home_alt: float | None = None):
         self.mav = mav
+        self.home_alt = home_alt
+        self.out_of_sequence = 0
         self.target = (target_system, target_component)
         self.items = items
         self.clock = clock
@@ -243,9 +267,13 @@ class MissionUpload:
             return
         it = self.items[seq]
         p = tuple(it.params) + (0.0,) * (4 - len(it.params))
-        self.mav.mission_item_int_send(*self.target, it.seq, ML.MAV_FRAME_GLOBAL_INT, it.command,
+        if seq == 0 or self.home_alt is None:
+            frame, alt = ML.MAV_FRAME_GLOBAL_INT, float(it.alt)
+        else:
+            frame, alt = ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, float(it.alt) - self.home_alt
+        self.mav.mission_item_int_send(*self.target, it.seq, frame, it.command,
                                        0, 1, *p[:4], int(round(it.lat * 1e7)), int(round(it.lon * 1e7)),
-                                       float(it.alt), ML.MAV_MISSION_TYPE_MISSION)
+                                       alt, ML.MAV_MISSION_TYPE_MISSION)
         self._last, self._tries = self.clock(), 1
 
     def on_ack(self, result: int) -> None:
@@ -253,6 +281,10 @@ class MissionUpload:
             return
         if result == ML.MAV_MISSION_ACCEPTED:
             self.state = "done"
+        elif result == ML.MAV_MISSION_INVALID_SEQUENCE:
+            # ArduPilot's answer to an item that came twice (a slow link's retry): the transfer
+            # stays open and it asks again for the one it needs; not a refusal
+            self.out_of_sequence += 1
         else:
             entry = ML.enums["MAV_MISSION_RESULT"].get(result)
             self._fail(f"the vehicle refused the mission: {entry.name if entry else result}")

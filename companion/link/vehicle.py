@@ -64,6 +64,7 @@ class LinkConfig:
     retries: int = 2
     tlog: Path | None = None
     signing_key: Path | None = None  # MAVLink 2 signing with this key file (companion.link.signing)
+    altitude_lead_s: float = 6.0     # how far ahead the moving altitude target leads a climb (link.altitude)
 
 
 class MavlinkVehicle:
@@ -127,7 +128,8 @@ class MavlinkVehicle:
             self.conn.mav.srcSystem = self.target[0]     # the id learned from the autopilot, kept
         if self.commander is None:
             ts, tc = self.target or (cfg.target_system or 1, ML.MAV_COMP_ID_AUTOPILOT1)
-            self.commander = Commander(self.conn.mav, ts, tc, self.clock, cfg.ack_timeout_s, cfg.retries)
+            self.commander = Commander(self.conn.mav, ts, tc, self.clock, cfg.ack_timeout_s, cfg.retries,
+                                       cfg.altitude_lead_s)
         else:                    # a reconnection keeps the counts, the limits and what is pending
             self.commander.mav = self.conn.mav
         if self.upload is not None:
@@ -281,11 +283,14 @@ class MavlinkVehicle:
         self.heartbeat_wall = self.clock()
         self.heartbeats += 1
         self.vehicle_type = int(msg.type)
+        before = self.mode
         if msg.type in PLANE_TYPES and msg.base_mode & ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self.mode = PLANE_MODE_NAMES.get(msg.custom_mode, f"MODE{msg.custom_mode}")
         else:
             self.mode = f"MODE{msg.custom_mode}"
         self.armed = bool(msg.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED)
+        if self.mode != before and self.commander is not None:
+            self.commander.altitude.reset()      # the autopilot cleared its targets (Mode::enter)
 
     def _clock(self, time_boot_ms: int) -> float:
         t = time_boot_ms / 1000.0
@@ -438,7 +443,7 @@ class MavlinkVehicle:
     def send_targets(self, targets: GuidedTargets) -> None:
         home = self.home_alt if self.home_alt is not None else 0.0
         alt = self.ownship.fix.alt if self.ownship.fix is not None else None
-        self.commander.send_targets(targets, home, alt)
+        self.commander.send_targets(targets, home, alt, self.vehicle_time or 0.0)
 
     def set_mode(self, name: str) -> None:
         self.commander.set_mode(PLANE_MODES[name])
@@ -446,13 +451,16 @@ class MavlinkVehicle:
     def set_current_item(self, seq: int) -> None:
         self.commander.set_current_item(seq)
 
+    def set_auto_airspeed(self, eas: float) -> None:
+        self.commander.set_auto_airspeed(eas)
+
     def upload_mission(self, items: list[MissionItem]) -> None:
         ts, tc = self.target or self.commander.target
         # a slow link's configured patience applies to the mission protocol too, never below its own
         cfg = self.config
         self.upload = MissionUpload(self.conn.mav, ts, tc, items, self.clock,
                                     timeout_s=max(MISSION_TIMEOUT_S, cfg.ack_timeout_s),
-                                    retries=max(MISSION_RETRIES, cfg.retries))
+                                    retries=max(MISSION_RETRIES, cfg.retries), home_alt=self.home_alt)
 
     @property
     def mission_state(self) -> str | None:

@@ -96,7 +96,7 @@ class ArduPlaneVehicle:
         self.harness: Harness | None = None
         self._adsb = AdsbReceiver(adsb, np.random.default_rng([seed, 246]))
         self._adsb_sent: dict[str, float] = {}
-        self._companion_url = companion_url
+        self.companion_url = companion_url
         self._sysid = sysid
         self._binary = binary
         self._out_dir = out_dir
@@ -110,6 +110,7 @@ class ArduPlaneVehicle:
         self._stopped = False
         self._held = False                # parked: stopped and disarmed, held at rest
         self.frame_wall_s = 0.0
+        self._last_controls = Controls()
 
     # -- the firmware ---------------------------------------------------------------------
     def _launch(self, mode: str, heading: float, arm: bool) -> None:
@@ -119,8 +120,8 @@ class ArduPlaneVehicle:
         serials[1] = f"udpclient:127.0.0.1:{self.harness.port}"
         if self.gate is not None:
             serials[0] = f"udpclient:127.0.0.1:{self.gate.firmware_port}"
-        elif self._companion_url:
-            serials[0] = firmware_device(self._companion_url)
+        elif self.companion_url:
+            serials[0] = firmware_device(self.companion_url)
         else:
             serials[0] = "none"              # nobody flies it over MAVLink: no TCP port to wait on
         serials[2] = "tcp:3"                 # SERIAL2: a ground station's TCP port 5763 + 10 I, never waited for
@@ -314,6 +315,11 @@ class ArduPlaneVehicle:
                 log.warning("%s crashed at t=%.1f s: %s", self.id, crash.t, crash.reason)
                 break
         self.frame_wall_s += time.monotonic() - wall0
+        if log.isEnabledFor(logging.DEBUG) and self._sample.wow:
+            c, s = self._last_controls, self._sample
+            log.debug("%s t=%.2f gs %.1f hdg %.1f r %.1f/s: ail %.2f elev %.2f rud %.2f thr %.2f brake %.2f",
+                      self.id, s.t, s.groundspeed, math.degrees(s.yaw) % 360, math.degrees(s.r), c.aileron,
+                      c.elevator, c.rudder, c.throttle, c.brake)
         self.harness.poll(self._fw_t - self._t0)
         self._state = None
         if self._stopped and not self.harness.armed:
@@ -351,7 +357,8 @@ class ArduPlaneVehicle:
             elif self._touchdown_t is not None:
                 brake = rollout_brake(s.groundspeed, s.t - self._touchdown_t, self.params.landing.brake_delay_s)
         # the nose wheel follows the pedals (a positive rudder command yaws left, a positive steer right)
-        return replace(c, brake=brake, steer=-c.rudder)
+        self._last_controls = replace(c, brake=brake, steer=-c.rudder)
+        return self._last_controls
 
     def _read(self) -> FdmSample:
         s = self.fdm.sample()

@@ -13,7 +13,7 @@ import math
 
 from companion import units
 from companion.airport import Airport
-from companion.autonomy.approach import LANDING_ITEM, landing_mission
+from companion.autonomy.approach import handover_item, landing_mission
 from companion.geo import wind_vector
 from companion.types import AircraftState
 
@@ -39,8 +39,9 @@ def fly_landing(airport: Airport, params: AircraftParams, runway: str, final_nm:
                       turbulence=Turbulence.named(turbulence, units.kt_to_mps(speed_kt)))
     v.start_air(AircraftState(0.0, float(e), float(n), alt, rw.heading, params.approach.approach_speed + 5.0),
                 wind_en=wind)
-    v.autopilot.set_mission(landing_mission(airport, rw, params.approach), current=LANDING_ITEM)
+    v.autopilot.set_mission(landing_mission(airport, rw, params.approach), current=handover_item(rw, v.state))
     v.autopilot.set_mode("AUTO", v.sample)
+    v.autopilot.airspeed_override = params.approach.approach_speed      # the fixes on the way, as a companion asks
     crossed_at = None                   # over the threshold: the runway is occupied from here
     while v.sample.t < timeout_s and not v.landed and v.crash is None:
         v.step(0.05, wind)

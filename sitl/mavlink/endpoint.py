@@ -62,7 +62,15 @@ MODES_FLOWN = ("GUIDED", "LOITER", "CIRCLE", "RTL", "AUTO")
 # commands whose x/y are a location: a COMMAND_LONG carries degrees, read as degE7 (ArduPilot >= 4.5)
 LOCATION_COMMANDS = (ML.MAV_CMD_DO_SET_HOME, ML.MAV_CMD_DO_SET_ROI_LOCATION, ML.MAV_CMD_DO_SET_ROI,
                      ML.MAV_CMD_DO_REPOSITION, 43003)
-VERSION = (4 << 24) | (6 << 16) | (2 << 8) | ML.FIRMWARE_VERSION_TYPE_OFFICIAL
+# the ArduPlane releases whose GUIDED altitude handling the endpoint copies (its AUTOPILOT_VERSION says which):
+# 4.5 honours 43001's climb rate; 4.6 and 4.7 re-anchor the demand at the current altitude every loop,
+# so a non-zero rate hardly moves the aircraft (ArduPilot issue #33846)
+FIRMWARES = {"4.5": (4, 5, 7), "4.6": (4, 6, 2)}
+
+
+def firmware_version(name: str) -> int:
+    major, minor, patch = FIRMWARES[name]
+    return (major << 24) | (minor << 16) | (patch << 8) | ML.FIRMWARE_VERSION_TYPE_OFFICIAL
 MAX_MESSAGES_PER_POLL = 2000
 ADSB_INTERVAL_S = 0.2                     # SRx_ADSB = 5: ADSB_VEHICLE messages a second, all targets together
 
@@ -73,6 +81,8 @@ class EndpointConfig:
     adsb: AdsbConfig = AdsbConfig()
     tlog: str | None = None              # path of the telemetry log, None = none
     signing_key: Path | None = None      # sign, and refuse unsigned or badly signed messages (as ArduPilot)
+    firmware: str = "4.6"                # the ArduPlane release copied (FIRMWARES)
+    mis_restart: int = 0                 # ArduPlane's MIS_RESTART: 1 = AUTO always starts the mission at item 1
 
 
 @dataclass
@@ -148,8 +158,11 @@ class VehicleEndpoint:
             "ADSB_ICAO_ID": [icao or icao_for(vehicle.id), 0, 0xFFFFFF, True],
             "AVD_ENABLE": [0, 0, 1, True],
             "SIM_GUIDED_WDOG": [config.watchdog_s, 0.0, 600.0, False],
+            "MIS_RESTART": [config.mis_restart, 0, 1, True],
         }
         self._home = (vehicle.airport.frame.lat0_deg, vehicle.airport.frame.lon0_deg, home_alt)
+        if vehicle.autopilot is not None:
+            vehicle.autopilot.mis_restart = config.mis_restart
         self._tlog = open(config.tlog, "wb") if config.tlog else None
         self.mav.send_callback = self._sent
         self.mav.send_callback_args, self.mav.send_callback_kwargs = (), {}
@@ -350,6 +363,7 @@ class VehicleEndpoint:
             return DENIED
         g = self._guided(peer)
         g.altitude, g.climb_rate = alt, rate
+        g.rate_reanchored = self.config.firmware != "4.5"
         return ACCEPTED
 
     def _cmd_GUIDED_CHANGE_HEADING(self, frame, p, peer) -> int:
@@ -549,6 +563,7 @@ class VehicleEndpoint:
                       loiter_radius=float(self.params["WP_LOITER_RAD"][0]),
                       rtl_altitude_agl=float(self.params["RTL_ALTITUDE"][0]))
         ap.p = replace(ap.p, limits=lim)
+        ap.mis_restart = int(self.params["MIS_RESTART"][0])
 
     # -- missions ----------------------------------------------------------------------
     def _on_MISSION_COUNT(self, msg, peer) -> None:
@@ -745,7 +760,7 @@ class VehicleEndpoint:
             caps = (ML.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | ML.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                     | ML.MAV_PROTOCOL_CAPABILITY_MISSION_INT | ML.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                     | ML.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
-            mav.autopilot_version_send(caps, VERSION, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8,
+            mav.autopilot_version_send(caps, firmware_version(self.config.firmware), 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8,
                                        0x1209, 0x5740, 0x5175000 + self.sysid, [0] * 18)
         elif mid == ML.MAVLINK_MSG_ID_HEARTBEAT:
             self._send_heartbeat()

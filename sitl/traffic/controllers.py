@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 from companion.airport import Runway
-from companion.autonomy.approach import LANDING_ITEM, landing_mission, short_final
+from companion.autonomy.approach import handover_item, landing_mission, short_final
 from companion.autonomy.pilot import PlannerPilot
 from companion.types import AircraftState, GuidedTargets
 
@@ -51,6 +51,16 @@ class MavlinkControlled:
         return None
 
 
+class ArduPlaneControlled(MavlinkControlled):
+    """Flown by the ArduPlane firmware (its companion commands it over the
+    firmware's MAVLink); each tick its ADS-B receiver hears the other
+    aircraft and passes what it heard to the firmware."""
+
+    def update(self, t, own, view):
+        self.vehicle.hear(t, view.world)
+        return super().update(t, own, view)
+
+
 class TrafficController:
     """An in-process pilot (pattern pilot or planner) flying a JSBSim aircraft
     in GUIDED. It hands over to the autopilot's AUTO landing on a short final
@@ -75,8 +85,9 @@ class TrafficController:
         if not self.landing:
             v = self.vehicle
             v.autopilot.set_mission(landing_mission(v.airport, self.runway, v.params.approach),
-                                    current=LANDING_ITEM)
+                                    current=handover_item(self.runway, v.state))
             v.autopilot.set_mode("AUTO", v.sample)
+            v.autopilot.airspeed_override = v.params.approach.approach_speed     # the fixes on the way
             self.landing = True
 
     def update(self, t: float, own: AircraftState, view) -> GuidedTargets | None:

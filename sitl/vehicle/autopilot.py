@@ -89,6 +89,7 @@ class GuidedState:
     airspeed_accel: float = 0.0            # m/s/s, 0 = at once
     altitude: float | None = None          # m MSL
     climb_rate: float = 0.0                # m/s magnitude, 0 = the aircraft's maximum
+    rate_reanchored: bool = False          # ArduPlane 4.6+'s 43001: the ramp restarts at the aircraft every loop
     heading: float | None = None           # rad
     heading_type: int = HEADING_COURSE
     lateral_accel: float = 0.0             # m/s^2, 0 = the roll limit
@@ -111,6 +112,10 @@ class Navigation:
     center: tuple[float, float] = (0.0, 0.0)      # loiter centre (local)
     altitude: float = 0.0                          # m MSL held when nothing else says
     mission_index: int = 1
+    # ArduPlane's next_wp_crosstrack: a leg flown after a waypoint starts at that waypoint; the first leg
+    # after AUTO is entered or an item is made current starts where the aircraft is (Plane::set_next_WP)
+    from_waypoint: bool = False
+    leg_start: tuple | None = None                 # (east, north, alt MSL) where the leg to the item began
     landing: LandingState | None = None
     events: list = field(default_factory=list)
 
@@ -128,6 +133,7 @@ class GuidedAutopilot:
         self.guided = GuidedState()
         self.mission: list[MissionItem] = []
         self.start_index = 1
+        self.mis_restart = 0               # ArduPlane's MIS_RESTART: 1 = AUTO always starts at item 1
         self.airspeed_override: float | None = None    # DO_CHANGE_SPEED, until a mode change
         self._speed_target = sample.cas
         g = params.gains
@@ -165,7 +171,7 @@ class GuidedAutopilot:
             self.nav.center = self.local_of(self.home[0], self.home[1])
             self.nav.altitude = self.home[2] + self.p.limits.rtl_altitude_agl
         if mode == "AUTO":
-            self.nav.mission_index = self.start_index
+            self.nav.mission_index = 1 if self.mis_restart == 1 else self.start_index
         self.nav.events.append((s.t, f"mode {mode}"))
 
     def mission_has_items(self) -> bool:
@@ -178,13 +184,18 @@ class GuidedAutopilot:
         if self.nav.mode == "AUTO":
             self.nav.mission_index = current
             self.nav.landing = None
+            self.nav.from_waypoint = False
+            self.nav.leg_start = None
 
     def set_current(self, index: int) -> None:
-        """MISSION_SET_CURRENT: the item AUTO flies next (now, if in AUTO)."""
+        """MISSION_SET_CURRENT: the item AUTO flies next (now, if in AUTO),
+        from where the aircraft is."""
         self.start_index = index
         if self.nav.mode == "AUTO":
             self.nav.mission_index = index
             self.nav.landing = None
+            self.nav.from_waypoint = False
+            self.nav.leg_start = None
 
     def guide_to(self, east: float, north: float, altitude: float, t: float) -> None:
         """A guided waypoint (a ground station's fly-to): in GUIDED, fly to the
@@ -233,6 +244,10 @@ class GuidedAutopilot:
             if g.altitude is not None:
                 altitude = g.altitude
                 climb_rate = g.climb_rate if g.climb_rate > 0 else lim.max_climb
+                if g.rate_reanchored and g.climb_rate > 0:
+                    # ModeGuided::update_target_altitude (4.6+): the demand is the aircraft's own altitude
+                    # +- rate x dt, so the capture sees centimetres of error and hardly climbs
+                    altitude = clip(g.altitude, s.alt - g.climb_rate * dt, s.alt + g.climb_rate * dt)
             if g.heading is not None:
                 track, use_course = g.heading, g.heading_type == HEADING_COURSE
                 if g.lateral_accel > 0:
@@ -263,9 +278,18 @@ class GuidedAutopilot:
             if item.command == NAV_WAYPOINT:
                 if math.dist(pos, target) < WAYPOINT_RADIUS:
                     nav.mission_index += 1
+                    nav.from_waypoint = True
+                    nav.leg_start = (*target, item.alt)
                     nav.events.append((s.t, f"waypoint {item.seq} reached"))
                     continue
-                return self._fly(s, dt, self.airspeed_override or lim.airspeed_cruise, item.alt,
+                if nav.leg_start is None:
+                    nav.leg_start = (*pos, s.alt)
+                # ArduPlane's glide between waypoints (set_target_altitude_proportion): the height
+                # demand slopes from the leg's start to the waypoint's altitude with the distance flown
+                e0, n0, alt0 = nav.leg_start
+                leg = max(math.dist((e0, n0), target), 1.0)
+                done = clip(1.0 - math.dist(pos, target) / leg, 0.0, 1.0)
+                return self._fly(s, dt, self.airspeed_override or lim.airspeed_cruise, alt0 + (item.alt - alt0) * done,
                                  lim.max_climb, self._course_to(pos, target), True, lim.roll_limit, 0.0)
             nav.mission_index += 1                 # items we do not fly are skipped
         last = self.mission[-1] if self.mission else None   # mission over: circle its end
@@ -275,10 +299,14 @@ class GuidedAutopilot:
                          self._loiter_course(pos, centre, lim.loiter_radius), True, lim.roll_limit, 0.0)
 
     def _begin_landing(self, pos, item: MissionItem, index: int) -> LandingState:
+        """The landing line, as ArduPlane draws it (AP_Landing_Slope: from
+        prev_WP_loc to the landing point): from the waypoint before it when
+        the mission got here by itself, from where the aircraft is when the
+        landing item was made current."""
         point = self.local_of(item.lat, item.lon)
         start = pos
         prev = self.mission[index - 1] if index > 1 else None
-        if prev is not None and prev.command == NAV_WAYPOINT:
+        if prev is not None and prev.command == NAV_WAYPOINT and self.nav.from_waypoint:
             start = self.local_of(prev.lat, prev.lon)
         course = math.atan2(point[0] - start[0], point[1] - start[1]) % (2 * math.pi)
         return LandingState(start, point, item.alt, course)
