@@ -168,7 +168,7 @@ class FirmwareProcess:
         lines = [ln.strip() for ln in list(self.tail) if ln.strip()]
         return " | ".join(lines[-n:]) or "no output"
 
-    def stop(self, timeout: float = 5.0) -> None:
+    def stop(self, timeout: float = 1.0) -> None:
         """SIGTERM, then SIGKILL; the process is gone when this returns."""
         if self.proc.poll() is None:
             try:

@@ -90,20 +90,19 @@ def ned_from_home(lat: float, lon: float, alt: float, home: tuple[float, float, 
     return north, east, alt0 - alt
 
 
-def _vec(v) -> str:
-    # SIM_JSON.cpp reads vectors with sscanf("[%f, %f, %f]"): comma and space, no space after the colon
-    return "[" + ", ".join(repr(float(x)) for x in v) + "]"
+# SIM_JSON.cpp reads vectors with sscanf("[%f, %f, %f]"): comma and space, no space after a colon
+_STATE = ('\n{"timestamp":%.6f,"imu":{"gyro":[%.9g, %.9g, %.9g],"accel_body":[%.9g, %.9g, %.9g]},'
+          '"position":[%.4f, %.4f, %.4f],"attitude":[%.9g, %.9g, %.9g],"velocity":[%.9g, %.9g, %.9g],'
+          '"airspeed":%.9g}\n')
 
 
 def state_message(t: float, gyro, accel_body, position_ned, euler, velocity_ned, airspeed: float) -> bytes:
     """The JSON line the firmware expects: body rates (rad/s), specific force
-    in the body frame (m/s^2, an accelerometer's reading), NED position and
-    velocity, roll/pitch/yaw (rad) and the airspeed its pitot sees (true
-    airspeed: the SITL's sensor model converts it to the indicated one)."""
-    text = (f'{{"timestamp":{t!r},"imu":{{"gyro":{_vec(gyro)},"accel_body":{_vec(accel_body)}}},'
-            f'"position":{_vec(position_ned)},"attitude":{_vec(euler)},"velocity":{_vec(velocity_ned)},'
-            f'"airspeed":{float(airspeed)!r}}}')
-    return ("\n" + text + "\n").encode()
+    in the body frame (m/s^2, an accelerometer's reading), NED position (m,
+    to 0.1 mm) and velocity, roll/pitch/yaw (rad) and the airspeed its pitot
+    sees (true airspeed: the SITL's sensor model converts it to the
+    indicated one)."""
+    return (_STATE % (t, *gyro, *accel_body, *position_ned, *euler, *velocity_ned, airspeed)).encode()
 
 
 class PhysicsLink:

@@ -111,6 +111,11 @@ class ArduPlaneVehicle:
         self._held = False                # parked: stopped and disarmed, held at rest
         self.frame_wall_s = 0.0
         self._last_controls = Controls()
+        # FDM steps per physics frame (the firmware's IMU rate is the frame rate, above its 50-Hz loop)
+        self.steps = max(1, round(params.rate_hz / settings.physics_rate_hz))
+        pm = self.fdm.fdm.get_property_manager()
+        self._nodes = [pm.get_node(n) for n in _MESSAGE_PROPERTIES]
+        self._nz = pm.get_node("accelerations/Nz")
 
     # -- the firmware ---------------------------------------------------------------------
     def _launch(self, mode: str, heading: float, arm: bool) -> None:
@@ -172,7 +177,8 @@ class ArduPlaneVehicle:
         """Frames until the set-up is done and `boot_s` has passed; the
         synthetic flight ends at the trim state when both have."""
         st = self.settings
-        dt = self.fdm.dt
+        dt = self.steps * self.fdm.dt
+        every = max(1, round(0.1 / dt))              # the set-up looked at ten times a second
         wall0 = time.monotonic()
         frames = 0
         vel = (trim.vn, trim.ve, trim.vd) if moving else (0.0, 0.0, 0.0)
@@ -188,7 +194,7 @@ class ArduPlaneVehicle:
             ned = ned_from_home(lat, lon, trim.alt - vel[2] * -left, self.home)
             self._answer(state_message(self._fw_t, (0.0, 0.0, 0.0), accel, ned, (trim.roll, trim.pitch, trim.yaw),
                                        vel, trim.tas if moving else 0.0))
-            if frames % 12 == 0:                 # ten times a second of firmware time
+            if frames % every == 0:
                 if self.harness.advance(self._fw_t) and ready_at is None:
                     ready_at = self._fw_t
                     log.info("%s: firmware ready at %.1f s (%.1f s wall)", self.id, ready_at,
@@ -281,39 +287,43 @@ class ArduPlaneVehicle:
             del self._adsb_sent[ident]
 
     def step(self, dt: float, wind_en=(0.0, 0.0)) -> None:
-        """`dt` of world time: one physics frame per FDM step, each answered
-        to the firmware."""
+        """`dt` of world time: a physics frame every `steps` FDM steps
+        (the aircraft file's physics_rate_hz), each answered to the firmware."""
         if self.crash is not None:
             self._idle_frames(dt)
             return
-        f, mon = self.fdm, self.monitor
+        f, mon, steps = self.fdm, self.monitor, self.steps
         f.set_wind(wind_en)
-        n = max(1, round(dt / f.dt))
+        frame_dt = steps * f.dt
         wall0 = time.monotonic()
-        for _ in range(n):
+        fresh = False
+        for _ in range(max(1, round(dt / frame_dt))):
             frame = self._frame_in()
             if self._held:
-                self._fw_t += f.dt
-                self._sample = replace(self._sample, t=self._fw_t - self._t0)
-                self._answer(self._message())
+                self._fw_t += frame_dt
+                self._answer(self._message(at_rest=True))
                 continue
             f.set_controls(self._controls(frame.pwm))
-            f.run()
-            self._fw_t += f.dt
-            near = f.agl_ft_node.get_double_value() * _FPS < NEAR_GROUND_M
-            s = self._read()
-            self._sample = s
+            for _ in range(steps):
+                f.run()
+            self._fw_t += frame_dt
             self._answer(self._message())
-            if near:
+            # the ground judge sees every frame near the ground, the load factor everywhere
+            if f.agl_ft_node.get_double_value() * _FPS < NEAR_GROUND_M:
+                s = self._sample = self._read()
+                fresh = True
                 e, nn, _ = self.airport.frame.to_local(s.lat, s.lon, s.alt)
                 crash = mon.update(s, float(e), float(nn))
                 self._ground_phase(s)
             else:
-                crash = mon.update_load(s.nz, s.t)
+                fresh = False
+                crash = mon.update_load(self._nz.get_double_value(), self._fw_t - self._t0)
             if crash is not None:
                 self.crash = crash
                 log.warning("%s crashed at t=%.1f s: %s", self.id, crash.t, crash.reason)
                 break
+        if not fresh or self._held:
+            self._sample = self._read() if not self._held else replace(self._sample, t=self._fw_t - self._t0)
         self.frame_wall_s += time.monotonic() - wall0
         if log.isEnabledFor(logging.DEBUG) and self._sample.wow:
             c, s = self._last_controls, self._sample
@@ -327,9 +337,10 @@ class ArduPlaneVehicle:
 
     def _idle_frames(self, dt: float) -> None:
         """A wreck: the firmware is still answered, at rest where it ended."""
-        for _ in range(max(1, round(dt / self.fdm.dt))):
+        frame_dt = self.steps * self.fdm.dt
+        for _ in range(max(1, round(dt / frame_dt))):
             self._frame_in()
-            self._fw_t += self.fdm.dt
+            self._fw_t += frame_dt
             self._answer(self._message(at_rest=True))
         self.harness.poll(self._fw_t - self._t0)
 
@@ -365,16 +376,25 @@ class ArduPlaneVehicle:
         return replace(s, t=self._fw_t - self._t0)
 
     def _message(self, at_rest: bool = False) -> bytes:
-        f = self.fdm.fdm
-        s = self._sample
-        ned = ned_from_home(s.lat, s.lon, s.alt, self.home)
+        """The state after this frame, read straight off the model's
+        properties (every frame: no FdmSample built)."""
+        (p, q, r, ax, ay, az, lat, lon, alt, roll, pitch, yaw, vn, ve, vd, vt) = \
+            [node.get_double_value() for node in self._nodes]
+        n, e, d = ned_from_home(lat, lon, alt, self.home)
         if at_rest or self._held:
-            return state_message(self._fw_t, (0.0, 0.0, 0.0), _level_accel(s.roll, s.pitch), ned,
+            s = self._sample
+            return state_message(self._fw_t, (0.0, 0.0, 0.0), _level_accel(s.roll, s.pitch), (n, e, d),
                                  (s.roll, s.pitch, s.yaw), (0.0, 0.0, 0.0), 0.0)
-        accel = (f["accelerations/a-pilot-x-ft_sec2"] * _FPS, f["accelerations/a-pilot-y-ft_sec2"] * _FPS,
-                 f["accelerations/a-pilot-z-ft_sec2"] * _FPS)
-        return state_message(self._fw_t, (s.p, s.q, s.r), accel, ned, (s.roll, s.pitch, s.yaw),
-                             (s.vn, s.ve, s.vd), s.tas)
+        return state_message(self._fw_t, (p, q, r), (ax * _FPS, ay * _FPS, az * _FPS), (n, e, d),
+                             (roll, pitch, yaw), (vn * _FPS, ve * _FPS, vd * _FPS), vt * _FPS)
+
+
+_MESSAGE_PROPERTIES = ("velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec",
+                       "accelerations/a-pilot-x-ft_sec2", "accelerations/a-pilot-y-ft_sec2",
+                       "accelerations/a-pilot-z-ft_sec2", "position/lat-geod-deg", "position/long-gc-deg",
+                       "position/h-sl-meters", "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
+                       "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
+                       "velocities/vt-fps")
 
 
 def _level_accel(roll: float, pitch: float) -> tuple[float, float, float]:

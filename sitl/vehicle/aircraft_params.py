@@ -74,6 +74,7 @@ class ArduPlaneSettings:
     ready_within_s: float          # firmware s: the EKF ready and the set-up done by then
     frame_timeout_s: float         # wall s without a servo frame: the firmware has hung
     first_frame_timeout_s: float   # wall s for its first one (it starts up)
+    physics_rate_hz: float = 60.0  # physics frames a second (the firmware's IMU rate), FDM steps grouped
 
 
 @dataclass(frozen=True)
@@ -168,6 +169,7 @@ def _arduplane(a, path: Path) -> ArduPlaneSettings | None:
                             a.number("heartbeat_within_s", 20.0, min=1.0, max=600.0),
                             a.number("ready_within_s", 120.0, min=5.0, max=1800.0),
                             a.number("frame_timeout_s", 10.0, min=0.5, max=600.0),
-                            a.number("first_frame_timeout_s", 30.0, min=1.0, max=600.0))
+                            a.number("first_frame_timeout_s", 30.0, min=1.0, max=600.0),
+                            a.number("physics_rate_hz", 60.0, min=50.0, max=1200.0))
     a.done()
     return out
