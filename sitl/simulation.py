@@ -101,7 +101,7 @@ class Simulation:
                 binary=find_binary(spec.autopilot_path), companion_url=spec.url,
                 lockstep=self.clock.lockstep and spec.lockstep, lockstep_timeout_s=self.clock.lockstep_timeout_s,
                 connect_timeout_s=self.clock.connect_timeout_s, adsb=sc.adsb, sysid=spec.sysid, out_dir=self.out,
-                icao=spec.icao)
+                icao=spec.icao, watchdog_s=sc.watchdog_s)
         else:
             vehicle = JSBSimVehicle(spec.id, sc.aircraft_params, ap, seed=seed, turbulence=turb)
         self._vehicles.append(vehicle)

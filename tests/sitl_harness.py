@@ -168,6 +168,11 @@ class Client:
     def set_mode(self, mode: int) -> int:
         return self.command_long(ML.MAV_CMD_DO_SET_MODE, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
 
+    def set_param(self, name: str, value: float) -> float:
+        """PARAM_SET; the value the vehicle answers with."""
+        self.conn.mav.param_set_send(1, 1, name.encode(), float(value), ML.MAV_PARAM_TYPE_REAL32)
+        return self.wait("PARAM_VALUE", lambda m: m.param_id == name).param_value
+
     def position(self):
         m = self.wait("GLOBAL_POSITION_INT")
         return m

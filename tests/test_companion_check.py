@@ -5,7 +5,6 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from companion.link.mavlink import ML
 from sitl_harness import ROOT, Client, free_udp_port, scenario_file, start_sitl, stop_sitl
 
 
@@ -34,7 +33,8 @@ def test_check_passes_against_the_sitl_and_names_adsb_off(tmp_path):
         assert ok.returncode == 0, ok.stdout + ok.stderr
         rows = lines_of(ok.stdout)
         for item in ("link", "system id", "vehicle", "position", "vehicle clock", "wind", "ADS-B",
-                     "stream requests"):
+                     "stream requests", "GUIDED targets", "MIS_RESTART", "airspeed sensor", "FLTMODE_GCSBLOCK",
+                     "TECS_LAND_ARSPD", "companion watchdog", "own address"):
             assert rows.get(item) == "PASS", (item, ok.stdout)
         assert rows["AVD_ENABLE"] == "WARN", "the SITL's ADS-B avoidance is off: no backstop, said so"
         assert "check: passed" in ok.stdout
@@ -42,8 +42,9 @@ def test_check_passes_against_the_sitl_and_names_adsb_off(tmp_path):
         gcs = Client(f"udpin:127.0.0.1:{port}", sysid=255, compid=190)      # a ground station
         try:
             gcs.pump(1.0)
-            gcs.conn.mav.param_set_send(1, 1, b"ADSB_TYPE", 0.0, ML.MAV_PARAM_TYPE_INT32)
-            gcs.wait("PARAM_VALUE", lambda m: m.param_id.rstrip("\x00") == "ADSB_TYPE" and m.param_value == 0)
+            for name, value in (("ADSB_TYPE", 0), ("MIS_RESTART", 1), ("ARSPD_USE", 0),
+                                ("FLTMODE_GCSBLOCK", 1 << 13), ("CWD_ENABLE", 0)):
+                assert gcs.set_param(name, value) == value
         finally:
             gcs.close()
         off = run_check(port)
@@ -53,7 +54,12 @@ def test_check_passes_against_the_sitl_and_names_adsb_off(tmp_path):
     rows = lines_of(off.stdout)
     assert rows["ADS-B"] == "FAIL" and "ADSB_TYPE = 0" in off.stdout, off.stdout
     assert rows["link"] == "PASS" and rows["position"] == "PASS"
-    assert "check: FAILED (1 failed" in off.stdout
+    # each says what to set
+    assert rows["airspeed sensor"] == "FAIL" and "ARSPD_USE = 1" in off.stdout
+    assert rows["FLTMODE_GCSBLOCK"] == "FAIL" and "blocks GUIDED" in off.stdout and "clear bit 13" in off.stdout
+    assert rows["MIS_RESTART"] == "WARN" and "set MIS_RESTART = 0" in off.stdout
+    assert rows["companion watchdog"] == "WARN" and "CWD_ENABLE = 0" in off.stdout
+    assert "check: FAILED (3 failed" in off.stdout
 
 
 def test_check_with_nothing_on_the_link_fails_clearly():

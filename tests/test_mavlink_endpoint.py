@@ -127,7 +127,7 @@ def test_streams_adsb_params_ftp_and_requests(tmp_path):
         c.conn.mav.param_request_list_send(1, 1)
         c.pump(1.0)
         names = {m.param_id for m in c.all if m.get_type() == "PARAM_VALUE"}
-        assert {"AIRSPEED_MIN", "AIRSPEED_MAX", "ARMING_CHECK", "SIM_GUIDED_WDOG"} <= names
+        assert {"AIRSPEED_MIN", "AIRSPEED_MAX", "ARMING_CHECK", "CWD_ENABLE", "CWD_TIMEOUT", "CWD_ACTION"} <= names
         c.conn.mav.param_set_send(1, 1, b"AIRSPEED_MAX", 35.0, ML.MAV_PARAM_TYPE_REAL32)
         c.wait("PARAM_VALUE", lambda m: m.param_id == "AIRSPEED_MAX" and m.param_value == 35.0)
         assert c.command_int(43000, 0, 0, 40.0, 0) == ML.MAV_RESULT_DENIED     # now above max
@@ -146,6 +146,8 @@ def test_streams_adsb_params_ftp_and_requests(tmp_path):
 
 @pytest.mark.slow
 def test_watchdog_takes_a_silent_companion_to_loiter(tmp_path):
+    """The same rule and parameters as params/ardupilot/companion_watchdog.lua
+    on ArduPlane: CWD_TIMEOUT s in GUIDED without the companion's heartbeat."""
     c, proc = run(tmp_path, speed="4", extra="[mavlink]\nwatchdog_s = 2")
     try:
         assert c.command_int(43002, 0, 1, 90.0, 3.0) == ML.MAV_RESULT_ACCEPTED   # we command it
@@ -153,8 +155,25 @@ def test_watchdog_takes_a_silent_companion_to_loiter(tmp_path):
         assert c.latest["HEARTBEAT"].custom_mode == PLANE_MODES["GUIDED"]
         c.pump(6.0, heartbeat=False)                                            # silence
         c.wait("HEARTBEAT", lambda m: m.custom_mode == PLANE_MODES["LOITER"], timeout=10)
-        st = c.wait("STATUSTEXT")
-        assert "Companion lost" in st.text
+        st = c.wait("STATUSTEXT", lambda m: "CWD" in m.text)
+        assert "companion lost" in st.text and "mode 12" in st.text
+        # with the action set to RTL, GUIDED entered again and no companion heard from then on: RTL
+        assert c.set_param("CWD_ACTION", PLANE_MODES["RTL"]) == PLANE_MODES["RTL"]
+        assert c.set_mode(PLANE_MODES["GUIDED"]) == ML.MAV_RESULT_ACCEPTED
+        c.pump(6.0, heartbeat=False)
+        assert c.latest["HEARTBEAT"].custom_mode == PLANE_MODES["RTL"]
+    finally:
+        c.close()
+        stop_sitl(proc)
+
+
+@pytest.mark.slow
+def test_heartbeats_of_another_component_do_not_keep_the_watchdog_quiet(tmp_path):
+    c, proc = run(tmp_path, speed="4", extra="[mavlink]\nwatchdog_s = 2")
+    try:
+        assert c.set_param("CWD_COMPID", 150) == 150    # it watches for component 150: ours (191) do not count
+        c.pump(5.0)
+        c.wait("HEARTBEAT", lambda m: m.custom_mode == PLANE_MODES["LOITER"], timeout=10)
     finally:
         c.close()
         stop_sitl(proc)

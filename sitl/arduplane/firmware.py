@@ -77,9 +77,10 @@ def _port_free(kind: int, port: int) -> bool:
     return True
 
 
-def free_instance(start: int = 1, stop: int = 400) -> int:
+def free_instance(start: int = 1, stop: int = 250) -> int:
     """An instance number (-I) whose fixed ports are free now, so that
-    several firmwares (and test workers) run side by side."""
+    several firmwares (and test workers) run side by side. The firmware keeps
+    its instance in a byte: at most 255."""
     base = start + (os.getpid() * 7) % (stop - start)
     for k in range(stop - start):
         i = start + (base - start + k) % (stop - start)

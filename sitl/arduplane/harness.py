@@ -28,7 +28,7 @@ ADSB_FLAGS = (ML.ADSB_FLAGS_VALID_COORDS | ML.ADSB_FLAGS_VALID_ALTITUDE | ML.ADS
 
 class Harness:
     def __init__(self, sysid: int, home: tuple[float, float, float], mode: str, heartbeat_within_s: float,
-                 ready_within_s: float, arm: bool = True):
+                 ready_within_s: float, arm: bool = True, params: dict[str, float] | None = None):
         if mode not in PLANE_MODES:
             raise ArduPlaneError(f"unknown ArduPlane mode {mode!r}")
         self.conn = connect("udpin:127.0.0.1:0", sysid, ML.MAV_COMP_ID_ADSB)
@@ -36,6 +36,7 @@ class Harness:
         self.home = home                        # lat, lon, alt MSL the firmware's home is set to
         self.start_mode = mode
         self.arm = arm
+        self.set_up_params = dict(params or {})    # set (and read back) before the hand-over
         self.heartbeat_within_s = heartbeat_within_s
         self.ready_within_s = ready_within_s
         self.mode: str | None = None
@@ -47,7 +48,7 @@ class Harness:
         self.gps_fix = 0
         self.home_alt: float | None = None
         self.mission_current: int | None = None
-        self.step = "heartbeat"                 # heartbeat, ekf, arm, home, mode, ready
+        self.step = "heartbeat"                 # heartbeat, ekf, arm, home, params, set, mode, ready
         self._sent_at = -math.inf
         self._acked: dict[int, int] = {}
         self.injected = 0
@@ -125,7 +126,16 @@ class Harness:
             if self._done(ML.MAV_CMD_DO_SET_HOME, lambda: self.conn.mav.command_int_send(
                     self.sysid, ML.MAV_COMP_ID_AUTOPILOT1, ML.MAV_FRAME_GLOBAL, ML.MAV_CMD_DO_SET_HOME, 0, 0,
                     0, 0, 0, 0, int(round(lat * 1e7)), int(round(lon * 1e7)), alt)):
-                self.step = "mode"
+                self.step = "params"
+        elif self.step == "params":
+            # a script's parameters exist once it has started: set each until it reads back
+            wrong = {k: v for k, v in self.set_up_params.items() if self.params.get(k) != v}
+            if not wrong:
+                self.step = "set"
+            elif now - self._sent_at >= RESEND_S:
+                for name, value in wrong.items():
+                    self.set_param(name, value)
+                self._sent_at = now
         elif self.step == "mode":
             if self._done(ML.MAV_CMD_DO_SET_MODE, lambda: self._command(
                     ML.MAV_CMD_DO_SET_MODE, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -143,6 +153,13 @@ class Harness:
     def set_param(self, name: str, value: float) -> None:
         self.conn.mav.param_set_send(self.sysid, ML.MAV_COMP_ID_AUTOPILOT1, name.encode(), float(value),
                                      ML.MAV_PARAM_TYPE_REAL32)
+
+    def enter_start_mode(self, now: float) -> None:
+        """The last step of the set-up: the scenario's mode."""
+        if self.step == "set":
+            self.step = "mode"
+            self._sent_at = -math.inf
+            self.advance(now)
 
     def _command(self, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import math
+import shutil
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -44,6 +45,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 NEAR_GROUND_M = 15.0
+WATCHDOG_SCRIPT = "companion_watchdog.lua"     # its CWD_ parameters follow the scenario's watchdog_s
 IDLE_THROTTLE = 0.05          # at or below: the pilot's feet may brake
 _FPS = 0.3048
 
@@ -78,7 +80,7 @@ class ArduPlaneVehicle:
                  turbulence: Turbulence = Turbulence(), *, settings: ArduPlaneSettings, binary: Path,
                  companion_url: str | None, lockstep: bool, lockstep_timeout_s: float = 10.0,
                  connect_timeout_s: float = 30.0, adsb: AdsbConfig = AdsbConfig(), sysid: int = 1,
-                 out_dir: Path | None = None, icao: int | None = None):
+                 out_dir: Path | None = None, icao: int | None = None, watchdog_s: float | None = None):
         self.id = ident
         self.params = params
         self.airport = airport
@@ -97,6 +99,7 @@ class ArduPlaneVehicle:
         self._adsb = AdsbReceiver(adsb, np.random.default_rng([seed, 246]))
         self._adsb_sent: dict[str, float] = {}
         self.companion_url = companion_url
+        self.watchdog_s = watchdog_s          # the Lua watchdog's CWD_TIMEOUT (0: off), None: its own
         self._sysid = sysid
         self._binary = binary
         self._out_dir = out_dir
@@ -121,7 +124,13 @@ class ArduPlaneVehicle:
     def _launch(self, mode: str, heading: float, arm: bool) -> None:
         st = self.settings
         serials = {1: None}
-        self.harness = Harness(self._sysid, self.home, mode, st.heartbeat_within_s, st.ready_within_s, arm=arm)
+        # the aircraft's own address (its transponder's), and the watchdog as the scenario sets it
+        setup = {"ADSB_ICAO_ID": float(self.icao)}
+        if st.scripts and self.watchdog_s is not None and any(p.name == WATCHDOG_SCRIPT for p in st.scripts):
+            setup.update({"CWD_ENABLE": 1.0, "CWD_TIMEOUT": self.watchdog_s} if self.watchdog_s > 0
+                         else {"CWD_ENABLE": 0.0})
+        self.harness = Harness(self._sysid, self.home, mode, st.heartbeat_within_s, st.ready_within_s, arm=arm,
+                               params=setup)
         serials[1] = f"udpclient:127.0.0.1:{self.harness.port}"
         if self.gate is not None:
             serials[0] = f"udpclient:127.0.0.1:{self.gate.firmware_port}"
@@ -135,6 +144,10 @@ class ArduPlaneVehicle:
                         self.physics.port, serials, self._sysid, instance=instance)
         self.instance = instance
         folder = scratch_folder(self._out_dir, f"{self.id}-arduplane")
+        if st.scripts:                       # the firmware runs the Lua scripts in its scripts/ folder
+            (folder / "scripts").mkdir()
+            for script in st.scripts:
+                shutil.copyfile(script, folder / "scripts" / script.name)
         self.process = FirmwareProcess(launch, folder)
 
     def ground_station_port(self) -> int:
@@ -152,13 +165,14 @@ class ArduPlaneVehicle:
     # -- starting -------------------------------------------------------------------------
     def start_air(self, state: AircraftState, wind_en=(0.0, 0.0), mode: str = "GUIDED") -> None:
         """Boot the firmware on a synthetic straight flight that reaches `state`
-        when it is ready; JSBSim flies on from there."""
+        when it is set up; JSBSim flies on from where that flight got to."""
         self.fdm.start_air(state.east, state.north, state.alt, state.heading, state.airspeed, wind_en)
         trim = self.fdm.sample()
         self._launch(mode, state.heading, arm=True)
-        self._boot(trim, moving=True)
+        lat, lon, alt = self._boot(trim, moving=True)
         # the world's t = 0: JSBSim trimmed again exactly where the synthetic flight has got to
-        self.fdm.start_air(state.east, state.north, state.alt, state.heading, state.airspeed, wind_en)
+        e, n, _ = self.airport.frame.to_local(lat, lon, alt)
+        self.fdm.start_air(float(e), float(n), alt, state.heading, state.airspeed, wind_en)
         self._begin(on_ground=False)
 
     def start_runway(self, east: float, north: float, heading: float, wind_en=(0.0, 0.0), mode: str = "MANUAL") -> None:
@@ -173,13 +187,20 @@ class ArduPlaneVehicle:
         self.monitor = GroundMonitor(self.params.crash, self.airport.runways, self.params.cg_height, on_ground)
         self._sample, self._state = self._read(), None
 
-    def _boot(self, trim: FdmSample, moving: bool) -> None:
-        """Frames until the set-up is done and `boot_s` has passed; the
-        synthetic flight ends at the trim state when both have."""
-        st = self.settings
+    def _boot(self, trim: FdmSample, moving: bool) -> tuple[float, float, float]:
+        """Frames until the set-up is done and `boot_s` has passed, on a
+        synthetic flight that reaches the trim state then; the scenario's
+        mode is set last (the firmware boots in MANUAL). In lockstep the
+        firmware boots at real time until the companion is heard (as long
+        as the connect timeout): its first heartbeat answers the firmware's,
+        so it is there before GUIDED, and the firmware's watchdog never sees
+        GUIDED without it. Returns where the synthetic flight ended."""
+        st, h = self.settings, self.harness
         dt = self.steps * self.fdm.dt
         every = max(1, round(0.1 / dt))              # the set-up looked at ten times a second
         wall0 = time.monotonic()
+        waiting = self.gate is not None               # for the companion's first heartbeat
+        paced_from = (wall0, 0.0)
         frames = 0
         vel = (trim.vn, trim.ve, trim.vd) if moving else (0.0, 0.0, 0.0)
         accel = _level_accel(trim.roll, trim.pitch)
@@ -191,19 +212,35 @@ class ArduPlaneVehicle:
             # the synthetic flight: where the trim state will be at the hand-over, minus what is left
             left = max(st.boot_s, ready_at or 0.0) - self._fw_t
             lat, lon = self._ahead(trim, vel, -left)
-            ned = ned_from_home(lat, lon, trim.alt - vel[2] * -left, self.home)
-            self._answer(state_message(self._fw_t, (0.0, 0.0, 0.0), accel, ned, (trim.roll, trim.pitch, trim.yaw),
-                                       vel, trim.tas if moving else 0.0))
-            if frames % every == 0:
-                if self.harness.advance(self._fw_t) and ready_at is None:
-                    ready_at = self._fw_t
-                    log.info("%s: firmware ready at %.1f s (%.1f s wall)", self.id, ready_at,
-                             time.monotonic() - wall0)
-                if ready_at is not None and self._fw_t >= max(st.boot_s, ready_at) - 1e-9:
-                    break
-                if self._fw_t > st.ready_within_s + st.boot_s:
-                    raise ArduPlaneError(f"{self.id}: the ArduPlane SITL set-up did not finish "
-                                         f"(stuck at {self.harness.step})")
+            alt = trim.alt + vel[2] * left
+            self._answer(state_message(self._fw_t, (0.0, 0.0, 0.0), accel, ned_from_home(lat, lon, alt, self.home),
+                                       (trim.roll, trim.pitch, trim.yaw), vel, trim.tas if moving else 0.0))
+            if waiting:
+                if self.gate.heartbeats or time.monotonic() - wall0 > self.gate.connect_timeout_s:
+                    waiting = False
+                    if not self.gate.heartbeats:
+                        log.info("%s: no companion within %.0f s; booting on without it", self.id,
+                                 self.gate.connect_timeout_s)
+                else:
+                    ahead = paced_from[0] + (self._fw_t - paced_from[1]) - time.monotonic()
+                    if ahead > 0:
+                        time.sleep(ahead)
+            if frames % every:
+                continue
+            h.advance(self._fw_t)
+            if h.step == "set" and ready_at is None:
+                ready_at = self._fw_t
+                log.info("%s: firmware set up at %.1f s (%.1f s wall)", self.id, ready_at, time.monotonic() - wall0)
+            if h.step == "set" and not waiting and self._fw_t >= max(st.boot_s, ready_at) - 1e-9:
+                h.enter_start_mode(self._fw_t)
+            if h.ready:
+                return lat, lon, alt
+            if self._fw_t > st.ready_within_s + st.boot_s + self.gate_wait_s():
+                raise ArduPlaneError(f"{self.id}: the ArduPlane SITL set-up did not finish "
+                                     f"(stuck at {h.step})")
+
+    def gate_wait_s(self) -> float:
+        return self.gate.connect_timeout_s if self.gate is not None else 0.0
 
     def _ahead(self, trim: FdmSample, vel, seconds: float):
         """The trim position moved by the ground velocity for `seconds`."""

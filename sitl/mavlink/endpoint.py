@@ -137,8 +137,9 @@ class VehicleEndpoint:
         self._adsb_next_message = 0.0
         self._upload: _Upload | None = None
         self._companion: tuple | None = None           # (sys, comp) that commands us
-        self._companion_seen_wall = 0.0
-        self._companion_seen_sim = 0.0
+        self._companion_heard = (-math.inf, -math.inf)     # (sim, wall) of its last HEARTBEAT: the watchdog
+        self._guided_since: tuple[float, float] | None = None
+        self._watchdog_tripped_in_guided = False
         self.companion_heartbeats = 0                  # for the lockstep barrier
         self.lockstep = False                          # SYSTEM_TIME comes from the barrier only
         self._last_bad_log = -math.inf
@@ -157,8 +158,19 @@ class VehicleEndpoint:
             "ADSB_TYPE": [1, 0, 10, True],
             "ADSB_ICAO_ID": [icao or icao_for(vehicle.id), 0, 0xFFFFFF, True],
             "AVD_ENABLE": [0, 0, 1, True],
-            "SIM_GUIDED_WDOG": [config.watchdog_s, 0.0, 600.0, False],
+            # the companion watchdog, as params/ardupilot/companion_watchdog.lua gives ArduPlane
+            "CWD_ENABLE": [1 if config.watchdog_s > 0 else 0, 0, 1, True],
+            "CWD_TIMEOUT": [config.watchdog_s if config.watchdog_s > 0 else 5.0, 0.1, 600.0, False],
+            "CWD_ACTION": [PLANE_MODES["LOITER"], 0, 30, True],
+            "CWD_COMPID": [ML.MAV_COMP_ID_ONBOARD_COMPUTER, 1, 255, True],
+            "CWD_SYSID": [0, 0, 255, True],
             "MIS_RESTART": [config.mis_restart, 0, 1, True],
+            # ArduPlane's, as the companion's pre-flight check reads them (their effects are the defaults here)
+            "GUIDED_P": [5.0, 0.0, 100.0, False],
+            "ARSPD_TYPE": [100, 0, 200, True],
+            "ARSPD_USE": [1, 0, 2, True],
+            "FLTMODE_GCSBLOCK": [0, 0, 1 << 20, True],
+            "TECS_LAND_ARSPD": [vehicle.params.approach.approach_speed, -1.0, 100.0, False],
         }
         self._home = (vehicle.airport.frame.lat0_deg, vehicle.airport.frame.lon0_deg, home_alt)
         if vehicle.autopilot is not None:
@@ -246,8 +258,6 @@ class VehicleEndpoint:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if peer[0] == self.sysid and peer[1] == ML.MAV_COMP_ID_AUTOPILOT1:
             return                                     # our own echo
-        if peer == self._companion:
-            self._companion_alive()
         handler = getattr(self, "_on_" + kind, None)
         if handler is None:
             return
@@ -260,24 +270,38 @@ class VehicleEndpoint:
         except (ValueError, TypeError, OverflowError, struct.error) as exc:
             self._bad(f"{kind} could not be handled: {exc}")
 
-    def _companion_alive(self) -> None:
-        self._companion_seen_wall = time.monotonic()
-        self._companion_seen_sim = self.now
-
     def _watchdog(self) -> None:
-        """A safety addition beyond ArduPlane (which has no companion-loss
-        failsafe): silence from the commanding companion for the watchdog
-        time, on both clocks, takes a GUIDED aircraft to LOITER."""
-        limit = float(self.params["SIM_GUIDED_WDOG"][0])
-        if limit <= 0 or self._companion is None or self.vehicle.autopilot.mode != "GUIDED":
+        """What params/ardupilot/companion_watchdog.lua does on ArduPlane,
+        with its CWD_ parameters: armed in GUIDED, CWD_TIMEOUT s without a
+        HEARTBEAT from the companion (CWD_SYSID, 0 = ours; CWD_COMPID) since
+        the later of its last one and the entry into GUIDED switch to the
+        CWD_ACTION mode. On the sim clock like the script (the firmware's
+        millis), and here also on the wall clock: an accelerated SITL that is
+        not in lockstep must not trip on a companion's ordinary latency."""
+        p = self.params
+        ap = self.vehicle.autopilot
+        if ap.mode != "GUIDED" or not ap.armed:
+            self._guided_since = None
+            self._watchdog_tripped_in_guided = False
             return
-        if (self.now - self._companion_seen_sim > limit
-                and time.monotonic() - self._companion_seen_wall > limit):
-            log.warning("%s: companion %s silent for %.0f s: GUIDED -> LOITER", self.vehicle.id,
-                        self._companion, limit)
-            self.vehicle.autopilot.set_mode("LOITER", self.vehicle.sample)
-            self.stats.watchdog_trips += 1
-            self._send_status(ML.MAV_SEVERITY_WARNING, "Companion lost: LOITER")
+        if self._guided_since is None:
+            self._guided_since = (self.now, time.monotonic())
+        if not p["CWD_ENABLE"][0] or self._watchdog_tripped_in_guided:
+            return
+        sim0, wall0 = self._guided_since
+        heard_sim, heard_wall = self._companion_heard
+        since_sim, since_wall = max(sim0, heard_sim), max(wall0, heard_wall)
+        limit = float(p["CWD_TIMEOUT"][0])
+        if self.now - since_sim > limit and time.monotonic() - since_wall > limit:
+            action = PLANE_MODE_NAMES.get(int(p["CWD_ACTION"][0]), "LOITER")
+            log.warning("%s: companion silent for %.1f s in GUIDED: %s", self.vehicle.id, self.now - since_sim,
+                        action)
+            if ap.set_mode(action if action in MODES_FLOWN else "LOITER", self.vehicle.sample):
+                self.stats.watchdog_trips += 1
+                self._watchdog_tripped_in_guided = True
+                self._send_status(ML.MAV_SEVERITY_CRITICAL,
+                                  f"CWD: companion lost {self.now - since_sim:.1f} s in GUIDED: mode "
+                                  f"{int(p['CWD_ACTION'][0])}")
 
     # -- messages in -----------------------------------------------------------------
     def _on_HEARTBEAT(self, msg, peer) -> None:
@@ -285,7 +309,10 @@ class VehicleEndpoint:
             self._companion = peer
         if peer == self._companion:
             self.companion_heartbeats += 1
-            self._companion_alive()
+        want_sys = int(self.params["CWD_SYSID"][0]) or self.sysid
+        if msg.get_srcSystem() == want_sys and msg.get_srcComponent() == int(self.params["CWD_COMPID"][0]):
+            self._companion_heard = (self.now, time.monotonic())
+            self._watchdog_tripped_in_guided = False
 
     def _on_COMMAND_LONG(self, msg, peer) -> None:
         p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
@@ -334,7 +361,6 @@ class VehicleEndpoint:
 
     def _guided(self, peer):
         self._companion = peer
-        self._companion_alive()
         return self.vehicle.autopilot.guided
 
     def _cmd_GUIDED_CHANGE_SPEED(self, frame, p, peer) -> int:

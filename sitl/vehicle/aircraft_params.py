@@ -75,6 +75,7 @@ class ArduPlaneSettings:
     frame_timeout_s: float         # wall s without a servo frame: the firmware has hung
     first_frame_timeout_s: float   # wall s for its first one (it starts up)
     physics_rate_hz: float = 60.0  # physics frames a second (the firmware's IMU rate), FDM steps grouped
+    scripts: tuple[Path, ...] = () # Lua scripts copied into the firmware's scripts/ folder
 
 
 @dataclass(frozen=True)
@@ -165,11 +166,17 @@ def _arduplane(a, path: Path) -> ArduPlaneSettings | None:
         files.append(f.resolve())
     if not files:
         raise a.error("defaults", "name at least one ArduPlane parameter file")
+    scripts = []
+    for name in a.strings("scripts", []):
+        f = resolve(path, name)
+        if not f.is_file() or f.suffix != ".lua":
+            raise ConfigError(f"{path}: key 'arduplane.scripts': {name!r}: no such Lua script ({f})")
+        scripts.append(f.resolve())
     out = ArduPlaneSettings(tuple(files), a.number("boot_s", 40.0, min=5.0, max=600.0),
                             a.number("heartbeat_within_s", 20.0, min=1.0, max=600.0),
                             a.number("ready_within_s", 120.0, min=5.0, max=1800.0),
                             a.number("frame_timeout_s", 10.0, min=0.5, max=600.0),
                             a.number("first_frame_timeout_s", 30.0, min=1.0, max=600.0),
-                            a.number("physics_rate_hz", 60.0, min=50.0, max=1200.0))
+                            a.number("physics_rate_hz", 60.0, min=50.0, max=1200.0), tuple(scripts))
     a.done()
     return out
