@@ -94,10 +94,17 @@ class Result:
 
     def story(self) -> str:
         """What a failed flight's message needs to be understood from a CI log alone."""
-        s, ml = self.sitl, self.own.get("mavlink") or {}
+        s, ml, fw = self.sitl, self.own.get("mavlink") or {}, self.own.get("firmware")
+        if fw is not None:             # flown by the ArduPlane firmware: its gate and what it said
+            gate = fw.get("lockstep") or {}
+            link = (f"ArduPlane SITL (pid {fw['pid']}), lockstep released {gate.get('released')} rejoined "
+                    f"{gate.get('rejoined')}; its last words: "
+                    + " | ".join(text for _, text in fw["statustext"][-6:]))
+        else:
+            link = (f"lockstep released {ml.get('lockstep_released')} rejoined {ml.get('lockstep_rejoined')}, "
+                    f"watchdog trips {ml.get('watchdog_trips')}")
         lines = [f"SITL: {s['sim_s']:.0f} of {s.get('duration_s')} s, ended by {s.get('ended_by')}, "
-                 f"{s['clock']}, {s['wall_s']:.0f} s wall; lockstep released {ml.get('lockstep_released')} "
-                 f"rejoined {ml.get('lockstep_rejoined')}, watchdog trips {ml.get('watchdog_trips')}",
+                 f"{s['clock']}, {s['wall_s']:.0f} s wall; " + link,
                  f"companion: stopped by {self.companion.get('stopped_by')}, decision p99 "
                  f"{self.companion.get('decision_ms_p99')} ms"]
         for r in self.records:
@@ -131,6 +138,25 @@ class Result:
         if missing:
             raise FlightFailed(f"states {s}: expected {missing} on the way\n{self.story()}")
 
+    def assert_touchdown_on_the_runway(self, airport, within_m: float = 10.0, first_fraction: float = 1 / 3) -> None:
+        """The first touchdown on the landing runway, within `within_m` of its
+        centreline and in its first `first_fraction`."""
+        td = self.own.get("touchdown")
+        if td is None or td["runway"] != self.sitl["runway"]:
+            raise FlightFailed(f"touchdown {td} not on runway {self.sitl['runway']}\n{self.story()}")
+        rw = airport.runway(self.sitl["runway"])
+        u, v = rw.to_runway(td["east_m"], td["north_m"])
+        if abs(v) > within_m or not 0.0 <= u <= rw.length * first_fraction:
+            raise FlightFailed(f"touchdown {u:.0f} m past the threshold of {rw.length:.0f} m, {v:+.1f} m off the "
+                               f"centreline (wanted within {within_m:g} m, in the first "
+                               f"{rw.length * first_fraction:.0f} m)\n{self.story()}")
+
+    def touchdown_on_runway(self, airport) -> tuple[float, float]:
+        """(metres past the threshold, metres off the centreline) of the touchdown."""
+        td = self.own["touchdown"]
+        u, v = airport.runway(self.sitl["runway"]).to_runway(td["east_m"], td["north_m"])
+        return float(u), float(v)
+
     def assert_commands_acked(self, allow_refused: int = 0) -> None:
         results = self.companion["commands"]["results"]
         for name in TRAFFIC_FLAGS_OK:
@@ -159,10 +185,14 @@ class Flight:
     (directly, or at `vehicle_port` where a relay or MAVProxy forwards)."""
 
     def __init__(self, tmp: Path, scenario: Scenario, costmap: Path, pace=("--fast", "--lockstep"),
-                 config: Path | None = None, max_wall_s: float = 400.0):
+                 config: Path | None = None, max_wall_s: float = 400.0, autopilot: str | None = None):
         """`max_wall_s`: the companion gives up after this much wall time (a guard
-        against a hung flight, not a speed test; `finish` waits a little longer)."""
+        against a hung flight, not a speed test; `finish` waits a little longer).
+        `autopilot`: who flies the ownship (`sitl run --autopilot`), e.g.
+        arduplane:PATH; None: the SITL's own."""
         self.tmp, self.scenario, self.costmap, self.pace, self.config = tmp, scenario, costmap, pace, config
+        if autopilot:
+            self.pace = (*self.pace, "--autopilot", autopilot)
         self.max_wall_s = max_wall_s
         self.companion_port = free_udp_port()
         self.vehicle_port = self.companion_port          # the SITL sends straight to the companion ...
