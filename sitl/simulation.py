@@ -187,7 +187,8 @@ class Simulation:
             v = r.vehicle
             if v.crash is not None or r.left_at is not None:
                 continue
-            if v.landed and (r.spec.controller == "mavlink" or getattr(r.controller, "finished", False)):
+            # a companion's aircraft is done once its autopilot has disarmed it after the landing
+            if (v.parked if r.spec.controller == "mavlink" else v.landed and getattr(r.controller, "finished", False)):
                 continue
             return False
         return True

@@ -77,6 +77,20 @@ def test_the_same_report_forwarded_again_is_a_repeat_and_adds_no_history():
     assert tab.counts["repeat"] == 1
 
 
+def test_the_same_report_re_sent_seconds_later_with_its_tslc_unchanged_is_a_repeat():
+    """AP_ADSB re-sends the report it holds on every pass for up to 5 s, tslc
+    as it arrived (0 from a MAVLink receiver or the Sagetech driver): dated by
+    its tslc, a copy 4 s later would be a 4-s-old position taken as new."""
+    tab = table()
+    r = report(0.0, 1000.0, tslc=0)
+    tab.ingest(r, 10.0, OWN)
+    for t_rx in (11.0, 12.0, 14.0):
+        assert tab.ingest(r, t_rx, OWN) == "repeat"
+    tr = tab.tracks[ICAO]
+    assert tr.t == pytest.approx(9.5) and tr.reports == 1
+    np.testing.assert_allclose(tr.predict(14.0)[:2], [0.0, 1000.0 + 50.0 * 4.5], atol=1e-3)
+
+
 def test_a_stationary_aircraft_heard_every_second_stays_fresh():
     tab = table(stale_s=5.0)
     holding = report(0.0, 500.0, AP.field_elevation + 1.0, speed=0.0)    # lined up on the runway, waiting

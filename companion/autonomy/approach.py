@@ -24,7 +24,7 @@ from ..types import Agent, AircraftState, GuidedTargets, MissionItem
 # the handover makes the first one ahead of the aircraft current, so that ArduPlane's landing line
 # (from the previous waypoint to the aim point; from wherever the aircraft is when an item is made
 # current) is the centreline and not a line from the handover point across the runway
-FINAL_FIXES_M = (3000.0, 2000.0, 1400.0, 900.0, 500.0, 0.0)
+FINAL_FIXES_M = (3000.0, 2000.0, 1400.0, 900.0, 500.0)
 HANDOVER_LEAD_M = 250.0        # the fix handed over to is at least this far ahead of the aircraft
 # a handover happens in the final approach funnel (Runway.in_final_funnel) ...
 SHORT_FINAL_ABOVE_PATH_M = units.ft_to_m(250)   # ... and no higher than this above the glide path

@@ -2,8 +2,9 @@
 
 Reports arrive as ADSB_VEHICLE, the way ArduPilot forwards its list (up to
 25 targets at a few messages per second, so one target may refresh only
-every 5 s, and the same report may come again with a larger `tslc`) or
-straight from a 1-Hz receiver. Each is checked before it is believed:
+every 5 s, and the same report comes again on each pass, its `tslc` as it
+arrived: a moving target's same position again is a repeat, whatever its
+time) or straight from a 1-Hz receiver. Each is checked before it is believed:
 
 * the ICAO address is a 24-bit number, and not our own;
 * VALID_COORDS and VALID_ALTITUDE are set (without VALID_HEADING and
@@ -38,7 +39,8 @@ from ..types import Agent, AircraftState
 ICAO_MAX = 0xFFFFFF
 FLAG_COORDS, FLAG_ALTITUDE, FLAG_HEADING, FLAG_VELOCITY = 1, 2, 4, 8   # ADSB_FLAGS_VALID_*
 FLAG_VERTICAL_VELOCITY = 128                                          # ADSB_FLAGS_VERTICAL_VELOCITY_VALID
-REPEAT_WINDOW_S = 1.0     # the same position this soon again: the same report forwarded again
+REPEAT_WINDOW_S = 1.0     # a still target's same position this soon again: the same report forwarded again
+STILL_MPS = 1.0           # slower than this, the same position again is news (a still target heard again)
 
 
 @dataclass(frozen=True)
@@ -149,8 +151,12 @@ class TrafficTable:
             return "out_of_range"
         track = self.tracks.get(r.icao)
         raw = (r.lat, r.lon, r.alt)
-        if track is not None and raw == track.raw and t < track.t + REPEAT_WINDOW_S:
-            return "repeat"               # the same report forwarded again: nothing new
+        if track is not None and raw == track.raw:
+            # ArduPilot re-sends the report it holds, tslc as it came (AP_ADSB counts age only on
+            # arrival): a moving target's same position again is that old report, whatever its time
+            speed = r.groundspeed if r.flags & FLAG_VELOCITY else float(np.hypot(*track.velocity[:2]))
+            if speed >= STILL_MPS or t < track.t + REPEAT_WINDOW_S:
+                return "repeat"
         velocity = self._velocity(r, track, t, pos)
         if track is None:
             if len(self.tracks) >= c.max_tracks and not self._make_room(pos, own_position):

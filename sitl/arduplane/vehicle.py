@@ -296,6 +296,12 @@ class ArduPlaneVehicle:
         return self._stopped and self._touchdown_auto and self.crash is None
 
     @property
+    def parked(self) -> bool:
+        """Landed and disarmed by the firmware (LAND_DISARMDELAY after it
+        judged the landing complete): held at rest from then on."""
+        return self.landed and self._held
+
+    @property
     def landing_phase(self) -> str | None:
         if self._stopped:
             return "stopped"

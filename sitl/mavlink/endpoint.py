@@ -73,6 +73,9 @@ def firmware_version(name: str) -> int:
     return (major << 24) | (minor << 16) | (patch << 8) | ML.FIRMWARE_VERSION_TYPE_OFFICIAL
 MAX_MESSAGES_PER_POLL = 2000
 ADSB_INTERVAL_S = 0.2                     # SRx_ADSB = 5: ADSB_VEHICLE messages a second, all targets together
+# AP_ADSB keeps the tslc a report arrived with and sends it unchanged on every pass (it counts age
+# only on arrival); a MAVLink receiver (uAvionix) or the Sagetech driver gives 0
+RECEIVER_TSLC = 0
 
 
 @dataclass(frozen=True)
@@ -807,7 +810,8 @@ class VehicleEndpoint:
         it, forwarded as ArduPilot's AP_ADSB does: one target per message at
         the ADSB_VEHICLE interval (SRx_ADSB, 5 a second by default), a new pass
         over the list at most once a second; so each target at most 1 Hz, and
-        with many targets less often (25 at 5 a second: every 5 s)."""
+        with many targets less often (25 at 5 a second: every 5 s). A target
+        not heard again is sent again as it was, tslc unchanged, for 5 s."""
         if not self.params["ADSB_TYPE"][0]:
             return                      # no receiver configured: ArduPilot forwards nothing
         world, frame = self.world, self.vehicle.airport.frame
@@ -832,7 +836,7 @@ class VehicleEndpoint:
         if not self._adsb_pass:
             return
         ident = self._adsb_pass.pop(0)
-        heard, r = table[ident]
+        _, r = table[ident]
         self._adsb_next_message = self.now + interval
         ac = world.aircraft[ident]
         icao = getattr(ac, "icao", None) or icao_for(ident)
@@ -840,8 +844,7 @@ class VehicleEndpoint:
             icao, int(round(r.lat * 1e7)), int(round(r.lon * 1e7)), ML.ADSB_ALTITUDE_TYPE_GEOMETRIC,
             int(round(r.alt * 1000)), int(round(math.degrees(r.course) * 100)) % 36000,
             min(int(round(r.groundspeed * 100)), 65535), _i16(r.climb * 100),
-            ident.upper().encode()[:8], EMITTER_LIGHT, min(int(self.now - heard), 255),
-            ADSB_FLAGS, SQUAWK_VFR)
+            ident.upper().encode()[:8], EMITTER_LIGHT, RECEIVER_TSLC, ADSB_FLAGS, SQUAWK_VFR)
 
 
 def _i16(x: float) -> int:

@@ -1,0 +1,208 @@
+"""CI flights with the real ArduPlane SITL firmware as the ownship's
+autopilot (ARDUPLANE_SITL; skipped without it): the firmware flies the
+JSBSim c172p through ArduPilot's JSON backend, in lockstep with the world
+and, through the sim clock, with the companion, which talks to the
+firmware's own MAVLink port; the traffic reaches it as ADSB_VEHICLE that the
+firmware forwards. Each flight asserts what the issue asks of it on the
+SITL's truth and the companion's records."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from arduplane_harness import BINARY, firmware_processes, needs_firmware
+from companion.airport import load_airport
+from companion_harness import Aircraft, Flight, Scenario
+from sitl.mavlink.relay import UdpRelay
+from sitl_harness import ROOT, free_udp_port
+
+pytestmark = [pytest.mark.slow, needs_firmware]
+AIRPORT = load_airport()
+
+
+@pytest.fixture(scope="module")
+def costmap_file(tmp_path_factory, costmap):
+    path = tmp_path_factory.mktemp("costmap") / "costmap.npz"
+    costmap.save(path)
+    return path
+
+
+def flight(tmp_path, costmap_file, scenario, **kw) -> Flight:
+    kw.setdefault("max_wall_s", 600.0)
+    return Flight(tmp_path, scenario, costmap_file, autopilot=f"arduplane:{BINARY}", **kw)
+
+
+def flown(tmp_path, costmap_file, scenario, **kw):
+    f = flight(tmp_path, costmap_file, scenario, **kw)
+    f.start()
+    r = f.finish()
+    assert not firmware_processes(str(tmp_path)), "the firmware was stopped with the SITL"
+    return r
+
+
+def test_a_the_default_scenario_lands_on_the_centreline(tmp_path, costmap_file):
+    """The demo's scenario flown by ArduPlane: on the runway, within 10 m of
+    the centreline, in its first third, no loss of separation."""
+    r = flown(tmp_path, costmap_file, Scenario(traffic=[
+        Aircraft("T1", "pattern", 230, 5, 2800, 95), Aircraft("T2", "pattern", 350, 4.5, 3200, 95)]))
+    r.assert_landed_safely()
+    r.assert_touchdown_on_the_runway(AIRPORT, within_m=10.0)
+    r.assert_commands_acked()
+    r.assert_flew_to_landing()
+    fw = r.own["firmware"]
+    assert fw["adsb_injected"] > 100, "the traffic reached the firmware as ADS-B"
+    assert r.companion["traffic"].get("new", 0) == 2, "and the firmware forwarded both aircraft"
+    assert fw["lockstep"]["released"] == 0, "the companion kept the sim clock all the way"
+    said = [text for _, text in fw["statustext"]]
+    assert any(t.startswith("Flare") for t in said), "ArduPlane's own landing flared"
+
+
+def test_b_traffic_converging_on_the_downwind(tmp_path, costmap_file):
+    r = flown(tmp_path, costmap_file, Scenario(own_spawn=(100, 4.0, 2800), traffic=[
+        Aircraft("T1", "pattern", 150, 3.5, 2600, 90), Aircraft("T2", "pattern", 10, 3.5, 3000, 90)]))
+    r.assert_landed_safely()
+    r.assert_touchdown_on_the_runway(AIRPORT, within_m=10.0)
+    r.assert_flew_to_landing()
+
+
+def test_c_an_aircraft_on_final_makes_the_companion_go_around(tmp_path, costmap_file):
+    """A pilot landing straight in on runway 08, head-on down the final the
+    ownship is flying to 26 in AUTO: the companion takes it out of the
+    landing (ArduPlane's own avoidance does nothing on final), climbs out and
+    lands after."""
+    r = flown(tmp_path, costmap_file, Scenario(own_spawn=(72, 3.2, 2100), traffic=[
+        Aircraft("T1", "pattern", 252, 3.6, 2100, 90, runway="08", entry="straight_in")]))
+    assert r.companion["go_arounds"] >= 1, r.story()
+    events = [e["what"] for e in r.of_type("event")]
+    assert any("go around" in w for w in events), events
+    r.assert_landed_safely()
+    r.assert_touchdown_on_the_runway(AIRPORT, within_m=10.0)
+
+
+def test_d_a_10_s_link_cut_the_firmwares_watchdog_holds_loiter_the_companion_resumes(tmp_path, costmap_file):
+    """The link cut both ways for 10 s of wall time mid-flight: the gate lets
+    the silent companion go after 2 s and the firmware flies on; the Lua
+    watchdog (params/ardupilot/companion_watchdog.lua) takes GUIDED to LOITER
+    after 5 s without the companion's heartbeat; back, the companion asks for
+    GUIDED again and lands."""
+    f = flight(tmp_path, costmap_file, Scenario(own_spawn=(70, 3.0, 2500), traffic=[
+        Aircraft("T1", "pattern", 230, 4, 2800, 95)]),
+        pace=("--speedup", "8", "--lockstep", "--lockstep-timeout", "2"))
+    relay = UdpRelay(free_udp_port(), f.companion_port).start()
+    f.via(relay.listen_port)
+    try:
+        f.start()
+        f.wait_for("three decisions", lambda r: r["type"] == "decision" and r["t"] >= 100, timeout=300)
+        relay.cut(10.0)
+        f.wait_for("failsafe", lambda r: r["type"] == "failsafe" and r["active"], timeout=60)
+        f.wait_for("back to FLYING", lambda r: r["type"] == "state" and r["from"] == "FAILSAFE"
+                   and r["to"] == "FLYING", timeout=120)
+        r = f.finish()
+    finally:
+        relay.stop()
+    assert not firmware_processes(str(tmp_path))
+    said = [text for _, text in r.own["firmware"]["statustext"]]
+    assert any(t.startswith("CWD: companion lost") and "mode 12" in t for t in said), said
+    back = [x for x in r.of_type("state") if x["from"] == "FAILSAFE"][0]
+    assert "LOITER" in back["why"], back
+    assert r.own["firmware"]["lockstep"]["released"] >= 1 and r.own["firmware"]["lockstep"]["rejoined"] >= 1
+    r.assert_landed_safely()
+    r.assert_flew_to_landing(between=("FAILSAFE",))
+
+
+def test_e_companion_check_against_the_firmware(tmp_path):
+    """`companion check` on the firmware's own port once it is flying (at 2x,
+    no lockstep): 4.7's parameter names, every item PASS but ArduPlane's own
+    ADS-B avoidance, which a crew decides on."""
+    import time
+    port = free_udp_port()
+    scen = Scenario(traffic=[Aircraft("T1", "pattern", 230, 3, 2800, 95)]).write(
+        tmp_path / "scenario.toml", f"udpout:127.0.0.1:{port}")
+    sitl = subprocess.Popen([sys.executable, "-m", "sitl.cli", "run", "--scenario", str(scen), "--speedup", "2",
+                             "--duration", "120", "--autopilot", f"arduplane:{BINARY}", "--out", str(tmp_path / "sitl")],
+                            cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                            stdout=(tmp_path / "sitl.out").open("w"), stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 120
+        while "a ground station on" not in (tmp_path / "sitl.out").read_text() and time.monotonic() < deadline:
+            assert sitl.poll() is None, (tmp_path / "sitl.out").read_text()
+            time.sleep(0.2)
+        out = subprocess.run([sys.executable, "-m", "companion.cli", "check", "--connect", f"udpin:127.0.0.1:{port}",
+                              "--listen", "30"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    finally:
+        sitl.terminate()
+        sitl.wait(30)
+    assert not firmware_processes(str(tmp_path))
+    rows = {}
+    for line in out.stdout.splitlines():
+        parts = line.split(None, 1)
+        if parts and parts[0] in ("PASS", "WARN", "FAIL"):
+            rows[line[6:].split("  ")[0].strip()] = parts[0]
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "(MAV_SYSID)" in out.stdout and "MAV1_ADSB" in out.stdout, "ArduPlane 4.7's names"
+    for item in ("link", "system id", "GUIDED targets", "vehicle", "position", "vehicle clock", "ADS-B",
+                 "MIS_RESTART", "airspeed sensor", "FLTMODE_GCSBLOCK", "TECS_LAND_ARSPD", "companion watchdog",
+                 "own address", "stream requests"):
+        assert rows.get(item) == "PASS", (item, out.stdout)
+    assert rows["AVD_ENABLE"] == "WARN", out.stdout
+
+
+def _mavproxy() -> list[str]:
+    exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable)) or shutil.which("mavproxy.py")
+    if exe is None:
+        pytest.fail("mavproxy.py is not installed: pip install -e '.[test]'")
+    return [sys.executable, exe]
+
+
+def test_f_mavproxy_as_ground_station_on_a_second_port_while_the_companion_flies(tmp_path, costmap_file,
+                                                                                 monkeypatch):
+    """MAVProxy on the firmware's SERIAL2 (TCP) while the companion flies on
+    SERIAL0: it sees the vehicle and the companion's STATUSTEXTs (ArduPilot
+    routes them), and the flight lands as without it."""
+    home = tmp_path / "home"
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.setenv("MPLCONFIGDIR", str(home / ".mpl"))
+    f = flight(tmp_path, costmap_file, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]))
+    f.start()
+    gcs_port = None
+    for _ in range(600):                              # the SITL prints the ground station's port at start
+        text = (tmp_path / "sitl.out").read_text() if (tmp_path / "sitl.out").exists() else ""
+        if "a ground station on tcp:127.0.0.1:" in text:
+            gcs_port = int(text.split("a ground station on tcp:127.0.0.1:")[1].split()[0])
+            break
+        import time
+        time.sleep(0.1)
+    assert gcs_port, "the SITL named the firmware's ground station port"
+    mp = subprocess.Popen(_mavproxy() + [f"--master=tcp:127.0.0.1:{gcs_port}", "--daemon", "--no-state",
+                                         "--logfile", str(tmp_path / "gcs.tlog")],
+                          stdin=subprocess.DEVNULL, stdout=(tmp_path / "mavproxy.out").open("w"),
+                          stderr=subprocess.STDOUT, cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        r = f.finish()
+    finally:
+        mp.terminate()
+        try:
+            mp.wait(15)
+        except subprocess.TimeoutExpired:
+            mp.kill()
+    assert not firmware_processes(str(tmp_path))
+    r.assert_landed_safely()
+    r.assert_touchdown_on_the_runway(AIRPORT, within_m=10.0)
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(tmp_path / "gcs.tlog"))
+    heartbeats, sorts_texts = 0, []
+    while True:
+        m = log.recv_match(type=["HEARTBEAT", "STATUSTEXT"])
+        if m is None:
+            break
+        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+            heartbeats += 1
+        elif m.get_type() == "STATUSTEXT" and "SoRTS" in m.text:
+            sorts_texts.append(m.text)
+    assert heartbeats > 100, "MAVProxy heard the vehicle all along"
+    assert any("LANDED" in t for t in sorts_texts), sorts_texts
