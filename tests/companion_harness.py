@@ -54,6 +54,8 @@ class Scenario:
     """The ownship (a companion flies it) and its traffic."""
     own_spawn: tuple[float, float, float] = (70.0, 5.0, 3000.0)     # bearing deg, distance nm, altitude ft
     own_mode: str = "GUIDED"
+    own_airspeed_kt: float = 90.0
+    own_heading_deg: float | None = None     # None: toward the airport
     traffic: list[Aircraft] = field(default_factory=list)
     wind: str = 'from_deg = 250\nspeed_kt = 8\nturbulence = "light"'
     adsb: str = "rate_hz = 1.0\nposition_noise_m = 5.0\naltitude_noise_m = 3.0\nlatency_s = 0.5\ndropout = 0.05"
@@ -68,7 +70,9 @@ class Scenario:
                 + (f"[crowd]\n{self.crowd}\n" if self.crowd else "") +
                 f'[[aircraft]]\nid = "N172SC"\ncontroller = "mavlink"\nurl = "{url}"\nicao = "A1B2C3"\n'
                 f'mode = "{self.own_mode}"\n'
-                f"[aircraft.spawn]\nbearing_deg = {b}\ndistance_nm = {d}\naltitude_ft = {alt}\nairspeed_kt = 90\n")
+                f"[aircraft.spawn]\nbearing_deg = {b}\ndistance_nm = {d}\naltitude_ft = {alt}\n"
+                f"airspeed_kt = {self.own_airspeed_kt}\n"
+                + (f"heading_deg = {self.own_heading_deg}\n" if self.own_heading_deg is not None else ""))
         for a in self.traffic:
             text += a.toml()
         path.write_text(text)

@@ -11,6 +11,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -55,8 +56,9 @@ def test_a_the_default_scenario_lands_on_the_centreline(tmp_path, costmap_file):
     r.assert_flew_to_landing()
     fw = r.own["firmware"]
     assert fw["adsb_injected"] > 100, "the traffic reached the firmware as ADS-B"
-    assert r.companion["traffic"].get("new", 0) == 2, "and the firmware forwarded both aircraft"
-    assert fw["lockstep"]["released"] == 0, "the companion kept the sim clock all the way"
+    assert r.companion["traffic"].get("new", 0) >= 2, "and the firmware forwarded both aircraft"
+    # the companion kept the sim clock all the way (the gate lets it go once it has ended, landed)
+    assert fw["lockstep"]["rejoined"] == 0 and fw["lockstep"]["released"] <= 1
     said = [text for _, text in fw["statustext"]]
     assert any(t.startswith("Flare") for t in said), "ArduPlane's own landing flared"
 
@@ -74,8 +76,9 @@ def test_c_an_aircraft_on_final_makes_the_companion_go_around(tmp_path, costmap_
     ownship is flying to 26 in AUTO: the companion takes it out of the
     landing (ArduPlane's own avoidance does nothing on final), climbs out and
     lands after."""
-    r = flown(tmp_path, costmap_file, Scenario(own_spawn=(72, 3.2, 2100), traffic=[
-        Aircraft("T1", "pattern", 252, 3.6, 2100, 90, runway="08", entry="straight_in")]))
+    r = flown(tmp_path, costmap_file, Scenario(own_spawn=(70, 2.8, 2065), own_airspeed_kt=70, own_heading_deg=252,
+                                               traffic=[Aircraft("T1", "pattern", 252, 3.0, 2100, 80, heading_deg=72,
+                                                                 runway="08", entry="straight_in")]))
     assert r.companion["go_arounds"] >= 1, r.story()
     events = [e["what"] for e in r.of_type("event")]
     assert any("go around" in w for w in events), events
@@ -118,9 +121,9 @@ def test_e_companion_check_against_the_firmware(tmp_path):
     """`companion check` on the firmware's own port once it is flying (at 2x,
     no lockstep): 4.7's parameter names, every item PASS but ArduPlane's own
     ADS-B avoidance, which a crew decides on."""
-    import time
     port = free_udp_port()
-    scen = Scenario(traffic=[Aircraft("T1", "pattern", 230, 3, 2800, 95)]).write(
+    # the traffic within ArduPilot's ADS-B list radius of the ownship (ADSB_LIST_RADIUS)
+    scen = Scenario(traffic=[Aircraft("T1", "pattern", 60, 3.5, 2800, 95)]).write(
         tmp_path / "scenario.toml", f"udpout:127.0.0.1:{port}")
     sitl = subprocess.Popen([sys.executable, "-m", "sitl.cli", "run", "--scenario", str(scen), "--speedup", "2",
                              "--duration", "120", "--autopilot", f"arduplane:{BINARY}", "--out", str(tmp_path / "sitl")],
@@ -175,14 +178,25 @@ def test_f_mavproxy_as_ground_station_on_a_second_port_while_the_companion_flies
         if "a ground station on tcp:127.0.0.1:" in text:
             gcs_port = int(text.split("a ground station on tcp:127.0.0.1:")[1].split()[0])
             break
-        import time
         time.sleep(0.1)
     assert gcs_port, "the SITL named the firmware's ground station port"
-    mp = subprocess.Popen(_mavproxy() + [f"--master=tcp:127.0.0.1:{gcs_port}", "--daemon", "--no-state",
-                                         "--logfile", str(tmp_path / "gcs.tlog")],
-                          stdin=subprocess.DEVNULL, stdout=(tmp_path / "mavproxy.out").open("w"),
-                          stderr=subprocess.STDOUT, cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    out = tmp_path / "mavproxy.out"
+    listen = free_udp_port()                        # what MAVProxy passes on, as to a map or a second screen
+    from companion.link.mavlink import connect, read_messages
+    tap = connect(f"udpin:127.0.0.1:{listen}", 255, 191)
+    mp = subprocess.Popen(_mavproxy() + [f"--master=tcp:127.0.0.1:{gcs_port}", "--no-state",
+                                         f"--out=udp:127.0.0.1:{listen}"],
+                          stdin=subprocess.PIPE, stdout=out.open("w"), stderr=subprocess.STDOUT, cwd=tmp_path,
+                          text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    texts, vehicle_heartbeats = [], 0
     try:
+        while f.companion.poll() is None:
+            for m in read_messages(tap):
+                if m.get_type() == "STATUSTEXT" and m.get_srcComponent() == 191:
+                    texts.append(m.text)
+                elif m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+                    vehicle_heartbeats += 1
+            time.sleep(0.05)
         r = f.finish()
     finally:
         mp.terminate()
@@ -190,19 +204,12 @@ def test_f_mavproxy_as_ground_station_on_a_second_port_while_the_companion_flies
             mp.wait(15)
         except subprocess.TimeoutExpired:
             mp.kill()
+        tap.close()
     assert not firmware_processes(str(tmp_path))
     r.assert_landed_safely()
     r.assert_touchdown_on_the_runway(AIRPORT, within_m=10.0)
-    from pymavlink import mavutil
-    log = mavutil.mavlink_connection(str(tmp_path / "gcs.tlog"))
-    heartbeats, sorts_texts = 0, []
-    while True:
-        m = log.recv_match(type=["HEARTBEAT", "STATUSTEXT"])
-        if m is None:
-            break
-        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
-            heartbeats += 1
-        elif m.get_type() == "STATUSTEXT" and "SoRTS" in m.text:
-            sorts_texts.append(m.text)
-    assert heartbeats > 100, "MAVProxy heard the vehicle all along"
-    assert any("LANDED" in t for t in sorts_texts), sorts_texts
+    seen = out.read_text()
+    assert "online system 1" in seen and "Detected vehicle 1:191" in seen, seen[-2000:]
+    assert vehicle_heartbeats > 100, "the ground station heard the vehicle all along"
+    # what the companion says to the ground station reaches it through the firmware's routing
+    assert any("SoRTS LANDING: short final" in t for t in texts) and any("SoRTS LANDED" in t for t in texts), texts

@@ -65,6 +65,27 @@ def test_a_restarted_companion_signs_above_everything_it_sent_before(tmp_path):
         again.close()
 
 
+def test_every_reconnection_signs_on_the_same_link_id(tmp_path):
+    """ArduPilot accepts at most 16 signing streams (system, component, link
+    id) in one boot and never forgets one: a new link id at every reopening of
+    a dropping link would be refused after ~15 outages."""
+    key = keyfile(tmp_path)
+    ap = load_airport()
+    link = MavlinkVehicle(LinkConfig(f"udpout:127.0.0.1:{free_udp_port()}", signing_key=key), ap.frame,
+                          ap.field_elevation)
+    try:
+        ids, stamps = set(), []
+        for _ in range(20):
+            link.heartbeat()
+            ids.add(link.conn.mav.signing.link_id)
+            stamps.append(link.conn.mav.signing.timestamp)
+            link.open()                               # as the loop does while the link is down
+        assert ids == {signing.LINK_ID}
+        assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps), "and the timestamps keep rising"
+    finally:
+        link.close()
+
+
 def config_with(tmp_path, key) -> os.PathLike:
     cfg = tmp_path / "companion.toml"
     cfg.write_text(params_path("companion.toml").read_text()
@@ -116,6 +137,24 @@ def test_a_sitl_that_requires_signatures_refuses_and_counts_the_rest(tmp_path):
                     assert acked[0].result == ML.MAV_RESULT_ACCEPTED
             finally:
                 c.close()
+
+        # ArduPilot's 16 signing streams: a client on a new link id each time is refused at the 17th
+        # stream (the check and the right-key client above already hold some)
+        answered = []
+        for link_id in range(10, 30):
+            c = signed_client(port, None)
+            c.conn.setup_signing(key, sign_outgoing=True, link_id=link_id)
+            try:
+                c.pump(0.3)
+                c.acks.clear()
+                c.conn.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, ML.MAVLINK_MSG_ID_HOME_POSITION,
+                                             0, 0, 0, 0, 0, 0)
+                c.pump(1.5)
+                answered.append(any(a.command == ML.MAV_CMD_REQUEST_MESSAGE for a in c.acks))
+            finally:
+                c.close()
+        assert answered[0] and not answered[-1], answered
+        assert answered == sorted(answered, reverse=True), "refused from the 17th stream on, for good"
     finally:
         stop_sitl(proc)
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())

@@ -28,7 +28,8 @@ SYSID_PARAMS = ("MAV_SYSID", "SYSID_THISMAV")
 ADSB_RATE_PARAMS = tuple(f"SR{n}_ADSB" for n in range(7)) + tuple(f"MAV{n}_ADSB" for n in range(1, 11))
 LANDING_PARAMS = ("MIS_RESTART", "TECS_LAND_ARSPD")
 GUIDED_PARAM = "GUIDED_P"          # exists only where the GUIDED slew commands 43000-43002 are compiled in
-PARAMS = (SYSID_PARAMS + ("ADSB_TYPE", "ADSB_ICAO_ID", "AVD_ENABLE") + ADSB_RATE_PARAMS + LANDING_PARAMS
+PARAMS = (SYSID_PARAMS + ("ADSB_TYPE", "ADSB_ICAO_ID", "ADSB_LIST_RADIUS", "AVD_ENABLE") + ADSB_RATE_PARAMS
+          + LANDING_PARAMS
           + (GUIDED_PARAM, "ARSPD_TYPE", "ARSPD_USE", "FLTMODE_GCSBLOCK", "CWD_ENABLE", "CWD_TIMEOUT", "CWD_ACTION"))
 # FLTMODE_GCSBLOCK's bits (ArduPlane/system.cpp gcs_mode_enabled): the modes the companion asks for
 GCSBLOCK_BITS = {"AUTO": 9, "LOITER": 10, "GUIDED": 13}
@@ -255,6 +256,11 @@ def _adsb(link: MavlinkVehicle, cfg: CompanionConfig) -> list[Item]:
         backstop = Item("AVD_ENABLE", "PASS", "ArduPlane's own ADS-B avoidance is on, an independent backstop")
     else:
         backstop = Item("AVD_ENABLE", "WARN", "0: no independent backstop (ArduPlane's ADS-B avoidance off)")
+    radius = p.get("ADSB_LIST_RADIUS")
+    extra = []
+    if radius is not None and radius < cfg.traffic.max_range_m:
+        extra.append(Item("ADSB_LIST_RADIUS", "WARN", f"{radius:.0f} m: the autopilot forwards no target farther; "
+                          f"the companion plans with traffic out to {cfg.traffic.max_range_m:.0f} m: set it to that"))
     icao = p.get("ADSB_ICAO_ID")
     if cfg.traffic.own_icao:
         own = Item("own address", "PASS", f"{cfg.traffic.own_icao:06X} (the config's own_icao)")
@@ -264,7 +270,7 @@ def _adsb(link: MavlinkVehicle, cfg: CompanionConfig) -> list[Item]:
         own = Item("own address", "WARN", f"ADSB_ICAO_ID = {'not reported' if icao is None else f'{icao:g}'} and no "
                    "[traffic] own_icao: set own_icao to the transponder's address, or echoes of the ownship "
                    "(TIS-B, ADS-R) are taken for traffic")
-    return [adsb, backstop, own]
+    return [adsb, *extra, backstop, own]
 
 
 def table(items: list[Item]) -> str:

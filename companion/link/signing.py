@@ -117,10 +117,17 @@ def allow_unsigned(mav, msg_id: int) -> bool:
     return msg_id in UNSIGNED_ALLOWED
 
 
-def sign(conn, key: bytes, initial_timestamp: int) -> None:
+# One signing stream, whatever the number of reconnections: pymavlink gives every setup_signing a
+# new link id unless told one, and ArduPilot keeps a table of 16 streams for all its channels and never
+# prunes it (MAVLINK_MAX_SIGNING_STREAMS): after ~15 link losses in one boot it would refuse everything
+# the companion sends. The timestamps (TimestampStore, above) keep rising across reconnections.
+LINK_ID = 1
+
+
+def sign(conn, key: bytes, initial_timestamp: int, link_id: int = LINK_ID) -> None:
     """Sign everything `conn` sends and refuse what arrives unsigned."""
     conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=allow_unsigned,
-                       initial_timestamp=initial_timestamp)
+                       initial_timestamp=initial_timestamp, link_id=link_id)
 
 
 def counts(conn) -> dict:

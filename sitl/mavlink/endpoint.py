@@ -76,6 +76,7 @@ ADSB_INTERVAL_S = 0.2                     # SRx_ADSB = 5: ADSB_VEHICLE messages 
 # AP_ADSB keeps the tslc a report arrived with and sends it unchanged on every pass (it counts age
 # only on arrival); a MAVLink receiver (uAvionix) or the Sagetech driver gives 0
 RECEIVER_TSLC = 0
+MAX_SIGNING_STREAMS = 16                  # ArduPilot's MAVLINK_MAX_SIGNING_STREAMS
 
 
 @dataclass(frozen=True)
@@ -139,6 +140,7 @@ class VehicleEndpoint:
         self._adsb_pass_started = -math.inf
         self._adsb_next_message = 0.0
         self._upload: _Upload | None = None
+        self._signing_streams: set[tuple[int, int, int]] = set()
         self._companion: tuple | None = None           # (sys, comp) that commands us
         self._companion_heard = (-math.inf, -math.inf)     # (sim, wall) of its last HEARTBEAT: the watchdog
         self._guided_since: tuple[float, float] | None = None
@@ -247,6 +249,19 @@ class VehicleEndpoint:
                         self.stats.bad_frames, why)
             self._last_bad_log = wall
 
+    def _stream_ok(self, msg, peer) -> bool:
+        """ArduPilot's table of signing streams: MAVLINK_MAX_SIGNING_STREAMS (16)
+        (link id, system, component), shared by every channel, never pruned;
+        a 17th is refused (MAVLINK_SIGNING_STATUS_TOO_MANY_STREAMS)."""
+        stream = (msg._link_id, *peer)
+        if stream in self._signing_streams:
+            return True
+        if len(self._signing_streams) >= MAX_SIGNING_STREAMS:
+            self.stats.results["too_many_signing_streams"] = self.stats.results.get("too_many_signing_streams", 0) + 1
+            return False
+        self._signing_streams.add(stream)
+        return True
+
     def _receive(self, msg) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
@@ -261,6 +276,8 @@ class VehicleEndpoint:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if peer[0] == self.sysid and peer[1] == ML.MAV_COMP_ID_AUTOPILOT1:
             return                                     # our own echo
+        if self.config.signing_key is not None and getattr(msg, "_signed", False) and not self._stream_ok(msg, peer):
+            return
         handler = getattr(self, "_on_" + kind, None)
         if handler is None:
             return
