@@ -104,7 +104,8 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
                       position_noise_m=a.number("position_noise_m", 0.0, min=0, max=1000),
                       altitude_noise_m=a.number("altitude_noise_m", 0.0, min=0, max=1000),
                       latency_s=a.number("latency_s", 0.0, min=0, max=10),
-                      dropout=a.number("dropout", 0.0, min=0, max=0.95))
+                      dropout=a.number("dropout", 0.0, min=0, max=0.95),
+                      own_echo=a.boolean("own_echo", False))
     a.done()
     c = cfg.section("crowd", required=False)
     crowd = CrowdConfig(aircraft=c.integer("aircraft", 0, min=0, max=MAX_CROWD),

@@ -190,12 +190,15 @@ def test_f_mavproxy_as_ground_station_on_a_second_port_while_the_companion_flies
                           text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     texts, vehicle_heartbeats = [], 0
     try:
-        while f.companion.poll() is None:
+        ended = None
+        while ended is None or time.monotonic() < ended + 2.0:     # and what MAVProxy still has on its way
             for m in read_messages(tap):
                 if m.get_type() == "STATUSTEXT" and m.get_srcComponent() == 191:
                     texts.append(m.text)
                 elif m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
                     vehicle_heartbeats += 1
+            if ended is None and f.companion.poll() is not None:
+                ended = time.monotonic()
             time.sleep(0.05)
         r = f.finish()
     finally:

@@ -89,9 +89,11 @@ def test_d_wind_favouring_runway_08(tmp_path, costmap_file):
 def test_e_degraded_adsb(tmp_path, costmap_file):
     """ADS-B as a poor receiver and a busy autopilot give it: 30 m position
     noise, 1.5 s latency, a fifth of the squitters lost, each target
-    refreshed only every 5 s."""
+    refreshed only every 5 s; and the ownship's own echo (TIS-B) among them,
+    under another address."""
     f = fly(tmp_path, costmap_file, Scenario(
-        adsb="rate_hz = 0.2\nposition_noise_m = 30.0\naltitude_noise_m = 10.0\nlatency_s = 1.5\ndropout = 0.2",
+        adsb="rate_hz = 0.2\nposition_noise_m = 30.0\naltitude_noise_m = 10.0\nlatency_s = 1.5\ndropout = 0.2\n"
+             "own_echo = true",
         traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95), Aircraft("T2", "pattern", 350, 4.5, 3200, 95)]))
     r = f.finish()
     r.assert_landed_safely()
@@ -99,6 +101,7 @@ def test_e_degraded_adsb(tmp_path, costmap_file):
     r.assert_flew_to_landing()
     tr = r.companion["traffic"]
     assert tr.get("new", 0) >= 2 and tr.get("new", 0) <= 2 + tr.get("dropped_stale", 0), tr
+    assert tr.get("own_echo", 0) > 10, "the echo refused, never a track"
 
 
 def _mavproxy() -> list[str]:

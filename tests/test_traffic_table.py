@@ -102,6 +102,23 @@ def test_a_stationary_aircraft_heard_every_second_stays_fresh():
 
 # -- refusals ------------------------------------------------------------------------------
 
+def test_an_echo_of_the_ownship_is_refused_and_a_neighbour_is_not():
+    """TIS-B or ADS-R sending the ownship back, or a transponder the autopilot
+    does not know the address of: where the ownship is, flying as it flies."""
+    tab = table()
+    own, own_v = (1000.0, 2000.0, 700.0), (0.0, 50.0, 0.0)
+    echo = report(1030.0, 2040.0, 705.0, icao=0x3C0001, course=0.0, speed=51.0)     # 50 m off, 1 s late
+    assert tab.ingest(echo, 10.0, own, own_v) == "own_echo"
+    assert tab.counts["own_echo"] == 1 and 0x3C0001 not in tab.tracks
+    beside = report(1030.0, 2040.0, 705.0, icao=0x3C0002, course=math.pi / 2, speed=51.0)  # crossing it there
+    assert tab.ingest(beside, 10.0, own, own_v) == "new"
+    above = report(1000.0, 2000.0, 700.0 + 150.0, icao=0x3C0003, course=0.0, speed=50.0)   # 500 ft above
+    assert tab.ingest(above, 10.0, own, own_v) == "new"
+    # 4 s late (a 5-s refresh and latency): where the ownship was, 200 m behind it now
+    trail = [(1000.0, 2000.0 - 50.0 * k, 700.0) for k in range(8, -1, -1)]
+    late = report(1010.0, 1800.0, 705.0, icao=0x3C0004, course=0.0, speed=50.0)
+    assert tab.ingest(late, 10.0, own, own_v, trail) == "own_echo"
+
 @pytest.mark.parametrize("icao", [0, 0xFFFFFF + 1, -5])
 def test_an_icao_outside_24_bits_is_refused(icao):
     tab = table()

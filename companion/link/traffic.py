@@ -60,6 +60,12 @@ class TrafficConfig:
     jump_margin_m: float = 300.0     # a report this far beyond where its track predicts is a jump
     tslc_bias_s: float = 0.5         # tslc is floored to whole seconds: its midpoint
     own_icao: int | None = None
+    # an echo of the ownship (TIS-B, ADS-R, a transponder not driven by the autopilot, a pre-programmed
+    # ADSB_ICAO_ID = -1): this near it, flying as it flies, is refused as the ownship itself
+    echo_horizontal_m: float = 100.0    # ... of where it was in the last `echo_trail_s`
+    echo_vertical_m: float = 30.0
+    echo_trail_s: float = 8.0
+    echo_speed_mps: float = 8.0
     ground_height_m: float = 30.0    # below this above the field and ...
     ground_speed_mps: float = 20.0   # ... slower than this: on the ground (rolling out, taxiing)
 
@@ -112,10 +118,16 @@ class TrafficTable:
     counts: Counter = field(default_factory=Counter)      # accepted / repeat / refusal reasons
 
     # -- reports in ---------------------------------------------------------------------
-    def ingest(self, r: AdsbReport, t_rx: float, own_position=None) -> str:
+    def ingest(self, r: AdsbReport, t_rx: float, own_position=None, own_velocity=None, own_trail=None) -> str:
         """Take one report received at vehicle time `t_rx`; returns what became
-        of it ("accepted", "repeat", "new", or the reason it was refused)."""
+        of it ("accepted", "repeat", "new", or the reason it was refused).
+        `own_position` (east, north, alt) and `own_velocity` (east, north, up,
+        m/s) are the ownship's now, `own_trail` (k, 3) where it has been in
+        the last seconds: for the range and the echo checks."""
         why = self._check(r, t_rx)
+        if why is None and own_position is not None and own_velocity is not None and self._echo(
+                r, own_position, own_velocity, own_trail):
+            why = "own_echo"
         if why is None:
             why = self._merge(r, t_rx, own_position)
         self.counts[why] += 1
@@ -141,6 +153,23 @@ class TrafficTable:
         if r.tslc > c.stale_s:
             return "stale"
         return None
+
+    def _echo(self, r: AdsbReport, own_position, own_velocity, own_trail=None) -> bool:
+        """Where the ownship is or was a moment ago (an echo comes late, by its
+        latency and tslc), going where it goes: the ownship seen by the
+        receiver. No other aircraft flies in formation inside 100 m."""
+        c = self.config
+        east, north, _ = self.frame.to_local(r.lat, r.lon, r.alt)
+        trail = np.asarray(own_trail if own_trail is not None and len(own_trail) else [own_position], dtype=float)
+        near = np.abs(trail[:, 2] - r.alt) <= c.echo_vertical_m
+        if not near.any():
+            return False
+        if float(np.min(np.hypot(trail[near, 0] - east, trail[near, 1] - north))) > c.echo_horizontal_m:
+            return False
+        if not (r.flags & FLAG_HEADING and r.flags & FLAG_VELOCITY):
+            return True                  # no velocity to tell it apart: at the ownship's place, it is ours
+        ve, vn = r.groundspeed * math.sin(r.course), r.groundspeed * math.cos(r.course)
+        return math.hypot(ve - own_velocity[0], vn - own_velocity[1]) <= c.echo_speed_mps
 
     def _merge(self, r: AdsbReport, t_rx: float, own_position) -> str:
         c = self.config

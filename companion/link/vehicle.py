@@ -369,7 +369,11 @@ class MavlinkVehicle:
         r = adsb_report(msg)
         t = self.vehicle_time if self.vehicle_time is not None else 0.0
         own = self.ownship.fix
-        self.traffic.ingest(r, t, None if own is None else (own.east, own.north, own.alt))
+        if own is None:
+            self.traffic.ingest(r, t)
+        else:
+            trail = self.ownship.history.samples()[-int(self.traffic.config.echo_trail_s * 10) - 1:]
+            self.traffic.ingest(r, t, (own.east, own.north, own.alt), (own.ve, own.vn, own.vu), trail)
 
     def _on_STATUSTEXT(self, msg, src) -> None:
         text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")

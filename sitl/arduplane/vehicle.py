@@ -35,7 +35,7 @@ from sitl.arduplane.firmware import ArduPlaneError, FirmwareProcess, Launch, fre
 from sitl.arduplane.gate import ClockGate
 from sitl.arduplane.harness import Harness
 from sitl.arduplane.physics import PhysicsLink, ServoMap, ned_from_home, state_message
-from sitl.mavlink.adsb import AdsbConfig, AdsbReceiver, icao_for, report_of
+from sitl.mavlink.adsb import AdsbConfig, AdsbReceiver, echo_icao, icao_for, report_of
 from sitl.vehicle.aircraft_params import AircraftParams, ArduPlaneSettings
 from sitl.vehicle.autopilot import rollout_brake
 from sitl.vehicle.ground_contact import Crash, GroundMonitor
@@ -316,7 +316,8 @@ class ArduPlaneVehicle:
         frame = self.airport.frame
         present = set()
         for ac in world.aircraft.values():
-            if ac.id == self.id or not ac.active or getattr(ac.fdm, "crash", None):
+            own = ac.id == self.id
+            if (own and not self._adsb.config.own_echo) or not ac.active or getattr(ac.fdm, "crash", None):
                 continue
             present.add(ac.id)
             self._adsb.observe(t, ac.id, lambda fdm=ac.fdm: report_of(fdm, frame, world.wind_en))
@@ -324,7 +325,8 @@ class ArduPlaneVehicle:
             if self._adsb_sent.get(ident) != heard_t and ident in present:
                 self._adsb_sent[ident] = heard_t
                 ac = world.aircraft[ident]
-                self.harness.inject(getattr(ac, "icao", None) or icao_for(ident), ident, report)
+                icao = echo_icao(ident) if ident == self.id else (getattr(ac, "icao", None) or icao_for(ident))
+                self.harness.inject(icao, ident, report)
         for ident in [i for i in self._adsb_sent if i not in present]:
             self._adsb.forget(ident)
             del self._adsb_sent[ident]

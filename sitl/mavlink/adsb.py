@@ -30,6 +30,12 @@ class AdsbConfig:
     altitude_noise_m: float = 0.0
     latency_s: float = 0.0
     dropout: float = 0.0              # probability a squitter is not heard
+    own_echo: bool = False            # the ownship itself heard too (TIS-B / ADS-R), as another address
+
+
+def echo_icao(ident: str) -> int:
+    """The address an echo of an aircraft comes back with (a TIS-B track's, not its own)."""
+    return icao_for(ident + "/echo")
 
 
 @dataclass(frozen=True)

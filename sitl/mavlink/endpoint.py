@@ -22,7 +22,8 @@ from companion.link import signing
 from companion.link.mavlink import ML, PLANE_MODE_NAMES, PLANE_MODES, connect, read_messages
 from companion.types import MissionItem
 
-from sitl.mavlink.adsb import EMITTER_LIGHT, SQUAWK_VFR, AdsbConfig, AdsbReceiver, icao_for, report_of
+from sitl.mavlink.adsb import (EMITTER_LIGHT, SQUAWK_VFR, AdsbConfig, AdsbReceiver, echo_icao, icao_for,
+                               report_of)
 from sitl.vehicle.autopilot import NAV_LAND, NAV_WAYPOINT
 from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
 
@@ -834,7 +835,8 @@ class VehicleEndpoint:
         world, frame = self.world, self.vehicle.airport.frame
         present = set()
         for ac in world.aircraft.values():
-            if ac.id == self.vehicle.id or not ac.active or getattr(ac.fdm, "crash", None):
+            own = ac.id == self.vehicle.id
+            if (own and not self.config.adsb.own_echo) or not ac.active or getattr(ac.fdm, "crash", None):
                 continue
             present.add(ac.id)
             self._adsb.observe(self.now, ac.id, lambda fdm=ac.fdm: report_of(fdm, frame, world.wind_en))
@@ -856,7 +858,7 @@ class VehicleEndpoint:
         _, r = table[ident]
         self._adsb_next_message = self.now + interval
         ac = world.aircraft[ident]
-        icao = getattr(ac, "icao", None) or icao_for(ident)
+        icao = echo_icao(ident) if ident == self.vehicle.id else (getattr(ac, "icao", None) or icao_for(ident))
         self.mav.adsb_vehicle_send(
             icao, int(round(r.lat * 1e7)), int(round(r.lon * 1e7)), ML.ADSB_ALTITUDE_TYPE_GEOMETRIC,
             int(round(r.alt * 1000)), int(round(math.degrees(r.course) * 100)) % 36000,
