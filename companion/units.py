@@ -92,6 +92,20 @@ def density_ratio(alt_m):
     return (1.0 - _ISA_LAPSE * np.asarray(alt_m, dtype=float)) ** _ISA_EXPONENT
 
 
+STANDARD_HPA = 1013.25           # the pressure altitude's datum (what a transponder reports)
+
+
+def pressure_hpa(alt_m: float, sea_level_hpa: float = STANDARD_HPA) -> float:
+    """Static pressure at `alt_m` m above the level where it is `sea_level_hpa`
+    (ISA lapse: with the day's QNH, at an altitude above mean sea level)."""
+    return sea_level_hpa * (1.0 - _ISA_LAPSE * alt_m) ** (_ISA_EXPONENT + 1.0)
+
+
+def pressure_altitude(p_hpa: float) -> float:
+    """m: the ISA altitude of a static pressure (on 1013.25 hPa)."""
+    return (1.0 - (p_hpa / STANDARD_HPA) ** (1.0 / (_ISA_EXPONENT + 1.0))) / _ISA_LAPSE
+
+
 def tas_to_eas(tas, alt_m):
     """True airspeed -> equivalent airspeed (what ArduPlane's airspeed targets and a
     light aircraft's airspeed indicator mean; EAS ~ CAS below ~200 kt)."""

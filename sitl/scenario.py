@@ -78,6 +78,8 @@ class Scenario:
     crowd: CrowdConfig = CrowdConfig()  # many aircraft holding around the field (sitl.traffic.crowd)
     firmware: str = "4.6"               # the ArduPlane release the SITL's endpoints copy (sitl.mavlink.endpoint)
     mis_restart: int = 0                # the endpoints' MIS_RESTART (1: AUTO always starts at item 1)
+    qnh_hpa: float = 1013.25            # the day's sea-level pressure ([atmosphere])
+    geoid_m: float = 0.0                # the geoid height: GNSS ellipsoid heights are MSL + this
 
     @property
     def runway(self):
@@ -105,8 +107,13 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
                       altitude_noise_m=a.number("altitude_noise_m", 0.0, min=0, max=1000),
                       latency_s=a.number("latency_s", 0.0, min=0, max=10),
                       dropout=a.number("dropout", 0.0, min=0, max=0.95),
-                      own_echo=a.boolean("own_echo", False))
+                      own_echo=a.boolean("own_echo", False),
+                      altitude=a.string("altitude", "geometric", choices=("geometric", "pressure")))
     a.done()
+    atm = cfg.section("atmosphere", required=False)
+    qnh = atm.number("qnh_hpa", 1013.25, min=900, max=1100)
+    geoid = atm.number("geoid_m", 0.0, min=-120, max=90)
+    atm.done()
     c = cfg.section("crowd", required=False)
     crowd = CrowdConfig(aircraft=c.integer("aircraft", 0, min=0, max=MAX_CROWD),
                         inner_nm=c.number("inner_nm", 3.0, min=0, max=50),
@@ -140,7 +147,7 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     cfg.done()
     return Scenario(name, airport, params, duration, seed, wind_vector(wind_from, wind_speed),
                     wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path), signing_key,
-                    crowd, firmware, mis_restart)
+                    crowd, firmware, mis_restart, qnh, geoid)
 
 
 def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) -> AircraftSpec:

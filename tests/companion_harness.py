@@ -62,12 +62,14 @@ class Scenario:
     duration_s: float = 2400             # room for a go-around or two on a slow machine
     seed: int = 1
     crowd: str = ""                      # a [crowd] section's keys (sitl.traffic.crowd), "": none
+    atmosphere: str = ""                 # an [atmosphere] section's keys (qnh_hpa, geoid_m), "": standard
 
     def write(self, path: Path, url: str) -> Path:
         b, d, alt = self.own_spawn
         text = (f'name = "{path.stem}"\nduration_s = {self.duration_s}\nseed = {self.seed}\n'
                 f"[wind]\n{self.wind}\n[adsb]\n{self.adsb}\n"
-                + (f"[crowd]\n{self.crowd}\n" if self.crowd else "") +
+                + (f"[crowd]\n{self.crowd}\n" if self.crowd else "")
+                + (f"[atmosphere]\n{self.atmosphere}\n" if self.atmosphere else "") +
                 f'[[aircraft]]\nid = "N172SC"\ncontroller = "mavlink"\nurl = "{url}"\nicao = "A1B2C3"\n'
                 f'mode = "{self.own_mode}"\n'
                 f"[aircraft.spawn]\nbearing_deg = {b}\ndistance_nm = {d}\naltitude_ft = {alt}\n"

@@ -56,13 +56,34 @@ def test_a_default_scenario(tmp_path, costmap_file):
 def test_b_traffic_converging_on_the_downwind_from_two_sides(tmp_path, costmap_file):
     """Runway 26, left traffic (downwind south of the field): one arrival on
     the 45 from the south-east, one crossing midfield from the north, both
-    timed for the downwind the ownship joins from the east."""
-    f = fly(tmp_path, costmap_file, Scenario(own_spawn=(100, 4.0, 2800), traffic=[
-        Aircraft("T1", "pattern", 150, 3.5, 2600, 90), Aircraft("T2", "pattern", 10, 3.5, 3000, 90)]))
+    timed for the downwind the ownship joins from the east. A 1030-hPa day,
+    the traffic's transponders giving pressure altitudes (~140 m below their
+    MSL altitude) and the geoid 34 m below the ellipsoid: the companion sees
+    the traffic at its true altitude."""
+    f = fly(tmp_path, costmap_file, Scenario(
+        own_spawn=(100, 4.0, 2800), atmosphere="qnh_hpa = 1030\ngeoid_m = -34",
+        adsb="rate_hz = 1.0\nposition_noise_m = 5.0\naltitude_noise_m = 3.0\nlatency_s = 0.5\ndropout = 0.05\n"
+             'altitude = "pressure"',
+        traffic=[Aircraft("T1", "pattern", 150, 3.5, 2600, 90), Aircraft("T2", "pattern", 10, 3.5, 3000, 90)]))
     r = f.finish()
     r.assert_landed_safely()
     r.assert_commands_acked()
     r.assert_flew_to_landing()
+    truth = {}
+    for row in (tmp_path / "sitl" / "trajectory.csv").read_text().splitlines()[1:]:
+        c = row.split(",")
+        truth[(int(c[0]), c[1])] = float(c[4])
+    from sitl.mavlink.adsb import icao_for
+    names = {f"{icao_for(n):06X}": n for n in ("T1", "T2")}
+    errors = []
+    for d in r.of_type("decision"):
+        for other in d["scene"]["agents"][1:]:
+            t, alt = other["state"][0], other["state"][3]
+            when = (int(round(t)), names.get(other["id"]))
+            if when in truth and other["airborne"]:
+                errors.append(abs(alt - truth[when]))
+    assert errors, "traffic in the decisions' scenes"
+    assert max(errors) < 40.0, f"traffic altitudes off by up to {max(errors):.0f} m (a pressure altitude taken as MSL)"
 
 
 def test_c_opposite_direction_aircraft_on_final(tmp_path, costmap_file):

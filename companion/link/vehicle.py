@@ -24,6 +24,7 @@ from typing import Callable
 from ..geo import LocalFrame, wind_vector
 from ..types import GuidedTargets, MissionItem
 from .commander import MISSION_RETRIES, MISSION_TIMEOUT_S, Commander, MissionUpload
+from .datum import AltitudeDatum
 from . import signing
 from .mavlink import ML, PLANE_MODE_NAMES, PLANE_MODES, LinkError, connect, read_messages
 from .ownship import Ownship
@@ -43,6 +44,9 @@ STREAMS_HZ = {                       # what the companion asks the autopilot for
     # ArduPilot forwards one target per message and starts a new pass over its list at most once
     # a second: this interval is the total rate, so ask for plenty (each target still <= 1 Hz)
     ML.MAVLINK_MSG_ID_ADSB_VEHICLE: 20.0,
+    # the ownship's static pressure and GNSS heights: traffic altitudes onto its datum (link.datum)
+    ML.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
+    ML.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
 }
 # the limits, by their names since ArduPlane 4.5 and before (ARSPD_FBW_*, LIM_ROLL_CD in cdeg)
 LIMIT_PARAMS = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG", "ARSPD_FBW_MIN", "ARSPD_FBW_MAX",
@@ -78,6 +82,7 @@ class MavlinkVehicle:
         self.clock = clock
         self.stats: Counter = Counter()
         self.ownship = Ownship(frame)
+        self.datum = AltitudeDatum()
         self.traffic = TrafficTable(frame, field_elevation, traffic)
         self.target: tuple[int, int] | None = None
         self.mode: str | None = None
@@ -358,6 +363,8 @@ class MavlinkVehicle:
 
     def _on_GPS_RAW_INT(self, msg, src) -> None:
         self.gps = (int(msg.fix_type), int(msg.satellites_visible))
+        if getattr(msg, "alt_ellipsoid", 0) and msg.fix_type >= 3:
+            self.datum.on_gps(msg.alt / 1000.0, msg.alt_ellipsoid / 1000.0)
 
     def _on_MISSION_CURRENT(self, msg, src) -> None:
         self._mission_current = int(msg.seq)
@@ -365,8 +372,12 @@ class MavlinkVehicle:
     def _on_EXTENDED_SYS_STATE(self, msg, src) -> None:
         self.landed_state = msg.landed_state
 
+    def _on_SCALED_PRESSURE(self, msg, src) -> None:
+        self.datum.on_pressure(msg.press_abs, self.ownship.fix.alt if self.ownship.fix is not None else None)
+
     def _on_ADSB_VEHICLE(self, msg, src) -> None:
         r = adsb_report(msg)
+        r = replace(r, alt=self.datum.to_msl(r.alt, r.geometric))
         t = self.vehicle_time if self.vehicle_time is not None else 0.0
         own = self.ownship.fix
         if own is None:

@@ -36,6 +36,8 @@ from sitl.arduplane.gate import ClockGate
 from sitl.arduplane.harness import Harness
 from sitl.arduplane.physics import PhysicsLink, ServoMap, ned_from_home, state_message
 from sitl.mavlink.adsb import AdsbConfig, AdsbReceiver, echo_icao, icao_for, report_of
+from sitl.mavlink.endpoint import adsb_altitude
+from companion.units import STANDARD_HPA
 from sitl.vehicle.aircraft_params import AircraftParams, ArduPlaneSettings
 from sitl.vehicle.autopilot import rollout_brake
 from sitl.vehicle.ground_contact import Crash, GroundMonitor
@@ -326,7 +328,9 @@ class ArduPlaneVehicle:
                 self._adsb_sent[ident] = heard_t
                 ac = world.aircraft[ident]
                 icao = echo_icao(ident) if ident == self.id else (getattr(ac, "icao", None) or icao_for(ident))
-                self.harness.inject(icao, ident, report)
+                # on the firmware's own atmosphere (its SITL barometer knows no QNH) and GNSS datum
+                kind, alt = adsb_altitude(report.alt, self._adsb.config.altitude, STANDARD_HPA, 0.0)
+                self.harness.inject(icao, ident, report, kind, alt)
         for ident in [i for i in self._adsb_sent if i not in present]:
             self._adsb.forget(ident)
             del self._adsb_sent[ident]

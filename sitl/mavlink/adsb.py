@@ -31,6 +31,8 @@ class AdsbConfig:
     latency_s: float = 0.0
     dropout: float = 0.0              # probability a squitter is not heard
     own_echo: bool = False            # the ownship itself heard too (TIS-B / ADS-R), as another address
+    altitude: str = "geometric"       # what the reports carry: geometric (GNSS, above the ellipsoid) or
+                                      # pressure (a transponder's, on 1013.25 hPa)
 
 
 def echo_icao(ident: str) -> int:

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.link import signing
+from companion.units import STANDARD_HPA, pressure_altitude, pressure_hpa
 from companion.link.mavlink import ML, PLANE_MODE_NAMES, PLANE_MODES, connect, read_messages
 from companion.types import MissionItem
 
@@ -42,6 +43,7 @@ DEFAULT_INTERVALS = {                    # s; message id -> interval, like ArduP
     ML.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     ML.MAVLINK_MSG_ID_WIND: 1.0,
     ML.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    ML.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
 }
 STREAM_GROUPS = {                        # REQUEST_DATA_STREAM ids -> messages
     ML.MAV_DATA_STREAM_EXTENDED_STATUS: (ML.MAVLINK_MSG_ID_SYS_STATUS, ML.MAVLINK_MSG_ID_GPS_RAW_INT,
@@ -88,6 +90,8 @@ class EndpointConfig:
     signing_key: Path | None = None      # sign, and refuse unsigned or badly signed messages (as ArduPilot)
     firmware: str = "4.6"                # the ArduPlane release copied (FIRMWARES)
     mis_restart: int = 0                 # ArduPlane's MIS_RESTART: 1 = AUTO always starts the mission at item 1
+    qnh_hpa: float = STANDARD_HPA        # the day's sea-level pressure: the baro's and transponders' readings
+    geoid_m: float = 0.0                 # geoid height N: GNSS ellipsoid heights are MSL + N
 
 
 @dataclass
@@ -787,7 +791,10 @@ class VehicleEndpoint:
         elif mid == ML.MAVLINK_MSG_ID_GPS_RAW_INT:
             mav.gps_raw_int_send(int(self.now * 1e6), 3, int(round(s.lat * 1e7)), int(round(s.lon * 1e7)),
                                  int(round(s.alt * 1000)), 80, 120, int(round(s.groundspeed * 100)),
-                                 int(round(math.degrees(s.course) * 100)) % 36000, 14)
+                                 int(round(math.degrees(s.course) * 100)) % 36000, 14,
+                                 int(round((s.alt + self.config.geoid_m) * 1000)))
+        elif mid == ML.MAVLINK_MSG_ID_SCALED_PRESSURE:
+            mav.scaled_pressure_send(self.boot_ms, pressure_hpa(s.alt, self.config.qnh_hpa), 0.0, 2000)
         elif mid == ML.MAVLINK_MSG_ID_WIND:
             # the steady wind the world blows (ArduPilot sends its estimate):
             # the direction it comes from, deg; vertical speed positive up
@@ -859,11 +866,19 @@ class VehicleEndpoint:
         self._adsb_next_message = self.now + interval
         ac = world.aircraft[ident]
         icao = echo_icao(ident) if ident == self.vehicle.id else (getattr(ac, "icao", None) or icao_for(ident))
+        kind, alt = adsb_altitude(r.alt, self.config.adsb.altitude, self.config.qnh_hpa, self.config.geoid_m)
         self.mav.adsb_vehicle_send(
-            icao, int(round(r.lat * 1e7)), int(round(r.lon * 1e7)), ML.ADSB_ALTITUDE_TYPE_GEOMETRIC,
-            int(round(r.alt * 1000)), int(round(math.degrees(r.course) * 100)) % 36000,
+            icao, int(round(r.lat * 1e7)), int(round(r.lon * 1e7)), kind,
+            int(round(alt * 1000)), int(round(math.degrees(r.course) * 100)) % 36000,
             min(int(round(r.groundspeed * 100)), 65535), _i16(r.climb * 100),
             ident.upper().encode()[:8], EMITTER_LIGHT, RECEIVER_TSLC, ADSB_FLAGS, SQUAWK_VFR)
+
+
+def adsb_altitude(msl: float, kind: str, qnh_hpa: float, geoid_m: float) -> tuple[int, float]:
+    """(altitude_type, altitude m) of a report from an aircraft at `msl`."""
+    if kind == "pressure":
+        return ML.ADSB_ALTITUDE_TYPE_PRESSURE_QNH, pressure_altitude(pressure_hpa(msl, qnh_hpa))
+    return ML.ADSB_ALTITUDE_TYPE_GEOMETRIC, msl + geoid_m
 
 
 def _i16(x: float) -> int:

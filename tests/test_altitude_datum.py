@@ -1,0 +1,68 @@
+"""Traffic altitudes on the ownship's datum (companion.link.datum): a
+transponder's pressure altitude and a GNSS ellipsoid height are moved by what
+the ownship's own instruments show between the same datums, so an aircraft
+at the ownship's altitude is at its altitude whatever the day's QNH."""
+from __future__ import annotations
+
+import pytest
+
+from companion import units
+from companion.airport import load_airport
+from companion.link.datum import AltitudeDatum
+from companion.link.mavlink import ML
+from companion.link.vehicle import LinkConfig, MavlinkVehicle
+from sitl_harness import free_udp_port
+
+AP = load_airport()
+
+
+def test_pressure_altitude_is_the_isa_height_of_the_pressure():
+    assert units.pressure_altitude(1013.25) == pytest.approx(0.0, abs=1e-6)
+    assert units.pressure_altitude(units.pressure_hpa(1500.0)) == pytest.approx(1500.0, abs=0.01)
+    # on a high-pressure day an aircraft at 1000 m MSL reads ~140 m lower on a transponder
+    high = units.pressure_altitude(units.pressure_hpa(1000.0, 1030.0))
+    assert 125.0 < 1000.0 - high < 155.0
+
+
+def test_reports_come_onto_the_ownships_datum():
+    d = AltitudeDatum()
+    assert d.to_msl(800.0, geometric=False) == 800.0 and d.to_msl(800.0, geometric=True) == 800.0
+    own_msl = 700.0
+    d.on_pressure(units.pressure_hpa(own_msl, 1030.0), own_msl)
+    d.on_gps(own_msl, own_msl - 34.0)                  # KBTP: the ellipsoid 34 m above the geoid (N = -34 m)
+    traffic = 700.0
+    assert d.to_msl(units.pressure_altitude(units.pressure_hpa(traffic, 1030.0)), False) == pytest.approx(traffic,
+                                                                                                          abs=0.5)
+    assert d.to_msl(traffic - 34.0, True) == pytest.approx(traffic, abs=1e-6)
+
+
+def _message(mav, kind: str, *fields):
+    return getattr(mav, f"{kind}_encode")(*fields)
+
+
+def test_the_link_puts_a_pressure_report_at_the_ownships_altitude():
+    """The ownship at 700 m MSL on a 1030-hPa day; traffic at the same 700 m
+    reports its transponder's pressure altitude, ~560 m: the table has it at
+    700 m, not 140 m below (the vertical separation that matters)."""
+    link = MavlinkVehicle(LinkConfig(f"udpout:127.0.0.1:{free_udp_port()}"), AP.frame, AP.field_elevation)
+    try:
+        mav = ML.MAVLink(None, srcSystem=1, srcComponent=1)
+        lat, lon, _ = AP.frame.to_geodetic(0.0, 0.0, 700.0)
+        feed = [_message(mav, "heartbeat", ML.MAV_TYPE_FIXED_WING, ML.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0),
+                _message(mav, "global_position_int", 1000, int(lat * 1e7), int(lon * 1e7), 700000,
+                         int((700.0 - AP.field_elevation) * 1000), 4500, 0, 0, 0)]
+        for k in range(30):
+            feed.append(_message(mav, "scaled_pressure", 1000 + k, units.pressure_hpa(700.0, 1030.0), 0.0, 2000))
+        tlat, tlon, _ = AP.frame.to_geodetic(2000.0, 2000.0, 700.0)
+        p_alt = units.pressure_altitude(units.pressure_hpa(700.0, 1030.0))
+        flags = ML.ADSB_FLAGS_VALID_COORDS | ML.ADSB_FLAGS_VALID_ALTITUDE
+        feed.append(_message(mav, "adsb_vehicle", 0xABCDEF, int(tlat * 1e7), int(tlon * 1e7),
+                             ML.ADSB_ALTITUDE_TYPE_PRESSURE_QNH, int(p_alt * 1000), 0, 0, 0, b"N1", 1, 0, flags, 1200))
+        for m in feed:
+            m.pack(mav)
+            link._receive(m)
+        track = link.traffic.tracks[0xABCDEF]
+        assert p_alt < 570.0
+        assert track.position[2] == pytest.approx(700.0, abs=3.0)
+    finally:
+        link.close()
