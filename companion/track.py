@@ -51,6 +51,14 @@ class TrackHistory:
         """(k, 3) the samples kept, oldest first."""
         return np.array(self._p) if self._p else np.zeros((0, 3))
 
+    def recent(self, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+        """(times (k,), positions (k, 3)) of the samples of the last `seconds`."""
+        if not self._t:
+            return np.zeros(0), np.zeros((0, 3))
+        t = np.array(self._t)
+        keep = t >= t[-1] - seconds
+        return t[keep], np.array(self._p)[keep]
+
     def resampled(self, now: float, position_now) -> np.ndarray:
         """(k, 3) positions at now - span, ..., now - 1 s, now (only the
         instants the samples cover, or after them), ending at `position_now`.

@@ -191,7 +191,9 @@ def test_f_mavproxy_as_ground_station_on_a_second_port_while_the_companion_flies
     texts, vehicle_heartbeats = [], 0
     try:
         ended = None
-        while ended is None or time.monotonic() < ended + 2.0:     # and what MAVProxy still has on its way
+        # and what is still on its way: the firmware, held by the gate until the ended companion is let
+        # go, routes its last words then
+        while ended is None or (time.monotonic() < ended + 20.0 and not any("LANDED" in t for t in texts)):
             for m in read_messages(tap):
                 if m.get_type() == "STATUSTEXT" and m.get_srcComponent() == 191:
                     texts.append(m.text)

@@ -114,10 +114,22 @@ def test_an_echo_of_the_ownship_is_refused_and_a_neighbour_is_not():
     assert tab.ingest(beside, 10.0, own, own_v) == "new"
     above = report(1000.0, 2000.0, 700.0 + 150.0, icao=0x3C0003, course=0.0, speed=50.0)   # 500 ft above
     assert tab.ingest(above, 10.0, own, own_v) == "new"
-    # 4 s late (a 5-s refresh and latency): where the ownship was, 200 m behind it now
-    trail = [(1000.0, 2000.0 - 50.0 * k, 700.0) for k in range(8, -1, -1)]
-    late = report(1010.0, 1800.0, 705.0, icao=0x3C0004, course=0.0, speed=50.0)
-    assert tab.ingest(late, 10.0, own, own_v, trail) == "own_echo"
+    # the ownship turning, its echo 2 s late: where it was then, going where it went then
+    times = np.arange(0.0, 10.01, 0.1)
+    heading = 0.12 * times                                   # ~7 deg/s, a 30-degree bank
+    trail = (times, np.c_[1000.0 + 50.0 * np.cumsum(np.sin(heading)) * 0.1,
+                          2000.0 + 50.0 * np.cumsum(np.cos(heading)) * 0.1, np.full_like(times, 700.0)])
+    then = int(np.searchsorted(times, 8.0))
+    late = report(trail[1][then, 0] + 20.0, trail[1][then, 1], 705.0, icao=0x3C0004, course=float(heading[then]),
+                  speed=50.0)
+    assert tab.ingest(late, 10.5, tuple(trail[1][-1]), (50 * math.sin(heading[-1]), 50 * math.cos(heading[-1]), 0),
+                      trail) == "own_echo"
+    # an aircraft in trail 6 s behind, at the same speed and height: where the ownship was 6 s ago, not an echo
+    behind = int(np.searchsorted(times, 4.0))
+    follower = report(trail[1][behind, 0], trail[1][behind, 1], 700.0, icao=0x3C0005, course=float(heading[behind]),
+                      speed=50.0)
+    assert tab.ingest(follower, 10.5, tuple(trail[1][-1]), (50 * math.sin(heading[-1]), 50 * math.cos(heading[-1]), 0),
+                      trail) == "new"
 
 @pytest.mark.parametrize("icao", [0, 0xFFFFFF + 1, -5])
 def test_an_icao_outside_24_bits_is_refused(icao):

@@ -62,9 +62,9 @@ class TrafficConfig:
     own_icao: int | None = None
     # an echo of the ownship (TIS-B, ADS-R, a transponder not driven by the autopilot, a pre-programmed
     # ADSB_ICAO_ID = -1): this near it, flying as it flies, is refused as the ownship itself
-    echo_horizontal_m: float = 100.0    # ... of where it was in the last `echo_trail_s`
+    echo_horizontal_m: float = 100.0    # ... of where it was at the report's time, or up to ...
+    echo_latency_s: float = 3.0         # ... this before it (the receiver's latency)
     echo_vertical_m: float = 30.0
-    echo_trail_s: float = 8.0
     echo_speed_mps: float = 8.0
     ground_height_m: float = 30.0    # below this above the field and ...
     ground_speed_mps: float = 20.0   # ... slower than this: on the ground (rolling out, taxiing)
@@ -122,11 +122,11 @@ class TrafficTable:
         """Take one report received at vehicle time `t_rx`; returns what became
         of it ("accepted", "repeat", "new", or the reason it was refused).
         `own_position` (east, north, alt) and `own_velocity` (east, north, up,
-        m/s) are the ownship's now, `own_trail` (k, 3) where it has been in
-        the last seconds: for the range and the echo checks."""
+        m/s) are the ownship's now, `own_trail` (times, positions) where it
+        has been in the last seconds: for the range and the echo checks."""
         why = self._check(r, t_rx)
         if why is None and own_position is not None and own_velocity is not None and self._echo(
-                r, own_position, own_velocity, own_trail):
+                r, t_rx - r.tslc - self.config.tslc_bias_s, own_position, own_velocity, own_trail):
             why = "own_echo"
         if why is None:
             why = self._merge(r, t_rx, own_position)
@@ -154,22 +154,38 @@ class TrafficTable:
             return "stale"
         return None
 
-    def _echo(self, r: AdsbReport, own_position, own_velocity, own_trail=None) -> bool:
-        """Where the ownship is or was a moment ago (an echo comes late, by its
-        latency and tslc), going where it goes: the ownship seen by the
-        receiver. No other aircraft flies in formation inside 100 m."""
+    def _echo(self, r: AdsbReport, t: float, own_position, own_velocity, own_trail=None) -> bool:
+        """Where the ownship was at the report's time `t` (or up to
+        `echo_latency_s` before it: an echo is late by the receiver's latency),
+        going where it went then: the ownship seen by its own receiver. An
+        aircraft in trail seconds behind is not where the ownship was then,
+        and no other aircraft flies inside 100 m of it."""
         c = self.config
         east, north, _ = self.frame.to_local(r.lat, r.lon, r.alt)
-        trail = np.asarray(own_trail if own_trail is not None and len(own_trail) else [own_position], dtype=float)
-        near = np.abs(trail[:, 2] - r.alt) <= c.echo_vertical_m
-        if not near.any():
+        if own_trail is not None and len(own_trail[0]) >= 2:
+            times, pos = (np.asarray(x, dtype=float) for x in own_trail)
+            window = (times >= t - c.echo_latency_s - 0.5) & (times <= t + 0.5)
+        else:
+            times, pos = np.array([t]), np.asarray([own_position], dtype=float)
+            window = np.array([True])
+        window &= np.abs(pos[:, 2] - r.alt) <= c.echo_vertical_m
+        if not window.any():
             return False
-        if float(np.min(np.hypot(trail[near, 0] - east, trail[near, 1] - north))) > c.echo_horizontal_m:
+        idx = np.flatnonzero(window)
+        d = np.hypot(pos[idx, 0] - east, pos[idx, 1] - north)
+        j = int(idx[int(np.argmin(d))])
+        if float(d.min()) > c.echo_horizontal_m:
             return False
         if not (r.flags & FLAG_HEADING and r.flags & FLAG_VELOCITY):
-            return True                  # no velocity to tell it apart: at the ownship's place, it is ours
+            return True                  # no velocity to tell it apart: where the ownship was, it is ours
+        if len(times) >= 2:              # the ownship's velocity then, from its track around that point
+            a, b = max(j - 5, 0), min(j + 5, len(times) - 1)
+            span = times[b] - times[a]
+            v_own = (pos[b, :2] - pos[a, :2]) / span if span > 0 else np.asarray(own_velocity[:2], dtype=float)
+        else:
+            v_own = np.asarray(own_velocity[:2], dtype=float)
         ve, vn = r.groundspeed * math.sin(r.course), r.groundspeed * math.cos(r.course)
-        return math.hypot(ve - own_velocity[0], vn - own_velocity[1]) <= c.echo_speed_mps
+        return math.hypot(ve - v_own[0], vn - v_own[1]) <= c.echo_speed_mps
 
     def _merge(self, r: AdsbReport, t_rx: float, own_position) -> str:
         c = self.config

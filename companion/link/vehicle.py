@@ -383,7 +383,7 @@ class MavlinkVehicle:
         if own is None:
             self.traffic.ingest(r, t)
         else:
-            trail = self.ownship.history.samples()[-int(self.traffic.config.echo_trail_s * 10) - 1:]
+            trail = self.ownship.history.recent(r.tslc + self.traffic.config.echo_latency_s + 2.0)
             self.traffic.ingest(r, t, (own.east, own.north, own.alt), (own.ve, own.vn, own.vu), trail)
 
     def _on_STATUSTEXT(self, msg, src) -> None:
