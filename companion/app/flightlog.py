@@ -65,18 +65,24 @@ class FlightLog:
             raise RecordsError(f"{path}: cannot read the tlog ({exc})") from None
         own, traffic = [], {}
         t_now = 0.0
+        # positions count only under a 3-D GPS fix: before it ArduPlane sends whatever its EKF has
+        # (0, 0 or near it: a picture 6,000 km wide). A log without GPS_RAW_INT has every position
+        fix = None
         while True:
             try:
-                msg = m.recv_match(type=["GLOBAL_POSITION_INT", "ADSB_VEHICLE"])
+                msg = m.recv_match(type=["GLOBAL_POSITION_INT", "ADSB_VEHICLE", "GPS_RAW_INT"])
             except Exception:         # a tlog cut short by a kill: keep what was read
                 break
             if msg is None:
                 break
             if msg.get_srcComponent() == ML.MAV_COMP_ID_ONBOARD_COMPUTER:
                 continue
+            if msg.get_type() == "GPS_RAW_INT":
+                fix = int(msg.fix_type)
+                continue
             if msg.get_type() == "GLOBAL_POSITION_INT":
                 t_now = msg.time_boot_ms / 1000.0
-                if msg.lat == 0 and msg.lon == 0:
+                if (msg.lat == 0 and msg.lon == 0) or (fix is not None and fix < 3):
                     continue
                 e, n, alt = airport.frame.to_local(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt / 1000.0)
                 own.append((t_now, e, n, alt))
