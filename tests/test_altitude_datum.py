@@ -66,3 +66,34 @@ def test_the_link_puts_a_pressure_report_at_the_ownships_altitude():
         assert track.position[2] == pytest.approx(700.0, abs=3.0)
     finally:
         link.close()
+
+
+def test_streams_slowed_by_someone_elses_request_are_noticed():
+    """A ground station on the companion's port sends REQUEST_DATA_STREAM:
+    ArduPilot resets the rates the companion asked for (GLOBAL_POSITION_INT
+    from 10 Hz to the GCS's 2); the link notices within the rate window."""
+    link = MavlinkVehicle(LinkConfig(f"udpout:127.0.0.1:{free_udp_port()}"), AP.frame, AP.field_elevation)
+    try:
+        mav = ML.MAVLink(None, srcSystem=1, srcComponent=1)
+        lat, lon, _ = AP.frame.to_geodetic(0.0, 0.0, 700.0)
+
+        def feed(t0, t1, hz):
+            for k in range(int((t1 - t0) * hz)):
+                ms = int((t0 + k / hz) * 1000)
+                for m in (mav.global_position_int_encode(ms, int(lat * 1e7), int(lon * 1e7), 700000, 320000,
+                                                         4500, 0, 0, 0),
+                          mav.attitude_encode(ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)):
+                    m.pack(mav)
+                    link._receive(m)
+        hb = mav.heartbeat_encode(ML.MAV_TYPE_FIXED_WING, ML.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0)
+        hb.pack(mav)
+        link._receive(hb)
+        feed(0.0, 1.0, 10.0)
+        link.request_streams()
+        feed(1.0, 20.0, 10.0)
+        assert link.slow_streams(20.0) == {}, "at the asked 10 Hz"
+        feed(20.0, 30.0, 2.0)                                      # a GCS's REQUEST_DATA_STREAM, 2 Hz
+        slow = link.slow_streams(30.0)
+        assert set(slow) == {"GLOBAL_POSITION_INT", "ATTITUDE"} and slow["GLOBAL_POSITION_INT"] == pytest.approx(2.0, abs=0.25)
+    finally:
+        link.close()

@@ -173,6 +173,9 @@ class FakeLink:
     def reconnect(self):
         self.reconnects += 1
 
+    def slow_streams(self, t):
+        return {}
+
 
 def arrival(airport, bearing_deg=70.0, distance=5000.0, height_ft=1500.0, t=0.0):
     b = math.radians(bearing_deg)
@@ -668,3 +671,17 @@ def test_the_gates_go_around_is_told_to_the_ground_station(airport, rules, ctx):
     events = [r["what"] for r in records if r["type"] == "event"]
     assert any(w.startswith("unstabilised") and w.endswith("go around") for w in events), events
     assert any(t.startswith("SoRTS: unstabilised") for t in link.texts), link.texts
+
+
+def test_streams_that_slow_down_are_asked_for_again_every_10_s_at_most(airport, rules, ctx):
+    """Someone else's REQUEST_DATA_STREAM on the shared port reset the rates:
+    the companion asks again, says so, and does not flood the link."""
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 3)
+    before = link.stream_requests
+    link.slow_streams = lambda t: {"GLOBAL_POSITION_INT": 2.0}
+    fly(loop, link, 25)
+    assert link.stream_requests - before == 3, "at 0, 10 and 20 s"
+    said = [r["what"] for r in records if r["type"] == "event" and r["what"].startswith("streams slowed")]
+    assert len(said) == 3 and "GLOBAL_POSITION_INT at 2.0 Hz" in said[0]
+    assert loop.state is State.FLYING

@@ -109,6 +109,8 @@ class Link(Protocol):
     def upload_mission(self, items: list[MissionItem]) -> None: ...
     def reconnect(self) -> None: ...
 
+    def slow_streams(self, t: float) -> dict[str, float]: ...
+
 
 @dataclass(frozen=True)
 class PreviousFlight:
@@ -117,6 +119,9 @@ class PreviousFlight:
     state: str                           # FLYING | LANDING when it was killed
     runway: str
     t: float                             # its last vehicle second
+
+
+STREAM_REASK_S = 10.0          # vehicle s between two requests of streams that arrive too slowly
 
 
 @dataclass(frozen=True)
@@ -175,6 +180,8 @@ class CompanionLoop:
         self.decisions = 0
         self.fallbacks = 0
         self.handover_failures = 0
+        self.stream_reasks = 0                    # streams asked for again because they slowed down
+        self._streams_reasked_at = -math.inf
         self.mission_retries = 0                  # landing-mission uploads tried again after a failure
         self.tick_to_targets_ms: list[float] = []   # per decision: vehicle tick in -> its targets out
         self._mode_seen: str | None = None
@@ -306,6 +313,20 @@ class CompanionLoop:
         if self.state in (State.FLYING, State.LANDING):
             self._enter_failsafe("clock", f"no position or time from the vehicle for {now - self._tick_wall:.0f} s")
 
+    def _check_stream_rates(self, t: float) -> None:
+        """A ground station sharing the port resets the rates (REQUEST_DATA_STREAM
+        overrides SET_MESSAGE_INTERVAL in ArduPilot): ask again, at most every
+        10 vehicle seconds, and say so."""
+        slow = self.link.slow_streams(t)
+        if not slow or t - self._streams_reasked_at < STREAM_REASK_S:
+            return
+        self._streams_reasked_at = t
+        self.stream_reasks += 1
+        what = ", ".join(f"{name} at {hz:.1f} Hz" for name, hz in slow.items())
+        self.emit({"type": "event", "t": t, "what": f"streams slowed ({what}; someone reset the rates?): "
+                                                    "asked for again"})
+        self._request_streams(self.clock())
+
     def _request_streams(self, now: float) -> None:
         self._last_stream_request = now
         self.link.request_streams()
@@ -339,6 +360,7 @@ class CompanionLoop:
                 self.pilot.resume(t)
                 self._pilot_events()
         self.link.traffic.expire(t)
+        self._check_stream_rates(t)
         mode = self.link.mode
         if mode != self._mode_seen:
             old, self._mode_seen = self._mode_seen, mode

@@ -48,6 +48,11 @@ STREAMS_HZ = {                       # what the companion asks the autopilot for
     ML.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
     ML.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
 }
+# streams watched for their rate: a ground station sharing the companion's port that sends
+# REQUEST_DATA_STREAM resets them to its own rates (ArduPilot: unless MAVn_OPTIONS bit 2 is set)
+WATCHED_STREAMS = {ML.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT", ML.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE"}
+RATE_WINDOW_S = 5.0           # vehicle s over which a stream's rate is judged
+SLOW_FRACTION = 0.5           # below this part of the asked rate: slow
 # the limits, by their names since ArduPlane 4.5 and before (ARSPD_FBW_*, LIM_ROLL_CD in cdeg)
 LIMIT_PARAMS = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG", "ARSPD_FBW_MIN", "ARSPD_FBW_MAX",
                 "LIM_ROLL_CD", "ADSB_ICAO_ID")
@@ -83,6 +88,8 @@ class MavlinkVehicle:
         self.stats: Counter = Counter()
         self.ownship = Ownship(frame)
         self.datum = AltitudeDatum()
+        self._arrivals: dict[int, deque] = {mid: deque() for mid in WATCHED_STREAMS}   # vehicle times
+        self.streams_asked_at: float | None = None      # vehicle time of the latest stream request
         self.traffic = TrafficTable(frame, field_elevation, traffic)
         self.target: tuple[int, int] | None = None
         self.mode: str | None = None
@@ -325,6 +332,7 @@ class MavlinkVehicle:
         if not (-90 <= lat <= 90 and -180 <= lon <= 180) or (msg.lat == 0 and msg.lon == 0):
             raise ValueError(f"position out of range ({lat}, {lon})")
         t = self._clock(msg.time_boot_ms)
+        self._arrived(ML.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, t)
         self.ownship.on_position(t, lat, lon, msg.alt / 1000.0, msg.relative_alt / 1000.0,
                                  msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)
         # relative_alt is above home as the autopilot has it now (home moves when it re-arms or reboots)
@@ -337,12 +345,19 @@ class MavlinkVehicle:
         if t - since > TICK_FALLBACK_S:
             self._tick(t)
 
+    def _arrived(self, mid: int, t: float) -> None:
+        times = self._arrivals[mid]
+        times.append(t)
+        if len(times) > 4 * RATE_WINDOW_S * STREAMS_HZ[mid]:
+            times.popleft()
+
     def _on_ATTITUDE(self, msg, src) -> None:
         values = (msg.roll, msg.pitch, msg.yaw, msg.pitchspeed, msg.yawspeed)
         if not all(math.isfinite(v) for v in values):
             raise ValueError("ATTITUDE with a non-finite field")
-        self.ownship.on_attitude(self._clock(msg.time_boot_ms), msg.roll, msg.pitch, msg.yaw,
-                                 msg.pitchspeed, msg.yawspeed)
+        t = self._clock(msg.time_boot_ms)
+        self._arrived(ML.MAVLINK_MSG_ID_ATTITUDE, t)
+        self.ownship.on_attitude(t, msg.roll, msg.pitch, msg.yaw, msg.pitchspeed, msg.yawspeed)
 
     def _on_VFR_HUD(self, msg, src) -> None:
         if not math.isfinite(msg.airspeed) or not 0 <= msg.airspeed < 200:
@@ -444,10 +459,28 @@ class MavlinkVehicle:
         """Ask for the streams, the home position and the limits (again after
         a reconnection: an autopilot that rebooted forgets them)."""
         c = self.commander
+        self.streams_asked_at = self.vehicle_time
         for msg_id, hz in STREAMS_HZ.items():
             c.queue_long(ML.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
         c.queue_long(ML.MAV_CMD_REQUEST_MESSAGE, ML.MAVLINK_MSG_ID_HOME_POSITION)
         self.request_params(LIMIT_PARAMS)
+
+    def slow_streams(self, t: float) -> dict[str, float]:
+        """The watched streams arriving at less than half the rate asked for
+        over the last RATE_WINDOW_S vehicle seconds (name -> Hz), once they
+        have had that long since the request."""
+        asked = self.streams_asked_at
+        if asked is None or t - asked < 2 * RATE_WINDOW_S:
+            return {}
+        slow = {}
+        for mid, name in WATCHED_STREAMS.items():
+            times = self._arrivals[mid]
+            while times and times[0] <= t - RATE_WINDOW_S:
+                times.popleft()
+            rate = len(times) / RATE_WINDOW_S
+            if rate < SLOW_FRACTION * STREAMS_HZ[mid]:
+                slow[name] = rate
+        return slow
 
     def request_params(self, names) -> None:
         """Ask for parameters by name (their PARAM_VALUEs land in `params`)."""
