@@ -685,3 +685,26 @@ def test_streams_that_slow_down_are_asked_for_again_every_10_s_at_most(airport, 
     said = [r["what"] for r in records if r["type"] == "event" and r["what"].startswith("streams slowed")]
     assert len(said) == 3 and "GLOBAL_POSITION_INT at 2.0 Hz" in said[0]
     assert loop.state is State.FLYING
+
+
+def test_a_wind_estimate_that_settles_on_the_other_runway_changes_it_while_far_out(airport, rules, ctx):
+    """ArduPlane's wind estimate is near calm at engagement and settles over the
+    first minute: 8 km out the companion takes the runway the settled wind
+    favours (a new pattern, a new mission); near the field it keeps its runway."""
+    from companion.geo import wind_vector
+    loop, link, records = make(airport, rules, ctx, arrival(airport, distance=8000.0))
+    fly(loop, link, 3)
+    assert loop.runway.ident == "26", "calm at engagement: the calm-wind runway"
+    uploads = link.uploads
+    link.wind_en = wind_vector(math.radians(80.0), units.kt_to_mps(10.0))
+    fly(loop, link, 3)
+    assert loop.runway.ident == "08" and loop.runway_changes == 1
+    assert link.uploads == uploads + 1 and link.mission[-1].command == ML.MAV_CMD_NAV_LAND
+    assert any(r["type"] == "event" and r["what"].startswith("runway 08 instead of 26") for r in records)
+    assert any("runway 08 instead of 26" in t for t in link.texts)
+
+    near, link2, _ = make(airport, rules, ctx, arrival(airport, distance=3000.0))
+    fly(near, link2, 3)
+    link2.wind_en = wind_vector(math.radians(80.0), units.kt_to_mps(10.0))
+    fly(near, link2, 3)
+    assert near.runway.ident == "26" and near.runway_changes == 0, "committed near the field"

@@ -241,7 +241,7 @@ def flight_summary(loop: CompanionLoop, link: MavlinkVehicle, latencies: list[fl
         "runway": loop.runway.ident if loop.runway else None,
         "decisions": loop.decisions, "fallbacks": loop.fallbacks, "failsafes": loop.failsafes,
         "go_arounds": loop.go_arounds, "mission_retries": loop.mission_retries,
-        "stream_reasks": loop.stream_reasks,
+        "stream_reasks": loop.stream_reasks, "runway_changes": loop.runway_changes,
         # the guard between decisions: event-triggered decisions, escape manoeuvres
         "replans": loop.pilot.replans if loop.pilot else 0, "escapes": loop.pilot.escapes if loop.pilot else 0,
         "states": [list(c) for c in loop.changes],

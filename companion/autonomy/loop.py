@@ -122,6 +122,11 @@ class PreviousFlight:
 
 
 STREAM_REASK_S = 10.0          # vehicle s between two requests of streams that arrive too slowly
+# the runway is chosen from the autopilot's wind estimate at engagement, and ArduPlane's estimate
+# converges over the first minutes (a straight flight tells it little): while the aircraft is still
+# this far from the field, a runway with this much more headwind is taken instead
+RUNWAY_RECHOICE_M = 5000.0
+RUNWAY_RECHOICE_HEADWIND = 1.5     # m/s (3 kt)
 
 
 @dataclass(frozen=True)
@@ -181,6 +186,7 @@ class CompanionLoop:
         self.fallbacks = 0
         self.handover_failures = 0
         self.stream_reasks = 0                    # streams asked for again because they slowed down
+        self.runway_changes = 0                   # runways given up for a better one as the wind estimate settled
         self._streams_reasked_at = -math.inf
         self.mission_retries = 0                  # landing-mission uploads tried again after a failure
         self.tick_to_targets_ms: list[float] = []   # per decision: vehicle tick in -> its targets out
@@ -499,6 +505,8 @@ class CompanionLoop:
             return
         if self.pilot is None:
             self._start(t, own)
+        elif self._runway_rechosen(t, own):
+            return
         used = []
 
         def scene():
@@ -538,6 +546,25 @@ class CompanionLoop:
         self.emit({"type": "reference", "t": t, "runway": self.runway.ident, "start": state_record(own),
                    "wind_en": [round(w, 3) for w in wind], "base_extension_m": rules.base_extension})
         self.say(ML.MAV_SEVERITY_INFO, f"SoRTS flying: runway {self.runway.ident}")
+
+    def _runway_rechosen(self, t: float, own: AircraftState) -> bool:
+        """Far out, the wind estimate now favours another runway clearly: fly
+        to that one instead (a new pattern, a new landing mission)."""
+        if self.config.runway or math.hypot(own.east, own.north) < RUNWAY_RECHOICE_M:
+            return False
+        wind = self.link.wind()
+        best = self.airport.active_runway(wind)
+        if best.ident == self.runway.ident or best.headwind(wind) - self.runway.headwind(wind) < RUNWAY_RECHOICE_HEADWIND:
+            return False
+        old = self.runway.ident
+        self.runway = best
+        self.runway_changes += 1
+        speed, frm = math.hypot(*wind), math.degrees(math.atan2(-wind[0], -wind[1])) % 360
+        why = f"runway {best.ident} instead of {old}: the wind estimate is now {frm:.0f} deg at {speed:.1f} m/s"
+        self.emit({"type": "event", "t": t, "what": why})
+        self.say(ML.MAV_SEVERITY_NOTICE, f"SoRTS: {why}")
+        self._start(t, own)
+        return True
 
     def _scene(self, t: float, own: AircraftState):
         wind = self.link.wind()

@@ -92,6 +92,7 @@ class EndpointConfig:
     mis_restart: int = 0                 # ArduPlane's MIS_RESTART: 1 = AUTO always starts the mission at item 1
     qnh_hpa: float = STANDARD_HPA        # the day's sea-level pressure: the baro's and transponders' readings
     geoid_m: float = 0.0                 # geoid height N: GNSS ellipsoid heights are MSL + N
+    wind_settle_s: float = 30.0          # time constant of the wind estimate's convergence (0: the truth at once)
 
 
 @dataclass
@@ -146,6 +147,7 @@ class VehicleEndpoint:
         self._adsb_next_message = 0.0
         self._upload: _Upload | None = None
         self._signing_streams: set[tuple[int, int, int]] = set()
+        self._started = world.time if world is not None else 0.0     # the estimator's start
         self._companion: tuple | None = None           # (sys, comp) that commands us
         self._companion_heard = (-math.inf, -math.inf)     # (sim, wall) of its last HEARTBEAT: the watchdog
         self._guided_since: tuple[float, float] | None = None
@@ -796,10 +798,14 @@ class VehicleEndpoint:
         elif mid == ML.MAVLINK_MSG_ID_SCALED_PRESSURE:
             mav.scaled_pressure_send(self.boot_ms, pressure_hpa(s.alt, self.config.qnh_hpa), 0.0, 2000)
         elif mid == ML.MAVLINK_MSG_ID_WIND:
-            # the steady wind the world blows (ArduPilot sends its estimate):
-            # the direction it comes from, deg; vertical speed positive up
+            # ArduPlane's estimate, as Plane::send_wind gives it: the direction the wind comes from in
+            # -180..180 deg, the speed; it converges from calm over the first minute of the flight
+            # (a steady straight flight tells the estimator little), not the world's wind from t = 0
             we, wn = self.world.wind_en
-            mav.wind_send(math.degrees(math.atan2(-we, -wn)) % 360.0, math.hypot(we, wn), 0.0)
+            k = 1.0 - math.exp(-max(self.now - self._started, 0.0) / self.config.wind_settle_s) \
+                if self.config.wind_settle_s > 0 else 1.0
+            we, wn = k * we, k * wn
+            mav.wind_send(math.degrees(math.atan2(-we, -wn)), math.hypot(we, wn), 0.0)
         elif mid == ML.MAVLINK_MSG_ID_MISSION_CURRENT:
             # the nav item AUTO flies, or will fly from (ArduPlane reports it in every mode)
             ap = self.vehicle.autopilot
