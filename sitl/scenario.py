@@ -80,6 +80,7 @@ class Scenario:
     mis_restart: int = 0                # the endpoints' MIS_RESTART (1: AUTO always starts at item 1)
     qnh_hpa: float = 1013.25            # the day's sea-level pressure ([atmosphere])
     geoid_m: float = 0.0                # the geoid height: GNSS ellipsoid heights are MSL + this
+    gps_loss: tuple[float, float] | None = None   # the endpoints' GPS lost (from s, for s): positions frozen
 
     @property
     def runway(self):
@@ -128,6 +129,10 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     watchdog = m.number("watchdog_s", 5.0, min=0, max=600)
     firmware = m.string("firmware", "4.6", choices=("4.5", "4.6"))
     mis_restart = m.integer("mis_restart", 0, min=0, max=1)
+    loss = m.numbers("gps_loss_s", length=2) if m.has("gps_loss_s") else ()
+    if loss and (loss[1] <= 0 or loss[0] < 0):
+        raise m.error("gps_loss_s", f"expected [from_s, for_s] with from_s >= 0 and for_s > 0, got {list(loss)}")
+    gps_loss = (float(loss[0]), float(loss[1])) if loss else None
     key_text = m.string("signing_key", "")
     signing_key = resolve(path, key_text) if key_text else None
     m.done()
@@ -147,7 +152,7 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     cfg.done()
     return Scenario(name, airport, params, duration, seed, wind_vector(wind_from, wind_speed),
                     wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path), signing_key,
-                    crowd, firmware, mis_restart, qnh, geoid)
+                    crowd, firmware, mis_restart, qnh, geoid, gps_loss)
 
 
 def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) -> AircraftSpec:

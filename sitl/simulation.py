@@ -122,7 +122,8 @@ class Simulation:
             tlog = str(self.out / f"{spec.id}.tlog") if self.out else None
             endpoint = VehicleEndpoint(vehicle, self.world, spec.url, spec.sysid,
                                        EndpointConfig(sc.watchdog_s, sc.adsb, tlog, sc.signing_key, sc.firmware,
-                                                      sc.mis_restart, sc.qnh_hpa, sc.geoid_m),
+                                                      sc.mis_restart, sc.qnh_hpa, sc.geoid_m,
+                                                      gps_loss=sc.gps_loss),
                                        seed=sc.seed * 1000 + index, epoch_unix_s=self.epoch,
                                        icao=spec.icao)
             endpoint.lockstep = self.clock.lockstep and spec.lockstep

@@ -211,6 +211,24 @@ def _gcs_mode(mode: str) -> bytes:
     return sink.data
 
 
+def test_p_the_gps_lost_for_20_s_mid_flight(tmp_path, costmap_file):
+    """The GPS lost for 20 s: the autopilot keeps sending its last position
+    with fresh times, its EKF reports no absolute position. The companion
+    takes the ownship as stale (failsafe: no commands on a position it cannot
+    trust; the aircraft flies its last targets), and flies on when the GPS is
+    back."""
+    f = fly(tmp_path, costmap_file, Scenario(
+        own_spawn=(70, 3.5, 2600), traffic=[Aircraft("T1", "pattern", 230, 4, 2800, 95)],
+        adsb="rate_hz = 1.0\n[mavlink]\ngps_loss_s = [120, 20]"))
+    r = f.finish()
+    r.assert_landed_safely()
+    r.assert_flew_to_landing(between=("FAILSAFE",))
+    fs = [x for x in r.of_type("failsafe") if x["active"]]
+    assert fs and 120 <= fs[0]["t"] <= 124 and "ownship" in fs[0]["what"], fs
+    back = [x for x in r.of_type("state") if x["from"] == "FAILSAFE"][0]
+    assert 140 <= back["t"] <= 144, back
+
+
 def test_h_pilot_switches_to_loiter_and_back(tmp_path, costmap_file):
     """A pilot takes over (LOITER) mid-flight: the companion stands by and
     commands nothing; the pilot hands back (GUIDED): it re-engages with a

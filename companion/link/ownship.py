@@ -19,6 +19,10 @@ from ..geo import LocalFrame
 from ..types import AircraftState
 
 MAX_EXTRAPOLATION_S = 2.0       # by default a fix older than this gives no state (the ownship is stale)
+# ArduPilot stamps GLOBAL_POSITION_INT with the time it sends it, whatever the position's own age
+# ("we send stale data"): a position that stays put to the centimetre while the aircraft moves
+# is a frozen one, aged from when it first came
+FROZEN_SPEED_MPS = 5.0
 
 
 @dataclass(frozen=True)
@@ -50,9 +54,17 @@ class Ownship:
         self.attitude: Attitude | None = None
         self.airspeed: float | None = None          # VFR_HUD (the autopilot's airspeed estimate)
         self.history = TrackHistory()
+        self.position_trusted = True                # the autopilot's EKF has an absolute position
+        self.frozen = 0                             # positions that came again unchanged while moving
+        self._raw: tuple | None = None
 
     def on_position(self, t: float, lat: float, lon: float, alt: float, relative_alt: float,
                     vn: float, ve: float, vd: float) -> None:
+        raw = (lat, lon, alt)
+        if raw == self._raw and self.fix is not None and math.hypot(vn, ve) > FROZEN_SPEED_MPS:
+            self.frozen += 1             # the same place again, said to be moving: keep its first time
+            return
+        self._raw = raw
         east, north, _ = self.frame.to_local(lat, lon, alt)
         self.fix = Fix(t, float(east), float(north), alt, ve, vn, -vd, alt - relative_alt)
         self.history.add(t, (east, north, alt))
@@ -69,14 +81,17 @@ class Ownship:
         self.history = TrackHistory()
 
     def age(self, t: float) -> float | None:
-        return None if self.fix is None else t - self.fix.t
+        """Vehicle s since the latest position (None: none, or the EKF has none it trusts)."""
+        if self.fix is None or not self.position_trusted:
+            return None
+        return t - self.fix.t
 
     def state(self, t: float, wind_en=(0.0, 0.0), max_age_s: float = MAX_EXTRAPOLATION_S) -> AircraftState | None:
         """The ownship at vehicle time `t`: the latest fix moved on along its
         ground velocity, with the air-relative heading and airspeed (None
         when the fix is older than `max_age_s`)."""
         f = self.fix
-        if f is None or not -0.5 <= t - f.t <= max_age_s:
+        if f is None or not -0.5 <= t - f.t <= max_age_s or not self.position_trusted:
             return None
         dt = t - f.t
         ae, an = f.ve - wind_en[0], f.vn - wind_en[1]

@@ -47,7 +47,12 @@ STREAMS_HZ = {                       # what the companion asks the autopilot for
     # the ownship's static pressure and GNSS heights: traffic altitudes onto its datum (link.datum)
     ML.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
     ML.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    # the EKF's own verdict on its position: a GPS lost in flight leaves the position frozen (or
+    # drifting on dead reckoning) while GLOBAL_POSITION_INT keeps coming with fresh times
+    ML.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
 }
+EKF_POSITION_OK = ML.EKF_POS_HORIZ_ABS | ML.EKF_VELOCITY_HORIZ
+EKF_BAD = ML.EKF_UNINITIALIZED | getattr(ML, "EKF_GPS_GLITCHING", 0)
 # streams watched for their rate: a ground station sharing the companion's port that sends
 # REQUEST_DATA_STREAM resets them to its own rates (ArduPilot: unless MAVn_OPTIONS bit 2 is set)
 WATCHED_STREAMS = {ML.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT", ML.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE"}
@@ -380,6 +385,13 @@ class MavlinkVehicle:
         self.gps = (int(msg.fix_type), int(msg.satellites_visible))
         if getattr(msg, "alt_ellipsoid", 0) and msg.fix_type >= 3:
             self.datum.on_gps(msg.alt / 1000.0, msg.alt_ellipsoid / 1000.0)
+
+    def _on_EKF_STATUS_REPORT(self, msg, src) -> None:
+        ok = (msg.flags & EKF_POSITION_OK) == EKF_POSITION_OK and not msg.flags & EKF_BAD
+        if ok != self.ownship.position_trusted:
+            log.warning("the autopilot's EKF %s its position (flags %#x)", "has" if ok else "has lost", msg.flags)
+            self.stats["ekf_position_lost" if not ok else "ekf_position_back"] += 1
+        self.ownship.position_trusted = ok
 
     def _on_MISSION_CURRENT(self, msg, src) -> None:
         self._mission_current = int(msg.seq)

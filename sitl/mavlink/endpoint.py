@@ -44,7 +44,11 @@ DEFAULT_INTERVALS = {                    # s; message id -> interval, like ArduP
     ML.MAVLINK_MSG_ID_WIND: 1.0,
     ML.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     ML.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
+    ML.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
 }
+EKF_HEALTHY = (ML.EKF_ATTITUDE | ML.EKF_VELOCITY_HORIZ | ML.EKF_VELOCITY_VERT | ML.EKF_POS_HORIZ_REL
+               | ML.EKF_POS_HORIZ_ABS | ML.EKF_POS_VERT_ABS | ML.EKF_PRED_POS_HORIZ_REL | ML.EKF_PRED_POS_HORIZ_ABS)
+EKF_NO_GPS = ML.EKF_ATTITUDE | ML.EKF_VELOCITY_VERT | ML.EKF_POS_VERT_ABS     # dead reckoning: no absolute position
 STREAM_GROUPS = {                        # REQUEST_DATA_STREAM ids -> messages
     ML.MAV_DATA_STREAM_EXTENDED_STATUS: (ML.MAVLINK_MSG_ID_SYS_STATUS, ML.MAVLINK_MSG_ID_GPS_RAW_INT,
                                          ML.MAVLINK_MSG_ID_MISSION_CURRENT),
@@ -93,6 +97,7 @@ class EndpointConfig:
     qnh_hpa: float = STANDARD_HPA        # the day's sea-level pressure: the baro's and transponders' readings
     geoid_m: float = 0.0                 # geoid height N: GNSS ellipsoid heights are MSL + N
     wind_settle_s: float = 30.0          # time constant of the wind estimate's convergence (0: the truth at once)
+    gps_loss: tuple[float, float] | None = None    # (from s, for s): the GPS lost; the position sent frozen
 
 
 @dataclass
@@ -771,10 +776,21 @@ class VehicleEndpoint:
         self.mav.heartbeat_send(ML.MAV_TYPE_FIXED_WING, ML.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
                                 PLANE_MODES[ap.mode], state)
 
+    def _gps_lost(self) -> bool:
+        loss = self.config.gps_loss
+        return loss is not None and loss[0] <= self.now < loss[0] + loss[1]
+
     def _send_once(self, mid: int) -> bool:
         s = self.vehicle.sample
+        if self._gps_lost():
+            # as ArduPilot does: the last position sent again with a fresh time ("we send stale data")
+            s = self._frozen = getattr(self, "_frozen", None) or s
+        else:
+            self._frozen = None
         mav = self.mav
-        if mid == ML.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+        if mid == ML.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
+            mav.ekf_status_report_send(EKF_NO_GPS if self._gps_lost() else EKF_HEALTHY, 0.1, 0.1, 0.1, 0.1, 0.0)
+        elif mid == ML.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             mav.global_position_int_send(self.boot_ms, int(round(s.lat * 1e7)), int(round(s.lon * 1e7)),
                                          int(round(s.alt * 1000)), int(round((s.alt - self._home[2]) * 1000)),
                                          _i16(s.vn * 100), _i16(s.ve * 100), _i16(s.vd * 100),

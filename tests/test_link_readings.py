@@ -1,7 +1,7 @@
-"""Traffic altitudes on the ownship's datum (companion.link.datum): a
-transponder's pressure altitude and a GNSS ellipsoid height are moved by what
-the ownship's own instruments show between the same datums, so an aircraft
-at the ownship's altitude is at its altitude whatever the day's QNH."""
+"""What the link makes of what the autopilot sends (companion.link): traffic
+altitudes on the ownship's datum (a transponder's pressure altitude and a GNSS
+ellipsoid height moved by what the ownship's own instruments show between the
+same datums), streams that slowed down, and a position that froze."""
 from __future__ import annotations
 
 import pytest
@@ -95,5 +95,43 @@ def test_streams_slowed_by_someone_elses_request_are_noticed():
         feed(20.0, 30.0, 2.0)                                      # a GCS's REQUEST_DATA_STREAM, 2 Hz
         slow = link.slow_streams(30.0)
         assert set(slow) == {"GLOBAL_POSITION_INT", "ATTITUDE"} and slow["GLOBAL_POSITION_INT"] == pytest.approx(2.0, abs=0.25)
+    finally:
+        link.close()
+
+
+def test_a_position_frozen_with_fresh_times_or_one_the_ekf_disowns_makes_the_ownship_stale():
+    """GPS lost: ArduPilot keeps sending GLOBAL_POSITION_INT with fresh times
+    and the last position ('we send stale data'), and its EKF_STATUS_REPORT
+    loses POS_HORIZ_ABS. Either way the ownship goes stale (the loop's
+    failsafe), and comes back with the GPS."""
+    link = MavlinkVehicle(LinkConfig(f"udpout:127.0.0.1:{free_udp_port()}"), AP.frame, AP.field_elevation)
+    try:
+        mav = ML.MAVLink(None, srcSystem=1, srcComponent=1)
+        lat, lon, _ = AP.frame.to_geodetic(0.0, 0.0, 700.0)
+
+        def send(*msgs):
+            for m in msgs:
+                m.pack(mav)
+                link._receive(m)
+
+        def position(ms, north_m):
+            la, lo, _ = AP.frame.to_geodetic(0.0, north_m, 700.0)
+            return mav.global_position_int_encode(ms, int(la * 1e7), int(lo * 1e7), 700000, 320000, 4500, 0, 0, 0)
+        send(mav.heartbeat_encode(ML.MAV_TYPE_FIXED_WING, ML.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0))
+        for k in range(10):
+            send(position(100 * k, 4.5 * k))
+        assert link.ownship.state(0.9) is not None
+        for k in range(10, 40):                       # three seconds of the same place, "at 45 m/s"
+            send(position(100 * k, 4.5 * 9))
+        assert link.ownship.age(3.9) == pytest.approx(3.0), "aged from its first time"
+        assert link.ownship.state(3.9, max_age_s=2.0) is None and link.ownship.frozen == 30
+        send(position(4000, 4.5 * 40))                # the GPS back
+        assert link.ownship.state(4.0) is not None
+        lost = ML.EKF_ATTITUDE | ML.EKF_VELOCITY_VERT | ML.EKF_POS_VERT_ABS
+        send(mav.ekf_status_report_encode(lost, 0.1, 0.1, 0.1, 0.1, 0.0), position(4100, 4.5 * 41))
+        assert link.ownship.state(4.1) is None and link.ownship.age(4.1) is None
+        healthy = lost | ML.EKF_VELOCITY_HORIZ | ML.EKF_POS_HORIZ_ABS | ML.EKF_POS_HORIZ_REL
+        send(mav.ekf_status_report_encode(healthy, 0.1, 0.1, 0.1, 0.1, 0.0), position(4200, 4.5 * 42))
+        assert link.ownship.state(4.2) is not None
     finally:
         link.close()
