@@ -110,6 +110,8 @@ def test_an_echo_of_the_ownship_is_refused_and_a_neighbour_is_not():
     echo = report(1030.0, 2040.0, 705.0, icao=0x3C0001, course=0.0, speed=51.0)     # 50 m off, 1 s late
     assert tab.ingest(echo, 10.0, own, own_v) == "own_echo"
     assert tab.counts["own_echo"] == 1 and 0x3C0001 not in tab.tracks
+    # forwarded again 4 s later as AP_ADSB does (tslc as it came), the ownship 200 m on by then
+    assert tab.ingest(echo, 14.0, (1000.0, 2200.0, 700.0), own_v) == "own_echo"
     beside = report(1030.0, 2040.0, 705.0, icao=0x3C0002, course=math.pi / 2, speed=51.0)  # crossing it there
     assert tab.ingest(beside, 10.0, own, own_v) == "new"
     above = report(1000.0, 2000.0, 700.0 + 150.0, icao=0x3C0003, course=0.0, speed=50.0)   # 500 ft above

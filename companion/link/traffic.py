@@ -116,6 +116,7 @@ class TrafficTable:
     config: TrafficConfig = TrafficConfig()
     tracks: dict[int, Track] = field(default_factory=dict)
     counts: Counter = field(default_factory=Counter)      # accepted / repeat / refusal reasons
+    _echoes: dict = field(default_factory=dict)           # icao -> the latest report taken for the ownship's echo
 
     # -- reports in ---------------------------------------------------------------------
     def ingest(self, r: AdsbReport, t_rx: float, own_position=None, own_velocity=None, own_trail=None) -> str:
@@ -125,9 +126,12 @@ class TrafficTable:
         m/s) are the ownship's now, `own_trail` (times, positions) where it
         has been in the last seconds: for the range and the echo checks."""
         why = self._check(r, t_rx)
-        if why is None and own_position is not None and own_velocity is not None and self._echo(
+        if why is None and self._echoes.get(r.icao) == (r.lat, r.lon, r.alt):
+            why = "own_echo"             # the same echo forwarded again, later (its tslc as it came)
+        elif why is None and own_position is not None and own_velocity is not None and self._echo(
                 r, t_rx - r.tslc - self.config.tslc_bias_s, own_position, own_velocity, own_trail):
             why = "own_echo"
+            self._echoes[r.icao] = (r.lat, r.lon, r.alt)
         if why is None:
             why = self._merge(r, t_rx, own_position)
         self.counts[why] += 1
