@@ -249,6 +249,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also fit the response's time constants to the flights (for the aircraft file)")
     pf.add_argument("--out", type=Path, default=Path("runs/fidelity"),
                     help="folder for runs.jsonl (one line per flown primitive) and summary.json")
+    pf.add_argument("--autopilot", metavar="NAME", default="sitl",
+                    help="who flies the primitives: sitl (the SITL's guided autopilot) or arduplane[:PATH] (the "
+                         "ArduPlane SITL firmware, the targets sent as the companion sends them over MAVLink)")
     cp = sub.add_parser("compare", help="two self-play runs of the same seed, paired episode by episode: "
                                         "the difference in success, LoS and NMAC, its interval and p-value")
     cp.add_argument("a", type=Path, help="run folder A (summary.json, episodes.jsonl)")
@@ -634,12 +637,24 @@ def cmd_primitive_fidelity(args) -> int:
     if args.actions and not all(0 <= a < ideal.size for a in args.actions):
         raise ValueError(f"--actions: primitive indices are 0..{ideal.size - 1}")
     work = cases(ideal, aircraft.limits.airspeed_cruise, args.actions)
+    from sitl.scenario import parse_autopilot
+    autopilot, binary = parse_autopilot(args.autopilot, lambda why: ValueError(f"--autopilot: {why}"))
     wall0 = time.monotonic()
     with tqdm(total=len(work), desc="primitives", unit="run", disable=None, file=sys.stderr) as bar:
-        results = sweep(airport, aircraft, prims, params.executor_lead, work, args.jobs, bar.update)
+        if autopilot == "arduplane":
+            from sitl.arduplane.firmware import find_binary
+            from sitl.arduplane.fidelity import sweep as firmware_sweep
+            if aircraft.arduplane is None:
+                raise ValueError(f"--autopilot arduplane: {args.aircraft_params} has no [arduplane] section")
+            args.out.mkdir(parents=True, exist_ok=True)
+            results = firmware_sweep(airport, aircraft, prims, params.executor_lead, work, find_binary(binary),
+                                     args.jobs, args.out, bar.update)
+        else:
+            results = sweep(airport, aircraft, prims, params.executor_lead, work, args.jobs, bar.update)
     summary = summarise(results, prims)
     summary["wall_s"], summary["jobs"] = round(time.monotonic() - wall0, 1), args.jobs
     summary["predicted_with"] = "ideal primitives" if args.ideal else f"{args.aircraft_params} [performance]"
+    summary["autopilot"] = args.autopilot
     summary["not_in_the_envelope"] = [prims.describe(int(a)) for a in np.flatnonzero(~prims.flyable)]
     if args.fit:
         from sitl.experiments.fidelity import fit_response

@@ -1,0 +1,172 @@
+"""The primitives flown by the ArduPlane firmware, for `sitl primitive-fidelity
+--autopilot arduplane`: each case as sitl.experiments.fidelity flies it (a
+primitive for its 20 s, the prediction from the same start state), but the
+targets go to the firmware the way the companion sends them (its own
+Commander: 43000 as EAS, the climb as a moving altitude with rate 0, 43002
+with the turn's lateral-acceleration limit), once a second.
+
+A firmware cannot be teleported between cases (its EKF would glitch), so
+each worker keeps one firmware and chains the cases: before each, a settle
+leg at the case's start airspeed, level at the base altitude, on the start
+heading, in the case's wind, until the aircraft is steady; the primitive is
+then flown from wherever that leg ended.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+import numpy as np
+
+from companion import units
+from companion.airport import Airport
+from companion.geo import wind_vector
+from companion.link.commander import Commander
+from companion.sorts import PrimitiveExecutor, PrimitiveSet
+from companion.types import AircraftState, GuidedTargets
+
+from sitl.arduplane.vehicle import ArduPlaneVehicle
+from sitl.experiments.fidelity import START_HEIGHT_FT, FidelityCase, predict
+from sitl.vehicle.aircraft_params import AircraftParams
+
+log = logging.getLogger(__name__)
+SETTLE_MIN_S = 15.0           # at least this long on the settle leg ...
+SETTLE_MAX_S = 90.0           # ... and at most this
+STEADY_SPEED_KT = 1.5         # steady: the airspeed within this of the target ...
+STEADY_CLIMB = 0.5            # ... the climb rate below this (m/s) ...
+STEADY_BANK_DEG = 3.0         # ... wings level within this ...
+STEADY_ALT_M = 15.0           # ... and this near the base altitude
+
+
+class FirmwareFlights:
+    """One firmware flying case after case."""
+
+    def __init__(self, airport: Airport, params: AircraftParams, prims: PrimitiveSet, lead_s: float, binary: Path,
+                 out_dir: Path | None, name: str = "FID"):
+        self.airport, self.params, self.prims, self.lead_s = airport, params, prims, lead_s
+        self.binary, self.out_dir, self.name = binary, out_dir, name
+        self.base_alt = airport.field_elevation + units.ft_to_m(START_HEIGHT_FT)
+        self.vehicle: ArduPlaneVehicle | None = None
+        self.restarts = 0
+
+    def _start(self, heading: float, airspeed: float) -> None:
+        self.close()
+        p = self.params
+        self.vehicle = ArduPlaneVehicle(self.name, p, self.airport, 1, settings=p.arduplane, binary=self.binary,
+                                        companion_url=None, lockstep=False, out_dir=self.out_dir, watchdog_s=0.0)
+        self.vehicle.start_air(AircraftState(0.0, 0.0, -8000.0, self.base_alt, heading, airspeed), (0.0, 0.0),
+                               "GUIDED")
+        h = self.vehicle.harness
+        self.commander = Commander(h.conn.mav, self.vehicle._sysid, 1, time.monotonic)
+        self.t = 0.0
+
+    def close(self) -> None:
+        if self.vehicle is not None:
+            self.vehicle.close()
+            self.vehicle = None
+
+    def _second(self, targets: GuidedTargets, wind) -> None:
+        """One vehicle second on `targets`, sent as the companion sends them."""
+        v = self.vehicle
+        self.commander.send_targets(targets, self.airport.field_elevation, v.state.alt, self.t)
+        for _ in range(20):
+            v.step(0.05, wind)
+        self.t += 1.0
+
+    def fly(self, case: FidelityCase, heading: float = 0.0) -> dict:
+        if self.vehicle is None or self.vehicle.crash is not None:
+            if self.vehicle is not None:
+                self.restarts += 1
+            self._start(heading, case.start_airspeed)
+        v, prims = self.vehicle, self.prims
+        wind = wind_vector(heading + math.radians(case.wind_relative_deg), units.kt_to_mps(case.wind_kt))
+        # the settle leg: level, at the start airspeed (EAS), on the start heading
+        settle = GuidedTargets(units.eas_to_tas(case.start_airspeed, self.base_alt), 0.0, self.base_alt, heading, 0.0)
+        for k in range(int(SETTLE_MAX_S)):
+            self._second(settle, wind)
+            s, st = v.sample, v.state
+            if k >= SETTLE_MIN_S and abs(units.mps_to_kt(s.cas - case.start_airspeed)) < STEADY_SPEED_KT \
+                    and abs(s.climb) < STEADY_CLIMB and abs(math.degrees(s.roll)) < STEADY_BANK_DEG \
+                    and abs(st.alt - self.base_alt) < STEADY_ALT_M:
+                break
+        self.commander.cancel()                     # the primitive's climb starts from where it is
+        s0 = v.state
+        ex = PrimitiveExecutor(prims, self.lead_s)
+        ex.start(case.action, s0)
+        flown, climbs, speeds = [s0.position], [], []
+        for k in range(int(round(prims.duration))):
+            self._second(ex.targets(s0.t + k), wind)
+            s = v.state
+            flown.append(s.position)
+            climbs.append(s.climb_rate)
+            speeds.append(s.airspeed)
+            if v.crash is not None:
+                break
+        flown = np.array(flown)
+        while len(flown) < int(round(prims.duration)) + 1:        # a crash: its last position held
+            flown = np.vstack([flown, flown[-1]])
+            climbs.append(0.0)
+            speeds.append(0.0)
+        predicted = predict(prims, s0, wind, case.action, len(flown))
+        d = flown - predicted
+        dist = np.sqrt(np.sum(d ** 2, axis=1))
+        commanded = float(prims.climb_rate[case.action])
+        reached = float(np.max(climbs)) if commanded > 0 else float(np.min(climbs))
+        return {
+            "action": case.action, "primitive": prims.describe(case.action),
+            "family": int(prims.family[case.action]),
+            "start_airspeed_kt": round(units.mps_to_kt(case.start_airspeed), 1),
+            "wind_relative_deg": case.wind_relative_deg, "wind_kt": case.wind_kt,
+            "end_error_m": round(float(dist[-1]), 1),
+            "end_error_horizontal_m": round(float(np.hypot(*d[-1, :2])), 1),
+            "end_error_vertical_m": round(float(d[-1, 2]), 1),
+            "track_error_m": round(float(dist[1:].mean()), 1),
+            "climb_fpm_commanded": round(units.mps_to_fpm(commanded)),
+            "climb_fpm_reached": round(units.mps_to_fpm(reached)),
+            "airspeed_kt_commanded": round(units.mps_to_kt(float(prims.airspeed[case.action])), 1),
+            "airspeed_kt_end": round(units.mps_to_kt(speeds[-1]), 1),
+            "crashed": v.crash is not None, "autopilot": "arduplane",
+            "start": [s0.t, s0.east, s0.north, s0.alt, s0.heading, s0.airspeed, s0.climb_rate, s0.turn_rate],
+            "wind_en": [float(wind[0]), float(wind[1])],
+            "flown": np.round(flown, 2).tolist(),
+        }
+
+
+_STATE: dict = {}
+
+
+def _init(airport, params, prims, lead_s, binary, out_dir) -> None:
+    name = f"FID{mp.current_process().pid % 1000}"
+    _STATE["flights"] = FirmwareFlights(airport, params, prims, lead_s, binary, out_dir, name)
+
+
+def _work(case: FidelityCase) -> dict:
+    return _STATE["flights"].fly(case)
+
+
+def sweep(airport: Airport, params: AircraftParams, prims: PrimitiveSet, lead_s: float, case_list: list,
+          binary: Path, jobs: int = 1, out_dir: Path | None = None, progress=None) -> list[dict]:
+    """Every case flown by the firmware, `jobs` firmwares side by side (each
+    its own chain: a case's result depends a little on the one before it)."""
+    if jobs <= 1:
+        flights = FirmwareFlights(airport, params, prims, lead_s, binary, out_dir)
+        try:
+            out = []
+            for c in case_list:
+                out.append(flights.fly(c))
+                if progress:
+                    progress()
+            return out
+        finally:
+            flights.close()
+    ctx = mp.get_context("fork")
+    with ctx.Pool(jobs, initializer=_init, initargs=(airport, params, prims, lead_s, binary, out_dir)) as pool:
+        out = []
+        for r in pool.imap(_work, case_list, chunksize=8):
+            out.append(r)
+            if progress:
+                progress()
+    return out
