@@ -60,6 +60,9 @@ class ApproachProfile:
         return replace(profile, base_extension=pattern_extension(pattern))
 
 
+DEFAULT_RESPONSE = "default"      # the [performance] table's own time constants
+
+
 @dataclass(frozen=True)
 class Response:
     """How the aircraft, flown by its autopilot, takes up a primitive's new
@@ -100,7 +103,10 @@ class Performance:
                 & (airspeed >= self.min_airspeed(bank) - 1e-9))
 
     @staticmethod
-    def from_section(sec: Section) -> "Performance":
+    def from_section(sec: Section, response: str = DEFAULT_RESPONSE) -> "Performance":
+        """The [performance] table; its time constants are the response
+        named `default`, a [performance.NAME] table holds another (the same
+        type flown by another autopilot), and `response` picks one."""
         table = sec.get_list("max_climb_fpm_by_airspeed_kt", required=True)
         if (not isinstance(table, list) or len(table) < 1
                 or not all(isinstance(r, list) and len(r) == 2 and all(isinstance(x, (int, float)) and not
@@ -109,13 +115,20 @@ class Performance:
         table = sorted((float(k), float(f)) for k, f in table)
         if any(k <= 0 or f <= 0 for k, f in table):
             raise sec.error("max_climb_fpm_by_airspeed_kt", "airspeeds and climbs must be positive")
-        response = Response(sec.number("bank_time_constant_s", required=True, min=0.0, max=10.0),
-                            sec.number("speed_time_constant_s", required=True, min=0.0, max=60.0),
-                            sec.number("climb_time_constant_s", required=True, min=0.0, max=30.0))
+        responses = {DEFAULT_RESPONSE: _response(sec)}
+        for name in sec.tables():
+            if name == DEFAULT_RESPONSE:
+                raise sec.error(name, f"'{DEFAULT_RESPONSE}' is the [performance] table's own response")
+            one = sec.section(name)
+            responses[name] = _response(one)
+            one.done()
+        if response not in responses:
+            raise sec.error(response, f"no response of that name: this file has {', '.join(sorted(responses))} "
+                                      f"(a [{sec.prefix}.{response}] table, from `sitl primitive-fidelity --fit`)")
         perf = Performance(tuple(units.kt_to_mps(k) for k, _ in table),
                            tuple(units.fpm_to_mps(f) for _, f in table),
                            units.fpm_to_mps(sec.number("max_descent_fpm", required=True, min=100, max=10000)),
-                           response,
+                           responses[response],
                            units.kt_to_mps(sec.number("stall_speed_kt", 0.0, min=0, max=300)),
                            sec.number("stall_margin", 1.2, min=1.0, max=2.0),
                            sec.number("landing_spacing_s", 0.0, min=0, max=600))
@@ -123,8 +136,14 @@ class Performance:
         return perf
 
     @staticmethod
-    def load(path: str | Path = DEFAULT_AIRCRAFT) -> "Performance":
-        return Performance.from_section(load_toml(path).section("performance"))
+    def load(path: str | Path = DEFAULT_AIRCRAFT, response: str = DEFAULT_RESPONSE) -> "Performance":
+        return Performance.from_section(load_toml(path).section("performance"), response)
+
+
+def _response(sec: Section) -> Response:
+    return Response(sec.number("bank_time_constant_s", required=True, min=0.0, max=10.0),
+                    sec.number("speed_time_constant_s", required=True, min=0.0, max=300.0),
+                    sec.number("climb_time_constant_s", required=True, min=0.0, max=30.0))
 
 
 def pattern_extension(pattern: Section) -> float:

@@ -55,6 +55,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--params", type=Path, help="planner parameters (default: the config's)")
     r.add_argument("--costmap", type=Path, help="a saved cost map (default: the config's, or built)")
     r.add_argument("--planner", choices=("sorts", "ablation"), help="the planner (default: the config's)")
+    r.add_argument("--response", metavar="NAME",
+                   help="how the aircraft takes up targets, as the aircraft file measured it for its autopilot: "
+                        "default ([performance]) or the name of a [performance.NAME] table, e.g. arduplane "
+                        "(default: the config's [aircraft] response)")
 
     ck = sub.add_parser("check", help="pre-flight check of the link, the vehicle, ADS-B and the parameters")
     ck.add_argument("--connect", required=True, metavar="URL", help="as for run")
@@ -198,6 +202,15 @@ def cmd_run(args) -> int:
     if args.planner:
         from dataclasses import replace
         cfg = replace(cfg, planner=args.planner)
+    if args.response:
+        from dataclasses import replace
+        from .aircraft import Performance
+        from .config import ConfigError
+        try:
+            Performance.load(cfg.aircraft, args.response)
+        except ConfigError as exc:
+            raise ConfigError(f"--response {args.response}: {exc}") from None
+        cfg = replace(cfg, response=args.response)
     return run(args.connect, cfg, args.log_dir, args.exit_when_landed, args.max_wall, args.params, args.costmap)
 
 

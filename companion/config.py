@@ -75,6 +75,10 @@ class Section:
     def keys(self) -> list[str]:
         return list(self._data.keys())
 
+    def tables(self) -> list[str]:
+        """The keys that hold a table of their own ([this.key])."""
+        return [k for k, v in self._data.items() if isinstance(v, dict)]
+
     def _get(self, key: str, default: Any) -> Any:
         self._used.add(key)
         if key not in self._data:

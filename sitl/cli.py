@@ -132,6 +132,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "(jsbsim, with agents A1..An flown by companion processes over loopback MAVLink)")
     sp.add_argument("--companions", type=int, default=1,
                     help="mavlink world: how many agents (A1, A2, ...) companion processes fly (default 1)")
+    sp.add_argument("--autopilot", metavar="NAME", default="sitl",
+                    help="mavlink world: who flies the companions' aircraft: sitl (the SITL's guided autopilot) "
+                         "or arduplane[:PATH] (ArduPilot's ArduPlane SITL firmware, PATH defaulting to "
+                         "$ARDUPLANE_SITL; the companions then plan with the aircraft file's "
+                         "[performance.arduplane] response)")
     sp.add_argument("--aircraft-params", type=Path, default=DEFAULT_AIRCRAFT,
                     help="the jsbsim world's aircraft file")
     sp.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"), default="none",
@@ -252,6 +257,23 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--autopilot", metavar="NAME", default="sitl",
                     help="who flies the primitives: sitl (the SITL's guided autopilot) or arduplane[:PATH] (the "
                          "ArduPlane SITL firmware, the targets sent as the companion sends them over MAVLink)")
+    pf.add_argument("--response", metavar="NAME", default="default",
+                    help="predict with this response of the aircraft file: default ([performance]) or NAME "
+                         "([performance.NAME], e.g. arduplane)")
+    pf.add_argument("--from", dest="runs_from", type=Path, metavar="RUNS_JSONL",
+                    help="fly nothing: score the flights of an earlier run (its runs.jsonl) against this "
+                         "prediction (another --response, --ideal, or --fit again)")
+    at = sub.add_parser("autotune", help="ArduPlane's AUTOTUNE flown on the aircraft file's model by the "
+                                         "ArduPlane SITL firmware; prints the tuned gains as parameter lines")
+    at.add_argument("--autopilot", metavar="arduplane[:PATH]", default="arduplane",
+                    help="the firmware (PATH defaults to $ARDUPLANE_SITL)")
+    at.add_argument("--aircraft-params", type=Path, default=DEFAULT_AIRCRAFT)
+    at.add_argument("--airport", type=Path, default=DEFAULT_AIRPORT)
+    at.add_argument("--level", type=int, default=3, help="AUTOTUNE_LEVEL 1..10 (3: a docile tune, the default)")
+    at.add_argument("--roll-s", type=float, default=600.0, help="sim s of roll reversals (one every 4 s)")
+    at.add_argument("--pitch-s", type=float, default=400.0, help="sim s of pitch reversals (one every 2 s)")
+    at.add_argument("--throttle", type=float, default=0.7, help="the steady throttle held, 0..1")
+    at.add_argument("--out", type=Path, help="keep the firmware's folder here (default: a temporary one)")
     cp = sub.add_parser("compare", help="two self-play runs of the same seed, paired episode by episode: "
                                         "the difference in success, LoS and NMAC, its interval and p-value")
     cp.add_argument("a", type=Path, help="run folder A (summary.json, episodes.jsonl)")
@@ -296,6 +318,16 @@ def cmd_selfplay(args) -> int:
         if args.social:
             raise ValueError("--social does not reach the companion processes in the mavlink world: "
                              "give --params a planner file that sets [social] model")
+    elif args.autopilot != "sitl":
+        raise ValueError("--autopilot flies the companions' aircraft: add --world mavlink")
+    from sitl.scenario import parse_autopilot
+    autopilot, binary = parse_autopilot(args.autopilot, lambda why: ValueError(f"--autopilot: {why}"))
+    if autopilot == "arduplane":
+        from sitl.arduplane.firmware import find_binary
+        binary = find_binary(binary)
+        if AircraftParams.load(args.aircraft_params).arduplane is None:
+            raise ValueError(f"--autopilot arduplane: {args.aircraft_params} has no [arduplane] section")
+        Performance.load(args.aircraft_params, "arduplane")     # the companions' response: there
     airport = load_airport(args.airport)
     rules = PatternRules.load(args.pattern_rules)
     params = PlannerParams.load(args.params)
@@ -332,7 +364,8 @@ def cmd_selfplay(args) -> int:
         setup = Setup(airport, rules, run_params, config, costmap, "mix" if args.mix else planner, pilots,
                       args.world, AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
                       args.companions, out.resolve(), costmap_file, args.params.resolve(),
-                      mix=args.mix, turbulence=args.turbulence, avoidance=AvoidanceParams.load(args.avoidance))
+                      mix=args.mix, turbulence=args.turbulence, avoidance=AvoidanceParams.load(args.avoidance),
+                      autopilot=autopilot, autopilot_path=binary)
         folder = RunFolder(out, _manifest(args, setup, planner, agents, params))
         done = folder.start(args.resume, args.episodes)
         todo = [e for e in range(args.episodes) if e not in done]
@@ -388,6 +421,7 @@ def _manifest(args, setup, planner: str, agents: int, params) -> dict:
             "world": args.world, "social": params.social_model if planner in SOCIAL or setup.mix else None,
             "mix": list(setup.mix) if setup.mix else None, "turbulence": args.turbulence,
             "companions": args.companions if args.world == "mavlink" else None,
+            "autopilot": setup.autopilot if args.world == "mavlink" else None,
             "inputs": {k: file_digest(v) for k, v in files.items()}, "code": code_digest(),
             "versions": runtime_versions()}
 
@@ -625,13 +659,13 @@ def cmd_landings(args) -> int:
 
 def cmd_primitive_fidelity(args) -> int:
     import numpy as np
-    from sitl.experiments.fidelity import cases, summarise, sweep
+    from sitl.experiments.fidelity import cases, rescore, summarise
     if args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     from companion.aircraft import Performance
     airport, aircraft = load_airport(args.airport), AircraftParams.load(args.aircraft_params)
     params = PlannerParams.load(args.params)
-    performance = Performance.load(args.aircraft_params)
+    performance = Performance.load(args.aircraft_params, args.response)
     ideal = params.primitives
     prims = ideal if args.ideal else ideal.for_aircraft(performance)
     if args.actions and not all(0 <= a < ideal.size for a in args.actions):
@@ -640,6 +674,55 @@ def cmd_primitive_fidelity(args) -> int:
     from sitl.scenario import parse_autopilot
     autopilot, binary = parse_autopilot(args.autopilot, lambda why: ValueError(f"--autopilot: {why}"))
     wall0 = time.monotonic()
+    if args.runs_from:
+        results = rescore(_read_runs(args.runs_from), prims)
+    else:
+        results = _fly_primitives(args, airport, aircraft, params, prims, work, autopilot, binary)
+    summary = summarise(results, prims)
+    summary["wall_s"], summary["jobs"] = round(time.monotonic() - wall0, 1), args.jobs
+    summary["predicted_with"] = ("ideal primitives" if args.ideal
+                                 else f"{args.aircraft_params} [performance] response {args.response}")
+    summary["autopilot"] = args.autopilot
+    summary["flights_from"] = str(args.runs_from) if args.runs_from else None
+    summary["not_in_the_envelope"] = [prims.describe(int(a)) for a in np.flatnonzero(~prims.flyable)]
+    if args.fit:
+        from sitl.experiments.fidelity import fit_response
+        summary["response_fit"] = fit_response(results, ideal, performance)
+        fitted = replace(prims, response=replace(performance.response, **summary["response_fit"]["fit"]))
+        summary["with_the_fit"] = summarise(rescore(results, fitted), fitted)["overall"]
+        print(f"response fit: {summary['response_fit']}")
+        print(f"with the fit: end error median {summary['with_the_fit']['all']['end_error_m_median']} m, "
+              f"steady {summary['with_the_fit']['steady']['end_error_m_median']} m")
+    args.out.mkdir(parents=True, exist_ok=True)
+    with (args.out / "runs.jsonl").open("w") as fh:
+        for r in results:
+            fh.write(json.dumps(r) + "\n")
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    _print_fidelity(summary, len(results), args.out)
+    return 0
+
+
+def _read_runs(path: Path) -> list[dict]:
+    """The flights of an earlier `sitl primitive-fidelity` (its runs.jsonl)."""
+    try:
+        lines = [line for line in path.read_text().splitlines() if line.strip()]
+    except OSError as exc:
+        raise ValueError(f"--from {path}: {exc.strerror}") from None
+    runs = []
+    for n, line in enumerate(lines, 1):
+        try:
+            r = json.loads(line)
+            r["flown"], r["start"], r["wind_en"], r["action"]
+        except (ValueError, KeyError, TypeError):
+            raise ValueError(f"--from {path}: line {n} is not a flight of sitl primitive-fidelity") from None
+        runs.append(r)
+    if not runs:
+        raise ValueError(f"--from {path}: no flights in it")
+    return runs
+
+
+def _fly_primitives(args, airport, aircraft, params, prims, work, autopilot, binary) -> list[dict]:
+    from sitl.experiments.fidelity import sweep
     with tqdm(total=len(work), desc="primitives", unit="run", disable=None, file=sys.stderr) as bar:
         if autopilot == "arduplane":
             from sitl.arduplane.firmware import find_binary
@@ -647,29 +730,43 @@ def cmd_primitive_fidelity(args) -> int:
             if aircraft.arduplane is None:
                 raise ValueError(f"--autopilot arduplane: {args.aircraft_params} has no [arduplane] section")
             args.out.mkdir(parents=True, exist_ok=True)
-            results = firmware_sweep(airport, aircraft, prims, params.executor_lead, work, find_binary(binary),
+            return firmware_sweep(airport, aircraft, prims, params.executor_lead, work, find_binary(binary),
                                      args.jobs, args.out, bar.update)
         else:
-            results = sweep(airport, aircraft, prims, params.executor_lead, work, args.jobs, bar.update)
-    summary = summarise(results, prims)
-    summary["wall_s"], summary["jobs"] = round(time.monotonic() - wall0, 1), args.jobs
-    summary["predicted_with"] = "ideal primitives" if args.ideal else f"{args.aircraft_params} [performance]"
-    summary["autopilot"] = args.autopilot
-    summary["not_in_the_envelope"] = [prims.describe(int(a)) for a in np.flatnonzero(~prims.flyable)]
-    if args.fit:
-        from sitl.experiments.fidelity import fit_response
-        summary["response_fit"] = fit_response(results, ideal, performance)
-        print(f"response fit: {summary['response_fit']}")
-    args.out.mkdir(parents=True, exist_ok=True)
-    with (args.out / "runs.jsonl").open("w") as fh:
-        for r in results:
-            fh.write(json.dumps(r) + "\n")
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            return sweep(airport, aircraft, prims, params.executor_lead, work, args.jobs, bar.update)
+
+
+def cmd_autotune(args) -> int:
+    from sitl.arduplane.autotune import autotune, parm_lines
+    from sitl.arduplane.firmware import find_binary
+    from sitl.scenario import parse_autopilot
+    autopilot, binary = parse_autopilot(args.autopilot, lambda why: ValueError(f"--autopilot: {why}"))
+    if autopilot != "arduplane":
+        raise ValueError(f"--autopilot: AUTOTUNE is the ArduPlane firmware's, got {args.autopilot!r}")
+    if not 1 <= args.level <= 10:
+        raise ValueError(f"--level must be within 1..10, got {args.level}")
+    if args.roll_s < 40 or args.pitch_s < 20:
+        raise ValueError("--roll-s must be >= 40 and --pitch-s >= 20 (ten reversals each, at the least)")
+    if not 0.2 <= args.throttle <= 1.0:
+        raise ValueError(f"--throttle must be within 0.2..1, got {args.throttle:g}")
+    aircraft = AircraftParams.load(args.aircraft_params)
+    if aircraft.arduplane is None:
+        raise ValueError(f"{args.aircraft_params} has no [arduplane] section (the firmware's parameter files)")
+    gains = autotune(aircraft, load_airport(args.airport), find_binary(binary), args.out, args.level,
+                     args.roll_s, args.pitch_s, args.throttle)
+    print(f"# AUTOTUNE level {args.level}: {args.roll_s:g} s of roll and {args.pitch_s:g} s of pitch reversals")
+    print(parm_lines(gains), end="")
+    return 0
+
+
+def _print_fidelity(summary: dict, runs: int, out: Path) -> None:
     o = summary["overall"]
-    print(f"{len(results)} runs: end error median {o['all']['end_error_m_median']} m "
+    print(f"{runs} runs: end error median {o['all']['end_error_m_median']} m "
           f"(p90 {o['all']['end_error_m_p90']} m), track error median {o['all']['track_error_m_median']} m; "
           f"steady air from its own speed: end error median {o['steady']['end_error_m_median']} m; "
-          f"{len(summary['cannot_fly'])} primitives it cannot fly -> {args.out}")
+          f"{len(summary['cannot_fly'])} primitives it cannot fly -> {out}")
+    if summary.get("unsettled_runs"):
+        print(f"{summary['unsettled_runs']} runs left out: their settle leg never reached steady flight")
     print("| family | steady: end error median / p90 (m) | all: end / track median (m) |")
     print("|---|---|---|")
     for name, f in summary["families"].items():
@@ -678,7 +775,6 @@ def cmd_primitive_fidelity(args) -> int:
     for u in summary["cannot_fly"]:
         p = u["primitive"]
         print(f"cannot fly: {p['airspeed_kt']:.0f} kt, bank {p['bank_deg']:+.0f}, {p['climb_rate_fpm']:+.0f} ft/min: {u['why']}")
-    return 0
 
 
 def cmd_bench(args) -> int:
@@ -692,7 +788,8 @@ def main(argv=None) -> int:
     setup_logging(args.verbose)
     commands = {"selfplay": cmd_selfplay, "table": cmd_table, "archive": cmd_archive, "traffic": cmd_traffic,
                 "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench,
-                "landings": cmd_landings, "relay": cmd_relay, "link-sweep": cmd_link_sweep, "compare": cmd_compare, "primitive-fidelity": cmd_primitive_fidelity}
+                "landings": cmd_landings, "relay": cmd_relay, "link-sweep": cmd_link_sweep, "compare": cmd_compare, "primitive-fidelity": cmd_primitive_fidelity,
+                "autotune": cmd_autotune}
     from companion.link.mavlink import LinkError
     from sitl.vehicle.jsbsim_fdm import FdmError
     return run_main("sitl", lambda: commands[args.command](args), (LinkError, FdmError))

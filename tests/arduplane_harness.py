@@ -4,7 +4,6 @@ the tests that need it are skipped and say why."""
 from __future__ import annotations
 
 import os
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -17,8 +16,18 @@ needs_firmware = pytest.mark.skipif(
 
 
 def firmware_processes(marker: str) -> list[str]:
-    """Command lines of running ArduPlane SITL processes whose arguments hold
-    `marker` (a test's temporary folder): none may be left after a test."""
-    out = subprocess.run(["ps", "-eo", "pid,args"], capture_output=True, text=True).stdout
-    return [line.strip() for line in out.splitlines() if "arduplane" in line and marker in line
-            and "ps -eo" not in line]
+    """Command lines of running ArduPlane SITL processes that run in a folder
+    under `marker` (a test's temporary folder: the firmware runs in a scratch
+    folder there) or name it in their arguments: none may be left after a test."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            args = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+            cwd = os.readlink(proc / "cwd")
+        except OSError:                      # gone meanwhile, or not ours to read
+            continue
+        if args.split(" ")[0].endswith("arduplane") and (cwd.startswith(marker) or marker in args):
+            found.append(f"{proc.name} {args} (in {cwd})")
+    return found

@@ -199,6 +199,8 @@ class Flight:
         self.tmp, self.scenario, self.costmap, self.pace, self.config = tmp, scenario, costmap, pace, config
         if autopilot:
             self.pace = (*self.pace, "--autopilot", autopilot)
+        # the companion predicts the ownship as the firmware flies it, as `companion demo` has it do
+        self.response = "arduplane" if autopilot and autopilot.partition(":")[0] == "arduplane" else None
         self.max_wall_s = max_wall_s
         self.companion_port = free_udp_port()
         self.vehicle_port = self.companion_port          # the SITL sends straight to the companion ...
@@ -231,6 +233,8 @@ class Flight:
                "--costmap", str(self.costmap)]
         if self.config:
             cmd += ["--config", str(self.config)]
+        if self.response:
+            cmd += ["--response", self.response]
         self.companion = subprocess.Popen(cmd, cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
                                           stdout=(self.tmp / out).open("w"), stderr=subprocess.STDOUT)
 

@@ -208,3 +208,43 @@ def test_the_firmware_boots_on_the_c172p_and_hands_over_in_its_mode(tmp_path):
     finally:
         v.close()
     assert not firmware_processes(str(tmp_path))
+
+
+# -- what the firmware is measured and tuned with --------------------------------------------
+
+@needs_firmware
+def test_primitive_fidelity_flies_the_primitives_through_the_firmware(tmp_path):
+    """Two primitives flown by ArduPlane, the targets sent as the companion
+    sends them: the level one ends near its prediction, the 1000-ft/min
+    climb is beyond the c172p; one firmware flew them all, none left."""
+    import json
+    from companion import units
+    from companion.sorts import PlannerParams
+    p = PlannerParams.load().primitives
+    level = p.nearest(units.kt_to_mps(80), 0.0, 0.0)
+    steep = p.nearest(units.kt_to_mps(80), 0.0, units.fpm_to_mps(1000))
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "primitive-fidelity", "--autopilot", f"arduplane:{BINARY}",
+                          "--actions", f"{level},{steep}", "--jobs", "1", "--out", str(tmp_path)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    runs = [json.loads(line) for line in (tmp_path / "runs.jsonl").read_text().splitlines()]
+    assert len(runs) == 12 and {r["autopilot"] for r in runs} == {"arduplane"} and not any(r["crashed"] for r in runs)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [u["action"] for u in summary["cannot_fly"]] == [steep]
+    steady_level = [r for r in runs if r["action"] == level and r["wind_kt"] == 0
+                    and r["start_airspeed_kt"] == r["primitive"]["airspeed_kt"]]
+    assert steady_level and all(r["end_error_m"] < 40.0 for r in steady_level)
+    assert not firmware_processes(str(tmp_path))
+
+
+@needs_firmware
+def test_autotune_flies_the_firmwares_autotune_and_prints_its_gains(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "autotune", "--autopilot", f"arduplane:{BINARY}",
+                          "--roll-s", "40", "--pitch-s", "20", "--out", str(tmp_path)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "AutoTune" in res.stdout or "AUTOTUNE" in res.stdout, res.stdout
+    gains = dict(line.split() for line in res.stdout.splitlines() if line[:1].isupper() and "_" in line.split()[0])
+    assert {"RLL_RATE_P", "RLL_RATE_I", "PTCH_RATE_P", "PTCH_RATE_FF"} <= gains.keys(), res.stdout
+    assert all(float(v) >= 0 for v in gains.values())
+    assert not firmware_processes(str(tmp_path))

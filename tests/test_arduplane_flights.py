@@ -218,3 +218,39 @@ def test_f_mavproxy_as_ground_station_on_a_second_port_while_the_companion_flies
     assert vehicle_heartbeats > 100, "the ground station heard the vehicle all along"
     # what the companion says to the ground station reaches it through the firmware's routing
     assert any("SoRTS LANDING: short final" in t for t in texts) and any("SoRTS LANDED" in t for t in texts), texts
+
+
+def test_g_a_self_play_episode_with_the_companions_aircraft_flown_by_arduplane(tmp_path, costmap_file):
+    """`sitl selfplay --world mavlink --autopilot arduplane`: A1 flown by the
+    firmware and its companion among in-process SoRTS traffic, seed 21
+    episode 1: both land with no loss of separation, A1 on the centreline,
+    the companion LANDED, the firmware stopped with the episode."""
+    import json
+
+    from companion.aircraft import ApproachProfile, Performance
+    from companion.airport import PatternRules
+    from companion.sorts import PlannerParams
+    from companion.sorts.costmap import CostMap
+    from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
+    from sitl.arduplane.firmware import find_binary
+    from sitl.experiments.config import SelfPlayConfig
+    from sitl.experiments.selfplay import Setup, run_episode
+    from sitl.vehicle.aircraft_params import AircraftParams
+    params = PlannerParams.load()
+    setup = Setup(AIRPORT, PatternRules.load(), params.for_aircraft(Performance.load(), ApproachProfile.load()),
+                  SelfPlayConfig.load(), CostMap.load(costmap_file, AIRPORT, params.costmap), "sorts",
+                  world="mavlink", aircraft=AircraftParams.load(), companions=1, work_dir=tmp_path,
+                  costmap_file=costmap_file, params_file=DEFAULT_SORTS_PARAMS, autopilot="arduplane",
+                  autopilot_path=find_binary(BINARY))
+    ep = run_episode(setup, 2, 21, 1)
+    agents = {a["id"]: a for a in ep["agents"]}
+    assert all(a["outcome"] == "success" and not a["los"] and not a["nmac"] for a in agents.values()), \
+        {k: a["outcome"] for k, a in agents.items()}
+    td = agents["A1"]["touchdown"]
+    assert td["runway"] == ep["runway"] and abs(td["off_centreline_m"]) < 10 and td["past_threshold_m"] > 0
+    folder = tmp_path / "companions" / "s21_e001_A1"
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["state"] == "LANDED" and summary["failsafes"] == 0, summary["states"][-2:]
+    header = json.loads((next(folder.glob("*/decisions.jsonl"))).read_text().splitlines()[0])
+    assert header["response"] == "arduplane", "it planned with the firmware's response"
+    assert not firmware_processes(str(tmp_path))

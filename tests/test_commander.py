@@ -410,6 +410,37 @@ def test_the_upload_is_done_on_an_accepted_mission_ack(link):
     assert link.sent() == []
 
 
+def test_with_a_home_the_items_go_out_above_it_and_home_itself_stays_absolute(link):
+    """ArduPlane flares at NAV_LAND's height above home when the item is
+    relative; an absolute one moves the flare by home's GPS-altitude error."""
+    up = upload(link, home_alt=HOME_ALT)
+    link.sent()
+    sent = {}
+    for seq in range(3):
+        up.on_request(seq)
+        (m,) = link.sent()
+        sent[seq] = m
+    assert sent[0].frame == ML.MAV_FRAME_GLOBAL_INT and sent[0].z == pytest.approx(380.0, **FLOAT32)
+    for seq in (1, 2):
+        assert sent[seq].frame == ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    assert sent[1].z == pytest.approx(700.0 - HOME_ALT, **FLOAT32)
+    assert sent[2].z == pytest.approx(381.0 - HOME_ALT, **FLOAT32)
+
+
+def test_an_invalid_sequence_ack_during_the_upload_is_not_a_refusal(link):
+    """ArduPilot answers an item that came twice (a slow link's retry) with
+    MISSION_ACK INVALID_SEQUENCE and asks again for the one it needs."""
+    up = upload(link)
+    up.on_request(0)
+    up.on_request(1)
+    up.on_request(1)                            # the retry of the vehicle's request crossed our answer
+    up.on_ack(ML.MAV_MISSION_INVALID_SEQUENCE)
+    assert up.state == "uploading" and up.error is None and up.out_of_sequence == 1
+    up.on_request(2)
+    up.on_ack(ML.MAV_MISSION_ACCEPTED)
+    assert up.state == "done"
+
+
 def test_the_upload_fails_on_a_refusal(link):
     up = upload(link)
     up.on_ack(ML.MAV_MISSION_DENIED)

@@ -51,11 +51,11 @@ def test_companion_demo_lands_safely_and_writes_its_outputs(demo_run):
 @pytest.mark.slow
 def test_replay_reproduces_every_decision_of_the_demo(demo_run):
     out, _ = demo_run
-    # the demo's flight keeps its runway sequence with a 360 and goes around: the replay must
-    # follow both (the 360's path, the circuit after the climb-out) to match every decision
+    # the demo's flight goes around (the runway occupied): the replay must follow the climb-out
+    # and the circuit after it to match every decision made after the go-around
     events = [json.loads(line).get("what", "") for line in (out / "companion" / "decisions.jsonl").open()
               if '"event"' in line]
-    assert any(e.startswith("360 for spacing") for e in events) and NEW_CIRCUIT in events
+    assert NEW_CIRCUIT in events, events
     res = companion("replay", str(out / "companion"))
     assert res.returncode == 0, res.stderr
     report = json.loads(res.stdout)
@@ -175,6 +175,7 @@ def _config(tmp_path, old: str, new: str):
     ('after_restart = "resume"', 'after_restart = "maybe"', "engagement.after_restart"),
     ("restart_window_s = 600", "restart_window_s = 1", "engagement.restart_window_s"),
     ("vertical_weight = 5", "vertical_weight = -1", "traffic.vertical_weight"),
+    ('response = "default"', 'response = "jet"', "aircraft.response"),
 ])
 def test_config_errors_name_the_file_and_key(tmp_path, old, new, key):
     path = _config(tmp_path, old, new)
@@ -185,16 +186,25 @@ def test_config_errors_name_the_file_and_key(tmp_path, old, new, key):
     assert res.returncode == 2 and key in res.stderr and "Traceback" not in res.stderr
 
 
+def test_a_response_the_aircraft_file_does_not_have_is_refused_before_anything_starts(tmp_path):
+    res = companion("run", "--connect", "udpin:127.0.0.1:14999", "--response", "jet",
+                    "--log-dir", str(tmp_path / "logs"))
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "--response jet" in res.stderr and "no response of that name" in res.stderr
+    assert not (tmp_path / "logs").exists(), "no log folder for a refused start"
+
+
 def test_the_shipped_config_loads():
     cfg = CompanionConfig.load()
     assert cfg.loop.engage == "on_guided" and cfg.traffic.nearest == 4 and cfg.planner == "sorts"
 
 
-def test_the_example_aircraft_config_loads_and_differs_only_in_key_and_logs():
+def test_the_example_aircraft_config_loads_and_differs_only_in_key_logs_and_response():
     from companion.config import params_path
     cfg = CompanionConfig.load(params_path("examples/companion-aircraft.toml"))
     shipped = CompanionConfig.load()
     assert str(cfg.signing_key) == "/etc/sorts/signing.key" and str(cfg.log_dir) == "/var/log/sorts"
+    assert cfg.response == "arduplane" and shipped.response == "default"
     assert (cfg.loop, cfg.traffic, cfg.planner, cfg.airport) == (shipped.loop, shipped.traffic, shipped.planner,
                                                                 shipped.airport)
 

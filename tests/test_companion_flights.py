@@ -462,7 +462,7 @@ def test_m_companion_killed_mid_flight_and_started_again(tmp_path, costmap_file)
     f.companion.send_signal(signal.SIGKILL)
     f.companion.wait(10)
     end = time.monotonic() + 60      # the SITL flies on; its 5-s watchdog trips (both clocks)
-    while "GUIDED -> LOITER" not in (tmp_path / "sitl.out").read_text():
+    while "in GUIDED: LOITER" not in (tmp_path / "sitl.out").read_text():
         assert time.monotonic() < end, "the vehicle's guided watchdog never tripped"
         time.sleep(0.1)
     f.restart_companion(tmp_path / "logs" / "second")
@@ -551,7 +551,7 @@ def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_fil
         f.wait_vehicle_time(260)
         typed("long GUIDED_CHANGE_HEADING 1 180 3", "GUIDED_CHANGE_HEADING: ACCEPTED")   # south, 3 m/s² turns
         typed("long GUIDED_CHANGE_SPEED 0 45 0", "GUIDED_CHANGE_SPEED: ACCEPTED")
-        typed("long GUIDED_CHANGE_ALTITUDE 0 0 2.5 0 0 0 900", "GUIDED_CHANGE_ALTITUDE: ACCEPTED")
+        typed("long GUIDED_CHANGE_ALTITUDE 0 0 0 0 0 0 900", "GUIDED_CHANGE_ALTITUDE: ACCEPTED")   # rate 0: see README
         f.wait_vehicle_time(340)
         f.stop()
     finally:

@@ -172,8 +172,29 @@ def test_heartbeats_of_another_component_do_not_keep_the_watchdog_quiet(tmp_path
     c, proc = run(tmp_path, speed="4", extra="[mavlink]\nwatchdog_s = 2")
     try:
         assert c.set_param("CWD_COMPID", 150) == 150    # it watches for component 150: ours (191) do not count
+        mav = c.conn.mav
+        mav.srcComponent = 150
+        c.heartbeat()                                   # the watched companion, heard once
+        mav.srcComponent = 191
         c.pump(5.0)
         c.wait("HEARTBEAT", lambda m: m.custom_mode == PLANE_MODES["LOITER"], timeout=10)
+    finally:
+        c.close()
+        stop_sitl(proc)
+
+
+@pytest.mark.slow
+def test_guided_of_a_ground_station_before_any_companion_is_left_alone(tmp_path):
+    """No companion heard since boot: GUIDED is a ground station's (a person
+    flying it from MAVProxy), and the watchdog stays out of the way."""
+    c, proc = run(tmp_path, speed="4", extra="[mavlink]\nwatchdog_s = 2")
+    try:
+        c.keep = True
+        assert c.set_param("CWD_COMPID", 150) == 150    # nobody of that component on the link
+        assert c.command_int(43002, 0, 1, 90.0, 3.0) == ML.MAV_RESULT_ACCEPTED
+        c.pump(8.0)
+        assert c.latest["HEARTBEAT"].custom_mode == PLANE_MODES["GUIDED"]
+        assert not any(m.get_type() == "STATUSTEXT" and "CWD" in m.text for m in c.all)
     finally:
         c.close()
         stop_sitl(proc)

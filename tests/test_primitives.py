@@ -155,6 +155,42 @@ def test_the_response_lags_the_turn_the_climb_and_the_speed(params):
     assert fpos[straight, -1, 1] > pos[straight, -1, 1], "from a faster start it goes farther"
 
 
+def _aircraft_file(tmp_path, extra: str):
+    from companion.aircraft import DEFAULT_AIRCRAFT
+    path = tmp_path / "type.toml"
+    path.write_text(DEFAULT_AIRCRAFT.read_text() + extra)
+    return path
+
+
+def test_a_response_is_chosen_by_name_from_the_aircraft_file(tmp_path):
+    from companion.aircraft import Performance
+    path = _aircraft_file(tmp_path, "\n[performance.other]\nbank_time_constant_s = 1.5\n"
+                                    "speed_time_constant_s = 9.0\nclimb_time_constant_s = 3.5\n")
+    default, other = Performance.load(path), Performance.load(path, "other")
+    assert (other.response.bank_tau_s, other.response.speed_tau_s, other.response.climb_tau_s) == (1.5, 9.0, 3.5)
+    assert default.response != other.response
+    assert default.max_descent == other.max_descent, "only the response differs"
+    with pytest.raises(ValueError, match=r"type.toml: key 'performance.nope': no response of that name: "
+                                         r"this file has arduplane, default, other"):
+        Performance.load(path, "nope")
+    shipped = Performance.load(response="arduplane")
+    assert shipped.response.bank_tau_s > default.response.bank_tau_s, "ArduPlane rolls into a turn slower"
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("\n[performance.other]\nbank_time_constant_s = 1.5\nspeed_time_constant_s = 9.0\n",
+     r"key 'performance.other.climb_time_constant_s': missing"),
+    ("\n[performance.other]\nbank_time_constant_s = 1.5\nspeed_time_constant_s = 9.0\n"
+     "climb_time_constant_s = 3.5\nclimb_tau = 2\n", r"key 'performance.other.climb_tau': unknown key"),
+    ("\n[performance.default]\nbank_time_constant_s = 1.5\nspeed_time_constant_s = 9.0\n"
+     "climb_time_constant_s = 3.5\n", r"key 'performance.default': 'default' is the \[performance\] table's own"),
+])
+def test_a_response_table_is_checked_even_when_not_chosen(tmp_path, extra, message):
+    from companion.aircraft import Performance
+    with pytest.raises(ValueError, match=message):
+        Performance.load(_aircraft_file(tmp_path, extra))
+
+
 def test_the_trees_states_come_from_the_cache(params):
     prims = _c172p(params)
     s = AircraftState(0.0, 0.0, 0.0, 1000.0, 0.0, 0.0 + 1.0)
@@ -202,6 +238,24 @@ def test_primitive_fidelity_flies_the_chosen_primitives_in_jsbsim(tmp_path, para
     steady_level = [r for r in runs if r["action"] == level and r["wind_kt"] == 0
                     and r["start_airspeed_kt"] == r["primitive"]["airspeed_kt"]]
     assert steady_level and all(r["end_error_m"] < 30.0 for r in steady_level)
+    # the same flights scored again against another prediction, without flying
+    again = subprocess.run([sys.executable, "-m", "sitl.cli", "primitive-fidelity", "--from",
+                            str(tmp_path / "runs.jsonl"), "--ideal", "--fit", "--out", str(tmp_path / "again")],
+                           capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert again.returncode == 0, again.stderr
+    rescored = [json.loads(line) for line in (tmp_path / "again" / "runs.jsonl").read_text().splitlines()]
+    assert [r["flown"] for r in rescored] == [r["flown"] for r in runs], "the same flights"
+    assert [r["end_error_m"] for r in rescored] != [r["end_error_m"] for r in runs], "another prediction"
+    again_summary = json.loads((tmp_path / "again" / "summary.json").read_text())
+    assert again_summary["predicted_with"] == "ideal primitives"
+    assert again_summary["response_fit"]["by_group"]["bank_tau_s"]["runs"] == 0, "no turns among these flights"
+    assert again_summary["with_the_fit"]["all"]["runs"] > 0
+    for args, message in ((["--from", str(tmp_path / "nowhere.jsonl")], "--from"),
+                          (["--from", str(tmp_path / "summary.json")], "not a flight of sitl primitive-fidelity"),
+                          (["--response", "jet"], "no response of that name")):
+        res = subprocess.run([sys.executable, "-m", "sitl.cli", "primitive-fidelity", *args, "--out",
+                              str(tmp_path / "x")], capture_output=True, text=True, cwd=ROOT)
+        assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, res.stderr
     bad = subprocess.run([sys.executable, "-m", "sitl.cli", "primitive-fidelity", "--actions", "9999"],
                          capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode != 0 and "primitive indices are 0..251" in bad.stderr and "Traceback" not in bad.stderr

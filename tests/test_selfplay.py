@@ -102,6 +102,10 @@ def test_selfplay_command_writes_its_outputs(tmp_path):
     (["selfplay", "--world", "mavlink", "--planner", "pattern-avoid"], "flies a planner (sorts, ablation or daa)"),
     (["selfplay", "--planner", "daa,pattern-avoid", "--address", "10.0.0.5:6379"], "--address is for --backend ray"),
     (["selfplay", "--config", "/nonexistent/selfplay.toml"], "selfplay.toml: file not found"),
+    (["selfplay", "--autopilot", "arduplane"], "--autopilot flies the companions' aircraft: add --world mavlink"),
+    (["selfplay", "--world", "mavlink", "--autopilot", "px4"], "--autopilot: expected one of sitl, arduplane"),
+    (["selfplay", "--world", "mavlink", "--autopilot", "arduplane:/nonexistent/arduplane"],
+     "/nonexistent/arduplane"),
     (["table", "/nonexistent/summary.json"], "no such summary file"),
     (["link-sweep", "--cases", "clean,static"], "--cases: unknown ['static']"),
     (["link-sweep", "--flights", "0"], "--flights must be within 1..1000"),
@@ -224,3 +228,5 @@ def test_a_mavlink_world_episode_lands_the_companions_aircraft_and_it_sees_the_l
     summary = json.loads((tmp_path / "companions" / "s21_e001_A1" / "summary.json").read_text())
     assert summary["state"] == "LANDED", summary["states"][-2:]
     assert summary["failsafes"] == 0 and summary["decisions"] > 10
+    td = agents["A1"]["touchdown"]
+    assert td["runway"] == ep["runway"] and abs(td["off_centreline_m"]) < 10 and td["past_threshold_m"] > 0

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .. import units
+from ..aircraft import DEFAULT_RESPONSE, Performance
 from ..autonomy.approach import GoAroundRules
 from ..autonomy.loop import LoopConfig
 from ..config import ConfigError, Section, load_toml, params_path, resolve
@@ -35,6 +36,7 @@ class CompanionConfig:
     airport: Path
     pattern_rules: Path
     aircraft: Path
+    response: str                  # which of the aircraft file's responses the planner predicts with
     go_around: GoAroundRules
     log_dir: Path
     status_interval_s: float
@@ -103,6 +105,11 @@ class CompanionConfig:
         ap.done()
         ac = cfg.section("aircraft")
         aircraft = _existing(ac, "file", path, "aircraft/c172p.toml")
+        response = ac.string("response", DEFAULT_RESPONSE)
+        try:                           # the file has it: checked now, not at the first decision
+            Performance.load(aircraft, response)
+        except ConfigError as exc:
+            raise ac.error("response", str(exc)) from None
         ac.done()
 
         la = cfg.section("landing")
@@ -131,7 +138,7 @@ class CompanionConfig:
                           status_interval_s=status)
         return CompanionConfig(str(path), system_id, target_system, ack, retries, signing_key, altitude_lead,
                                loop, planner,
-                               planner_params, costmap, deadline, traffic, airport, rules, aircraft,
+                               planner_params, costmap, deadline, traffic, airport, rules, aircraft, response,
                                go_around, log_dir, status)
 
 

@@ -75,9 +75,11 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None
     port = free_udp_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     py = sys.executable
+    # the planner predicts the aircraft as its autopilot flies it (the aircraft file's response for it)
+    response = ["--response", "arduplane"] if autopilot.partition(":")[0] == "arduplane" else []
     companion = subprocess.Popen(
         [py, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{port}", "--log-dir",
-         str(out / "companion"), "--exit-when-landed", "--costmap", str(costmap)],
+         str(out / "companion"), "--exit-when-landed", "--costmap", str(costmap), *response],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     pace = ["--fast"] if speedup is None else ["--speedup", f"{speedup:g}"]
     extra = [] if crowd is None else ["--crowd", str(crowd)]

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+from ..aircraft import DEFAULT_RESPONSE
 from ..autonomy.pilot import NEW_CIRCUIT, NEW_PATTERN
 from ..autonomy.records import scene_from_record, state_from_record
 from ..autonomy.sequencing import ORBIT_DONE, ORBIT_EVENT, Sequencer
@@ -28,7 +29,7 @@ def replay(folder: Path, limit: int | None = None) -> dict:
     h = check_planning_header(folder, records[0])
     try:
         planning = Planning.from_files(h["airport"], h["pattern_rules"], h["planner_params"], h["aircraft"],
-                                       h.get("costmap"), h["planner"])
+                                       h.get("costmap"), h["planner"], h.get("response", DEFAULT_RESPONSE))
         own = h["own_id"]
     except KeyError as exc:
         raise RecordsError(f"{folder}: the header has no {exc.args[0]!r}") from None

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..aircraft import ApproachProfile, Performance
+from ..aircraft import DEFAULT_RESPONSE, ApproachProfile, Performance
 from ..airport import Airport, PatternRules, Runway, load_airport
 from ..autonomy.approach import GoAroundRules
 from ..autonomy.loop import CompanionLoop, State
@@ -47,10 +47,11 @@ class Planning:
 
     @staticmethod
     def from_files(airport: Path, rules: Path, params: Path, aircraft: Path, costmap: Path | None,
-                   planner: str) -> "Planning":
+                   planner: str, response: str = DEFAULT_RESPONSE) -> "Planning":
         ap = load_airport(airport)
         # what this type can fly, how it responds, its runway time and approach gate
-        pr = PlannerParams.load(params).for_aircraft(Performance.load(aircraft), ApproachProfile.load(aircraft))
+        pr = PlannerParams.load(params).for_aircraft(Performance.load(aircraft, response),
+                                                     ApproachProfile.load(aircraft))
         cm = CostMap.load(costmap, ap, pr.costmap) if costmap else None
         ctx = PlanningContext(pr, ap, PatternRules.load(rules), cm)
         return Planning(ap, ctx.rules, pr, ApproachProfile.load(aircraft), ctx, make_planner(planner, ctx))
@@ -58,7 +59,7 @@ class Planning:
     @staticmethod
     def build(cfg: CompanionConfig, planner_params: Path | None = None, costmap: Path | None = None) -> "Planning":
         return Planning.from_files(cfg.airport, cfg.pattern_rules, planner_params or cfg.planner_params,
-                                   cfg.aircraft, costmap or cfg.costmap, cfg.planner)
+                                   cfg.aircraft, costmap or cfg.costmap, cfg.planner, cfg.response)
 
     def start_flight(self, deadline_s: float, go_around: GoAroundRules = GoAroundRules()):
         # the pattern this type flies (its downwind extended as the aircraft file says), also after a go-around
@@ -176,6 +177,7 @@ def _fly(url: str, cfg: CompanionConfig, folder: Path, stop: dict, exit_when_lan
     records.write({"type": "header", "connect": url, "config": cfg.source, "airport": str(cfg.airport),
                    "pattern_rules": str(cfg.pattern_rules), "planner": cfg.planner,
                    "planner_params": str(planner_params or cfg.planner_params), "aircraft": str(cfg.aircraft),
+                   "response": cfg.response,
                    "costmap": str(costmap or cfg.costmap) if (costmap or cfg.costmap) else None,
                    "own_id": OWN_ID, "python": platform.python_version(), "pid": os.getpid(),
                    "started_unix_s": round(time.time(), 3),

@@ -4,7 +4,8 @@
 -- this vehicle's system id, component CWD_COMPID, 191 = MAV_COMP_ID_ONBOARD_COMPUTER) and,
 -- after CWD_TIMEOUT seconds in GUIDED without one, switches to the CWD_ACTION mode
 -- (12 LOITER, 11 RTL). A companion heard again takes the aircraft back itself (it asks for
--- GUIDED); the script never does.
+-- GUIDED); the script never does. Until the companion has been heard once since boot the
+-- script stays out of the way: GUIDED then belongs to whoever asked for it (a ground station).
 --
 -- Install: copy this file to the autopilot's APM/scripts/ (SD card, or MAVFTP), set
 -- SCR_ENABLE = 1, reboot, then set CWD_TIMEOUT / CWD_ACTION as wanted. It says
@@ -76,6 +77,9 @@ local function update()
   end
   if guided_since_ms == nil then
     guided_since_ms = now
+  end
+  if last_heard_ms == nil then
+    return update, PERIOD_MS      -- no companion yet: nothing to lose
   end
   -- silent since the later of its last heartbeat and the entry into GUIDED
   local since = guided_since_ms

@@ -29,7 +29,7 @@ from companion.sorts import PrimitiveExecutor, PrimitiveSet
 from companion.types import AircraftState, GuidedTargets
 
 from sitl.arduplane.vehicle import ArduPlaneVehicle
-from sitl.experiments.fidelity import START_HEIGHT_FT, FidelityCase, predict
+from sitl.experiments.fidelity import START_HEIGHT_FT, FidelityCase, predict, track_errors
 from sitl.vehicle.aircraft_params import AircraftParams
 
 log = logging.getLogger(__name__)
@@ -76,21 +76,30 @@ class FirmwareFlights:
             v.step(0.05, wind)
         self.t += 1.0
 
-    def fly(self, case: FidelityCase, heading: float = 0.0) -> dict:
+    def fly(self, case: FidelityCase) -> dict:
         if self.vehicle is None or self.vehicle.crash is not None:
             if self.vehicle is not None:
                 self.restarts += 1
-            self._start(heading, case.start_airspeed)
+            self._start(0.0, case.start_airspeed)
         v, prims = self.vehicle, self.prims
+        # each case on the heading back toward home: hours of cases stay near it (700 km north, the
+        # airport's flat frame is 10 % off in scale and the cases' errors with it)
+        st = v.state
+        heading = (round(math.degrees(math.atan2(-st.east, -st.north))) % 360 if math.hypot(st.east, st.north) > 3000
+                   else round(math.degrees(st.heading)) % 360)
+        heading = math.radians(heading)
+        v.fdm.refuel()                  # hours of cases on one firmware: the c172p's 200 lb last ~5 h
         wind = wind_vector(heading + math.radians(case.wind_relative_deg), units.kt_to_mps(case.wind_kt))
         # the settle leg: level, at the start airspeed (EAS), on the start heading
         settle = GuidedTargets(units.eas_to_tas(case.start_airspeed, self.base_alt), 0.0, self.base_alt, heading, 0.0)
+        settled = False
         for k in range(int(SETTLE_MAX_S)):
             self._second(settle, wind)
             s, st = v.sample, v.state
             if k >= SETTLE_MIN_S and abs(units.mps_to_kt(s.cas - case.start_airspeed)) < STEADY_SPEED_KT \
                     and abs(s.climb) < STEADY_CLIMB and abs(math.degrees(s.roll)) < STEADY_BANK_DEG \
                     and abs(st.alt - self.base_alt) < STEADY_ALT_M:
+                settled = True
                 break
         self.commander.cancel()                     # the primitive's climb starts from where it is
         s0 = v.state
@@ -111,8 +120,6 @@ class FirmwareFlights:
             climbs.append(0.0)
             speeds.append(0.0)
         predicted = predict(prims, s0, wind, case.action, len(flown))
-        d = flown - predicted
-        dist = np.sqrt(np.sum(d ** 2, axis=1))
         commanded = float(prims.climb_rate[case.action])
         reached = float(np.max(climbs)) if commanded > 0 else float(np.min(climbs))
         return {
@@ -120,15 +127,12 @@ class FirmwareFlights:
             "family": int(prims.family[case.action]),
             "start_airspeed_kt": round(units.mps_to_kt(case.start_airspeed), 1),
             "wind_relative_deg": case.wind_relative_deg, "wind_kt": case.wind_kt,
-            "end_error_m": round(float(dist[-1]), 1),
-            "end_error_horizontal_m": round(float(np.hypot(*d[-1, :2])), 1),
-            "end_error_vertical_m": round(float(d[-1, 2]), 1),
-            "track_error_m": round(float(dist[1:].mean()), 1),
+            **track_errors(flown, predicted),
             "climb_fpm_commanded": round(units.mps_to_fpm(commanded)),
             "climb_fpm_reached": round(units.mps_to_fpm(reached)),
             "airspeed_kt_commanded": round(units.mps_to_kt(float(prims.airspeed[case.action])), 1),
             "airspeed_kt_end": round(units.mps_to_kt(speeds[-1]), 1),
-            "crashed": v.crash is not None, "autopilot": "arduplane",
+            "crashed": v.crash is not None, "autopilot": "arduplane", "settled": settled,
             "start": [s0.t, s0.east, s0.north, s0.alt, s0.heading, s0.airspeed, s0.climb_rate, s0.turn_rate],
             "wind_en": [float(wind[0]), float(wind[1])],
             "flown": np.round(flown, 2).tolist(),

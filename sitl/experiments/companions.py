@@ -22,16 +22,21 @@ MAX_WALL_S = 3600              # a companion left behind (its parent killed) end
 class CompanionProcess:
 
     def __init__(self, port: int, log_dir: Path, costmap: Path | None = None, params: Path | None = None,
-                 config: Path | None = None, planner: str | None = None, max_wall_s: float = MAX_WALL_S):
+                 config: Path | None = None, planner: str | None = None, max_wall_s: float = MAX_WALL_S,
+                 response: str | None = None):
         self.port = port
         self.log_dir = Path(log_dir)
         self.cmd = [sys.executable, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{port}",
                     "--log-dir", str(self.log_dir), "--exit-when-landed", "--max-wall", str(int(max_wall_s))]
         for flag, value in (("--costmap", costmap), ("--params", params), ("--config", config),
-                            ("--planner", planner)):
+                            ("--planner", planner), ("--response", response)):
             if value is not None:
                 self.cmd += [flag, str(value)]
         self.proc: subprocess.Popen | None = None
+
+    @property
+    def started(self) -> bool:
+        return self.proc is not None
 
     def start(self) -> "CompanionProcess":
         if self.log_dir.exists():          # an earlier run's episode: its records must not mix in
@@ -55,6 +60,14 @@ class CompanionProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+
+    def last_line(self) -> str:
+        """The last thing it printed (why it ended, when it did)."""
+        try:
+            lines = (self.log_dir / "companion.out").read_text().strip().splitlines()
+        except OSError:
+            return ""
+        return lines[-1] if lines else ""
 
     def records(self, kind: str) -> list[dict]:
         try:

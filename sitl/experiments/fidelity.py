@@ -67,8 +67,6 @@ def fly_case(vehicle: JSBSimVehicle, airport: Airport, prims: PrimitiveSet, lead
         speeds.append(s.airspeed)              # true, as the primitive's
     flown = np.array(flown)
     predicted = predict(prims, s0, wind, case.action, len(flown))
-    d = flown - predicted
-    dist = np.sqrt(np.sum(d ** 2, axis=1))
     commanded_climb = float(prims.climb_rate[case.action])
     reached_climb = float(np.max(climbs)) if commanded_climb > 0 else float(np.min(climbs))
     return {
@@ -76,10 +74,7 @@ def fly_case(vehicle: JSBSimVehicle, airport: Airport, prims: PrimitiveSet, lead
         "family": int(prims.family[case.action]),
         "start_airspeed_kt": round(units.mps_to_kt(case.start_airspeed), 1),
         "wind_relative_deg": case.wind_relative_deg, "wind_kt": case.wind_kt,
-        "end_error_m": round(float(dist[-1]), 1),
-        "end_error_horizontal_m": round(float(np.hypot(*d[-1, :2])), 1),
-        "end_error_vertical_m": round(float(d[-1, 2]), 1),
-        "track_error_m": round(float(dist[1:].mean()), 1),
+        **track_errors(flown, predicted),
         "climb_fpm_commanded": round(units.mps_to_fpm(commanded_climb)),
         "climb_fpm_reached": round(units.mps_to_fpm(reached_climb)),
         "airspeed_kt_commanded": round(units.mps_to_kt(float(prims.airspeed[case.action])), 1),
@@ -90,6 +85,28 @@ def fly_case(vehicle: JSBSimVehicle, airport: Airport, prims: PrimitiveSet, lead
         "wind_en": [float(wind[0]), float(wind[1])],
         "flown": np.round(flown, 2).tolist(),
     }
+
+
+def track_errors(flown: np.ndarray, predicted: np.ndarray) -> dict:
+    """The end-point error (m: all, horizontal, vertical) and the mean
+    track error of a flown track against its prediction, second by second."""
+    d = flown - predicted
+    dist = np.sqrt(np.sum(d ** 2, axis=1))
+    return {"end_error_m": round(float(dist[-1]), 1),
+            "end_error_horizontal_m": round(float(np.hypot(*d[-1, :2])), 1),
+            "end_error_vertical_m": round(float(d[-1, 2]), 1),
+            "track_error_m": round(float(dist[1:].mean()), 1)}
+
+
+def rescore(results: list[dict], prims: PrimitiveSet) -> list[dict]:
+    """The same flights against another prediction (another response):
+    their errors computed again from the recorded start, wind and track."""
+    out = []
+    for r in results:
+        flown = np.asarray(r["flown"])
+        pred = predict(prims, AircraftState(*r["start"]), tuple(r["wind_en"]), r["action"], len(flown))
+        out.append({**r, **track_errors(flown, pred)})
+    return out
 
 
 def predict(prims: PrimitiveSet, s0: AircraftState, wind, action: int, samples: int) -> np.ndarray:
@@ -162,8 +179,11 @@ def summarise(results: list[dict], prims: PrimitiveSet) -> dict:
     """Per turn family (airspeed and bank) and overall, over the primitives
     the set lets the planner fly: the median and 90th percentile end and
     track errors, steady air from the primitive's own speed apart from the
-    rest; and the primitives the aircraft cannot fly (all of them)."""
-    everything = results
+    rest; and the primitives the aircraft cannot fly (all of them). A run
+    whose settle leg never reached steady flight (the firmware's) starts
+    from somewhere else than the case says: counted, left out."""
+    unsettled = sum(1 for r in results if not r.get("settled", True))
+    everything = results = [r for r in results if r.get("settled", True)]
     results = [r for r in results if prims.flyable[r["action"]]]
     def stats(rows):
         e = np.array([r["end_error_m"] for r in rows])
@@ -181,7 +201,8 @@ def summarise(results: list[dict], prims: PrimitiveSet) -> dict:
     steady_all = [r for r in everything if r["wind_kt"] == 0
                   and r["start_airspeed_kt"] == r["airspeed_kt_commanded"]]
     unflyable = sorted({(r["action"], why) for r in steady_all if (why := cannot_fly(r))})
-    return {"overall": {"steady": stats(steady), "all": stats(results)}, "families": families,
+    return {"overall": {"steady": stats(steady), "all": stats(results)}, "unsettled_runs": unsettled,
+            "families": families,
             "cannot_fly": [{"action": a, "primitive": prims.describe(a), "why": w} for a, w in unflyable]}
 
 
@@ -199,25 +220,29 @@ def fit_response(results: list[dict], prims: PrimitiveSet, performance, passes: 
     """The time constants that best predict the flights (median end error),
     each fitted on the runs only it shapes: level turns from wings level at
     their own speed (bank), straight climbs and descents at their own speed
-    (climb), straight level flight from cruise (speed); over the primitives
+    (climb), every flight (speed); over the primitives
     in the envelope, in turn, `passes` times."""
     mask = performance.can_fly(prims.airspeed, prims.climb_rate, prims.bank)
-    results = [r for r in results if mask[r["action"]]]
+    results = [r for r in results if mask[r["action"]] and r.get("settled", True)]
     own = [r for r in results if r["start_airspeed_kt"] == r["airspeed_kt_commanded"]]
     groups = {
         "bank_tau_s": ([r for r in own if r["climb_fpm_commanded"] == 0 and r["primitive"]["bank_deg"] != 0],
                        np.arange(0.0, 4.01, 0.25)),
         "climb_tau_s": ([r for r in own if r["primitive"]["bank_deg"] == 0 and r["climb_fpm_commanded"] != 0],
                         np.arange(0.0, 8.01, 0.5)),
-        "speed_tau_s": ([r for r in results if r["start_airspeed_kt"] != r["airspeed_kt_commanded"]
-                         and r["primitive"]["bank_deg"] == 0 and r["climb_fpm_commanded"] == 0],
-                        np.arange(0.0, 20.01, 1.0)),
+        # speed: all of them. An autopilot's speed change need not be a first-order lag (ArduPlane's
+        # TECS takes 5 kt in seconds, 30 kt in minutes): the one lag that predicts the flights best
+        "speed_tau_s": (results,
+                        np.arange(0.0, 120.01, 2.0)),
     }
     best = dict(bank_tau_s=performance.response.bank_tau_s, climb_tau_s=performance.response.climb_tau_s,
                 speed_tau_s=performance.response.speed_tau_s)
     report = {}
     for _ in range(passes):
         for name, (rows, grid) in groups.items():
+            if not rows:                    # no flights that shape it (a sweep of a few --actions)
+                report[name] = {"value": best[name], "median_end_error_m": None, "runs": 0}
+                continue
             scores = []
             for value in grid:
                 resp = replace(performance.response, **{**best, name: float(value)})

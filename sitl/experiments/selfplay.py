@@ -32,7 +32,7 @@ from sitl.experiments.backends import map_jobs
 from sitl.experiments.metrics import count_orbits, reference_length, track_length
 from sitl.experiments.stats import wilson
 from sitl.experiments.companions import CompanionProcess, free_udp_port
-from sitl.traffic.controllers import MavlinkControlled, PlannedFlight, RolloutController, TrafficController
+from sitl.traffic.controllers import ArduPlaneControlled, MavlinkControlled, PlannedFlight, RolloutController, TrafficController
 from sitl.experiments.config import SelfPlayConfig
 from sitl.vehicle.ground_contact import touchdown_summary
 from sitl.mavlink.lockstep import LINGER_S, Lockstep
@@ -92,6 +92,13 @@ class Setup:
     mix: tuple[str, ...] | None = None    # mixed traffic: agent i (A1, A2, ...) flown by planner mix[i]
     turbulence: str = "none"              # jsbsim world: none | light | moderate | severe
     avoidance: AvoidanceParams | None = None   # "pattern-avoid": ArduPlane's AVD_* (None: its defaults)
+    autopilot: str = "sitl"               # mavlink world: who flies the companions' aircraft (sitl or arduplane)
+    autopilot_path: Path | None = None    # arduplane: the firmware binary
+
+    @property
+    def response(self) -> str | None:
+        """The companions' response model: the one measured on their autopilot."""
+        return "arduplane" if self.autopilot == "arduplane" else None
 
     def planner_of(self, index: int) -> str:
         return self.mix[index] if self.mix else self.planner
@@ -148,7 +155,12 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
             landing = Landing(ap, runway, setup.aircraft.approach) if jsbsim else None
             controllers[ident] = PlannerPilot(ident, make_planner(kind, ctx), params.primitives,
                                               params.executor_lead, 1.0 if jsbsim else cfg.dt, landing)
-        if ident in companions:
+        if ident in companions and setup.autopilot == "arduplane":
+            # the companion first: the firmware boots until its companion is heard
+            companions[ident] = _companion(setup, ident, seed, episode).start()
+            fdm = _firmware_aircraft(setup, ident, start, wind, seed, episode, i, companions[ident])
+            controller = ArduPlaneControlled(fdm, cfg.runway_occupancy_s)
+        elif ident in companions:
             fdm = _jsbsim_aircraft(setup, ident, start, wind, seed, episode, i)
             controller = MavlinkControlled(fdm, cfg.runway_occupancy_s)
             endpoints[ident], companions[ident] = _companion_link(setup, ident, fdm, world, i, seed, episode)
@@ -176,7 +188,8 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
     pairs: list[PairRecord] = []
     try:
         for proc in companions.values():
-            proc.start()
+            if not proc.started:
+                proc.start()
         lockstep.start(world.time)
         _fly_episode(world, setup, records, separation, before, flying, max_time, runway, jsbsim,
                      endpoints, companions, lockstep, pairs)
@@ -193,7 +206,9 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
     out["pairs"] = [asdict(p) for p in pairs]
     for a in out["agents"]:          # a companion the sim stopped waiting for flew out of lockstep
         if a["id"] in companions:
-            a["lockstep_released"] = a["id"] in lockstep.off and not _landed_first(world, a["id"])
+            gate = getattr(world.aircraft[a["id"]].fdm, "gate", None)     # a firmware's own lockstep
+            released = gate.released > 0 if gate is not None else a["id"] in lockstep.off
+            a["lockstep_released"] = released and not _landed_first(world, a["id"])
     return out
 
 
@@ -324,7 +339,7 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
             "events": events,
             "flown_by": "companion" if ident in companions else "in-process",
             "replans": _count_events(events, "re-plan"), "escapes": _count_events(events, "escape"),
-            "touchdown": (touchdown_summary(world.aircraft[ident].fdm.monitor.last_touchdown)
+            "touchdown": (_touchdown(setup.airport, world.aircraft[ident].fdm.monitor.last_touchdown)
                           if jsbsim else None),
             "crash": (world.aircraft[ident].fdm.crash.reason
                       if jsbsim and world.aircraft[ident].fdm.crash else None),
@@ -336,6 +351,16 @@ def _episode_record(setup, world, records, separation, controllers, companions, 
             "pair_closest_m": [[a, b, round(d, 1)] for (a, b), d in sorted(separation.pair_closest.items())],
             "wind_from_deg": round(math.degrees(wind_from) % 360, 1),
             "wind_kt": round(units.mps_to_kt(wind_speed), 1), "agents": out_agents}
+
+
+def _touchdown(airport, td) -> dict | None:
+    """The last touchdown, and where on its runway: metres past the threshold
+    and off the centreline."""
+    out = touchdown_summary(td)
+    if out is not None and td.runway is not None:
+        u, v = airport.runway(td.runway).to_runway(td.east, td.north)
+        out.update(past_threshold_m=round(float(u), 1), off_centreline_m=round(float(v), 1))
+    return out
 
 
 def _judge_pair(world, airport, check, pairs: list) -> None:
@@ -371,8 +396,37 @@ def _companion_link(setup: Setup, ident: str, fdm, world, index: int, seed: int,
     ep = VehicleEndpoint(fdm, world, f"udpout:127.0.0.1:{port}", sysid=index + 1,
                          config=EndpointConfig(), seed=seed * 1000 + episode * 10 + index, icao=icao_for(ident))
     ep.lockstep = True
+    return ep, _companion(setup, ident, seed, episode, port)
+
+
+def _companion(setup: Setup, ident: str, seed: int, episode: int, port: int | None = None) -> CompanionProcess:
+    """The companion process of one agent, listening on `port` (a free one)."""
     folder = (setup.work_dir or Path("runs/selfplay")) / "companions" / f"s{seed}_e{episode:03d}_{ident}"
-    return ep, CompanionProcess(port, folder, setup.costmap_file, setup.params_file, planner=setup.planner)
+    return CompanionProcess(port or free_udp_port(), folder, setup.costmap_file, setup.params_file,
+                            planner=setup.planner, response=setup.response)
+
+
+def _firmware_aircraft(setup: Setup, ident: str, start, wind, seed: int, episode: int, index: int,
+                       companion: CompanionProcess):
+    """The c172p flown by the ArduPlane firmware, its MAVLink gated to the
+    companion's port on the sim clock, booted on a straight flight to the spawn."""
+    from sitl.arduplane.vehicle import ArduPlaneVehicle
+    from sitl.mavlink.adsb import icao_for
+    from sitl.vehicle.jsbsim_fdm import Turbulence
+    v = ArduPlaneVehicle(ident, setup.aircraft, setup.airport,
+                         int(np.random.default_rng([seed, episode, 2, index]).integers(1, 2**31)),
+                         Turbulence.named(setup.turbulence, float(np.hypot(*wind))),
+                         settings=setup.aircraft.arduplane, binary=setup.autopilot_path,
+                         companion_url=f"udpout:127.0.0.1:{companion.port}", lockstep=True,
+                         sysid=index + 1, out_dir=companion.log_dir, icao=icao_for(ident))
+    try:
+        v.start_air(start, wind)
+        if not companion.running:
+            raise RuntimeError(f"{ident}'s companion ended before the flight: {companion.last_line()}")
+    except BaseException:
+        v.close()
+        raise
+    return v
 
 
 def _jsbsim_aircraft(setup: Setup, ident: str, start, wind, seed: int, episode: int, index: int):
@@ -475,10 +529,25 @@ def aviation_metrics(results: list[dict], recs: list[dict], frac) -> dict:
         "pair_closest_m": {"pairs": int(len(pairs)), "min": pct(0), "p1": pct(1), "p5": pct(5),
                            "p50": pct(50)},
         "flight_time_s_median": round(float(np.median(times)), 1) if times else None,
+        # where the landings touched down (the jsbsim worlds): off the centreline, past the threshold
+        **_touchdowns(landed),
         "track_ratio_mean": round(float(np.mean(ratios)), 4) if ratios else None,
         "go_arounds_per_agent": round(sum(a.get("go_arounds", 0) for a in recs) / n, 3),
         "orbits_per_agent": round(sum(a.get("orbits", 0) for a in recs) / n, 3),
     }
+
+
+def _touchdowns(landed: list[dict]) -> dict:
+    tds = [a["touchdown"] for a in landed if (a.get("touchdown") or {}).get("off_centreline_m") is not None]
+    if not tds:
+        return {}
+    off = np.abs([td["off_centreline_m"] for td in tds])
+    past = np.array([td["past_threshold_m"] for td in tds])
+    return {"touchdowns": len(tds), "off_centreline_m_median": round(float(np.median(off)), 1),
+            "off_centreline_m_max": round(float(np.max(off)), 1),
+            "past_threshold_m_median": round(float(np.median(past)), 1),
+            "past_threshold_m_range": [round(float(past.min()), 1), round(float(past.max()), 1)],
+            "sink_fpm_median": float(np.median([td["sink_fpm"] for td in tds]))}
 
 
 def pair_summary(results: list[dict]) -> dict:

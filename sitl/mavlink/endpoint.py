@@ -183,7 +183,7 @@ class VehicleEndpoint:
             "CWD_SYSID": [0, 0, 255, True],
             "MIS_RESTART": [config.mis_restart, 0, 1, True],
             # ArduPlane's, as the companion's pre-flight check reads them (their effects are the defaults here)
-            "GUIDED_P": [5.0, 0.0, 100.0, False],
+            "GUIDED_P": [5000.0, 0.0, 100000.0, False],     # cd of bank per rad of heading error
             "ARSPD_TYPE": [100, 0, 200, True],
             "ARSPD_USE": [1, 0, 2, True],
             "FLTMODE_GCSBLOCK": [0, 0, 1 << 20, True],
@@ -307,7 +307,8 @@ class VehicleEndpoint:
         with its CWD_ parameters: armed in GUIDED, CWD_TIMEOUT s without a
         HEARTBEAT from the companion (CWD_SYSID, 0 = ours; CWD_COMPID) since
         the later of its last one and the entry into GUIDED switch to the
-        CWD_ACTION mode. On the sim clock like the script (the firmware's
+        CWD_ACTION mode; never before the companion was first heard (GUIDED is
+        then a ground station's). On the sim clock like the script (the firmware's
         millis), and here also on the wall clock: an accelerated SITL that is
         not in lockstep must not trip on a companion's ordinary latency."""
         p = self.params
@@ -318,7 +319,7 @@ class VehicleEndpoint:
             return
         if self._guided_since is None:
             self._guided_since = (self.now, time.monotonic())
-        if not p["CWD_ENABLE"][0] or self._watchdog_tripped_in_guided:
+        if not p["CWD_ENABLE"][0] or self._watchdog_tripped_in_guided or self._companion_heard[0] == -math.inf:
             return
         sim0, wall0 = self._guided_since
         heard_sim, heard_wall = self._companion_heard

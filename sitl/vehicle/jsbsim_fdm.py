@@ -157,6 +157,7 @@ class JSBSimFDM:
         self.set_wind((0.0, 0.0))            # the trim is in still air; the wind is added after it
         f["ic/h-sl-ft"] = units.m_to_ft(alt)
         f.run_ic()
+        self._note_fuel()
         f["propulsion/set-running"] = -1
         f["fcs/mixture-cmd-norm"] = 1.0
         try:
@@ -174,6 +175,7 @@ class JSBSimFDM:
         f["ic/h-agl-ft"] = 0.0
         f["ic/vc-kts"] = 0.0
         f.run_ic()
+        self._note_fuel()
         f["propulsion/set-running"] = -1
         f["fcs/mixture-cmd-norm"] = 1.0
         try:
@@ -185,6 +187,22 @@ class JSBSimFDM:
         self.set_wind(wind_en)
         self._apply_turbulence()
         f.run()
+
+    def refuel(self) -> None:
+        """Every tank back to what it held at the start: a flight of hours
+        (primitive after primitive on one firmware) never runs dry."""
+        f = self.fdm
+        pm = f.get_property_manager()
+        i = 0
+        while pm.hasNode(f"propulsion/tank[{i}]/contents-lbs"):
+            f[f"propulsion/tank[{i}]/contents-lbs"] = self._fuel_lbs[i]
+            i += 1
+
+    def _note_fuel(self) -> None:
+        f, pm = self.fdm, self.fdm.get_property_manager()
+        self._fuel_lbs = []
+        while pm.hasNode(f"propulsion/tank[{len(self._fuel_lbs)}]/contents-lbs"):
+            self._fuel_lbs.append(f[f"propulsion/tank[{len(self._fuel_lbs)}]/contents-lbs"])
 
     def _add_wind_consistently(self, wind_en) -> None:
         """Air-relative flight unchanged: ground velocity = air velocity + wind."""
