@@ -215,14 +215,15 @@ def test_the_firmware_boots_on_the_c172p_and_hands_over_in_its_mode(tmp_path):
 @needs_firmware
 def test_primitive_fidelity_flies_the_primitives_through_the_firmware(tmp_path):
     """Two primitives flown by ArduPlane, the targets sent as the companion
-    sends them: the level one ends near its prediction, the 1000-ft/min
-    climb is beyond the c172p; one firmware flew them all, none left."""
+    sends them: the level one ends near its prediction, the 60-kt
+    1000-ft/min climb is beyond the c172p (it makes ~620); one firmware flew
+    them all, none left."""
     import json
     from companion import units
     from companion.sorts import PlannerParams
     p = PlannerParams.load().primitives
     level = p.nearest(units.kt_to_mps(80), 0.0, 0.0)
-    steep = p.nearest(units.kt_to_mps(80), 0.0, units.fpm_to_mps(1000))
+    steep = p.nearest(units.kt_to_mps(60), 0.0, units.fpm_to_mps(1000))
     res = subprocess.run([sys.executable, "-m", "sitl.cli", "primitive-fidelity", "--autopilot", f"arduplane:{BINARY}",
                           "--actions", f"{level},{steep}", "--jobs", "1", "--out", str(tmp_path)],
                          capture_output=True, text=True, cwd=ROOT, timeout=900)

@@ -190,10 +190,11 @@ def test_f_mavproxy_as_ground_station_on_a_second_port_while_the_companion_flies
                           text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     texts, vehicle_heartbeats = [], 0
     try:
-        ended = None
+        ended, deadline = None, time.monotonic() + 900.0
         # and what is still on its way: the firmware, held by the gate until the ended companion is let
         # go, routes its last words then
         while ended is None or (time.monotonic() < ended + 20.0 and not any("LANDED" in t for t in texts)):
+            assert time.monotonic() < deadline, "the companion never ended:\n" + (tmp_path / "sitl.out").read_text()[-2000:]
             for m in read_messages(tap):
                 if m.get_type() == "STATUSTEXT" and m.get_srcComponent() == 191:
                     texts.append(m.text)
