@@ -250,3 +250,18 @@ def test_with_the_stabilised_floor_nothing_fast_low_near_the_final(params, airpo
     assert kept(rw.length + 200, 0, rw.length + 1500, 0, 450, 550) == [True, True]   # climbing out
     t = _track(rw, airport, -2500, 1300, -2500, 500, 700, 550)
     assert on.above_floor(np.stack([t, t]), gate, rw).tolist() == [True, True]
+
+
+@pytest.mark.parametrize("distance, height_m, handed_over", [
+    (2250.0, 146.0, True),          # the demo's handover: 3.5 deg to the aim point
+    (1200.0, 124.0, True),          # 5.2 deg: ArduPlane landed it (CI flight (d) on the firmware)
+    (700.0, 110.0, False),          # 7.4 deg, inside the 250-ft allowance: ArduPlane, handed over like
+                                    # this, crossed the aim point 94 m up and floated 1.15 km
+    (700.0, 75.0, True),            # the same place 35 m lower: 5.0 deg
+])
+def test_a_handover_is_refused_on_a_path_much_steeper_than_the_glide_slope(airport, approach, distance, height_m,
+                                                                           handed_over):
+    from companion.autonomy.approach import short_final
+    rw = airport.runway("26")
+    state = on_final(airport, rw, distance, units.m_to_ft(height_m))
+    assert short_final(rw, state, airport.field_elevation, approach) is handed_over

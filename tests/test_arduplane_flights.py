@@ -252,6 +252,6 @@ def test_g_a_self_play_episode_with_the_companions_aircraft_flown_by_arduplane(t
     folder = tmp_path / "companions" / "s21_e001_A1"
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["state"] == "LANDED" and summary["failsafes"] == 0, summary["states"][-2:]
-    header = json.loads((next(folder.glob("*/decisions.jsonl"))).read_text().splitlines()[0])
+    header = json.loads((folder / "decisions.jsonl").read_text().splitlines()[0])
     assert header["response"] == "arduplane", "it planned with the firmware's response"
     assert not firmware_processes(str(tmp_path))

@@ -27,7 +27,11 @@ from ..types import Agent, AircraftState, GuidedTargets, MissionItem
 FINAL_FIXES_M = (3000.0, 2000.0, 1400.0, 900.0, 500.0)
 HANDOVER_LEAD_M = 250.0        # the fix handed over to is at least this far ahead of the aircraft
 # a handover happens in the final approach funnel (Runway.in_final_funnel) ...
-SHORT_FINAL_ABOVE_PATH_M = units.ft_to_m(250)   # ... and no higher than this above the glide path
+SHORT_FINAL_ABOVE_PATH_M = units.ft_to_m(250)   # ... and no higher than this above the glide path,
+# nor on a path to the aim point this much steeper than the glide slope: ArduPlane's slope landing
+# does not capture the path from above (handed over 0.65 km out at 117 m, 10 deg, it crossed the aim
+# point 94 m up and floated 1.15 km down the runway); the handovers that landed were at 2.5-5.9 deg
+SHORT_FINAL_STEEPER = math.radians(3.0)
 # a missed approach: over the runway, within this of the centreline and this
 # far below the go-around height, without a handover
 MISSED_LATERAL_M = 500.0
@@ -41,10 +45,12 @@ def short_final(runway: Runway, state: AircraftState, field_elevation: float,
     """Established on a short final, aligned and not far above the glide path
     to the aim point: where an aircraft hands over to the AUTO landing."""
     u, _ = runway.to_runway(state.east, state.north)
-    glide_height = (approach.aim_distance - u) * math.tan(approach.glide_slope)
+    to_aim = approach.aim_distance - u
+    glide_height = to_aim * math.tan(approach.glide_slope)
     height = state.alt - field_elevation
     return bool(runway.in_final_funnel(state.east, state.north, state.heading)
-                and height < glide_height + SHORT_FINAL_ABOVE_PATH_M)
+                and height < glide_height + SHORT_FINAL_ABOVE_PATH_M
+                and height < to_aim * math.tan(approach.glide_slope + SHORT_FINAL_STEEPER))
 
 
 STABLE_SPEED_MARGIN = units.kt_to_mps(20)     # faster than the approach speed by this: not stabilised

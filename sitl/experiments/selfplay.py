@@ -42,6 +42,7 @@ from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle
 from sitl.world import World
 
 OUTCOMES = ("success", "los", "timeout", "offtrack", "ground")
+FIRMWARE_LINGER_S = 20.0          # simulated s after the last stop when a firmware flies (below)
 PILOTS = ("pattern", "pattern-avoid")      # rule-based pilots (the others are planners, companion.sorts)
 
 
@@ -269,10 +270,13 @@ def _fly_episode(world, setup, records, separation, before, flying, max_time, ru
     for a in world.active():
         if a.airborne:
             records[a.id].end, records[a.id].end_time = "timeout", world.time
-    if endpoints and not flying():
+    firmware = setup.autopilot == "arduplane" and setup.companions > 0
+    if (endpoints or firmware) and not flying():
         # every aircraft down: linger, as `sitl run` does, so that a companion whose aircraft
-        # stopped last sees the stop and the disarm (it ended LANDING in 5 of 20 episodes)
-        until = world.time + LINGER_S
+        # stopped last sees the stop and the disarm (it ended LANDING in 5 of 20 episodes); the
+        # firmware's aircraft longer: its brakes eased near the stop, it disarms LAND_DISARMDELAY
+        # after its own "landed", and its companion saw neither within 5 s
+        until = world.time + (FIRMWARE_LINGER_S if firmware else LINGER_S)
         while world.time < until - 1e-9:
             _tick(world, endpoints, lockstep)
 
