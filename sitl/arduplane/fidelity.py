@@ -29,7 +29,7 @@ from companion.sorts import PrimitiveExecutor, PrimitiveSet
 from companion.types import AircraftState, GuidedTargets
 
 from sitl.arduplane.vehicle import ArduPlaneVehicle
-from sitl.experiments.fidelity import START_HEIGHT_FT, FidelityCase, predict, track_errors
+from sitl.experiments.fidelity import START_HEIGHT_FT, FidelityCase, run_record
 from sitl.vehicle.aircraft_params import AircraftParams
 
 log = logging.getLogger(__name__)
@@ -119,24 +119,8 @@ class FirmwareFlights:
             flown = np.vstack([flown, flown[-1]])
             climbs.append(0.0)
             speeds.append(0.0)
-        predicted = predict(prims, s0, wind, case.action, len(flown))
-        commanded = float(prims.climb_rate[case.action])
-        reached = float(np.max(climbs)) if commanded > 0 else float(np.min(climbs))
-        return {
-            "action": case.action, "primitive": prims.describe(case.action),
-            "family": int(prims.family[case.action]),
-            "start_airspeed_kt": round(units.mps_to_kt(case.start_airspeed), 1),
-            "wind_relative_deg": case.wind_relative_deg, "wind_kt": case.wind_kt,
-            **track_errors(flown, predicted),
-            "climb_fpm_commanded": round(units.mps_to_fpm(commanded)),
-            "climb_fpm_reached": round(units.mps_to_fpm(reached)),
-            "airspeed_kt_commanded": round(units.mps_to_kt(float(prims.airspeed[case.action])), 1),
-            "airspeed_kt_end": round(units.mps_to_kt(speeds[-1]), 1),
-            "crashed": v.crash is not None, "autopilot": "arduplane", "settled": settled,
-            "start": [s0.t, s0.east, s0.north, s0.alt, s0.heading, s0.airspeed, s0.climb_rate, s0.turn_rate],
-            "wind_en": [float(wind[0]), float(wind[1])],
-            "flown": np.round(flown, 2).tolist(),
-        }
+        return {**run_record(prims, case, s0, wind, flown, climbs, speeds, v.crash is not None),
+                "autopilot": "arduplane", "settled": settled}
 
 
 _STATE: dict = {}

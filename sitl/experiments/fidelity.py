@@ -65,7 +65,14 @@ def fly_case(vehicle: JSBSimVehicle, airport: Airport, prims: PrimitiveSet, lead
         flown.append(s.position)
         climbs.append(s.climb_rate)
         speeds.append(s.airspeed)              # true, as the primitive's
-    flown = np.array(flown)
+    return run_record(prims, case, s0, wind, np.array(flown), climbs, speeds, vehicle.crash is not None)
+
+
+def run_record(prims: PrimitiveSet, case: FidelityCase, s0: AircraftState, wind, flown: np.ndarray,
+               climbs: list, speeds: list, crashed: bool) -> dict:
+    """One flown primitive as runs.jsonl keeps it, whoever flew it: its
+    errors against the prediction from `s0`, the climb and the speed it
+    reached, and what it takes to score it again without flying."""
     predicted = predict(prims, s0, wind, case.action, len(flown))
     commanded_climb = float(prims.climb_rate[case.action])
     reached_climb = float(np.max(climbs)) if commanded_climb > 0 else float(np.min(climbs))
@@ -79,7 +86,7 @@ def fly_case(vehicle: JSBSimVehicle, airport: Airport, prims: PrimitiveSet, lead
         "climb_fpm_reached": round(units.mps_to_fpm(reached_climb)),
         "airspeed_kt_commanded": round(units.mps_to_kt(float(prims.airspeed[case.action])), 1),
         "airspeed_kt_end": round(units.mps_to_kt(speeds[-1]), 1),      # true airspeed, as the primitive's
-        "crashed": vehicle.crash is not None,
+        "crashed": crashed,
         # to compare other predictions (or fit a response) without flying again
         "start": [s0.t, s0.east, s0.north, s0.alt, s0.heading, s0.airspeed, s0.climb_rate, s0.turn_rate],
         "wind_en": [float(wind[0]), float(wind[1])],
