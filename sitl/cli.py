@@ -230,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--flights", type=int, default=3, help="flights per impairment (seeds SEED..SEED+N-1)")
     ls.add_argument("--seed", type=int, default=1)
     ls.add_argument("--speedup", type=float, default=8.0, help="the SITL's pace (no lockstep)")
-    ls.add_argument("--cases", help="comma-separated impairment names (default: all; see README)")
+    ls.add_argument("--cases", help="comma-separated impairment names (default: all; see docs/figures.md)")
     ls.add_argument("--max-wall", type=positive_float, default=600.0, metavar="S", help="give up on a flight after S s")
     ls.add_argument("--out", type=Path, default=Path("runs/link-sweep"))
     ld = sub.add_parser("landings", help="AUTO landings from a final approach in a set of winds")

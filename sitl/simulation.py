@@ -5,7 +5,7 @@ One tick (`dt` = 0.05 s of sim time): every endpoint is polled (commands in,
 streams and ADS-B out), controllers decide, every FDM flies the tick at its
 own rate with its autopilot. Once per sim second the trajectory and
 separation are recorded and, in lockstep, the sim waits for one HEARTBEAT
-from each companion (see README, "Clock and lockstep").
+from each companion (see docs/sitl.md, "Clock and lockstep").
 """
 from __future__ import annotations
 

@@ -515,7 +515,7 @@ def test_n_a_crowded_sky_of_a_hundred_aircraft(tmp_path, costmap_file):
 
 
 def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_file, monkeypatch):
-    """A person in the loop (README, "A person in the loop"): MAVProxy on the
+    """A person in the loop (docs/sitl.md, "A person in the loop"): MAVProxy on the
     traffic aircraft's own endpoint, and what a person types into it:
     `mode guided`, then `guided LAT LON ALT` to a point 2 nm south of the
     field. The aircraft leaves its hold, flies there and circles it; the
@@ -551,7 +551,7 @@ def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_fil
         f.wait_vehicle_time(260)
         typed("long GUIDED_CHANGE_HEADING 1 180 3", "GUIDED_CHANGE_HEADING: ACCEPTED")   # south, 3 m/s² turns
         typed("long GUIDED_CHANGE_SPEED 0 45 0", "GUIDED_CHANGE_SPEED: ACCEPTED")
-        typed("long GUIDED_CHANGE_ALTITUDE 0 0 0 0 0 0 900", "GUIDED_CHANGE_ALTITUDE: ACCEPTED")   # rate 0: see README
+        typed("long GUIDED_CHANGE_ALTITUDE 0 0 0 0 0 0 900", "GUIDED_CHANGE_ALTITUDE: ACCEPTED")   # rate 0: see docs/sitl.md
         f.wait_vehicle_time(340)
         f.stop()
     finally:

@@ -1,5 +1,5 @@
 """`sitl link-sweep`'s impairments and table (the flights themselves are the
-CI flights (g), (l) and the sweep the README reports)."""
+CI flights (g), (l) and the sweep docs/figures.md reports)."""
 from __future__ import annotations
 
 from sitl.experiments.link_sweep import CASES, LinkCase, table

@@ -1,7 +1,7 @@
 """The MAVLink endpoint of one simulated aircraft, acting as ArduPlane does.
 
 What it implements, and where it knowingly differs from ArduPlane, is in
-the README (section "The SITL's MAVLink endpoint"), with the ArduPlane
+docs/sitl.md ("The MAVLink endpoint"), with the ArduPlane
 behaviour it copies. It is polled by the SITL
 loop on sim time: `poll(now)` drains the socket, answers, and sends the
 streams that are due. All message times (`time_boot_ms`, SYSTEM_TIME) are

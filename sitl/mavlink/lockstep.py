@@ -1,4 +1,4 @@
-"""Lockstep between the sim and the companions it serves (README, "Clock and
+"""Lockstep between the sim and the companions it serves (docs/sitl.md, "Clock and
 lockstep"): at every whole sim second each companion is sent that second
 (SYSTEM_TIME) and the sim waits for its next HEARTBEAT; whatever it sent
 before that heartbeat (its commands for the second) is handled before the
