@@ -63,6 +63,14 @@ class ApproachProfile:
 DEFAULT_RESPONSE = "default"      # the [performance] table's own time constants
 
 
+def response_for(autopilot: str) -> str:
+    """The response the aircraft file holds for the type flown by this
+    autopilot (`sitl`, `arduplane` or `arduplane:PATH`): [performance.NAME]
+    for a firmware, the [performance] table's own for the SITL's autopilot."""
+    name = autopilot.partition(":")[0]
+    return DEFAULT_RESPONSE if name == "sitl" else name
+
+
 @dataclass(frozen=True)
 class Response:
     """How the aircraft, flown by its autopilot, takes up a primitive's new

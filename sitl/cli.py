@@ -14,6 +14,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from companion.aircraft import DEFAULT_RESPONSE
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.arrivals import ring_capacity
 from companion.cli_util import (aircraft_ids, compass_degrees, fraction, nonnegative_float, nonnegative_int, port_number,
@@ -257,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--autopilot", metavar="NAME", default="sitl",
                     help="who flies the primitives: sitl (the SITL's guided autopilot) or arduplane[:PATH] (the "
                          "ArduPlane SITL firmware, the targets sent as the companion sends them over MAVLink)")
-    pf.add_argument("--response", metavar="NAME", default="default",
+    pf.add_argument("--response", metavar="NAME", default=DEFAULT_RESPONSE,
                     help="predict with this response of the aircraft file: default ([performance]) or NAME "
                          "([performance.NAME], e.g. arduplane)")
     pf.add_argument("--from", dest="runs_from", type=Path, metavar="RUNS_JSONL",
@@ -320,13 +321,9 @@ def cmd_selfplay(args) -> int:
                              "give --params a planner file that sets [social] model")
     elif args.autopilot != "sitl":
         raise ValueError("--autopilot flies the companions' aircraft: add --world mavlink")
-    from sitl.scenario import parse_autopilot
-    autopilot, binary = parse_autopilot(args.autopilot, lambda why: ValueError(f"--autopilot: {why}"))
-    if autopilot == "arduplane":
-        from sitl.arduplane.firmware import find_binary
-        binary = find_binary(binary)
-        if AircraftParams.load(args.aircraft_params).arduplane is None:
-            raise ValueError(f"--autopilot arduplane: {args.aircraft_params} has no [arduplane] section")
+    binary = _firmware(args.autopilot, AircraftParams.load(args.aircraft_params))
+    autopilot = "arduplane" if binary is not None else "sitl"
+    if binary is not None:
         Performance.load(args.aircraft_params, "arduplane")     # the companions' response: there
     airport = load_airport(args.airport)
     rules = PatternRules.load(args.pattern_rules)
@@ -671,18 +668,19 @@ def cmd_primitive_fidelity(args) -> int:
     if args.actions and not all(0 <= a < ideal.size for a in args.actions):
         raise ValueError(f"--actions: primitive indices are 0..{ideal.size - 1}")
     work = cases(ideal, aircraft.limits.airspeed_cruise, args.actions)
-    from sitl.scenario import parse_autopilot
-    autopilot, binary = parse_autopilot(args.autopilot, lambda why: ValueError(f"--autopilot: {why}"))
     wall0 = time.monotonic()
     if args.runs_from:
         results = rescore(_read_runs(args.runs_from), prims)
     else:
-        results = _fly_primitives(args, airport, aircraft, params, prims, work, autopilot, binary)
+        results = _fly_primitives(args, airport, aircraft, params, prims, work,
+                                  _firmware(args.autopilot, aircraft))
     summary = summarise(results, prims)
     summary["wall_s"], summary["jobs"] = round(time.monotonic() - wall0, 1), args.jobs
     summary["predicted_with"] = ("ideal primitives" if args.ideal
                                  else f"{args.aircraft_params} [performance] response {args.response}")
-    summary["autopilot"] = args.autopilot
+    # who flew them: this run's --autopilot, or the recorded flights' own
+    summary["autopilot"] = (",".join(sorted({r.get("autopilot", "sitl") for r in results})) if args.runs_from
+                            else args.autopilot)
     summary["flights_from"] = str(args.runs_from) if args.runs_from else None
     summary["not_in_the_envelope"] = [prims.describe(int(a)) for a in np.flatnonzero(~prims.flyable)]
     if args.fit:
@@ -713,35 +711,48 @@ def _read_runs(path: Path) -> list[dict]:
         try:
             r = json.loads(line)
             r["flown"], r["start"], r["wind_en"], r["action"]
-        except (ValueError, KeyError, TypeError):
-            raise ValueError(f"--from {path}: line {n} is not a flight of sitl primitive-fidelity") from None
+        except KeyError as exc:
+            raise ValueError(f"--from {path}: line {n} is not a flight of sitl primitive-fidelity "
+                             f"(no {exc.args[0]!r})") from None
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"--from {path}: line {n} is not a flight of sitl primitive-fidelity ({exc})") from None
         runs.append(r)
     if not runs:
         raise ValueError(f"--from {path}: no flights in it")
     return runs
 
 
-def _fly_primitives(args, airport, aircraft, params, prims, work, autopilot, binary) -> list[dict]:
+def _fly_primitives(args, airport, aircraft, params, prims, work, binary: Path | None) -> list[dict]:
+    """The cases flown by the SITL's guided autopilot, or by the firmware `binary`."""
     from sitl.experiments.fidelity import sweep
     with tqdm(total=len(work), desc="primitives", unit="run", disable=None, file=sys.stderr) as bar:
-        if autopilot == "arduplane":
-            from sitl.arduplane.firmware import find_binary
+        if binary is not None:
             from sitl.arduplane.fidelity import sweep as firmware_sweep
-            if aircraft.arduplane is None:
-                raise ValueError(f"--autopilot arduplane: {args.aircraft_params} has no [arduplane] section")
             args.out.mkdir(parents=True, exist_ok=True)
-            return firmware_sweep(airport, aircraft, prims, params.executor_lead, work, find_binary(binary),
-                                     args.jobs, args.out, bar.update)
-        else:
-            return sweep(airport, aircraft, prims, params.executor_lead, work, args.jobs, bar.update)
+            return firmware_sweep(airport, aircraft, prims, params.executor_lead, work, binary,
+                                  args.jobs, args.out, bar.update)
+        return sweep(airport, aircraft, prims, params.executor_lead, work, args.jobs, bar.update)
+
+
+def _firmware(text: str, aircraft: AircraftParams) -> Path | None:
+    """An `--autopilot` of the sitl commands: None for the SITL's own, the
+    firmware's binary for arduplane[:PATH] (found and executable, and the
+    aircraft file holding the firmware's [arduplane] section)."""
+    from sitl.scenario import parse_autopilot
+    autopilot, binary = parse_autopilot(text, lambda why: ValueError(f"--autopilot: {why}"))
+    if autopilot != "arduplane":
+        return None
+    if aircraft.arduplane is None:
+        raise ValueError(f"--autopilot {text}: {aircraft.source} has no [arduplane] section "
+                         "(the firmware's parameter files)")
+    from sitl.arduplane.firmware import find_binary
+    return find_binary(binary)
 
 
 def cmd_autotune(args) -> int:
     from sitl.arduplane.autotune import autotune, parm_lines
-    from sitl.arduplane.firmware import find_binary
     from sitl.scenario import parse_autopilot
-    autopilot, binary = parse_autopilot(args.autopilot, lambda why: ValueError(f"--autopilot: {why}"))
-    if autopilot != "arduplane":
+    if parse_autopilot(args.autopilot, lambda why: ValueError(f"--autopilot: {why}"))[0] != "arduplane":
         raise ValueError(f"--autopilot: AUTOTUNE is the ArduPlane firmware's, got {args.autopilot!r}")
     if not 1 <= args.level <= 10:
         raise ValueError(f"--level must be within 1..10, got {args.level}")
@@ -750,9 +761,7 @@ def cmd_autotune(args) -> int:
     if not 0.2 <= args.throttle <= 1.0:
         raise ValueError(f"--throttle must be within 0.2..1, got {args.throttle:g}")
     aircraft = AircraftParams.load(args.aircraft_params)
-    if aircraft.arduplane is None:
-        raise ValueError(f"{args.aircraft_params} has no [arduplane] section (the firmware's parameter files)")
-    gains = autotune(aircraft, load_airport(args.airport), find_binary(binary), args.out, args.level,
+    gains = autotune(aircraft, load_airport(args.airport), _firmware(args.autopilot, aircraft), args.out, args.level,
                      args.roll_s, args.pitch_s, args.throttle)
     print(f"# AUTOTUNE level {args.level}: {args.roll_s:g} s of roll and {args.pitch_s:g} s of pitch reversals")
     print(parm_lines(gains), end="")

@@ -78,7 +78,7 @@ class Scenario:
     crowd: CrowdConfig = CrowdConfig()  # many aircraft holding around the field (sitl.traffic.crowd)
     firmware: str = "4.6"               # the ArduPlane release the SITL's endpoints copy (sitl.mavlink.endpoint)
     mis_restart: int = 0                # the endpoints' MIS_RESTART (1: AUTO always starts at item 1)
-    qnh_hpa: float = 1013.25            # the day's sea-level pressure ([atmosphere])
+    qnh_hpa: float = units.STANDARD_HPA  # the day's sea-level pressure ([atmosphere])
     geoid_m: float = 0.0                # the geoid height: GNSS ellipsoid heights are MSL + this
     gps_loss: tuple[float, float] | None = None   # the endpoints' GPS lost (from s, for s): positions frozen
 
@@ -112,7 +112,7 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
                       altitude=a.string("altitude", "geometric", choices=("geometric", "pressure")))
     a.done()
     atm = cfg.section("atmosphere", required=False)
-    qnh = atm.number("qnh_hpa", 1013.25, min=900, max=1100)
+    qnh = atm.number("qnh_hpa", units.STANDARD_HPA, min=900, max=1100)
     geoid = atm.number("geoid_m", 0.0, min=-120, max=90)
     atm.done()
     c = cfg.section("crowd", required=False)

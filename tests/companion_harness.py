@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from companion.aircraft import response_for
 from sitl_harness import ROOT, free_udp_port
 
 TRAFFIC_FLAGS_OK = ("GUIDED_CHANGE_SPEED", "GUIDED_CHANGE_ALTITUDE", "GUIDED_CHANGE_HEADING")
@@ -200,7 +201,7 @@ class Flight:
         if autopilot:
             self.pace = (*self.pace, "--autopilot", autopilot)
         # the companion predicts the ownship as the firmware flies it, as `companion demo` has it do
-        self.response = "arduplane" if autopilot and autopilot.partition(":")[0] == "arduplane" else None
+        self.response = response_for(autopilot) if autopilot else None
         self.max_wall_s = max_wall_s
         self.companion_port = free_udp_port()
         self.vehicle_port = self.companion_port          # the SITL sends straight to the companion ...

@@ -244,7 +244,8 @@ def test_autotune_flies_the_firmwares_autotune_and_prints_its_gains(tmp_path):
                           "--roll-s", "40", "--pitch-s", "20", "--out", str(tmp_path)],
                          capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert "AutoTune" in res.stdout or "AUTOTUNE" in res.stdout, res.stdout
+    said = [line for line in (res.stdout + res.stderr).splitlines() if line.startswith("  t=")]
+    assert any("autotune" in line.lower() for line in said), said      # the firmware's own words on the tune
     gains = dict(line.split() for line in res.stdout.splitlines() if line[:1].isupper() and "_" in line.split()[0])
     assert {"RLL_RATE_P", "RLL_RATE_I", "PTCH_RATE_P", "PTCH_RATE_FF"} <= gains.keys(), res.stdout
     assert all(float(v) >= 0 for v in gains.values())

@@ -376,3 +376,17 @@ def test_landings_seeds_need_turbulence_and_name_the_option():
                          text=True, cwd=Path(__file__).resolve().parent.parent, timeout=120)
     assert res.returncode != 0 and "--seeds" in res.stderr and "--turbulence" in res.stderr
     assert "Traceback" not in res.stderr
+
+
+def test_refuel_puts_back_what_every_tank_held_at_the_start():
+    """Hours of primitives on one firmware ran the c172p's tanks dry; the
+    fidelity sweep refuels before each case."""
+    v = JSBSimVehicle("F", PARAMS, AIRPORT, seed=1)
+    v.start_air(AircraftState(0.0, 0.0, 0.0, AIRPORT.field_elevation + 900.0, 0.0, units.kt_to_mps(90)))
+    tanks = v.fdm._tanks()
+    full = [v.fdm.fdm[t] for t in tanks]
+    assert len(tanks) >= 2 and all(x > 0 for x in full)
+    for t in tanks:
+        v.fdm.fdm[t] = 1.0
+    v.fdm.refuel()
+    assert [v.fdm.fdm[t] for t in tanks] == pytest.approx(full, abs=0.01)

@@ -91,6 +91,18 @@ def test_the_same_report_re_sent_seconds_later_with_its_tslc_unchanged_is_a_repe
     np.testing.assert_allclose(tr.predict(14.0)[:2], [0.0, 1000.0 + 50.0 * 4.5], atol=1e-3)
 
 
+def test_a_re_sent_report_is_a_repeat_though_the_datum_moved_its_altitude_since():
+    """The link moves each report's altitude onto the ownship's datum, which
+    changes with every pressure reading: a copy re-sent later is the same
+    report as it came, and still a repeat."""
+    from dataclasses import replace
+    tab = table()
+    r = report(0.0, 1000.0, tslc=0)
+    assert tab.ingest(replace(r, alt=r.alt + 3.0, reported_alt=r.alt), 10.0, OWN) == "new"
+    assert tab.ingest(replace(r, alt=r.alt + 3.4, reported_alt=r.alt), 12.0, OWN) == "repeat"
+    assert tab.tracks[ICAO].reports == 1
+
+
 def test_a_stationary_aircraft_heard_every_second_stays_fresh():
     tab = table(stale_s=5.0)
     holding = report(0.0, 500.0, AP.field_elevation + 1.0, speed=0.0)    # lined up on the runway, waiting

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from ..aircraft import response_for
 from ..airport import DEFAULT_PATTERN_RULES
 from ..config import ConfigError, params_path
 from ..link.mavlink import free_udp_port
@@ -76,7 +77,7 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     py = sys.executable
     # the planner predicts the aircraft as its autopilot flies it (the aircraft file's response for it)
-    response = ["--response", "arduplane"] if autopilot.partition(":")[0] == "arduplane" else []
+    response = ["--response", response_for(autopilot)]
     companion = subprocess.Popen(
         [py, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{port}", "--log-dir",
          str(out / "companion"), "--exit-when-landed", "--costmap", str(costmap), *response],

@@ -48,6 +48,7 @@ import numpy as np
 
 from ..aircraft import ApproachProfile
 from ..airport import Airport, Runway
+from ..geo import bearing
 from ..link.mavlink import ML
 from ..types import Agent, AircraftState, GuidedTargets, MissionItem
 from .approach import handover_item, landing_mission
@@ -559,7 +560,7 @@ class CompanionLoop:
         old = self.runway.ident
         self.runway = best
         self.runway_changes += 1
-        speed, frm = math.hypot(*wind), math.degrees(math.atan2(-wind[0], -wind[1])) % 360
+        speed, frm = math.hypot(*wind), math.degrees(bearing(*wind, 0.0, 0.0))      # where it blows from
         why = f"runway {best.ident} instead of {old}: the wind estimate is now {frm:.0f} deg at {speed:.1f} m/s"
         self.emit({"type": "event", "t": t, "what": why})
         self.say(ML.MAV_SEVERITY_NOTICE, f"SoRTS: {why}")

@@ -85,6 +85,13 @@ class AdsbReport:
     flags: int
     tslc: int               # s since the target was last heard
     emitter: int = 0
+    reported_alt: float | None = None   # m as the message carried it, when `alt` was moved onto our datum
+
+    @property
+    def raw(self) -> tuple:
+        """The report as it came (lat, lon, the altitude before the datum):
+        what a copy re-sent later has unchanged, whatever the datum did since."""
+        return (self.lat, self.lon, self.alt if self.reported_alt is None else self.reported_alt)
 
 
 @dataclass
@@ -126,12 +133,12 @@ class TrafficTable:
         m/s) are the ownship's now, `own_trail` (times, positions) where it
         has been in the last seconds: for the range and the echo checks."""
         why = self._check(r, t_rx)
-        if why is None and self._echoes.get(r.icao) == (r.lat, r.lon, r.alt):
+        if why is None and self._echoes.get(r.icao) == r.raw:
             why = "own_echo"             # the same echo forwarded again, later (its tslc as it came)
         elif why is None and own_position is not None and own_velocity is not None and self._echo(
                 r, t_rx - r.tslc - self.config.tslc_bias_s, own_position, own_velocity, own_trail):
             why = "own_echo"
-            self._echoes[r.icao] = (r.lat, r.lon, r.alt)
+            self._echoes[r.icao] = r.raw
         if why is None:
             why = self._merge(r, t_rx, own_position)
         self.counts[why] += 1
@@ -199,7 +206,7 @@ class TrafficTable:
         if own_position is not None and math.hypot(*(pos[:2] - np.asarray(own_position)[:2])) > c.max_range_m:
             return "out_of_range"
         track = self.tracks.get(r.icao)
-        raw = (r.lat, r.lon, r.alt)
+        raw = r.raw
         if track is not None and raw == track.raw:
             # ArduPilot re-sends the report it holds, tslc as it came (AP_ADSB counts age only on
             # arrival): a moving target's same position again is that old report, whatever its time

@@ -383,8 +383,8 @@ class MavlinkVehicle:
 
     def _on_GPS_RAW_INT(self, msg, src) -> None:
         self.gps = (int(msg.fix_type), int(msg.satellites_visible))
-        if getattr(msg, "alt_ellipsoid", 0) and msg.fix_type >= 3:
-            self.datum.on_gps(msg.alt / 1000.0, msg.alt_ellipsoid / 1000.0)
+        if msg.fix_type >= 3:                   # (no ellipsoid height: 0, which the datum passes over)
+            self.datum.on_gps(msg.alt / 1000.0, getattr(msg, "alt_ellipsoid", 0) / 1000.0)
 
     def _on_EKF_STATUS_REPORT(self, msg, src) -> None:
         ok = (msg.flags & EKF_POSITION_OK) == EKF_POSITION_OK and not msg.flags & EKF_BAD
@@ -404,7 +404,7 @@ class MavlinkVehicle:
 
     def _on_ADSB_VEHICLE(self, msg, src) -> None:
         r = adsb_report(msg)
-        r = replace(r, alt=self.datum.to_msl(r.alt, r.geometric))
+        r = replace(r, alt=self.datum.to_msl(r.alt, r.geometric), reported_alt=r.alt)
         t = self.vehicle_time if self.vehicle_time is not None else 0.0
         own = self.ownship.fix
         if own is None:

@@ -83,7 +83,7 @@ local function update()
   end
   -- silent since the later of its last heartbeat and the entry into GUIDED
   local since = guided_since_ms
-  if last_heard_ms ~= nil and last_heard_ms > since then
+  if last_heard_ms > since then
     since = last_heard_ms
   end
   local timeout_ms = (param:get("CWD_TIMEOUT") or 5) * 1000

@@ -23,13 +23,13 @@ import numpy as np
 
 from companion import units
 from companion.airport import Airport
-from companion.geo import wind_vector
+from companion.geo import bearing, wind_vector
 from companion.link.commander import Commander
 from companion.sorts import PrimitiveExecutor, PrimitiveSet
 from companion.types import AircraftState, GuidedTargets
 
 from sitl.arduplane.vehicle import ArduPlaneVehicle
-from sitl.experiments.fidelity import START_HEIGHT_FT, FidelityCase, run_record
+from sitl.experiments.fidelity import START_HEIGHT_FT, FidelityCase, run_cases, run_record
 from sitl.vehicle.aircraft_params import AircraftParams
 
 log = logging.getLogger(__name__)
@@ -85,7 +85,7 @@ class FirmwareFlights:
         # each case on the heading back toward home: hours of cases stay near it (700 km north, the
         # airport's flat frame is 10 % off in scale and the cases' errors with it)
         st = v.state
-        heading = (round(math.degrees(math.atan2(-st.east, -st.north))) % 360 if math.hypot(st.east, st.north) > 3000
+        heading = (round(math.degrees(bearing(st.east, st.north, 0.0, 0.0))) % 360 if math.hypot(st.east, st.north) > 3000
                    else round(math.degrees(st.heading)) % 360)
         heading = math.radians(heading)
         v.fdm.refuel()                  # hours of cases on one firmware: the c172p's 200 lb last ~5 h
@@ -139,22 +139,5 @@ def sweep(airport: Airport, params: AircraftParams, prims: PrimitiveSet, lead_s:
           binary: Path, jobs: int = 1, out_dir: Path | None = None, progress=None) -> list[dict]:
     """Every case flown by the firmware, `jobs` firmwares side by side (each
     its own chain: a case's result depends a little on the one before it)."""
-    if jobs <= 1:
-        flights = FirmwareFlights(airport, params, prims, lead_s, binary, out_dir)
-        try:
-            out = []
-            for c in case_list:
-                out.append(flights.fly(c))
-                if progress:
-                    progress()
-            return out
-        finally:
-            flights.close()
-    ctx = mp.get_context("fork")
-    with ctx.Pool(jobs, initializer=_init, initargs=(airport, params, prims, lead_s, binary, out_dir)) as pool:
-        out = []
-        for r in pool.imap(_work, case_list, chunksize=8):
-            out.append(r)
-            if progress:
-                progress()
-    return out
+    return run_cases(case_list, _work, jobs, _init, (airport, params, prims, lead_s, binary, out_dir), progress,
+                     chunksize=8, finish=lambda: _STATE.pop("flights").close())

@@ -108,12 +108,13 @@ def track_errors(flown: np.ndarray, predicted: np.ndarray) -> dict:
 def rescore(results: list[dict], prims: PrimitiveSet) -> list[dict]:
     """The same flights against another prediction (another response):
     their errors computed again from the recorded start, wind and track."""
-    out = []
-    for r in results:
-        flown = np.asarray(r["flown"])
-        pred = predict(prims, AircraftState(*r["start"]), tuple(r["wind_en"]), r["action"], len(flown))
-        out.append({**r, **track_errors(flown, pred)})
-    return out
+    return [{**r, **track_errors(*_flown_and_predicted(r, prims))} for r in results]
+
+
+def _flown_and_predicted(r: dict, prims: PrimitiveSet) -> tuple[np.ndarray, np.ndarray]:
+    """A recorded flight's track, and `prims`' prediction from its recorded start and wind."""
+    flown = np.asarray(r["flown"])
+    return flown, predict(prims, AircraftState(*r["start"]), tuple(r["wind_en"]), r["action"], len(flown))
 
 
 def predict(prims: PrimitiveSet, s0: AircraftState, wind, action: int, samples: int) -> np.ndarray:
@@ -164,18 +165,28 @@ def _work(case: FidelityCase) -> dict:
 
 def sweep(airport: Airport, params: AircraftParams, prims: PrimitiveSet, lead_s: float,
           case_list: list[FidelityCase], jobs: int = 1, progress=None) -> list[dict]:
+    return run_cases(case_list, _work, jobs, _init, (airport, params, prims, lead_s), progress)
+
+
+def run_cases(case_list: list, work, jobs: int, initializer, initargs: tuple, progress=None,
+              chunksize: int = 4, finish=None) -> list[dict]:
+    """Every case through `work`, in order: here (jobs <= 1, set up by
+    `initializer(*initargs)` and ended by `finish()`) or in a pool of `jobs`
+    forked workers each set up so; `progress()` after each."""
+    out = []
     if jobs <= 1:
-        _init(airport, params, prims, lead_s)
-        out = []
-        for c in case_list:
-            out.append(_work(c))
-            if progress:
-                progress()
+        initializer(*initargs)
+        try:
+            for c in case_list:
+                out.append(work(c))
+                if progress:
+                    progress()
+        finally:
+            if finish:
+                finish()
         return out
-    ctx = mp.get_context("fork")
-    with ctx.Pool(jobs, initializer=_init, initargs=(airport, params, prims, lead_s)) as pool:
-        out = []
-        for r in pool.imap(_work, case_list, chunksize=4):
+    with mp.get_context("fork").Pool(jobs, initializer=initializer, initargs=initargs) as pool:
+        for r in pool.imap(work, case_list, chunksize=chunksize):
             out.append(r)
             if progress:
                 progress()
@@ -217,8 +228,7 @@ def end_errors(results: list[dict], prims: PrimitiveSet) -> np.ndarray:
     """The 20-s end-point errors of the flown tracks against `prims`' predictions."""
     out = []
     for r in results:
-        flown = np.asarray(r["flown"])
-        pred = predict(prims, AircraftState(*r["start"]), tuple(r["wind_en"]), r["action"], len(flown))
+        flown, pred = _flown_and_predicted(r, prims)
         out.append(float(np.linalg.norm(flown[-1] - pred[-1])))
     return np.array(out)
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from companion import right_of_way, units
+from companion.aircraft import response_for
 from companion.airport import Airport, PatternRules
 from companion.arrivals import ring_arrival, ring_bearings
 from companion.autonomy.monitor import SeparationMonitor
@@ -97,9 +98,9 @@ class Setup:
     autopilot_path: Path | None = None    # arduplane: the firmware binary
 
     @property
-    def response(self) -> str | None:
+    def response(self) -> str:
         """The companions' response model: the one measured on their autopilot."""
-        return "arduplane" if self.autopilot == "arduplane" else None
+        return response_for(self.autopilot)
 
     def planner_of(self, index: int) -> str:
         return self.mix[index] if self.mix else self.planner

@@ -157,6 +157,7 @@ class VehicleEndpoint:
         self._companion_heard = (-math.inf, -math.inf)     # (sim, wall) of its last HEARTBEAT: the watchdog
         self._guided_since: tuple[float, float] | None = None
         self._watchdog_tripped_in_guided = False
+        self._frozen = None                            # the sample a lost GPS keeps sending
         self.companion_heartbeats = 0                  # for the lockstep barrier
         self.lockstep = False                          # SYSTEM_TIME comes from the barrier only
         self._last_bad_log = -math.inf
@@ -782,15 +783,15 @@ class VehicleEndpoint:
         return loss is not None and loss[0] <= self.now < loss[0] + loss[1]
 
     def _send_once(self, mid: int) -> bool:
-        s = self.vehicle.sample
-        if self._gps_lost():
+        s, lost = self.vehicle.sample, self._gps_lost()
+        if lost:
             # as ArduPilot does: the last position sent again with a fresh time ("we send stale data")
-            s = self._frozen = getattr(self, "_frozen", None) or s
+            s = self._frozen = self._frozen or s
         else:
             self._frozen = None
         mav = self.mav
         if mid == ML.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
-            mav.ekf_status_report_send(EKF_NO_GPS if self._gps_lost() else EKF_HEALTHY, 0.1, 0.1, 0.1, 0.1, 0.0)
+            mav.ekf_status_report_send(EKF_NO_GPS if lost else EKF_HEALTHY, 0.1, 0.1, 0.1, 0.1, 0.0)
         elif mid == ML.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             mav.global_position_int_send(self.boot_ms, int(round(s.lat * 1e7)), int(round(s.lon * 1e7)),
                                          int(round(s.alt * 1000)), int(round((s.alt - self._home[2]) * 1000)),

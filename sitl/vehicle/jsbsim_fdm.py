@@ -191,18 +191,18 @@ class JSBSimFDM:
     def refuel(self) -> None:
         """Every tank back to what it held at the start: a flight of hours
         (primitive after primitive on one firmware) never runs dry."""
-        f = self.fdm
-        pm = f.get_property_manager()
-        i = 0
-        while pm.hasNode(f"propulsion/tank[{i}]/contents-lbs"):
-            f[f"propulsion/tank[{i}]/contents-lbs"] = self._fuel_lbs[i]
-            i += 1
+        for name, lbs in zip(self._tanks(), self._fuel_lbs, strict=True):
+            self.fdm[name] = lbs
 
     def _note_fuel(self) -> None:
-        f, pm = self.fdm, self.fdm.get_property_manager()
-        self._fuel_lbs = []
-        while pm.hasNode(f"propulsion/tank[{len(self._fuel_lbs)}]/contents-lbs"):
-            self._fuel_lbs.append(f[f"propulsion/tank[{len(self._fuel_lbs)}]/contents-lbs"])
+        self._fuel_lbs = [self.fdm[name] for name in self._tanks()]
+
+    def _tanks(self) -> list[str]:
+        """The model's tank-contents properties, tank 0 first."""
+        pm, names = self.fdm.get_property_manager(), []
+        while pm.hasNode(f"propulsion/tank[{len(names)}]/contents-lbs"):
+            names.append(f"propulsion/tank[{len(names)}]/contents-lbs")
+        return names
 
     def _add_wind_consistently(self, wind_en) -> None:
         """Air-relative flight unchanged: ground velocity = air velocity + wind."""
