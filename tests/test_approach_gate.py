@@ -252,16 +252,22 @@ def test_with_the_stabilised_floor_nothing_fast_low_near_the_final(params, airpo
     assert on.above_floor(np.stack([t, t]), gate, rw).tolist() == [True, True]
 
 
-@pytest.mark.parametrize("distance, height_m, handed_over", [
-    (2250.0, 146.0, True),          # the demo's handover: 3.5 deg to the aim point
-    (1200.0, 124.0, True),          # 5.2 deg: ArduPlane landed it (CI flight (d) on the firmware)
-    (700.0, 110.0, False),          # 7.4 deg, inside the 250-ft allowance: ArduPlane, handed over like
-                                    # this, crossed the aim point 94 m up and floated 1.15 km
-    (700.0, 75.0, True),            # the same place 35 m lower: 5.0 deg
+@pytest.mark.parametrize("distance, height_m, speed_kt, handed_over", [
+    # handovers flown on the firmware (distance from the threshold; the aim point is 300 m past it)
+    (2390.0, 146.0, 67.0, True),    # 3.1 deg (energy 3.2): landed 339 m past the threshold
+    (2064.0, 103.0, 77.0, True),    # 2.5 deg, fast (energy 3.0): landed 359 m past
+    (2212.0, 150.0, 81.0, True),    # 3.4 deg, fast (energy 4.1): landed 435 m past
+    (1890.0, 171.0, 60.0, False),   # 4.5 deg, slow (no less by energy): landed 525 m past
+    (1602.0, 131.0, 80.0, False),   # 3.9 deg, fast (energy 4.8): crossed the aim point 20 m up, 667 m past
+    (1341.0, 153.0, 73.0, False),   # 5.3 deg (energy 5.9): flared 42 m up and crashed
+    (400.0, 110.0, 65.0, False),    # 9 deg, inside the 250-ft allowance: floated 1.15 km
+    (1341.0, 100.0, 65.0, True),    # the 5.3-deg case 53 m lower and on speed: 3.5 deg
 ])
-def test_a_handover_is_refused_on_a_path_much_steeper_than_the_glide_slope(airport, approach, distance, height_m,
-                                                                           handed_over):
+def test_a_handover_is_refused_on_an_energy_path_much_steeper_than_the_glide_slope(
+        airport, approach, distance, height_m, speed_kt, handed_over):
+    """Height and speed above the approach speed are both height to lose:
+    ArduPlane's slope landing does not capture the glide path from above."""
     from companion.autonomy.approach import short_final
     rw = airport.runway("26")
-    state = on_final(airport, rw, distance, units.m_to_ft(height_m))
+    state = on_final(airport, rw, distance, units.m_to_ft(height_m), speed_kt=speed_kt)
     assert short_final(rw, state, airport.field_elevation, approach) is handed_over

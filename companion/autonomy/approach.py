@@ -28,10 +28,14 @@ FINAL_FIXES_M = (3000.0, 2000.0, 1400.0, 900.0, 500.0)
 HANDOVER_LEAD_M = 250.0        # the fix handed over to is at least this far ahead of the aircraft
 # a handover happens in the final approach funnel (Runway.in_final_funnel) ...
 SHORT_FINAL_ABOVE_PATH_M = units.ft_to_m(250)   # ... and no higher than this above the glide path,
-# nor on a path to the aim point this much steeper than the glide slope: ArduPlane's slope landing
-# does not capture the path from above (handed over 0.65 km out at 117 m, 10 deg, it crossed the aim
-# point 94 m up and floated 1.15 km down the runway); the handovers that landed were at 2.5-5.9 deg
-SHORT_FINAL_STEEPER = math.radians(3.0)
+# nor on an energy path to the aim point steeper than this above the glide slope: the height plus
+# any speed above the approach speed as height (ArduPlane's TECS turns the one into the other),
+# because its slope landing does not capture the path from above. On the firmware, handovers at
+# 1.8-4.1 deg landed 240-440 m past the threshold; at 4.5 deg (slow) it landed 525 m past; at 4.8
+# (3.9 by height alone) it crossed the aim point 20 m up and landed 667 m past; at 5.9 (5.3) it
+# flared 42 m up and crashed; at 10 deg it floated 1.15 km. (With 1.0 deg the home autopilot's
+# flights, handed over at 3.5-4.7 deg, went round.)
+SHORT_FINAL_STEEPER = math.radians(1.2)
 # a missed approach: over the runway, within this of the centreline and this
 # far below the go-around height, without a handover
 MISSED_LATERAL_M = 500.0
@@ -43,14 +47,30 @@ CLIMB_OUT_CAPTURE_M = 15.0             # this near the go-around height the clim
 def short_final(runway: Runway, state: AircraftState, field_elevation: float,
                 approach: ApproachProfile) -> bool:
     """Established on a short final, aligned and not far above the glide path
-    to the aim point: where an aircraft hands over to the AUTO landing."""
+    to the aim point, with no more energy than the landing can lose: where an
+    aircraft hands over to the AUTO landing."""
+    if not established(runway, state, field_elevation, approach):
+        return False
+    to_aim = approach.aim_distance - runway.to_runway(state.east, state.north)[0]
+    height = energy_height(state, state.alt - field_elevation, approach)
+    return bool(height < to_aim * math.tan(approach.glide_slope + SHORT_FINAL_STEEPER))
+
+
+def established(runway: Runway, state: AircraftState, field_elevation: float,
+                approach: ApproachProfile) -> bool:
+    """In the final approach funnel, aligned, and no higher than
+    SHORT_FINAL_ABOVE_PATH_M above the glide path (speed aside)."""
     u, _ = runway.to_runway(state.east, state.north)
-    to_aim = approach.aim_distance - u
-    glide_height = to_aim * math.tan(approach.glide_slope)
-    height = state.alt - field_elevation
+    glide_height = (approach.aim_distance - u) * math.tan(approach.glide_slope)
     return bool(runway.in_final_funnel(state.east, state.north, state.heading)
-                and height < glide_height + SHORT_FINAL_ABOVE_PATH_M
-                and height < to_aim * math.tan(approach.glide_slope + SHORT_FINAL_STEEPER))
+                and state.alt - field_elevation < glide_height + SHORT_FINAL_ABOVE_PATH_M)
+
+
+def energy_height(state: AircraftState, height: float, approach: ApproachProfile) -> float:
+    """The height plus any airspeed above the approach speed as height: what
+    the landing has to lose on its way down the glide path (slower than that,
+    the firmware did not trade height for speed: slow at 4.5 deg, it landed long)."""
+    return height + max(state.airspeed ** 2 - approach.approach_speed ** 2, 0.0) / (2.0 * units.G)
 
 
 STABLE_SPEED_MARGIN = units.kt_to_mps(20)     # faster than the approach speed by this: not stabilised
@@ -95,7 +115,7 @@ def unstabilised(runway: Runway, state: AircraftState, field_elevation: float,
     if 0.0 <= u <= runway.length and abs(v) < MISSED_LATERAL_M:
         return None                              # over the runway: the missed approach's case
     ft = units.m_to_ft(height)
-    if not handed_over and not short_final(runway, state, field_elevation, approach):
+    if not handed_over and not established(runway, state, field_elevation, approach):
         err = abs(math.remainder(state.heading - runway.heading, 2 * math.pi))
         return (f"not established at {ft:.0f} ft AGL ({-u:.0f} m out, {abs(v):.0f} m off the "
                 f"centreline, {math.degrees(err):.0f} deg off its heading)")
