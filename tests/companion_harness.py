@@ -16,6 +16,7 @@ from companion.aircraft import response_for
 from sitl_harness import ROOT, free_udp_port
 
 TRAFFIC_FLAGS_OK = ("GUIDED_CHANGE_SPEED", "GUIDED_CHANGE_ALTITUDE", "GUIDED_CHANGE_HEADING")
+SITL_GONE_S = 30.0     # the SITL ended this long ago and the companion still runs: it has nothing left to land
 
 
 class FlightFailed(AssertionError):
@@ -280,11 +281,18 @@ class Flight:
         return "\n".join(out)
 
     def finish(self, timeout: float | None = None) -> Result:
-        """Wait for the companion to end (landed, or its wall limit), stop the
+        """Wait for the companion to end (landed, or its wall limit; or
+        SITL_GONE_S after the SITL ended: nothing is left to land), stop the
         SITL, and read both summaries."""
-        try:
-            self.companion.wait(timeout if timeout is not None else self.max_wall_s + 30.0)
-        except subprocess.TimeoutExpired:
+        end = time.monotonic() + (timeout if timeout is not None else self.max_wall_s + 30.0)
+        sitl_ended = None
+        while self.companion.poll() is None and time.monotonic() < end:
+            if sitl_ended is None and self.sitl.poll() is not None:
+                sitl_ended = time.monotonic()
+            if sitl_ended is not None and time.monotonic() - sitl_ended > SITL_GONE_S:
+                break
+            time.sleep(0.1)
+        if self.companion.poll() is None:
             self.companion.terminate()
             self.companion.wait(30)
         self.stop()

@@ -107,6 +107,15 @@ class Client:
             if time.monotonic() >= end:
                 return
 
+    def acked(self, command: int, seconds: float) -> bool:
+        """Pump until a COMMAND_ACK of `command` is in or `seconds` have passed; whether one came."""
+        end = time.monotonic() + seconds
+        while not any(a.command == command for a in self.acks):
+            if time.monotonic() >= end:
+                return False
+            self.pump(0.02)
+        return True
+
     def _note(self, msg) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":

@@ -447,7 +447,7 @@ def test_l_thirty_percent_loss_and_half_a_second_of_delay_each_way(tmp_path, cos
 
 def test_m_companion_killed_mid_flight_and_started_again(tmp_path, costmap_file):
     """kill -9 of the companion mid-flight: the vehicle's guided watchdog
-    holds it in LOITER (the SITL flies on at 8x once lockstep lets the dead
+    holds it in LOITER (the SITL flies on at 20x once lockstep lets the dead
     companion go); a new companion process on the same link finds the
     killed one's unfinished log folder beside its own, checks that the
     vehicle's clock carried on from it, asks for GUIDED again, flies on to
@@ -455,7 +455,7 @@ def test_m_companion_killed_mid_flight_and_started_again(tmp_path, costmap_file)
     the kill."""
     from companion_harness import read_records
     f = Flight(tmp_path, Scenario(own_spawn=(70, 3.0, 2500), traffic=[Aircraft("T1", "pattern", 230, 4, 2800, 95)]),
-               costmap_file, pace=("--speedup", "8", "--lockstep", "--lockstep-timeout", "2"))
+               costmap_file, pace=("--speedup", "20", "--lockstep", "--lockstep-timeout", "2"))
     first = f.log_dir = tmp_path / "logs" / "first"
     f.start()
     f.wait_for("five decisions", lambda r: r["type"] == "decision" and r["t"] >= 80)

@@ -130,7 +130,7 @@ def test_a_sitl_that_requires_signatures_refuses_and_counts_the_rest(tmp_path):
                 c.acks.clear()
                 c.conn.mav.command_long_send(1, 1, ML.MAV_CMD_DO_SET_MODE, 0, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                              PLANE_MODES["LOITER"], 0, 0, 0, 0, 0)
-                c.pump(2.0)
+                c.acked(ML.MAV_CMD_DO_SET_MODE, 2.0)
                 acked = [a for a in c.acks if a.command == ML.MAV_CMD_DO_SET_MODE]
                 assert bool(acked) == expect_ack, (client_key == key, acked)
                 if expect_ack:
@@ -149,8 +149,7 @@ def test_a_sitl_that_requires_signatures_refuses_and_counts_the_rest(tmp_path):
                 c.acks.clear()
                 c.conn.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, ML.MAVLINK_MSG_ID_HOME_POSITION,
                                              0, 0, 0, 0, 0, 0)
-                c.pump(1.5)
-                answered.append(any(a.command == ML.MAV_CMD_REQUEST_MESSAGE for a in c.acks))
+                answered.append(c.acked(ML.MAV_CMD_REQUEST_MESSAGE, 1.5))
             finally:
                 c.close()
         assert answered[0] and not answered[-1], answered
