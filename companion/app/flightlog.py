@@ -66,8 +66,9 @@ class FlightLog:
         own, traffic = [], {}
         t_now = 0.0
         # positions count only under a 3-D GPS fix: before it ArduPlane sends whatever its EKF has
-        # (0, 0 or near it: a picture 6,000 km wide). A log without GPS_RAW_INT has every position
-        fix = None
+        # (0, 0 or near it: a picture 6,000 km wide). Those before the first GPS_RAW_INT wait for
+        # it (the firmware's first position comes before it); a log without one has every position
+        fix, before_gps = None, []
         while True:
             try:
                 msg = m.recv_match(type=["GLOBAL_POSITION_INT", "ADSB_VEHICLE", "GPS_RAW_INT"])
@@ -78,6 +79,8 @@ class FlightLog:
             if msg.get_srcComponent() == ML.MAV_COMP_ID_ONBOARD_COMPUTER:
                 continue
             if msg.get_type() == "GPS_RAW_INT":
+                if fix is None and msg.fix_type >= 3:
+                    own.extend(before_gps)
                 fix = int(msg.fix_type)
                 continue
             if msg.get_type() == "GLOBAL_POSITION_INT":
@@ -85,7 +88,7 @@ class FlightLog:
                 if (msg.lat == 0 and msg.lon == 0) or (fix is not None and fix < 3):
                     continue
                 e, n, alt = airport.frame.to_local(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt / 1000.0)
-                own.append((t_now, e, n, alt))
+                (own if fix is not None else before_gps).append((t_now, e, n, alt))
             else:
                 r = adsb_report(msg)
                 if not (-90 <= r.lat <= 90 and -180 <= r.lon <= 180) or not 0 < r.icao <= ICAO_MAX:
@@ -94,6 +97,8 @@ class FlightLog:
                 if math.isfinite(e) and math.hypot(e, n) < 50000:
                     traffic.setdefault(r.callsign or f"{r.icao:06X}", []).append((t_now, e, n, alt))
         m.close()
+        if fix is None:
+            own = before_gps
         self.own = np.array(own) if own else np.zeros((0, 4))
         self.traffic = {k: np.array(v) for k, v in traffic.items()}
 
