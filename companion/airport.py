@@ -15,6 +15,7 @@ import numpy as np
 
 from . import units
 from .config import ConfigError, Section, load_toml, params_path
+from .errors import CompanionError
 from .geo import LocalFrame, RunwayFrame, bearing, unit_vector
 from .refpath import ReferencePath
 from .route import Waypoint, fly_route
@@ -22,6 +23,10 @@ from .types import AircraftState
 
 DEFAULT_AIRPORT = params_path("airports", "kbtp.toml")
 DEFAULT_PATTERN_RULES = params_path("pattern.toml")
+
+
+class UnknownRunway(CompanionError, KeyError):
+    """A runway the airport does not have (the message lists those it has)."""
 
 
 # --------------------------------------------------------------------------
@@ -216,7 +221,7 @@ class Airport:
         for r in self.runways:
             if r.ident == ident:
                 return r
-        raise KeyError(f"{self.icao} has no runway {ident!r} "
+        raise UnknownRunway(f"{self.icao} has no runway {ident!r} "
                        f"(runways: {', '.join(r.ident for r in self.runways)})")
 
     def runway_index(self, ident: str) -> int:

@@ -10,6 +10,7 @@ from pathlib import Path
 from .airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from .app.config import DEFAULT_COMPANION
 from .cli_util import positive_float, run_main, setup_logging
+from .errors import UsageError
 from .sorts.primitives import DEFAULT_SORTS_PARAMS
 
 
@@ -125,9 +126,9 @@ def cmd_bench(args) -> int:
     try:
         counts = [int(x) for x in args.agents.split(",")]
     except ValueError:
-        raise ValueError(f"--agents: expected comma-separated integers, got {args.agents!r}") from None
+        raise UsageError(f"--agents: expected comma-separated integers, got {args.agents!r}") from None
     if args.decisions < 1 or any(n < 1 for n in counts):
-        raise ValueError("--decisions and --agents must be >= 1")
+        raise UsageError("--decisions and --agents must be >= 1")
     airport, rules, params, costmap = _load(args)
     costmap = costmap or load_cached(airport, args.pattern_rules, args.params, params.costmap)
     cases = {f"{n}_agents": closed_loop_latency(airport, rules, params, costmap, args.planner, n,
@@ -156,11 +157,11 @@ def cmd_train_social(args) -> int:
     from .trajair import trajair_files
     airport, rules, params, _ = _load(args)
     if args.epochs < 1:
-        raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
+        raise UsageError(f"--epochs must be >= 1, got {args.epochs}")
     if args.out.is_dir():
-        raise ValueError(f"--out {args.out}: is a folder, expected a weights file (.pt)")
+        raise UsageError(f"--out {args.out}: is a folder, expected a weights file (.pt)")
     if args.out.exists():
-        raise ValueError(f"--out {args.out}: exists; not overwritten (give another file, or remove it)")
+        raise UsageError(f"--out {args.out}: exists; not overwritten (give another file, or remove it)")
     folders = split_folders(args.data)
     n_files = sum(len(trajair_files(folders[s])) for s in ("train", "val") if s in folders)
     with tqdm(total=n_files, desc="samples", unit="file", disable=None, file=sys.stderr) as bar:
@@ -197,7 +198,7 @@ def cmd_run(args) -> int:
     from .app.config import CompanionConfig
     from .app.run import run
     if args.max_wall is not None and not args.max_wall > 0:
-        raise ValueError(f"--max-wall must be > 0, got {args.max_wall}")
+        raise UsageError(f"--max-wall must be > 0, got {args.max_wall}")
     cfg = CompanionConfig.load(args.config)
     if args.planner:
         from dataclasses import replace
@@ -218,7 +219,7 @@ def cmd_check(args) -> int:
     from .app.check import check
     from .app.config import CompanionConfig
     if not 1.0 <= args.listen <= 600:
-        raise ValueError(f"--listen must be within 1..600 s, got {args.listen}")
+        raise UsageError(f"--listen must be within 1..600 s, got {args.listen}")
     code, report = check(args.connect, CompanionConfig.load(args.config), args.listen)
     print(report)
     return code
@@ -253,7 +254,7 @@ def cmd_plot(args) -> int:
 def cmd_replay(args) -> int:
     from .app.replay import replay
     if args.limit is not None and args.limit < 1:
-        raise ValueError(f"--limit must be >= 1, got {args.limit}")
+        raise UsageError(f"--limit must be >= 1, got {args.limit}")
     report = replay(args.log_dir, args.limit)
     print(json.dumps(report, indent=2))
     return 0
@@ -271,9 +272,7 @@ def main(argv=None) -> int:
     commands = {"bench": cmd_bench, "costmap": cmd_costmap, "train-social": cmd_train_social,
                 "eval-social": cmd_eval_social, "run": cmd_run, "check": cmd_check, "install-service": cmd_install_service, "keygen": cmd_keygen, "plot": cmd_plot, "replay": cmd_replay,
                 "demo": cmd_demo}
-    from .link.mavlink import LinkError
-    from .app.records import RecordsError
-    return run_main("companion", lambda: commands[args.command](args), (LinkError, RecordsError))
+    return run_main("companion", lambda: commands[args.command](args), args.verbose)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,7 @@
-"""Shared command-line plumbing: logging setup and turning expected errors
-into one clear line and exit code 2 (never a traceback for bad input)."""
+"""Shared command-line plumbing: logging setup and turning the errors a user
+can fix (CompanionError, and a path that is not there or not a file) into
+one clear line and exit code 2; anything else is a bug and keeps its
+traceback, and under -v so do those."""
 from __future__ import annotations
 
 import argparse
@@ -8,14 +10,11 @@ import math
 import sys
 from typing import Callable
 
-from .config import ConfigError
-from .sorts.costmap import CostMapError
-from .sorts.social import SocialModelError
-from .trajair import TrajAirError
+from .errors import CompanionError
 
-USER_ERRORS = (ConfigError, CostMapError, TrajAirError, SocialModelError, ValueError, KeyError,
-               FileNotFoundError, FileExistsError, NotADirectoryError,
-               PermissionError, IsADirectoryError, OverflowError)
+# a path given that is not there, or not what it should be: the user's to fix (the message names it)
+PATH_ERRORS = (FileNotFoundError, FileExistsError, NotADirectoryError, PermissionError, IsADirectoryError)
+USER_ERRORS = (CompanionError,) + PATH_ERRORS
 
 
 def _number(text: str, ok, what: str) -> float:
@@ -87,7 +86,7 @@ def seconds_upto(limit: float) -> Callable[[str], float]:
 
 
 def _message(exc: BaseException) -> str:
-    if isinstance(exc, KeyError) and exc.args:
+    if isinstance(exc, KeyError) and exc.args:       # (a KeyError's str() quotes its message)
         return str(exc.args[0])
     if isinstance(exc, FileExistsError) and exc.filename is not None:     # mkdir over a file
         return f"{exc.filename}: is a file, expected a folder"
@@ -96,8 +95,6 @@ def _message(exc: BaseException) -> str:
     if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
         # the path first, as the other messages have it (FileExistsError: a file where a folder is needed)
         return f"{exc.filename}: {exc.strerror.lower()}"
-    if isinstance(exc, OverflowError):
-        return f"a number too large to compute with ({exc}); check the values given"
     return str(exc)
 
 
@@ -106,7 +103,7 @@ def setup_logging(verbose: bool) -> None:
                         format="%(levelname)s %(name)s: %(message)s")
 
 
-def run_main(prog: str, main: Callable[[], int], extra_errors: tuple = ()) -> int:
+def run_main(prog: str, main: Callable[[], int], verbose: bool = False) -> int:
     try:
         return main()
     except BrokenPipeError:        # output piped into `head` and closed: not an error
@@ -115,6 +112,8 @@ def run_main(prog: str, main: Callable[[], int], extra_errors: tuple = ()) -> in
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
-    except USER_ERRORS + tuple(extra_errors) as exc:
+    except USER_ERRORS as exc:
+        if verbose:
+            raise
         print(f"{prog}: error: {_message(exc)}", file=sys.stderr)
         return 2

@@ -11,10 +11,12 @@ import tomllib
 from pathlib import Path
 from typing import Any, Iterable
 
+from .errors import CompanionError
+
 PARAMS_DIR = Path(__file__).resolve().parent.parent / "params"
 
 
-class ConfigError(ValueError):
+class ConfigError(CompanionError, ValueError):
     """A configuration file is missing, unreadable or holds a bad value."""
 
 

@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import CompanionError
 from .geo import RunwayFrame
 
 COLUMNS = ("frame", "id", "x_km", "y_km", "z_km", "headwind_mps", "crosswind_mps")
 
 
-class TrajAirError(ValueError):
+class TrajAirError(CompanionError, ValueError):
     """A TrajAir file is missing, truncated or malformed."""
 
 

@@ -17,6 +17,7 @@ from tqdm import tqdm
 from companion.aircraft import DEFAULT_RESPONSE
 from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.arrivals import ring_capacity
+from companion.errors import UsageError
 from companion.cli_util import (aircraft_ids, compass_degrees, fraction, nonnegative_float, nonnegative_int, port_number,
                                 positive_float, positive_int, run_main, seconds_upto, setup_logging)
 from companion.aircraft import ApproachProfile, Performance
@@ -56,7 +57,7 @@ def _int_list(text: str, minimum: int = 1, what: str = "agent counts like 2 or 2
             if "-" in part:
                 lo, hi = part.split("-", 1)
                 if int(hi) - int(lo) > MAX_RANGE:     # checked before the range is built
-                    raise ValueError(part)
+                    raise UsageError(part)
                 out.extend(range(int(lo), int(hi) + 1))
             else:
                 out.append(int(part))
@@ -108,7 +109,7 @@ def _backend_args(p, what: str) -> None:
 def _check_backend(args) -> None:
     """Refuse a backend choice before any set-up work."""
     if args.address is not None and args.backend != "ray":
-        raise ValueError("--address is for --backend ray")
+        raise UsageError("--address is for --backend ray")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -298,29 +299,29 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_selfplay(args) -> int:
     if args.mix and (args.planner or args.agents):
-        raise ValueError("--mix names the planners and the agent count: give it without --planner and --agents")
+        raise UsageError("--mix names the planners and the agent count: give it without --planner and --agents")
     if args.mix and args.world == "mavlink":
-        raise ValueError("--mix flies in the kinematic and jsbsim worlds, not --world mavlink")
+        raise UsageError("--mix flies in the kinematic and jsbsim worlds, not --world mavlink")
     if args.turbulence != "none" and args.world == "kinematic":
-        raise ValueError("--turbulence needs flight dynamics: add --world jsbsim")
+        raise UsageError("--turbulence needs flight dynamics: add --world jsbsim")
     _check_backend(args)
     args.planner = args.planner or ["sorts"]
     args.agents = [len(args.mix)] if args.mix else (args.agents or [2])
     if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     if args.jobs < 1:
-        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+        raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
     if args.world == "mavlink":
         if any(p in PILOTS for p in args.planner):
-            raise ValueError("--world mavlink: a companion flies a planner (sorts, ablation or daa), not a pilot")
+            raise UsageError("--world mavlink: a companion flies a planner (sorts, ablation or daa), not a pilot")
         if args.companions < 1 or args.companions > min(args.agents):
-            raise ValueError(f"--companions must be within 1..{min(args.agents)} (the fewest --agents), "
+            raise UsageError(f"--companions must be within 1..{min(args.agents)} (the fewest --agents), "
                              f"got {args.companions}")
         if args.social:
-            raise ValueError("--social does not reach the companion processes in the mavlink world: "
+            raise UsageError("--social does not reach the companion processes in the mavlink world: "
                              "give --params a planner file that sets [social] model")
     elif args.autopilot != "sitl":
-        raise ValueError("--autopilot flies the companions' aircraft: add --world mavlink")
+        raise UsageError("--autopilot flies the companions' aircraft: add --world mavlink")
     binary = _firmware(args.autopilot, AircraftParams.load(args.aircraft_params))
     autopilot = "arduplane" if binary is not None else "sitl"
     if binary is not None:
@@ -335,7 +336,7 @@ def cmd_selfplay(args) -> int:
     if room is not None and max(args.agents) > room:
         given = f"--mix {','.join(f'{p}:{args.mix.count(p)}' for p in dict.fromkeys(args.mix))}" if args.mix \
             else f"--agents {max(args.agents)}"
-        raise ValueError(f"{given}: {max(args.agents)} agents; at most {room} fit on the spawn ring "
+        raise UsageError(f"{given}: {max(args.agents)} agents; at most {room} fit on the spawn ring "
                          f"{math.degrees(config.min_bearing_separation):.0f} deg apart ({config.source})")
     pilots = PilotConfig.load(args.pilots)
     # built from the airport once and kept in runs/cache (it is the same map every time)
@@ -453,7 +454,7 @@ def cmd_traffic(args) -> int:
     from sitl.experiments.report import plot_traffic
     from sitl.traffic.scenes import SceneSpec, run_scene
     if args.aircraft < 1 or args.hours <= 0 or not 0 <= args.departures <= 1:
-        raise ValueError("--aircraft must be >= 1, --hours > 0 and --departures in [0, 1]")
+        raise UsageError("--aircraft must be >= 1, --hours > 0 and --departures in [0, 1]")
     airport = load_airport(args.airport)
     rules = PatternRules.load(args.pattern_rules)
     pilots = PilotConfig.load(args.pilots)
@@ -481,10 +482,10 @@ def cmd_traffic(args) -> int:
 def cmd_gen_data(args) -> int:
     from sitl.experiments.gendata import GenSetup, generate, plan_scenes
     if args.hours <= 0 or args.jobs < 1:
-        raise ValueError("--hours must be > 0 and --jobs >= 1")
+        raise UsageError("--hours must be > 0 and --jobs >= 1")
     _check_backend(args)
     if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
-        raise ValueError(f"--out {args.out}: not an empty folder; scenes are written only into a new or "
+        raise UsageError(f"--out {args.out}: not an empty folder; scenes are written only into a new or "
                          f"empty one (a dataset must hold what its manifest says; nothing was changed)")
     airport = load_airport(args.airport)
     setup = GenSetup(airport, PatternRules.load(args.pattern_rules), PilotConfig.load(args.pilots),
@@ -503,7 +504,7 @@ def cmd_gen_data(args) -> int:
 def cmd_compare(args) -> int:
     from sitl.experiments.compare import compare, table
     if not 100 <= args.resamples <= 1_000_000:
-        raise ValueError(f"--resamples must be within 100..1000000, got {args.resamples}")
+        raise UsageError(f"--resamples must be within 100..1000000, got {args.resamples}")
     result = compare(args.a, args.b, args.resamples, agents=args.agents)
     text = table(result)
     if args.out:
@@ -522,20 +523,20 @@ def cmd_table(args) -> int:
         try:
             summaries.append(json.loads(f.read_text()))
         except FileNotFoundError:
-            raise ValueError(f"{f}: no such summary file") from None
+            raise UsageError(f"{f}: no such summary file") from None
         except json.JSONDecodeError as exc:
-            raise ValueError(f"{f}: not valid JSON ({exc})") from None
+            raise UsageError(f"{f}: not valid JSON ({exc})") from None
         except UnicodeDecodeError:
-            raise ValueError(f"{f}: not a text file (a JSON summary expected)") from None
+            raise UsageError(f"{f}: not a text file (a JSON summary expected)") from None
         if not isinstance(summaries[-1], dict) or "planner" not in summaries[-1] or "agents" not in summaries[-1]:
-            raise ValueError(f"{f}: not a self-play run summary (a JSON object with its planner and agents)")
+            raise UsageError(f"{f}: not a self-play run summary (a JSON object with its planner and agents)")
         if (f.parent / "episodes.jsonl").exists() or (f.parent / ARCHIVE).exists():   # episodes to pair
             paired.append((summaries[-1], load_run(f.parent)[1]))
     attach_versus_sorts(paired)
     try:
         text = table_markdown(summaries)
     except KeyError as exc:
-        raise ValueError(f"a summary has no {exc.args[0]!r}: written by another version of `sitl selfplay`? "
+        raise UsageError(f"a summary has no {exc.args[0]!r}: written by another version of `sitl selfplay`? "
                          f"(flown again, or --resume'd, it is written anew)") from None
     if args.plot:
         from companion.plotting import picture_path
@@ -570,15 +571,15 @@ def cmd_relay(args) -> int:
     from sitl.mavlink.relay import Impairment, UdpRelay
     imp = Impairment(args.loss, args.delay, args.jitter, args.duplicate, args.reorder, seed=args.seed)
     if args.outage_every is not None and not args.outage_every > args.outage_for:
-        raise ValueError(f"--outage-every ({args.outage_every:g} s) must be longer than --outage-for "
+        raise UsageError(f"--outage-every ({args.outage_every:g} s) must be longer than --outage-for "
                          f"({args.outage_for:g} s)")
     if args.listen == args.forward:
-        raise ValueError(f"--listen and --forward are both port {args.listen}: the relay would send to itself")
+        raise UsageError(f"--listen and --forward are both port {args.listen}: the relay would send to itself")
     relay = UdpRelay(args.listen, args.forward)
     try:
         relay.start()
     except OSError as exc:
-        raise ValueError(f"cannot listen on UDP port {args.listen}: {exc.strerror or exc}") from None
+        raise UsageError(f"cannot listen on UDP port {args.listen}: {exc.strerror or exc}") from None
     relay.impair(imp)
     stop = {"now": False}
     previous = signal.signal(signal.SIGTERM, lambda *a: stop.update(now=True))
@@ -607,15 +608,15 @@ def cmd_link_sweep(args) -> int:
     from sitl.experiments.link_sweep import CASES, sweep, table
     from sitl.scenario import load_scenario
     if not 1 <= args.flights <= 1000:
-        raise ValueError(f"--flights must be within 1..1000, got {args.flights}")
+        raise UsageError(f"--flights must be within 1..1000, got {args.flights}")
     if not 0 < args.speedup <= 100:
-        raise ValueError(f"--speedup must be within (0, 100], got {args.speedup:g}")
+        raise UsageError(f"--speedup must be within (0, 100], got {args.speedup:g}")
     cases = CASES
     if args.cases:
         names = [n.strip() for n in args.cases.split(",")]
         unknown = [n for n in names if n not in {c.name for c in CASES}]
         if unknown:
-            raise ValueError(f"--cases: unknown {unknown}; the impairments are: "
+            raise UsageError(f"--cases: unknown {unknown}; the impairments are: "
                              + "; ".join(c.name for c in CASES))
         cases = tuple(c for c in CASES if c.name in names)
     scenario = load_scenario(args.scenario)            # a bad file refused before any flight
@@ -634,11 +635,11 @@ def cmd_link_sweep(args) -> int:
 def cmd_landings(args) -> int:
     from sitl.experiments.landings import DEFAULT_WINDS, fly_landing
     if not 0.5 <= args.final_nm <= 10:
-        raise ValueError(f"--final-nm must be within 0.5..10, got {args.final_nm}")
+        raise UsageError(f"--final-nm must be within 0.5..10, got {args.final_nm}")
     airport, params = load_airport(args.airport), AircraftParams.load(args.aircraft_params)
     airport.runway(args.runway)                     # a KeyError naming the runways if unknown
     if args.seeds > 1 and args.turbulence == "none":
-        raise ValueError("--seeds N draws N turbulence seeds: give --turbulence light, moderate or severe")
+        raise UsageError("--seeds N draws N turbulence seeds: give --turbulence light, moderate or severe")
     rows = []
     for seed in range(1, args.seeds + 1):
         for rel, kt in DEFAULT_WINDS:
@@ -658,7 +659,7 @@ def cmd_primitive_fidelity(args) -> int:
     import numpy as np
     from sitl.experiments.fidelity import cases, rescore, summarise
     if args.jobs < 1:
-        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+        raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
     from companion.aircraft import Performance
     airport, aircraft = load_airport(args.airport), AircraftParams.load(args.aircraft_params)
     params = PlannerParams.load(args.params)
@@ -666,7 +667,7 @@ def cmd_primitive_fidelity(args) -> int:
     ideal = params.primitives
     prims = ideal if args.ideal else ideal.for_aircraft(performance)
     if args.actions and not all(0 <= a < ideal.size for a in args.actions):
-        raise ValueError(f"--actions: primitive indices are 0..{ideal.size - 1}")
+        raise UsageError(f"--actions: primitive indices are 0..{ideal.size - 1}")
     work = cases(ideal, aircraft.limits.airspeed_cruise, args.actions)
     wall0 = time.monotonic()
     if args.runs_from:
@@ -705,20 +706,20 @@ def _read_runs(path: Path) -> list[dict]:
     try:
         lines = [line for line in path.read_text().splitlines() if line.strip()]
     except OSError as exc:
-        raise ValueError(f"--from {path}: {exc.strerror}") from None
+        raise UsageError(f"--from {path}: {exc.strerror}") from None
     runs = []
     for n, line in enumerate(lines, 1):
         try:
             r = json.loads(line)
             r["flown"], r["start"], r["wind_en"], r["action"]
         except KeyError as exc:
-            raise ValueError(f"--from {path}: line {n} is not a flight of sitl primitive-fidelity "
+            raise UsageError(f"--from {path}: line {n} is not a flight of sitl primitive-fidelity "
                              f"(no {exc.args[0]!r})") from None
         except (ValueError, TypeError) as exc:
-            raise ValueError(f"--from {path}: line {n} is not a flight of sitl primitive-fidelity ({exc})") from None
+            raise UsageError(f"--from {path}: line {n} is not a flight of sitl primitive-fidelity ({exc})") from None
         runs.append(r)
     if not runs:
-        raise ValueError(f"--from {path}: no flights in it")
+        raise UsageError(f"--from {path}: no flights in it")
     return runs
 
 
@@ -739,11 +740,11 @@ def _firmware(text: str, aircraft: AircraftParams) -> Path | None:
     firmware's binary for arduplane[:PATH] (found and executable, and the
     aircraft file holding the firmware's [arduplane] section)."""
     from sitl.scenario import parse_autopilot
-    autopilot, binary = parse_autopilot(text, lambda why: ValueError(f"--autopilot: {why}"))
+    autopilot, binary = parse_autopilot(text, lambda why: UsageError(f"--autopilot: {why}"))
     if autopilot != "arduplane":
         return None
     if aircraft.arduplane is None:
-        raise ValueError(f"--autopilot {text}: {aircraft.source} has no [arduplane] section "
+        raise UsageError(f"--autopilot {text}: {aircraft.source} has no [arduplane] section "
                          "(the firmware's parameter files)")
     from sitl.arduplane.firmware import find_binary
     return find_binary(binary)
@@ -752,14 +753,14 @@ def _firmware(text: str, aircraft: AircraftParams) -> Path | None:
 def cmd_autotune(args) -> int:
     from sitl.arduplane.autotune import autotune, parm_lines
     from sitl.scenario import parse_autopilot
-    if parse_autopilot(args.autopilot, lambda why: ValueError(f"--autopilot: {why}"))[0] != "arduplane":
-        raise ValueError(f"--autopilot: AUTOTUNE is the ArduPlane firmware's, got {args.autopilot!r}")
+    if parse_autopilot(args.autopilot, lambda why: UsageError(f"--autopilot: {why}"))[0] != "arduplane":
+        raise UsageError(f"--autopilot: AUTOTUNE is the ArduPlane firmware's, got {args.autopilot!r}")
     if not 1 <= args.level <= 10:
-        raise ValueError(f"--level must be within 1..10, got {args.level}")
+        raise UsageError(f"--level must be within 1..10, got {args.level}")
     if args.roll_s < 40 or args.pitch_s < 20:
-        raise ValueError("--roll-s must be >= 40 and --pitch-s >= 20 (ten reversals each, at the least)")
+        raise UsageError("--roll-s must be >= 40 and --pitch-s >= 20 (ten reversals each, at the least)")
     if not 0.2 <= args.throttle <= 1.0:
-        raise ValueError(f"--throttle must be within 0.2..1, got {args.throttle:g}")
+        raise UsageError(f"--throttle must be within 0.2..1, got {args.throttle:g}")
     aircraft = AircraftParams.load(args.aircraft_params)
     gains = autotune(aircraft, load_airport(args.airport), _firmware(args.autopilot, aircraft), args.out, args.level,
                      args.roll_s, args.pitch_s, args.throttle)
@@ -799,9 +800,7 @@ def main(argv=None) -> int:
                 "gen-data": cmd_gen_data, "run": cmd_run, "bench": cmd_bench,
                 "landings": cmd_landings, "relay": cmd_relay, "link-sweep": cmd_link_sweep, "compare": cmd_compare, "primitive-fidelity": cmd_primitive_fidelity,
                 "autotune": cmd_autotune}
-    from companion.link.mavlink import LinkError
-    from sitl.vehicle.jsbsim_fdm import FdmError
-    return run_main("sitl", lambda: commands[args.command](args), (LinkError, FdmError))
+    return run_main("sitl", lambda: commands[args.command](args), args.verbose)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from companion.errors import UsageError
 from sitl.clock import ClockConfig
 from sitl.scenario import load_scenario, parse_autopilot
 from sitl.simulation import Simulation
@@ -20,13 +21,13 @@ def clock_from_args(args) -> ClockConfig:
         speedup = None
     elif args.speedup is not None:
         if not args.speedup > 0:
-            raise ValueError(f"--speedup must be > 0, got {args.speedup}")
+            raise UsageError(f"--speedup must be > 0, got {args.speedup}")
         speedup = args.speedup
     else:
         speedup = 1.0
     timeout = getattr(args, "lockstep_timeout", None)
     if timeout is not None and not timeout > 0:
-        raise ValueError(f"--lockstep-timeout must be > 0 s, got {timeout}")
+        raise UsageError(f"--lockstep-timeout must be > 0 s, got {timeout}")
     return ClockConfig(speedup=speedup, lockstep=args.lockstep,
                        **({} if timeout is None else {"lockstep_timeout_s": timeout}))
 
@@ -36,13 +37,13 @@ def with_endpoint(scenario, text: str):
     ident, _, url = text.rpartition("=") if "=" in text else ("", "", text)
     mav = [a for a in scenario.aircraft if a.controller == "mavlink"]
     if not mav:
-        raise ValueError(f"--endpoint {text!r}: the scenario has no mavlink aircraft")
+        raise UsageError(f"--endpoint {text!r}: the scenario has no mavlink aircraft")
     target = mav[0] if not ident else next((a for a in mav if a.id == ident), None)
     if target is None:
-        raise ValueError(f"--endpoint {text!r}: no mavlink aircraft {ident!r} "
+        raise UsageError(f"--endpoint {text!r}: no mavlink aircraft {ident!r} "
                          f"(there are {', '.join(a.id for a in mav)})")
     if any(a.url == url for a in mav if a is not target):
-        raise ValueError(f"--endpoint {text!r}: another aircraft already uses {url}")
+        raise UsageError(f"--endpoint {text!r}: another aircraft already uses {url}")
     aircraft = tuple(replace(a, url=url) if a is target else a for a in scenario.aircraft)
     return replace(scenario, aircraft=aircraft)
 
@@ -50,16 +51,16 @@ def with_endpoint(scenario, text: str):
 def with_autopilot(scenario, text: str):
     """`--autopilot NAME` (the first MAVLink aircraft) or `--autopilot ID=NAME`."""
     ident, _, name = text.rpartition("=") if "=" in text else ("", "", text)
-    autopilot, path = parse_autopilot(name, lambda why: ValueError(f"--autopilot {text!r}: {why}"))
+    autopilot, path = parse_autopilot(name, lambda why: UsageError(f"--autopilot {text!r}: {why}"))
     mav = [a for a in scenario.aircraft if a.controller == "mavlink"]
     if not mav:
-        raise ValueError(f"--autopilot {text!r}: the scenario has no mavlink aircraft")
+        raise UsageError(f"--autopilot {text!r}: the scenario has no mavlink aircraft")
     target = mav[0] if not ident else next((a for a in mav if a.id == ident), None)
     if target is None:
-        raise ValueError(f"--autopilot {text!r}: no mavlink aircraft {ident!r} "
+        raise UsageError(f"--autopilot {text!r}: no mavlink aircraft {ident!r} "
                          f"(there are {', '.join(a.id for a in mav)})")
     if autopilot == "arduplane" and scenario.aircraft_params.arduplane is None:
-        raise ValueError(f"--autopilot {text!r}: the aircraft file {scenario.aircraft_params.source} has no "
+        raise UsageError(f"--autopilot {text!r}: the aircraft file {scenario.aircraft_params.source} has no "
                          "[arduplane] section (the firmware's parameter files)")
     aircraft = tuple(replace(a, autopilot=autopilot, autopilot_path=path) if a is target else a
                      for a in scenario.aircraft)
@@ -74,21 +75,21 @@ def run_scenario(args) -> int:
         scenario = with_autopilot(scenario, text)
     if args.duration is not None:
         if not args.duration > 0:
-            raise ValueError(f"--duration must be > 0, got {args.duration}")
+            raise UsageError(f"--duration must be > 0, got {args.duration}")
         scenario = replace(scenario, duration_s=args.duration)
     seed = getattr(args, "seed", None)
     if seed is not None:
         if seed < 0:
-            raise ValueError(f"--seed must be >= 0, got {seed}")
+            raise UsageError(f"--seed must be >= 0, got {seed}")
         scenario = replace(scenario, seed=seed)
     crowd = getattr(args, "crowd", None)
     if crowd is not None:
         if not 0 <= crowd <= MAX_CROWD:
-            raise ValueError(f"--crowd must be within 0..{MAX_CROWD} aircraft, got {crowd}")
+            raise UsageError(f"--crowd must be within 0..{MAX_CROWD} aircraft, got {crowd}")
         scenario = replace(scenario, crowd=replace(scenario.crowd, aircraft=crowd))
     out = args.out or Path("runs") / "sitl" / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     if (out / "summary.json").exists() or (out / "trajectory.csv").exists():
-        raise ValueError(f"--out {out}: holds the outputs of another SITL run; give another folder "
+        raise UsageError(f"--out {out}: holds the outputs of another SITL run; give another folder "
                          f"(nothing was changed)")
     clock = clock_from_args(args)
     sim = Simulation(scenario, out, clock)

@@ -15,6 +15,8 @@ import os
 import time
 from pathlib import Path
 
+from ..errors import CompanionError
+
 DECISIONS = "decisions.jsonl"
 TLOG = "flight.tlog"
 SUMMARY = "summary.json"
@@ -24,7 +26,7 @@ SUMMARY = "summary.json"
 HEADER_FILES = ("airport", "pattern_rules", "planner_params", "aircraft")
 
 
-class RecordsError(ValueError):
+class RecordsError(CompanionError, ValueError):
     """A log folder or its records cannot be read."""
 
 

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import sdnotify
 
+from ..errors import UsageError
+
 UNIT_NAME = "sorts-companion"
 WATCHDOG_S = 10.0               # WatchdogSec: the loop pings at least every WATCHDOG_S / 4
 
@@ -68,7 +70,7 @@ def companion_executable() -> str:
         return str(here)
     found = shutil.which("companion")
     if found is None:
-        raise ValueError("cannot find the `companion` command: install the package (pip install -e .) first")
+        raise UsageError("cannot find the `companion` command: install the package (pip install -e .) first")
     return found
 
 
@@ -118,28 +120,28 @@ def _one_line(what: str, value: str) -> str:
     """A value that goes into the unit file: no line breaks or other control
     characters, which would add lines of their own to the unit."""
     if any(ord(c) < 32 or ord(c) == 127 for c in value):
-        raise ValueError(f"{what} {value!r}: holds a control character (a line break would add a line to the unit)")
+        raise UsageError(f"{what} {value!r}: holds a control character (a line break would add a line to the unit)")
     return value
 
 
 def install(connect: str, config: Path, unit_dir: Path, user: str | None = None, name: str = UNIT_NAME) -> Path:
     """Write the unit file; what to run next is printed by the command."""
     if not UNIT_NAME_RE.fullmatch(name):
-        raise ValueError(f"--name {name!r}: a unit name is letters, digits and _ . @ - (no / or spaces)")
+        raise UsageError(f"--name {name!r}: a unit name is letters, digits and _ . @ - (no / or spaces)")
     if user is not None and not USER_RE.fullmatch(user):
-        raise ValueError(f"--user {user!r}: not a user name")
+        raise UsageError(f"--user {user!r}: not a user name")
     if user is not None:
         try:
             pwd.getpwnam(user)
         except KeyError:
-            raise ValueError(f"--user {user!r}: no such user on this machine") from None
+            raise UsageError(f"--user {user!r}: no such user on this machine") from None
     _one_line("--connect", connect)
     _one_line("--config", str(config))
     config = config.resolve()
     if not config.is_file():
-        raise ValueError(f"{config}: no such companion config file")
+        raise UsageError(f"{config}: no such companion config file")
     if not unit_dir.is_dir():
-        raise ValueError(f"{unit_dir}: no such folder for the unit file")
+        raise UsageError(f"{unit_dir}: no such folder for the unit file")
     _one_line("the working folder", str(Path.cwd().resolve()))
     text = unit_text(connect, config, user or getpass.getuser(), Path.cwd().resolve(), companion_executable())
     path = unit_dir / f"{name}.service"

@@ -15,6 +15,8 @@ os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
 
 from pymavlink import mavutil  # noqa: E402
 
+from ..errors import CompanionError
+
 mavutil.set_dialect("ardupilotmega")
 ML = mavutil.mavlink
 
@@ -27,7 +29,7 @@ URL_FORMS = ("udpin:HOST:PORT", "udpout:HOST:PORT", "tcp:HOST:PORT", "tcpin:HOST
              "/dev/ttyX,BAUD")
 
 
-class LinkError(RuntimeError):
+class LinkError(CompanionError, RuntimeError):
     """A MAVLink connection could not be opened."""
 
 

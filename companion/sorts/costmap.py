@@ -27,13 +27,14 @@ import numpy as np
 from .. import units
 from ..airport import Airport, PatternRules, load_airport
 from ..config import Section
+from ..errors import CompanionError
 from ..trajair import read_trajair_file, to_local_track, trajair_files
 from ..types import AircraftState
 
 FORMAT_VERSION = 1
 
 
-class CostMapError(ValueError):
+class CostMapError(CompanionError, ValueError):
     """A cost-map file is missing, corrupt or made for another airport."""
 
 
@@ -274,7 +275,7 @@ CACHE = Path("runs") / "cache"      # where built maps are kept
 # with): a cached map is rebuilt when any of them changes
 _BUILT_BY = (Path(__file__),) + tuple(Path(__file__).parent.parent / f for f in (
     "airport.py", "route.py", "kinematics.py", "refpath.py", "geo.py", "units.py", "types.py", "config.py",
-    "trajair.py"))
+    "trajair.py", "errors.py"))
 
 
 def cached_map(airport_file: str | Path, rules_file: str | Path, params_file: str | Path,

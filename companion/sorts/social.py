@@ -17,11 +17,12 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from ..config import Section
+from ..errors import CompanionError
 from ..types import Scene
 from .primitives import PrimitiveSet, error_distribution, track_errors
 
 
-class SocialModelError(ValueError):
+class SocialModelError(CompanionError, ValueError):
     """Weights missing, unreadable, or made for another setup (here, not in
     social_model.py, so that naming the error does not import torch)."""
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..airport import Airport
-from ..trajair import Scene, to_local_track
+from ..trajair import Scene, TrajAirError, to_local_track
 from .features import (EXIT_SECTORS, FeatureLayout, encode, future_to_ego, goal_index,
                        primitive_errors)
 from .primitives import PrimitiveSet
@@ -139,7 +139,7 @@ def build_samples(scenes: list[Scene], airport: Airport, layout: FeatureLayout,
         if progress:
             progress()
     if not rows:
-        raise ValueError("no training samples: the scenes hold no airborne track with "
+        raise TrajAirError("no training samples: the scenes hold no airborne track with "
                          f"{HISTORY} s of past and {FUTURE} s of future")
     stack = lambda k, dt=None: np.stack([r[k] for r in rows]).astype(dt) if dt else np.stack([r[k] for r in rows])  # noqa: E731
     return Samples(stack("ego", np.float32), stack("nbr", np.float32), stack("mask", bool),

@@ -24,6 +24,8 @@ from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..errors import SitlError
+
 log = logging.getLogger(__name__)
 ENV_VAR = "ARDUPLANE_SITL"
 _PR_SET_PDEATHSIG = 1
@@ -32,7 +34,7 @@ _TCP_PORTS = (5760, 5762, 5763)
 _UDP_PORTS = (5501, 9002, 9003, 9005)
 
 
-class ArduPlaneError(ValueError):
+class ArduPlaneError(SitlError, ValueError):
     """The ArduPlane SITL cannot be used: no binary, a bad file, no answer."""
 
 

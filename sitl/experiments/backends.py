@@ -13,11 +13,13 @@ import multiprocessing as mp
 import socket
 from typing import Callable, Iterator, Sequence
 
+from ..errors import SitlError
+
 BACKENDS = ("local", "ray")
 CONNECT_TIMEOUT_S = 5.0
 
 
-class BackendError(ValueError):
+class BackendError(SitlError, ValueError):
     """A backend that cannot run here: named, with what to do about it."""
 
 

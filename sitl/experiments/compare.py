@@ -21,12 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import SitlError
+
 ALPHA = 0.05
 RATES = {"success": lambda a: a["outcome"] == "success", "los": lambda a: bool(a["los"]),
          "nmac": lambda a: bool(a["nmac"])}
 
 
-class CompareError(ValueError):
+class CompareError(SitlError, ValueError):
     """Two runs that cannot be paired."""
 
 

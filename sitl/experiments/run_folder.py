@@ -19,6 +19,8 @@ import logging
 import shutil
 from pathlib import Path
 
+from ..errors import SitlError
+
 log = logging.getLogger("sitl")
 
 MANIFEST = "run.json"
@@ -33,7 +35,7 @@ _CODE_PACKAGES = ("companion", "sitl")
 _NUMERICAL_PACKAGES = ("numpy", "torch", "jsbsim", "pymavlink")
 
 
-class RunFolderError(ValueError):
+class RunFolderError(SitlError, ValueError):
     """A run folder that cannot be resumed: says which file and what is wrong."""
 
 

@@ -61,6 +61,8 @@ import threading
 import time
 from dataclasses import dataclass, replace
 
+from ..errors import SitlError
+
 log = logging.getLogger(__name__)
 
 MAX_DATAGRAM = 65535            # bytes; the largest UDP payload, so nothing is ever truncated
@@ -70,6 +72,10 @@ RECEIVE_BUFFER = 4 << 20        # room for bursts while the sim or the companion
 
 
 MAX_DELAY_S = 60.0      # the longest delay, jitter or reordering hold a link may be given
+
+
+class RelayError(SitlError, ValueError):
+    """An impairment or a port the relay cannot work with."""
 
 
 @dataclass(frozen=True)
@@ -90,11 +96,11 @@ class Impairment:
         for name in ("loss", "duplicate", "reorder"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
-                raise ValueError(f"{name} must be a probability 0..1, not {v!r}")
+                raise RelayError(f"{name} must be a probability 0..1, not {v!r}")
         for name in ("delay_s", "jitter_s", "reorder_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 <= v <= MAX_DELAY_S):
-                raise ValueError(f"{name} must be 0..{MAX_DELAY_S:g} s, not {v!r}")
+                raise RelayError(f"{name} must be 0..{MAX_DELAY_S:g} s, not {v!r}")
 
     @property
     def active(self) -> bool:
@@ -148,9 +154,9 @@ class UdpRelay:
     def __init__(self, listen_port: int, forward_port: int, host: str = "127.0.0.1"):
         for name, port in (("listen_port", listen_port), ("forward_port", forward_port)):
             if not isinstance(port, int) or not 0 <= port <= 65535:
-                raise ValueError(f"{name} must be a port number 0..65535, not {port!r}")
+                raise RelayError(f"{name} must be a port number 0..65535, not {port!r}")
         if forward_port == 0:
-            raise ValueError("forward_port must be the companion's port, not 0")
+            raise RelayError("forward_port must be the companion's port, not 0")
         self.host = host
         self.listen_port = listen_port
         self.forward_port = forward_port
@@ -233,7 +239,7 @@ class UdpRelay:
         time from now, or until `restore()` when None. A new cut replaces the
         current one (it can shorten it)."""
         if seconds is not None and not (isinstance(seconds, (int, float)) and seconds >= 0):
-            raise ValueError(f"cut() takes a number of seconds >= 0 or None, not {seconds!r}")
+            raise RelayError(f"cut() takes a number of seconds >= 0 or None, not {seconds!r}")
         until = math.inf if seconds is None else time.monotonic() + float(seconds)
         with self._lock:
             self._outage_until = until

@@ -22,6 +22,8 @@ from companion.geo import LocalFrame
 
 from sitl.vehicle.aircraft_params import AircraftParams
 
+from ..errors import SitlError
+
 log = logging.getLogger(__name__)
 FPS = units.FT_M          # ft/s -> m/s
 
@@ -39,7 +41,7 @@ def _import_jsbsim():
     return _jsbsim
 
 
-class FdmError(RuntimeError):
+class FdmError(SitlError, RuntimeError):
     """The FDM could not be created or trimmed."""
 
 
