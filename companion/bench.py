@@ -13,6 +13,7 @@ import numpy as np
 
 from .airport import Airport, PatternRules
 from .arrivals import ring_arrival, ring_bearings
+from .latency import percentile_ms
 from .sorts.costmap import CostMap
 from .sorts import PlannerParams, PlanningContext, make_planner
 from .types import Agent, Scene
@@ -60,8 +61,7 @@ def bench_report(times_by_case: dict[str, list[float]], params: PlannerParams) -
            "simulations": params.mcts.simulations, "threads": 1, "cases": {}}
     for name, t in times_by_case.items():
         a = np.array(t)
-        out["cases"][name] = {"decisions": len(a), "p50_ms": round(float(np.percentile(a, 50)), 2),
-                              "p90_ms": round(float(np.percentile(a, 90)), 2),
-                              "p99_ms": round(float(np.percentile(a, 99)), 2),
+        out["cases"][name] = {"decisions": len(a), "p50_ms": percentile_ms(a, 50), "p90_ms": percentile_ms(a, 90),
+                              "p99_ms": percentile_ms(a, 99),
                               "max_ms": round(float(a.max()), 2), "mean_ms": round(float(a.mean()), 2)}
     return out

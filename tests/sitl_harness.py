@@ -10,15 +10,39 @@ import sys
 import time
 from pathlib import Path
 
-from companion.link.mavlink import ML, connect
+from companion.link.mavlink import ML, connect, free_udp_port  # noqa: F401  (the tests take it from here)
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def start_mavproxy(args: list[str], cwd: Path, **kw) -> subprocess.Popen:
+    """MAVProxy (the test extra) with `args`, in a session of its own: it
+    forks, and a child left behind outlives the test (stop_mavproxy)."""
+    import shutil
+    exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable)) or shutil.which("mavproxy.py")
+    if exe is None:
+        import pytest
+        pytest.fail("mavproxy.py is not installed: pip install -e '.[test]'")
+    return subprocess.Popen([sys.executable, exe, *args], cwd=cwd, start_new_session=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"), **kw)
+
+
+def stop_mavproxy(proc: subprocess.Popen) -> None:
+    """MAVProxy and every process it forked: TERM to its session, then KILL."""
+    import signal
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            proc.poll()                             # (reaped, the leader no longer counts)
+            try:
+                os.killpg(proc.pid, 0)              # anyone of the session left?
+            except ProcessLookupError:
+                return
+            time.sleep(0.1)
 
 
 def free_tcp_port() -> int:

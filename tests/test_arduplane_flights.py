@@ -8,7 +8,6 @@ SITL's truth and the companion's records."""
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -19,7 +18,7 @@ from arduplane_harness import BINARY, firmware_processes, needs_firmware
 from companion.airport import load_airport
 from companion_harness import Aircraft, Flight, Scenario
 from sitl.mavlink.relay import UdpRelay
-from sitl_harness import ROOT, free_udp_port
+from sitl_harness import ROOT, free_udp_port, start_mavproxy, stop_mavproxy
 
 pytestmark = [pytest.mark.slow, needs_firmware]
 AIRPORT = load_airport()
@@ -154,13 +153,6 @@ def test_e_companion_check_against_the_firmware(tmp_path):
     assert rows["AVD_ENABLE"] == "WARN", out.stdout
 
 
-def _mavproxy() -> list[str]:
-    exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable)) or shutil.which("mavproxy.py")
-    if exe is None:
-        pytest.fail("mavproxy.py is not installed: pip install -e '.[test]'")
-    return [sys.executable, exe]
-
-
 def test_f_mavproxy_as_ground_station_on_a_second_port_while_the_companion_flies(tmp_path, costmap_file,
                                                                                  monkeypatch):
     """MAVProxy on the firmware's SERIAL2 (TCP) while the companion flies on
@@ -184,10 +176,8 @@ def test_f_mavproxy_as_ground_station_on_a_second_port_while_the_companion_flies
     listen = free_udp_port()                        # what MAVProxy passes on, as to a map or a second screen
     from companion.link.mavlink import connect, read_messages
     tap = connect(f"udpin:127.0.0.1:{listen}", 255, 191)
-    mp = subprocess.Popen(_mavproxy() + [f"--master=tcp:127.0.0.1:{gcs_port}", "--no-state",
-                                         f"--out=udp:127.0.0.1:{listen}"],
-                          stdin=subprocess.PIPE, stdout=out.open("w"), stderr=subprocess.STDOUT, cwd=tmp_path,
-                          text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    mp = start_mavproxy([f"--master=tcp:127.0.0.1:{gcs_port}", "--no-state", f"--out=udp:127.0.0.1:{listen}"],
+                        tmp_path, stdin=subprocess.PIPE, stdout=out.open("w"), stderr=subprocess.STDOUT, text=True)
     texts, vehicle_heartbeats = [], 0
     try:
         ended, deadline = None, time.monotonic() + 900.0
@@ -205,11 +195,7 @@ def test_f_mavproxy_as_ground_station_on_a_second_port_while_the_companion_flies
             time.sleep(0.05)
         r = f.finish()
     finally:
-        mp.terminate()
-        try:
-            mp.wait(15)
-        except subprocess.TimeoutExpired:
-            mp.kill()
+        stop_mavproxy(mp)
         tap.close()
     assert not firmware_processes(str(tmp_path))
     r.assert_landed_safely()

@@ -2,17 +2,14 @@
 binding) and MAVProxy, headless, against `sitl run` over loopback."""
 import asyncio
 import json
-import os
-import shutil
 import subprocess
-import sys
 import time
 
 import pytest
 
 from companion.link.mavlink import PLANE_MODES
 from companion.link.mavlink import ML
-from sitl_harness import Client, free_udp_port, scenario_file, start_sitl, stop_sitl
+from sitl_harness import Client, free_udp_port, scenario_file, start_mavproxy, start_sitl, stop_mavproxy, stop_sitl
 
 
 @pytest.fixture
@@ -76,24 +73,15 @@ def test_mavsdk_connects_streams_position_and_sees_traffic(tmp_path, private_hom
     assert got["version"] == (4, 6, 2), got["version"]
 
 
-def _mavproxy() -> list[str]:
-    exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable)) or shutil.which("mavproxy.py")
-    if exe is None:
-        pytest.fail("mavproxy.py is not installed: pip install -e '.[test]'")
-    return [sys.executable, exe]
-
-
 @pytest.mark.slow
 def test_mavproxy_headless_sees_mode_and_position_and_relays_a_command(tmp_path, private_home):
     vehicle_port, out_port = free_udp_port(), free_udp_port()
     scen = scenario_file(tmp_path / "s.toml", f"udpout:127.0.0.1:{vehicle_port}", mode="LOITER")
     proc = start_sitl(scen, tmp_path / "out", "--speedup", "2")
     logs = tmp_path / "mavproxy.log"
-    mp = subprocess.Popen(_mavproxy() + [f"--master=udpin:127.0.0.1:{vehicle_port}", "--daemon",
-                                         "--no-state", f"--out=udp:127.0.0.1:{out_port}",
-                                         "--cmd=set heartbeat 1"],
-                          stdin=subprocess.DEVNULL, stdout=logs.open("w"), stderr=subprocess.STDOUT,
-                          cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    mp = start_mavproxy([f"--master=udpin:127.0.0.1:{vehicle_port}", "--daemon", "--no-state",
+                         f"--out=udp:127.0.0.1:{out_port}", "--cmd=set heartbeat 1"],
+                        tmp_path, stdin=subprocess.DEVNULL, stdout=logs.open("w"), stderr=subprocess.STDOUT)
     client = Client(f"udpin:127.0.0.1:{out_port}")
     try:
         # a second client behind MAVProxy sees the vehicle's heartbeat and position ...
@@ -110,11 +98,7 @@ def test_mavproxy_headless_sees_mode_and_position_and_relays_a_command(tmp_path,
         time.sleep(3.0)                                  # let MAVProxy print what it saw
     finally:
         client.close()
-        mp.terminate()
-        try:
-            mp.wait(15)
-        except subprocess.TimeoutExpired:
-            mp.kill()
+        stop_mavproxy(mp)
         stop_sitl(proc)
     text = logs.read_text()
     assert "GUIDED" in text, text[-3000:]            # MAVProxy announced the mode change

@@ -8,12 +8,9 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
-import shutil
 import signal
 import subprocess
-import sys
 import time
 
 import pytest
@@ -21,7 +18,7 @@ import pytest
 from companion.link.mavlink import ML, PLANE_MODES
 from companion_harness import Aircraft, Flight, Scenario
 from sitl.mavlink.relay import UdpRelay
-from sitl_harness import free_udp_port, fuzz_frames
+from sitl_harness import free_udp_port, fuzz_frames, start_mavproxy, stop_mavproxy
 
 pytestmark = pytest.mark.slow
 
@@ -125,21 +122,6 @@ def test_e_degraded_adsb(tmp_path, costmap_file):
     assert tr.get("own_echo", 0) > 10, "the echo refused, never a track"
 
 
-def _mavproxy() -> list[str]:
-    exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable)) or shutil.which("mavproxy.py")
-    if exe is None:
-        pytest.fail("mavproxy.py is not installed: pip install -e '.[test]'")
-    return [sys.executable, exe]
-
-
-def _end(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-
-
 def test_f_through_headless_mavproxy(tmp_path, costmap_file, monkeypatch):
     """The companion behind MAVProxy (a ground station's router we did not
     write): every message and command goes through it."""
@@ -150,15 +132,15 @@ def test_f_through_headless_mavproxy(tmp_path, costmap_file, monkeypatch):
     f = Flight(tmp_path, Scenario(traffic=[Aircraft("T1", "pattern", 230, 5, 2800, 95)]), costmap_file)
     port = free_udp_port()
     f.via(port)
-    mp = subprocess.Popen(_mavproxy() + [f"--master=udpin:127.0.0.1:{port}", "--daemon", "--no-state",
-                                         f"--out=udp:127.0.0.1:{f.companion_port}"],
-                          stdin=subprocess.DEVNULL, stdout=(tmp_path / "mavproxy.out").open("w"),
-                          stderr=subprocess.STDOUT, cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    mp = start_mavproxy([f"--master=udpin:127.0.0.1:{port}", "--daemon", "--no-state",
+                         f"--out=udp:127.0.0.1:{f.companion_port}"],
+                        tmp_path, stdin=subprocess.DEVNULL, stdout=(tmp_path / "mavproxy.out").open("w"),
+                        stderr=subprocess.STDOUT)
     try:
         f.start()
         r = f.finish()
     finally:
-        _end(mp)
+        stop_mavproxy(mp)
     r.assert_landed_safely()
     r.assert_commands_acked()
     r.assert_flew_to_landing()
@@ -529,9 +511,8 @@ def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_fil
     f = Flight(tmp_path, Scenario(traffic=[Aircraft("N738PL", "mavlink", 220, 4, 3000, 90,
                                                     person_url=f"udpout:127.0.0.1:{port}")]), costmap_file)
     out = tmp_path / "mavproxy.out"
-    mp = subprocess.Popen(_mavproxy() + [f"--master=udpin:127.0.0.1:{port}", "--no-state"],
-                          stdin=subprocess.PIPE, stdout=out.open("w"), stderr=subprocess.STDOUT, cwd=tmp_path,
-                          text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    mp = start_mavproxy([f"--master=udpin:127.0.0.1:{port}", "--no-state"], tmp_path,
+                        stdin=subprocess.PIPE, stdout=out.open("w"), stderr=subprocess.STDOUT, text=True)
     frame = load_airport().frame
     lat, lon, _ = frame.to_geodetic(0.0, -3704.0, 0.0)            # 2 nm south of the field
 
@@ -555,7 +536,7 @@ def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_fil
         f.wait_vehicle_time(340)
         f.stop()
     finally:
-        _end(mp)
+        stop_mavproxy(mp)
     sitl = json.loads((tmp_path / "sitl" / "summary.json").read_text())
     person = next(a for a in sitl["aircraft"] if a["id"] == "N738PL")
     events = [e for _, e in person["events"]]

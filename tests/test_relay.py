@@ -7,17 +7,11 @@ import time
 
 import pytest
 
-from companion.link.mavlink import ML, connect
+from companion.link.mavlink import ML, connect, free_udp_port
 from sitl.mavlink.relay import Impairment, RelayStats, UdpRelay
 
 HOST = "127.0.0.1"
 DEADLINE_S = 5.0        # generous: only a broken relay ever waits this long
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((HOST, 0))
-        return s.getsockname()[1]
 
 
 def udp_socket(port: int = 0) -> socket.socket:

@@ -20,6 +20,7 @@ from ..airport import Airport, PatternRules, Runway, load_airport
 from ..autonomy.approach import GoAroundRules
 from ..autonomy.loop import CompanionLoop, State
 from ..autonomy.pilot import Landing, PlannerPilot
+from ..latency import percentile_ms
 from ..link.mavlink import validate_url
 from ..link.vehicle import LinkConfig, MavlinkVehicle
 from ..sorts import PlannerParams, PlanningContext, make_planner
@@ -247,12 +248,12 @@ def flight_summary(loop: CompanionLoop, link: MavlinkVehicle, latencies: list[fl
         # the guard between decisions: event-triggered decisions, escape manoeuvres
         "replans": loop.pilot.replans if loop.pilot else 0, "escapes": loop.pilot.escapes if loop.pilot else 0,
         "states": [list(c) for c in loop.changes],
-        "decision_ms_p50": None if lat is None else round(float(np.percentile(lat, 50)), 2),
-        "decision_ms_p99": None if lat is None else round(float(np.percentile(lat, 99)), 2),
+        "decision_ms_p50": None if lat is None else percentile_ms(lat, 50),
+        "decision_ms_p99": None if lat is None else percentile_ms(lat, 99),
         "decision_ms_max": None if lat is None else round(float(lat.max()), 2),
         # over the link: from the vehicle's second arriving to the decision's targets sent
-        "tick_to_targets_ms_p50": None if link_lat is None else round(float(np.percentile(link_lat, 50)), 2),
-        "tick_to_targets_ms_p99": None if link_lat is None else round(float(np.percentile(link_lat, 99)), 2),
+        "tick_to_targets_ms_p50": None if link_lat is None else percentile_ms(link_lat, 50),
+        "tick_to_targets_ms_p99": None if link_lat is None else percentile_ms(link_lat, 99),
         "commands": link.commander.stats.as_dict(),
         "link": dict(link.stats), "traffic": dict(link.traffic.counts),
         "wall_s": round(wall, 2), "cpu_s": round(cpu, 2),

@@ -11,19 +11,13 @@ import time
 from dataclasses import replace
 
 from companion import units
+from companion.link.mavlink import free_udp_port
 from companion.types import AircraftState
 
 from sitl.clock import ClockConfig
 from sitl.scenario import AircraftSpec, Spawn, load_scenario
 from sitl.simulation import Simulation
 from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
-
-
-def _free_udp_port() -> int:
-    import socket
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def bench_scenario(n: int, sim_seconds: float):
@@ -34,7 +28,7 @@ def bench_scenario(n: int, sim_seconds: float):
         spawn = Spawn(None, b, units.nm_to_m(5), base.airport.field_elevation + units.ft_to_m(2000 + 150 * k),
                       (b + math.pi) % (2 * math.pi), units.kt_to_mps(90))
         if k == 0:
-            specs.append(AircraftSpec("OWN", "mavlink", spawn, f"udpout:127.0.0.1:{_free_udp_port()}"))
+            specs.append(AircraftSpec("OWN", "mavlink", spawn, f"udpout:127.0.0.1:{free_udp_port()}"))
         else:
             specs.append(AircraftSpec(f"T{k}", "pattern", spawn))
     return replace(base, name=f"bench-{n}", aircraft=tuple(specs), duration_s=sim_seconds)

@@ -24,6 +24,7 @@ from companion.airport import Airport, PatternRules
 from companion.arrivals import ring_arrival, ring_bearings
 from companion.autonomy.monitor import SeparationMonitor
 from companion.autonomy.pilot import Landing, PlannerPilot
+from companion.latency import percentile_ms
 from companion.geo import wind_vector
 from companion.sorts import PlannerParams, PlanningContext, make_planner
 from companion.sorts.costmap import CostMap
@@ -489,8 +490,8 @@ def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s:
         "nmac": frac("nmac", lambda a: a["nmac"]),
         "los_300m": frac("los_300m", lambda a: a["los_300m"]),
         "reference_error_km": round(float(np.mean(ok)), 4) if ok else None,
-        "decision_ms_p50": round(float(np.percentile(times, 50)), 2) if len(times) else None,
-        "decision_ms_p99": round(float(np.percentile(times, 99)), 2) if len(times) else None,
+        "decision_ms_p50": percentile_ms(times, 50),
+        "decision_ms_p99": percentile_ms(times, 99),
         "decisions": int(len(times)),
         "min_separation_m_median": round(float(np.median(seps)), 1) if seps else None,
         "threshold_height_ft_median": float(np.median(heights)) if heights else None,
