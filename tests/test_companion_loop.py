@@ -301,6 +301,31 @@ def test_after_a_link_loss_in_loiter_resumes_or_stands_by(airport, rules, ctx, p
     assert ("GUIDED" in link.modes_asked) == (policy == "resume")
 
 
+def test_a_second_failsafe_before_guided_is_back_still_resumes_after_the_link_loss(airport, rules, ctx):
+    """Seen on the firmware's link cut at 20x: heartbeats back, GUIDED asked
+    for and lost, no positions yet, so a second failsafe (no vehicle time);
+    then everything is back with the vehicle still held in LOITER: the
+    companion resumes as after any link loss, it does not stand by."""
+    loop, link, records = make(airport, rules, ctx, arrival(airport))
+    fly(loop, link, 10)
+    link.alive = False
+    for _ in range(8):
+        link.clock.now += 1.0
+        loop.step(0)
+    assert loop.state is State.FAILSAFE
+    link.mode, link.obey_modes = "LOITER", False     # the watchdog held it; the GUIDED asked for is lost
+    link.alive, link.positions = True, False          # heartbeats again, no positions yet
+    for _ in range(12):
+        link.clock.now += 1.0
+        link.hb_wall = link.clock()
+        loop.step(0)
+    assert loop.state is State.FAILSAFE and "no position or time" in loop.failsafe
+    link.positions, link.obey_modes = True, True
+    fly(loop, link, 5)
+    assert "STANDBY" not in states(records), states(records)
+    assert loop.state is State.FLYING and link.mode == "GUIDED"
+
+
 def test_guided_asked_after_a_long_outage_is_timed_from_the_vehicle_second_it_was_asked_in(airport, rules, ctx):
     """The vehicle flew on (80 s) while the link was down: the request for
     GUIDED is timed from the first second heard again, not from before the

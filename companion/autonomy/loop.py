@@ -26,7 +26,8 @@ a pilot.
   again; when it is back the companion picks up from the vehicle's mode:
   still GUIDED (or AUTO), it carries on; held in LOITER while the link was
   down, it asks for GUIDED again (`after_link_loss = "resume"`) or stands
-  by; in any other mode someone else took over: it stands by.
+  by (a second failsafe before GUIDED is back is the same link loss); in
+  any other mode someone else took over: it stands by.
 
 The loop acts once per vehicle second (the tick) and then heartbeats, so a
 lockstep SITL waits for it; without ticks it still heartbeats at 1 Hz of
@@ -170,6 +171,8 @@ class CompanionLoop:
         self.own_id = own_id
         self.previous = previous                  # a killed companion's flight, decided at engagement
         self._back_in_guided_at: float | None = None  # came back (link, restart) to GUIDED, at this second
+        # GUIDED asked for after a link loss and not seen yet: a failsafe meanwhile is the same loss
+        self._resuming_after_link_loss = False
         self.state = State.CONNECTING
         self.failsafe: str | None = None          # why, while in FAILSAFE
         self.failsafe_kind: str | None = None     # "link" | "ownship" | "clock"
@@ -250,6 +253,7 @@ class CompanionLoop:
         """The companion gives up flying for now. If the vehicle is still in
         GUIDED it would hold the last targets for ever: hand it to LOITER."""
         self._go(State.STANDBY, why)
+        self._resuming_after_link_loss = False
         if self.link.mode == "GUIDED":
             self._ask_mode("LOITER")
             self.say(ML.MAV_SEVERITY_WARNING, "SoRTS: LOITER asked for, standing by")
@@ -280,9 +284,12 @@ class CompanionLoop:
             self._resume_flying(f"{why}, still in GUIDED")
         elif was is State.LANDING and mode == "AUTO":
             self._go(State.LANDING, f"{why}, still landing")
-        elif (was is State.FLYING and kind == "link" and mode in self.config.resume_from
-              and self.config.after_link_loss == "resume"):
+        elif (was is State.FLYING and (kind == "link" or self._resuming_after_link_loss)
+              and mode in self.config.resume_from and self.config.after_link_loss == "resume"):
+            # (a second failsafe before GUIDED came back, the positions not flowing yet, is still the
+            # link's: on the firmware's link cut the GUIDED asked for was lost and it stood by)
             self._ask_mode("GUIDED")
+            self._resuming_after_link_loss = True
             self._resume_flying(f"{why}; the vehicle held in {mode} meanwhile: GUIDED again")
         elif was in (State.FLYING, State.LANDING):
             self._go(State.STANDBY, f"{why}, the vehicle in {mode}: standing by")
@@ -408,6 +415,8 @@ class CompanionLoop:
             self._stand_by(f"the vehicle did not enter {name} (still {mode})")
 
     def _mode_changed(self, old: str | None, new: str | None) -> None:
+        if new == "GUIDED":
+            self._resuming_after_link_loss = False
         ours = self.expect_mode is not None and self.expect_mode[0] == new
         self.emit({"type": "mode", "t": self.t, "from": old, "to": new, "by": "companion" if ours else "vehicle"})
         if ours:
