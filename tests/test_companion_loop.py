@@ -213,6 +213,16 @@ def fly(loop, link, seconds):
         loop.step(0)
 
 
+def wall_seconds(loop, link, seconds, heartbeats=False):
+    """The wall clock runs on and the vehicle's clock does not: nothing
+    arrives, or (`heartbeats`) only heartbeats."""
+    for _ in range(int(seconds)):
+        link.clock.now += 1.0
+        if heartbeats:
+            link.hb_wall = link.clock()
+        loop.step(0)
+
+
 def states(records):
     return [r["to"] for r in records if r["type"] == "state"]
 
@@ -271,9 +281,7 @@ def test_heartbeat_lost_stops_commands_reconnects_and_resumes(airport, rules, ct
     loop, link, records = make(airport, rules, ctx, arrival(airport))
     fly(loop, link, 10)
     link.alive = False
-    for _ in range(12):                        # the wall clock runs on, nothing arrives
-        link.clock.now += 1.0
-        loop.step(0)
+    wall_seconds(loop, link, 12)               # the wall clock runs on, nothing arrives
     assert loop.state is State.FAILSAFE and "heartbeat lost" in loop.failsafe
     assert link.reconnects >= 1 and link.commander.cancels >= 1
     n = len(link.sent)
@@ -291,9 +299,7 @@ def test_after_a_link_loss_in_loiter_resumes_or_stands_by(airport, rules, ctx, p
     loop, link, records = make(airport, rules, ctx, arrival(airport), LoopConfig(after_link_loss=policy))
     fly(loop, link, 10)
     link.alive = False
-    for _ in range(8):
-        link.clock.now += 1.0
-        loop.step(0)
+    wall_seconds(loop, link, 8)
     link.mode = "LOITER"                       # the vehicle's own failsafe held it meanwhile
     link.alive = True
     fly(loop, link, 3)
@@ -309,16 +315,11 @@ def test_a_second_failsafe_before_guided_is_back_still_resumes_after_the_link_lo
     loop, link, records = make(airport, rules, ctx, arrival(airport))
     fly(loop, link, 10)
     link.alive = False
-    for _ in range(8):
-        link.clock.now += 1.0
-        loop.step(0)
+    wall_seconds(loop, link, 8)
     assert loop.state is State.FAILSAFE
     link.mode, link.obey_modes = "LOITER", False     # the watchdog held it; the GUIDED asked for is lost
     link.alive, link.positions = True, False          # heartbeats again, no positions yet
-    for _ in range(12):
-        link.clock.now += 1.0
-        link.hb_wall = link.clock()
-        loop.step(0)
+    wall_seconds(loop, link, 12, heartbeats=True)
     assert loop.state is State.FAILSAFE and "no position or time" in loop.failsafe
     link.positions, link.obey_modes = True, True
     fly(loop, link, 5)
@@ -542,10 +543,7 @@ def test_no_vehicle_time_while_heartbeats_go_on_is_a_failsafe_and_asks_for_strea
     loop, link, records = make(airport, rules, ctx, arrival(airport))
     fly(loop, link, 5)
     requests = link.stream_requests
-    for _ in range(6):                       # heartbeats arrive, positions and SYSTEM_TIME do not
-        link.clock.now += 1.0
-        link.hb_wall = link.clock()
-        loop.step(0)
+    wall_seconds(loop, link, 6, heartbeats=True)    # heartbeats arrive, positions and SYSTEM_TIME do not
     assert loop.state is State.FAILSAFE and "no position or time" in loop.failsafe
     assert link.stream_requests > requests
     fly(loop, link, 2)
@@ -654,9 +652,7 @@ def test_the_watchdogs_loiter_just_after_the_link_comes_back_in_guided_is_not_a_
     loop, link, records = make(airport, rules, ctx, arrival(airport), LoopConfig(after_link_loss="resume"))
     fly(loop, link, 10)
     link.alive = False
-    for _ in range(4):
-        link.clock.now += 1.0
-        loop.step(0)
+    wall_seconds(loop, link, 4)
     assert loop.state is State.FAILSAFE
     link.alive = True
     fly(loop, link, 2)
