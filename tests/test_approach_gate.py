@@ -64,6 +64,14 @@ def test_unstabilised_below_the_gate(airport, approach, case, kwargs, word):
     assert why is not None and word in why, case
 
 
+def test_steep_below_the_gate_within_the_height_allowance_is_not_established(airport, approach):
+    """300 m out at 280 ft: inside the 250-ft allowance above the glide path,
+    but 8 deg to the aim point: the gate sends it round."""
+    rw = airport.runway("26")
+    s = on_final(airport, rw, 300, 280)
+    assert "not established" in unstabilised(rw, s, airport.field_elevation, approach)
+
+
 def test_low_anywhere_off_the_final_is_unstabilised_but_not_above_the_gate_or_over_the_runway(airport, approach):
     rw = airport.runway("26")
     field_side = on_final(airport, rw, 1200, 250, lateral=1400.0, heading_off_deg=90)   # a base turned low

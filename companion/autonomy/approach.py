@@ -36,6 +36,8 @@ SHORT_FINAL_ABOVE_PATH_M = units.ft_to_m(250)   # ... and no higher than this ab
 # flared 42 m up and crashed; at 10 deg it floated 1.15 km. (With 1.0 deg the home autopilot's
 # flights, handed over at 3.5-4.7 deg, went round.)
 SHORT_FINAL_STEEPER = math.radians(1.2)
+# below the stabilised-approach gate, a path by height alone this much steeper is not established
+GATE_STEEPER = math.radians(3.0)
 # a missed approach: over the runway, within this of the centreline and this
 # far below the go-around height, without a handover
 MISSED_LATERAL_M = 500.0
@@ -56,14 +58,18 @@ def short_final(runway: Runway, state: AircraftState, field_elevation: float,
     return bool(height < to_aim * math.tan(approach.glide_slope + SHORT_FINAL_STEEPER))
 
 
-def established(runway: Runway, state: AircraftState, field_elevation: float,
-                approach: ApproachProfile) -> bool:
-    """In the final approach funnel, aligned, and no higher than
-    SHORT_FINAL_ABOVE_PATH_M above the glide path (speed aside)."""
+def established(runway: Runway, state: AircraftState, field_elevation: float, approach: ApproachProfile,
+                steeper: float | None = None) -> bool:
+    """In the final approach funnel, aligned, no higher than
+    SHORT_FINAL_ABOVE_PATH_M above the glide path and, given `steeper`, on a
+    path to the aim point by height no steeper than the glide slope + it
+    (speed aside)."""
     u, _ = runway.to_runway(state.east, state.north)
-    glide_height = (approach.aim_distance - u) * math.tan(approach.glide_slope)
+    to_aim = approach.aim_distance - u
+    height = state.alt - field_elevation
     return bool(runway.in_final_funnel(state.east, state.north, state.heading)
-                and state.alt - field_elevation < glide_height + SHORT_FINAL_ABOVE_PATH_M)
+                and height < to_aim * math.tan(approach.glide_slope) + SHORT_FINAL_ABOVE_PATH_M
+                and (steeper is None or height < to_aim * math.tan(approach.glide_slope + steeper)))
 
 
 def energy_height(state: AircraftState, height: float, approach: ApproachProfile) -> float:
@@ -115,7 +121,7 @@ def unstabilised(runway: Runway, state: AircraftState, field_elevation: float,
     if 0.0 <= u <= runway.length and abs(v) < MISSED_LATERAL_M:
         return None                              # over the runway: the missed approach's case
     ft = units.m_to_ft(height)
-    if not handed_over and not established(runway, state, field_elevation, approach):
+    if not handed_over and not established(runway, state, field_elevation, approach, GATE_STEEPER):
         err = abs(math.remainder(state.heading - runway.heading, 2 * math.pi))
         return (f"not established at {ft:.0f} ft AGL ({-u:.0f} m out, {abs(v):.0f} m off the "
                 f"centreline, {math.degrees(err):.0f} deg off its heading)")
