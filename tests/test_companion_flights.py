@@ -171,7 +171,8 @@ def test_g_link_cut_for_10_s_mid_flight(tmp_path, costmap_file):
         relay.stop()
     r.assert_landed_safely()
     assert stats.dropped_to_companion > 50 and stats.dropped_to_vehicle >= 2
-    assert r.companion["failsafes"] == 1
+    # one cut: its failsafe, and at most a second one while the positions come back after the heartbeats
+    assert 1 <= r.companion["failsafes"] <= 2 and "STANDBY" not in r.states(), r.states()
     assert r.own["mavlink"]["watchdog_trips"] == 1, "the vehicle held in LOITER meanwhile"
     # let go during the cut (and maybe once more, after the companion ended), waited for again once
     assert r.own["mavlink"]["lockstep_released"] >= 1 and r.own["mavlink"]["lockstep_rejoined"] == 1
