@@ -14,7 +14,7 @@ import numpy as np
 from .airport import Airport, PatternRules
 from .arrivals import ring_arrival, ring_bearings
 from .latency import percentile_ms
-from .sorts.costmap import CostMap
+from .sorts import CostMap
 from .sorts import PlannerParams, PlanningContext, make_planner
 from .types import Agent, Scene
 from . import units

@@ -11,7 +11,7 @@ from .airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_
 from .app.config import DEFAULT_COMPANION
 from .cli_util import positive_float, run_main, setup_logging
 from .errors import UsageError
-from .sorts.primitives import DEFAULT_SORTS_PARAMS
+from .sorts import DEFAULT_SORTS_PARAMS, load_planner_params
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -108,11 +108,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _load(args):
-    from .sorts.costmap import CostMap
-    from .sorts import PlannerParams
+    from .sorts import CostMap
     airport = load_airport(args.airport)
     rules = PatternRules.load(args.pattern_rules)
-    params = PlannerParams.load(args.params)
+    params = load_planner_params(args.params)
     costmap = None
     if getattr(args, "costmap", None):
         costmap = CostMap.load(args.costmap, airport, params.costmap)
@@ -122,7 +121,7 @@ def _load(args):
 def cmd_bench(args) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from .bench import bench_report, closed_loop_latency
-    from .sorts.costmap import load_cached
+    from .app.costmap_cache import load_cached
     try:
         counts = [int(x) for x in args.agents.split(",")]
     except ValueError:
@@ -140,7 +139,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_costmap(args) -> int:
-    from .sorts.costmap import CostMap
+    from .sorts import CostMap
     airport, rules, params, _ = _load(args)
     cm = CostMap.build(airport, rules, params.costmap, args.trajair)
     cm.save(args.out)
@@ -153,7 +152,7 @@ def cmd_costmap(args) -> int:
 def cmd_train_social(args) -> int:
     from tqdm import tqdm
 
-    from .sorts.train_social import TrainConfig, split_folders, train_and_save
+    from .social_training.train import TrainConfig, split_folders, train_and_save
     from .trajair import trajair_files
     airport, rules, params, _ = _load(args)
     if args.epochs < 1:
@@ -178,9 +177,9 @@ def cmd_train_social(args) -> int:
 
 
 def cmd_eval_social(args) -> int:
-    from .sorts.features import FeatureLayout
-    from .sorts.social_model import load_weights
-    from .sorts.train_social import evaluate, load_split_samples
+    from .sorts import FeatureLayout
+    from .sorts import load_weights
+    from .social_training.train import evaluate, load_split_samples
     airport, rules, params, _ = _load(args)
     layout = FeatureLayout.for_airport(airport)
     net, _ = load_weights(args.weights, layout, params.primitives, airport)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .units import ft_to_m, nm_to_m
-from .sorts.separation import SeparationVolume
+from .separation import SeparationVolume
 
 
 @dataclass(frozen=True)

@@ -21,9 +21,10 @@ from companion.errors import UsageError
 from companion.cli_util import (aircraft_ids, compass_degrees, fraction, nonnegative_float, nonnegative_int, port_number,
                                 positive_float, positive_int, run_main, seconds_upto, setup_logging)
 from companion.aircraft import ApproachProfile, Performance
-from companion.sorts.costmap import CostMap, load_cached
-from companion.sorts import PlannerParams, make_social
-from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
+from companion.sorts import load_planner_params, CostMap
+from companion.app.costmap_cache import load_cached
+from companion.sorts import make_social
+from companion.sorts import DEFAULT_SORTS_PARAMS
 
 from sitl.experiments.config import DEFAULT_SELFPLAY, SelfPlayConfig
 from sitl.vehicle.aircraft_params import DEFAULT_AIRCRAFT, AircraftParams
@@ -328,7 +329,7 @@ def cmd_selfplay(args) -> int:
         Performance.load(args.aircraft_params, "arduplane")     # the companions' response: there
     airport = load_airport(args.airport)
     rules = PatternRules.load(args.pattern_rules)
-    params = PlannerParams.load(args.params)
+    params = load_planner_params(args.params)
     if args.social:
         params = replace(params, social_model=args.social)
     config = SelfPlayConfig.load(args.config)
@@ -604,7 +605,7 @@ def cmd_relay(args) -> int:
 def cmd_link_sweep(args) -> int:
     from companion.airport import DEFAULT_PATTERN_RULES
     from companion.sorts import DEFAULT_SORTS_PARAMS
-    from companion.sorts.costmap import cached_map
+    from companion.app.costmap_cache import cached_map
     from sitl.experiments.link_sweep import CASES, sweep, table
     from sitl.scenario import load_scenario
     if not 1 <= args.flights <= 1000:
@@ -662,7 +663,7 @@ def cmd_primitive_fidelity(args) -> int:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
     from companion.aircraft import Performance
     airport, aircraft = load_airport(args.airport), AircraftParams.load(args.aircraft_params)
-    params = PlannerParams.load(args.params)
+    params = load_planner_params(args.params)
     performance = Performance.load(args.aircraft_params, args.response)
     ideal = params.primitives
     prims = ideal if args.ideal else ideal.for_aircraft(performance)
@@ -728,7 +729,7 @@ def _fly_primitives(args, airport, aircraft, params, prims, work, binary: Path |
     from sitl.experiments.fidelity import sweep
     with tqdm(total=len(work), desc="primitives", unit="run", disable=None, file=sys.stderr) as bar:
         if binary is not None:
-            from sitl.arduplane.fidelity import sweep as firmware_sweep
+            from sitl.experiments.firmware_fidelity import sweep as firmware_sweep
             args.out.mkdir(parents=True, exist_ok=True)
             return firmware_sweep(airport, aircraft, prims, params.executor_lead, work, binary,
                                   args.jobs, args.out, bar.update)

@@ -151,12 +151,12 @@ class Simulation:
                                 entry="straight_in" if spec.entry == "straight_in" else "45")
         from companion.autonomy.pilot import Landing, PlannerPilot
         from companion.airport import DEFAULT_PATTERN_RULES
-        from companion.sorts import PlannerParams, PlanningContext, make_planner
-        from companion.sorts.costmap import load_cached
-        from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
+        from companion.sorts import load_planner_params, make_planner, PlanningContext
+        from companion.app.costmap_cache import load_cached
+        from companion.sorts import DEFAULT_SORTS_PARAMS
         if self._planning is None:
             src = sc.aircraft_params.source
-            params = PlannerParams.load().for_aircraft(Performance.load(src), ApproachProfile.load(src))
+            params = load_planner_params().for_aircraft(Performance.load(src), ApproachProfile.load(src))
             # the map built once for these files and kept (seconds at every start otherwise)
             costmap = load_cached(ap, DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS, params.costmap)
             self._planning = (params, PlanningContext(params, ap, PatternRules.load(), costmap))

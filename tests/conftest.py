@@ -7,8 +7,8 @@ import math
 import pytest
 
 from companion.airport import PatternRules, load_airport
-from companion.sorts.costmap import CostMap
-from companion.sorts import PlannerParams, PlanningContext
+from companion.sorts import load_planner_params, CostMap
+from companion.sorts import PlanningContext
 
 
 @pytest.fixture(scope="session")
@@ -23,7 +23,7 @@ def rules():
 
 @pytest.fixture(scope="session")
 def params():
-    return PlannerParams.load()
+    return load_planner_params()
 
 
 @pytest.fixture(scope="session")

@@ -220,8 +220,8 @@ def test_primitive_fidelity_flies_the_primitives_through_the_firmware(tmp_path):
     them all, none left."""
     import json
     from companion import units
-    from companion.sorts import PlannerParams
-    p = PlannerParams.load().primitives
+    from companion.sorts import load_planner_params
+    p = load_planner_params().primitives
     level = p.nearest(units.kt_to_mps(80), 0.0, 0.0)
     steep = p.nearest(units.kt_to_mps(60), 0.0, units.fpm_to_mps(1000))
     res = subprocess.run([sys.executable, "-m", "sitl.cli", "primitive-fidelity", "--autopilot", f"arduplane:{BINARY}",

@@ -216,14 +216,14 @@ def test_g_a_self_play_episode_with_the_companions_aircraft_flown_by_arduplane(t
 
     from companion.aircraft import ApproachProfile, Performance
     from companion.airport import PatternRules
-    from companion.sorts import PlannerParams
-    from companion.sorts.costmap import CostMap
-    from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
+    from companion.sorts import load_planner_params
+    from companion.sorts import CostMap
+    from companion.sorts import DEFAULT_SORTS_PARAMS
     from sitl.arduplane.firmware import find_binary
     from sitl.experiments.config import SelfPlayConfig
     from sitl.experiments.selfplay import Setup, run_episode
     from sitl.vehicle.aircraft_params import AircraftParams
-    params = PlannerParams.load()
+    params = load_planner_params()
     setup = Setup(AIRPORT, PatternRules.load(), params.for_aircraft(Performance.load(), ApproachProfile.load()),
                   SelfPlayConfig.load(), CostMap.load(costmap_file, AIRPORT, params.costmap), "sorts",
                   world="mavlink", aircraft=AircraftParams.load(), companions=1, work_dir=tmp_path,

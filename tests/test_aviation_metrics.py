@@ -67,7 +67,7 @@ def test_a_360_is_counted_once_and_a_pattern_is_none():
 
 
 def test_monitor_keeps_each_pairs_closest_approach_and_the_time_inside():
-    from companion.sorts.separation import SeparationVolume
+    from companion.separation import SeparationVolume
     m = SeparationMonitor((SeparationVolume("los", 200.0),))
     m.start({"A": np.array([0.0, 0, 0]), "B": np.array([1000.0, 0, 0]), "C": np.array([0.0, 5000, 0])})
     for t, xb in enumerate([600.0, 150.0, 100.0, 400.0], 1):

@@ -10,7 +10,7 @@ from companion import units
 from companion.arrivals import ring_arrival
 from companion.autonomy.pilot import PlannerPilot
 from companion.config import ConfigError
-from companion.sorts import make_planner
+from companion.sorts import load_planner_params, make_planner
 from companion.types import Agent, AircraftState, GuidedTargets, Scene
 from companion.well_clear import TERMINAL, violation
 from sitl.experiments.config import SelfPlayConfig
@@ -76,12 +76,12 @@ def test_daa_is_flown_every_second_without_the_sorts_guard(ctx, params):
 
 
 def test_a_broken_daa_section_is_named(tmp_path):
-    from companion.sorts import DEFAULT_SORTS_PARAMS, PlannerParams
+    from companion.sorts import DEFAULT_SORTS_PARAMS
     text = open(DEFAULT_SORTS_PARAMS).read().replace("alert_terminal_s = 45", "alert_terminal_s = -4")
     f = tmp_path / "sorts.toml"
     f.write_text(text)
     with pytest.raises(ConfigError, match="alert_terminal_s"):
-        PlannerParams.load(f)
+        load_planner_params(f)
 
 
 # -- pattern pilot + ArduPlane's ADS-B avoidance ---------------------------------------------

@@ -4,7 +4,7 @@ import re
 import pytest
 
 from companion.config import ConfigError, params_path
-from companion.sorts import PlannerParams
+from companion.sorts import load_planner_params
 from sitl.experiments.config import SelfPlayConfig
 
 
@@ -32,13 +32,13 @@ def edited(tmp_path, name, old, new):
 def test_sorts_toml_errors(tmp_path, old, new, message):
     f = edited(tmp_path, "sorts.toml", old, new)
     with pytest.raises(ConfigError, match=re.escape(str(f)) + ": " + message):
-        PlannerParams.load(f)
+        load_planner_params(f)
 
 
 def test_missing_section(tmp_path):
     f = edited(tmp_path, "sorts.toml", r"^\[ablation\]\nlambda = 0.3.*$", "")
     with pytest.raises(ConfigError, match=r"key 'ablation': missing"):
-        PlannerParams.load(f)
+        load_planner_params(f)
 
 
 def test_selfplay_toml_errors(tmp_path):
@@ -52,7 +52,7 @@ def test_selfplay_toml_errors(tmp_path):
 
 def test_a_directory_is_not_a_config(tmp_path):
     with pytest.raises(ConfigError, match="is a directory"):
-        PlannerParams.load(tmp_path)
+        load_planner_params(tmp_path)
 
 
 def test_every_section_of_the_planner_file_reaches_the_planner(tmp_path):
@@ -73,7 +73,7 @@ def test_every_section_of_the_planner_file_reaches_the_planner(tmp_path):
         text = re.sub(old, new, text, count=1, flags=re.M)
     f = tmp_path / "sorts.toml"
     f.write_text(text)
-    p = PlannerParams.load(f)
+    p = load_planner_params(f)
     assert p.mcts.background_check is False
     assert p.guard.enabled is False and p.guard.horizon_s == 35
     assert p.landing_gap_s == 45 and p.stabilised_floor is True
@@ -84,5 +84,5 @@ def test_every_section_of_the_planner_file_reaches_the_planner(tmp_path):
 
 
 def test_shipped_files_load():
-    assert PlannerParams.load().primitives.size == 252
+    assert load_planner_params().primitives.size == 252
     assert SelfPlayConfig.load().spawn_radius == 10000

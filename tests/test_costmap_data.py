@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from companion.arrivals import ring_arrival
-from companion.sorts.costmap import CostMap, CostMapError
+from companion.sorts import CostMap, CostMapError
 from companion.trajair import TrajAirError, from_local_track, read_trajair_file
 
 
@@ -125,10 +125,10 @@ def test_recorded_trajair_track_as_a_reference(airport, rules, tmp_path):
 def test_the_cached_map_is_built_once_per_set_of_files(costmap, airport, params, tmp_path, monkeypatch):
     from companion.airport import DEFAULT_PATTERN_RULES
     from companion.config import params_path
+    from companion.app import costmap_cache as cm
     from companion.sorts import DEFAULT_SORTS_PARAMS
-    from companion.sorts import costmap as cm
     builds = []
-    monkeypatch.setattr(cm.CostMap, "build", staticmethod(lambda *a, **k: builds.append(a) or costmap))
+    monkeypatch.setattr(CostMap, "build", staticmethod(lambda *a, **k: builds.append(a) or costmap))
     airport_file = params_path("airports", "kbtp.toml")
     first = cm.cached_map(airport_file, DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS, tmp_path)
     again = cm.cached_map(airport_file, DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS, tmp_path)
@@ -147,10 +147,12 @@ def test_the_cache_key_covers_every_module_the_build_imports():
     imports at module level (the paths are flown with the route follower and
     the turn model)."""
     import ast
+    import inspect
     from pathlib import Path
 
-    from companion.sorts import costmap as cm
-    root = Path(cm.__file__).parent.parent          # companion/
+    from companion.app import costmap_cache as cm
+    built_in = Path(inspect.getfile(CostMap))       # companion/sorts/costmap.py
+    root = built_in.parent.parent                   # companion/
 
     def imports(path: Path) -> set[Path]:
         out = set()
@@ -167,7 +169,7 @@ def test_the_cache_key_covers_every_module_the_build_imports():
                             out.add(f.resolve())
         return out
 
-    seen, todo = set(), [Path(cm.__file__).resolve()]
+    seen, todo = set(), [built_in.resolve()]
     while todo:
         f = todo.pop()
         if f in seen:

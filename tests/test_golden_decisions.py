@@ -23,9 +23,9 @@ import pytest
 from companion.aircraft import DEFAULT_RESPONSE, ApproachProfile, Performance
 from companion.airport import PatternRules, load_airport
 from companion.autonomy.records import scene_from_record, state_from_record
-from companion.sorts import PlannerParams, PlanningContext
-from companion.sorts.costmap import CostMap
-from companion.sorts.planner import make_planner
+from companion.sorts import load_planner_params, PlanningContext
+from companion.sorts import CostMap
+from companion.sorts import make_planner
 
 GOLDEN = Path(__file__).parent / "data" / "decisions"
 OWN = "OWN"
@@ -34,7 +34,7 @@ OWN = "OWN"
 def plan(golden: dict, costmap: CostMap):
     """The decision a fresh planner makes on the golden scene."""
     airport, rules = load_airport(), PatternRules.load()
-    params = PlannerParams.load().for_aircraft(Performance.load(response=DEFAULT_RESPONSE), ApproachProfile.load())
+    params = load_planner_params().for_aircraft(Performance.load(response=DEFAULT_RESPONSE), ApproachProfile.load())
     ctx = PlanningContext(params, airport, rules, costmap)
     scene = scene_from_record(golden["scene"])
     ref = golden["reference"]
@@ -84,7 +84,7 @@ def _write(log_dir: Path, times: list[float]) -> None:
         if Path(header[name]).name not in ("kbtp.toml", "pattern.toml", "sorts.toml", "c172p.toml"):
             raise SystemExit(f"the flight flew with {header[name]}: golden decisions use the shipped files")
     rules = PatternRules.load()
-    costmap = CostMap.build(load_airport(), rules, PlannerParams.load().costmap)
+    costmap = CostMap.build(load_airport(), rules, load_planner_params().costmap)
     reference, new_pattern = None, False
     GOLDEN.mkdir(parents=True, exist_ok=True)
     for rec in records:

@@ -9,7 +9,7 @@ import pytest
 from companion import units
 from companion.autonomy.guard import SeparationGuard
 from companion.autonomy.pilot import PlannerPilot
-from companion.sorts import GuardParams, make_planner
+from companion.sorts import load_planner_params, make_planner, GuardParams
 from companion.types import Agent, AircraftState, Scene
 
 EAST, WEST, NORTH = math.pi / 2, 3 * math.pi / 2, 0.0
@@ -98,17 +98,17 @@ def test_the_escape_keeps_more_separation_than_flying_on(guard, params, airport)
 
 def test_the_guard_reads_its_rules_and_refuses_bad_ones(tmp_path):
     from companion.config import ConfigError
-    from companion.sorts import DEFAULT_SORTS_PARAMS, PlannerParams
+    from companion.sorts import DEFAULT_SORTS_PARAMS
     text = DEFAULT_SORTS_PARAMS.read_text()
-    p = PlannerParams.load()
+    p = load_planner_params()
     assert p.guard.enabled and p.guard.horizon_s == 40 and p.guard.act_within_s == 25
     bad = tmp_path / "sorts.toml"
     bad.write_text(text.replace("act_within_s = 25", "act_within_s = 90"))
     with pytest.raises(ConfigError, match="act_within_s"):
-        PlannerParams.load(bad)
+        load_planner_params(bad)
     bad.write_text(text.replace("horizon_s = 40", "horizon_s = 40\nhorizn = 3"))
     with pytest.raises(ConfigError, match="horizn"):
-        PlannerParams.load(bad)
+        load_planner_params(bad)
 
 
 # -- in the pilot ------------------------------------------------------------------------

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from companion import units
-from companion.sorts.primitives import PrimitiveExecutor
+from companion.sorts import PrimitiveExecutor
 from companion.types import AircraftState
 from sitl.vehicle.kinematic import KinematicAircraft
 

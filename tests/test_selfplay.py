@@ -212,7 +212,7 @@ def test_a_mavlink_world_episode_lands_the_companions_aircraft_and_it_sees_the_l
     wall-clock budget, so a loaded machine may fly it otherwise; LANDED must
     hold whichever it is."""
     from companion.aircraft import ApproachProfile, Performance
-    from companion.sorts.primitives import DEFAULT_SORTS_PARAMS
+    from companion.sorts import DEFAULT_SORTS_PARAMS
     from sitl.vehicle.aircraft_params import AircraftParams
     costmap_file = tmp_path / "costmap.npz"
     costmap.save(costmap_file)

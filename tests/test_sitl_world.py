@@ -115,9 +115,9 @@ def test_selfplay_in_the_jsbsim_world_lands_every_agent(tmp_path):
 def test_sorts_traffic_plans_with_the_cached_cost_map_built_once(tmp_path, monkeypatch, costmap):
     """A scenario's SoRTS traffic loads the cost map kept for the airport's
     files: a second start of the SITL does not build it again."""
-    from companion.sorts import costmap as cm
+    from companion.sorts import CostMap
     builds = []
-    monkeypatch.setattr(cm.CostMap, "build", staticmethod(lambda *a, **k: builds.append(a) or costmap))
+    monkeypatch.setattr(CostMap, "build", staticmethod(lambda *a, **k: builds.append(a) or costmap))
     monkeypatch.chdir(tmp_path)                        # the cache (runs/cache) in the test's folder
     sc = load_scenario()
     sc = replace(sc, aircraft=tuple(replace(a, controller="sorts") for a in sc.aircraft if a.controller != "mavlink"))

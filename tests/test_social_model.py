@@ -10,9 +10,9 @@ import pytest
 
 from companion import units
 from companion.config import params_path
-from companion.sorts.features import FeatureLayout
-from companion.sorts.primitives import PrimitiveSet
-from companion.sorts.social_model import LearnedSocial, SocialModelError, agent_track, load_weights
+from companion.sorts import FeatureLayout
+from companion.sorts import PrimitiveSet
+from companion.sorts import LearnedSocial, SocialModelError, agent_track, load_weights
 from companion.types import Agent, AircraftState, Scene
 
 WEIGHTS = params_path("social", "pattern-v1.pt")

@@ -13,7 +13,7 @@ from ..config import ConfigError, Section, load_toml, params_path, resolve
 from ..link.traffic import TrafficConfig
 from ..airport import load_airport
 from ..link.mavlink import PLANE_MODES
-from ..sorts.planner import PLANNERS
+from ..sorts import PLANNERS
 
 DEFAULT_COMPANION = params_path("companion.toml")
 

@@ -24,7 +24,7 @@ from ..airport import DEFAULT_PATTERN_RULES
 from ..config import ConfigError, params_path
 from ..link.mavlink import free_udp_port
 from ..sorts import DEFAULT_SORTS_PARAMS
-from ..sorts.costmap import cached_map
+from .costmap_cache import cached_map
 from .plot import plot_flight
 from .records import SUMMARY
 

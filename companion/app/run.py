@@ -23,8 +23,8 @@ from ..autonomy.pilot import Landing, PlannerPilot
 from ..latency import percentile_ms
 from ..link.mavlink import validate_url
 from ..link.vehicle import LinkConfig, MavlinkVehicle
-from ..sorts import PlannerParams, PlanningContext, make_planner
-from ..sorts.costmap import CostMap
+from ..sorts import load_planner_params, make_planner, PlannerParams, PlanningContext
+from ..sorts import CostMap
 from ..types import AircraftState
 from .config import CompanionConfig
 from ..config import ConfigError
@@ -51,7 +51,7 @@ class Planning:
                    planner: str, response: str = DEFAULT_RESPONSE) -> "Planning":
         ap = load_airport(airport)
         # what this type can fly, how it responds, its runway time and approach gate
-        pr = PlannerParams.load(params).for_aircraft(Performance.load(aircraft, response),
+        pr = load_planner_params(params).for_aircraft(Performance.load(aircraft, response),
                                                      ApproachProfile.load(aircraft))
         cm = CostMap.load(costmap, ap, pr.costmap) if costmap else None
         ctx = PlanningContext(pr, ap, PatternRules.load(rules), cm)

@@ -17,7 +17,7 @@ from .. import units
 from ..aircraft import ApproachProfile
 from ..airport import Airport, Runway
 from ..link.mavlink import ML
-from ..sorts.separation import time_to_closest_approach
+from ..separation import time_to_closest_approach
 from ..types import Agent, AircraftState, GuidedTargets, MissionItem
 
 # fixes on the extended centreline (m before the threshold, on the glide path) ahead of the landing:

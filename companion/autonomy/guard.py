@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..kinematics import arc_offsets, body_to_local
-from ..sorts import GuardParams, PrimitiveSet, SeparationVolume
+from ..sorts import GuardParams, PrimitiveSet
+from ..separation import SeparationVolume
 from ..types import AircraftState
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..refpath import ReferencePath
 from ..sorts import PlanningContext
-from ..sorts.base import SequencingParams
+from ..sorts import SequencingParams
 from ..types import Agent, Scene
 from ..units import G
 

@@ -1,11 +1,50 @@
 """SoRTS, the planner: a pure library, Scene -> Decision (no sockets, sleeps
-or files at decision time). Its public API is named here."""
-from .base import (Decision, GuardParams, MctsParams, Planner, PlannerParams, PlanningContext, RootSummary,
-                   check_scene, make_social)
+or files at decision time). Its public API is named here, and nothing
+outside this package imports past it (a lint rule keeps it so).
+
+    params, params_file   the frozen parameters, and reading them from TOML
+    base                  the decision, its root summary, the planner protocol
+    context               what planners share: modules, paths, the floor
+    mcts                  SoRTS: the partner, the search's start and its choice
+    search, tree, masks   the search (simulate/expand/backward/select), its nodes, its pruning
+    background            the aircraft outside the playing pair
+    primitives, reference, social, costmap, features   the parts
+    ablation, daa, planner   the baselines and the planners by name
+"""
+from .base import Decision, Planner, RootSummary
+from .context import PlanningContext, check_scene, make_social
+from .costmap import CostMap, CostMapError, CostMapParams
+from .features import (EXIT_SECTORS, FeatureLayout, air_heading, ego_to_local, future_to_ego, goal_index,
+                       primitive_errors)
+from .features import encode as encode_features
+from .params import DaaParams, GuardParams, MctsParams, PlannerParams, SequencingParams
+from .params_file import load_planner_params
 from .planner import PLANNERS, make_planner
 from .primitives import DEFAULT_SORTS_PARAMS, PrimitiveExecutor, PrimitiveSet
-from .separation import SeparationVolume
+from .social import ConstantVelocityParams, ConstantVelocitySocial, SocialModelError, SocialModule
 
-__all__ = ["DEFAULT_SORTS_PARAMS", "Decision", "GuardParams", "MctsParams", "PLANNERS", "Planner", "PlannerParams",
-           "PlanningContext", "PrimitiveExecutor", "PrimitiveSet", "RootSummary", "SeparationVolume",
-           "check_scene", "make_planner", "make_social"]
+# the learned social module needs torch: imported when first asked for, so that
+# a planner flying the constant-velocity module (or a --help) never loads it
+_WITH_TORCH = {"LearnedSocial", "SocialNet", "agent_track", "load_weights", "save_weights"}
+
+
+def __getattr__(name: str):
+    if name in _WITH_TORCH:
+        from . import social_model
+        return getattr(social_model, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = [
+    # planning
+    "DEFAULT_SORTS_PARAMS", "Decision", "PLANNERS", "Planner", "PlanningContext", "RootSummary", "check_scene",
+    "make_planner", "make_social",
+    # parameters
+    "DaaParams", "GuardParams", "MctsParams", "PlannerParams", "SequencingParams", "load_planner_params",
+    # the parts
+    "CostMap", "CostMapError", "CostMapParams", "PrimitiveExecutor", "PrimitiveSet",
+    # the social module, its features (for training it: companion.social_training)
+    "ConstantVelocityParams", "ConstantVelocitySocial", "EXIT_SECTORS", "FeatureLayout", "LearnedSocial",
+    "SocialModelError", "SocialModule", "SocialNet", "agent_track", "air_heading", "ego_to_local",
+    "encode_features", "future_to_ego", "goal_index", "load_weights", "primitive_errors", "save_weights",
+]

@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..types import Scene
-from .base import Decision, PlanningContext, RootSummary, check_scene, timer
+from .base import Decision, RootSummary, timer
+from .context import PlanningContext, check_scene
 
 
 class AblationPlanner:

@@ -14,10 +14,8 @@ a runway other than aligned to land on it.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
-import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable
@@ -25,7 +23,7 @@ from typing import Iterable
 import numpy as np
 
 from .. import units
-from ..airport import Airport, PatternRules, load_airport
+from ..airport import Airport, PatternRules
 from ..config import Section
 from ..errors import CompanionError
 from ..trajair import read_trajair_file, to_local_track, trajair_files
@@ -268,34 +266,3 @@ def _runway_classes(airport: Airport, wind: np.ndarray) -> list[int]:
         return [airport.runways.index(frame_rwy)]
     return [i for i, r in enumerate(airport.runways)
             if abs(np.angle(np.exp(1j * (r.heading - frame_rwy.heading)))) > math.pi / 2]
-
-
-CACHE = Path("runs") / "cache"      # where built maps are kept
-# files whose code decides what the map holds (the build and every module it flies the paths
-# with): a cached map is rebuilt when any of them changes
-_BUILT_BY = (Path(__file__),) + tuple(Path(__file__).parent.parent / f for f in (
-    "airport.py", "route.py", "kinematics.py", "refpath.py", "geo.py", "units.py", "types.py", "config.py",
-    "trajair.py", "errors.py"))
-
-
-def cached_map(airport_file: str | Path, rules_file: str | Path, params_file: str | Path,
-               cache: str | Path = CACHE) -> Path:
-    """The cost map for these files, built once (seconds: ~1700 reference
-    paths) and kept under `cache`, keyed by the files and the code that
-    builds it. Safe with several processes building at once."""
-    from .base import PlannerParams          # base imports this module
-    key = hashlib.sha1(b"".join(Path(p).read_bytes() for p in (airport_file, rules_file, params_file, *_BUILT_BY)))
-    path = Path(cache) / f"costmap-{key.hexdigest()[:12]}.npz"
-    if not path.is_file():
-        airport = load_airport(airport_file)
-        built = CostMap.build(airport, PatternRules.load(rules_file), PlannerParams.load(params_file).costmap)
-        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp")
-        built.save(tmp)
-        os.replace(tmp, path)            # whole or absent, whoever wins
-    return path
-
-
-def load_cached(airport: Airport, rules_file: str | Path, params_file: str | Path,
-                params: CostMapParams) -> CostMap:
-    """The map `cached_map` keeps for the airport's file and these files, loaded."""
-    return CostMap.load(cached_map(airport.source, rules_file, params_file), airport, params)

@@ -27,7 +27,8 @@ import numpy as np
 
 from ..types import Scene
 from ..well_clear import EN_ROUTE, TERMINAL, in_terminal_area, violation
-from .base import Decision, PlanningContext, RootSummary, check_scene, timer
+from .base import Decision, RootSummary, timer
+from .context import PlanningContext, check_scene
 
 
 class DaaPlanner:

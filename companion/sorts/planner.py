@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from ..config import ConfigError
 from .ablation import AblationPlanner
-from .base import Planner, PlanningContext
+from .base import Planner
+from .context import PlanningContext
 from .daa import DaaPlanner
 from .mcts import SortsPlanner
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from companion import units
 from companion.config import load_toml, params_path
-from companion.sorts.separation import SeparationVolume
+from companion.separation import SeparationVolume
 from companion.well_clear import TERMINAL
 
 DEFAULT_SELFPLAY = params_path("selfplay.toml")

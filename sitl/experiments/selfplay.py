@@ -27,7 +27,7 @@ from companion.autonomy.pilot import Landing, PlannerPilot
 from companion.latency import percentile_ms
 from companion.geo import wind_vector
 from companion.sorts import PlannerParams, PlanningContext, make_planner
-from companion.sorts.costmap import CostMap
+from companion.sorts import CostMap
 
 from sitl.vehicle.aircraft_params import AircraftParams
 from sitl.experiments.backends import map_jobs

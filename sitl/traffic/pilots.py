@@ -31,7 +31,7 @@ from companion import units
 from companion.airport import Airport, PatternRules, Runway
 from companion.config import load_toml, params_path
 from companion.route import RouteFollower
-from companion.sorts.separation import time_to_closest_approach
+from companion.separation import time_to_closest_approach
 from companion.types import AircraftState, GuidedTargets
 
 DEFAULT_PILOTS = params_path("pilots.toml")

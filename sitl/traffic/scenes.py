@@ -19,7 +19,7 @@ from companion.airport import Airport, PatternRules
 from companion.arrivals import ring_arrival
 from companion.autonomy.monitor import SeparationMonitor
 from companion.geo import wind_vector
-from companion.sorts.separation import SeparationVolume
+from companion.separation import SeparationVolume
 from companion.types import AircraftState
 
 from sitl.traffic.controllers import RolloutController

@@ -1,7 +1,7 @@
 """Training samples for the social model from TrajAir scenes (real or ours).
 
 Every `stride_s` seconds, every airborne aircraft with 20 s of past and at
-least 20 s of future becomes a sample: its features (features.encode, with
+least 20 s of future becomes a sample: its features (companion.sorts.encode_features, with
 all other aircraft present at that second as neighbours), its goal, and the
 label (the primitive that best matches its next 20 s). Goals are read from
 how the track ends: low over a runway's threshold area, lined up: that
@@ -17,9 +17,8 @@ import numpy as np
 
 from ..airport import Airport
 from ..trajair import Scene, TrajAirError, to_local_track
-from .features import (EXIT_SECTORS, FeatureLayout, encode, future_to_ego, goal_index,
-                       primitive_errors)
-from .primitives import PrimitiveSet
+from ..sorts import (EXIT_SECTORS, FeatureLayout, PrimitiveSet, encode_features, future_to_ego, goal_index,
+                     primitive_errors)
 
 HISTORY = 20
 FUTURE = 20
@@ -103,7 +102,7 @@ def scene_samples(scene: Scene, scene_no: int, airport: Airport, layout: Feature
                 continue           # not 20 s each side, or on the runway
             errors = primitive_errors(primitives, tracks[row], pos[k, t + 1:t + FUTURE + 1], wind)
             label = int(np.argmin(errors))
-            ego, nbr, mask = encode(layout, airport, tracks, goals[present], wind, [row])
+            ego, nbr, mask = encode_features(layout, airport, tracks, goals[present], wind, [row])
             fut = np.full((60, 3), np.nan)
             n = min(60, T - 1 - t)
             fut[:n] = pos[k, t + 1:t + 1 + n]

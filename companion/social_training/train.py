@@ -18,11 +18,9 @@ from ..airport import Airport
 from ..kinematics import arc_offsets, body_to_local
 from ..trajair import TrajAirError, load_scenes
 from ..types import Agent, AircraftState, Scene
-from .features import FeatureLayout, air_heading, ego_to_local
-from .primitives import PrimitiveSet
-from .social import ConstantVelocityParams, ConstantVelocitySocial
-from .social_data import Samples, build_samples
-from .social_model import SocialNet, save_weights
+from ..sorts import (ConstantVelocityParams, ConstantVelocitySocial, FeatureLayout, PrimitiveSet, SocialNet,
+                     air_heading, ego_to_local, save_weights)
+from .data import Samples, build_samples
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,49 @@
+"""One decision's search state, passed explicitly to every step of the
+search (as mctx passes its tree): nothing of it is kept on the planner."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..airport import Runway
+from ..refpath import ReferencePath
+from ..separation import excursion, violates
+from ..types import Agent, AircraftState, Scene
+from .background import Background
+from .context import PlanningContext
+from .params import MctsParams
+
+
+@dataclass
+class Search:
+    """One decision's state, passed to every step of the search: the scene,
+    the playing pair (the ego and its partner), their runways and reference
+    paths, and the aircraft in the background."""
+    ctx: PlanningContext
+    scene: Scene
+    partner: Agent | None
+    runways: tuple[Runway, Runway | None]
+    paths: tuple[ReferencePath, ReferencePath | None]
+    background: Background
+    partner_strip: bool            # the partner lands on the ego's strip (either direction)
+    runway_index: int              # the ego's runway: the cost map's wind class
+    _reach_of: tuple = field(default=(None, None), repr=False)   # (rollout, its excursion): once per node
+
+    @property
+    def params(self) -> MctsParams:
+        return self.ctx.params.mcts
+
+    @property
+    def horizontal_only(self) -> bool:
+        return math.isinf(self.ctx.params.separation.vertical)
+
+    def rollout(self, s: AircraftState):
+        return self.ctx.primitives.rollout_state(s, self.scene.wind_en)
+
+    def clear_of(self, pos: np.ndarray, others: np.ndarray) -> np.ndarray:
+        """(A,) the primitive tracks that keep separation from all of `others`."""
+        if pos is not self._reach_of[0]:
+            self._reach_of = (pos, excursion(pos)[:, None])
+        return ~violates(pos[:, None], others[None], self.ctx.params.separation, self._reach_of[1]).any(axis=1)
