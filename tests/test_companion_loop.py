@@ -13,7 +13,7 @@ import pytest
 from companion import units
 from companion.aircraft import ApproachProfile
 from companion.autonomy.approach import FINAL_FIXES_M, HANDOVER_LEAD_M, LANDING_ITEM, landing_mission
-from companion.autonomy.loop import CompanionLoop, LoopConfig, State
+from companion.app.loop import CompanionLoop, LoopConfig, State
 from companion.autonomy.pilot import Landing, PlannerPilot
 from companion.link.commander import AutopilotLimits
 from companion.link.mavlink import ML
@@ -600,7 +600,7 @@ def restarted(airport, rules, ctx, previous, mode, config=LoopConfig(), start=No
 ])
 def test_a_restarted_companion_picks_up_the_killed_ones_flight_or_stands_by(airport, rules, ctx, mode, policy,
                                                                              expect, asks):
-    from companion.autonomy.loop import PreviousFlight
+    from companion.app.loop import PreviousFlight
     previous = PreviousFlight("runs/companion/x", "FLYING", "08", 80.0)     # 08: not what the calm picks
     loop, link, records = restarted(airport, rules, ctx, previous, mode, LoopConfig(after_restart=policy))
     fly(loop, link, 6)
@@ -617,7 +617,7 @@ def test_a_restarted_companion_picks_up_the_killed_ones_flight_or_stands_by(airp
 def test_a_restart_on_another_flight_of_the_vehicle_is_an_ordinary_start(airport, rules, ctx):
     """The vehicle's clock is behind the killed flight's last second (it
     rebooted, or it is another vehicle on the same link): engage as usual."""
-    from companion.autonomy.loop import PreviousFlight
+    from companion.app.loop import PreviousFlight
     loop, link, records = restarted(airport, rules, ctx, PreviousFlight("x", "FLYING", "08", 900.0), "LOITER")
     fly(loop, link, 6)
     assert loop.state is State.WAITING and link.modes_asked == []
@@ -625,7 +625,7 @@ def test_a_restart_on_another_flight_of_the_vehicle_is_an_ordinary_start(airport
 
 
 def test_a_restart_during_the_auto_landing_watches_the_final_without_a_new_mission(airport, rules, ctx):
-    from companion.autonomy.loop import PreviousFlight
+    from companion.app.loop import PreviousFlight
     start = on_final(airport, "26", distance=1500.0)
     start = AircraftState(300.0, start.east, start.north, start.alt, start.heading, start.airspeed)
     loop, link, records = restarted(airport, rules, ctx, PreviousFlight("x", "LANDING", "26", 290.0), "AUTO",
@@ -666,7 +666,7 @@ def test_the_watchdogs_loiter_just_after_a_restart_in_guided_is_not_a_pilots(air
     """Restarted while the vehicle was still in GUIDED, its companion-loss
     watchdog (tripped by the killed process's silence) switches to LOITER a
     second later: GUIDED again, not STANDBY. Later, a LOITER is a pilot's."""
-    from companion.autonomy.loop import PreviousFlight
+    from companion.app.loop import PreviousFlight
     loop, link, records = restarted(airport, rules, ctx, PreviousFlight("x", "FLYING", "26", 90.0), "GUIDED")
     fly(loop, link, 5)
     assert loop.state is State.FLYING and link.modes_asked == []

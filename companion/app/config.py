@@ -8,7 +8,7 @@ from pathlib import Path
 from .. import units
 from ..aircraft import DEFAULT_RESPONSE, Performance
 from ..autonomy.approach import GoAroundRules
-from ..autonomy.loop import LoopConfig
+from .loop import LoopConfig
 from ..config import ConfigError, Section, load_toml, params_path, resolve
 from ..link.traffic import TrafficConfig
 from ..airport import load_airport

@@ -16,7 +16,7 @@ import logging
 import time
 from pathlib import Path
 
-from ..autonomy.loop import PreviousFlight
+from .loop import PreviousFlight
 from .records import DECISIONS, SUMMARY, RecordsError, read_records
 
 log = logging.getLogger(__name__)

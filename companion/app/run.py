@@ -18,7 +18,7 @@ import numpy as np
 from ..aircraft import DEFAULT_RESPONSE, ApproachProfile, Performance
 from ..airport import Airport, PatternRules, Runway, load_airport
 from ..autonomy.approach import GoAroundRules
-from ..autonomy.loop import CompanionLoop, State
+from .loop import CompanionLoop, State
 from ..autonomy.pilot import Landing, PlannerPilot
 from ..latency import percentile_ms
 from ..link.mavlink import validate_url
