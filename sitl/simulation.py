@@ -149,7 +149,8 @@ class Simulation:
             style = style.with_base_extension(sc.aircraft_params.approach.base_extension)
             return PatternPilot(spec.id, ap, style, cfg, state, self.runway_of(spec),
                                 entry="straight_in" if spec.entry == "straight_in" else "45")
-        from companion.autonomy.pilot import Landing, PlannerPilot
+        from companion.autonomy.flight import planner_flight
+        from companion.autonomy.pilot import Landing
         from companion.airport import DEFAULT_PATTERN_RULES
         from companion.sorts import load_planner_params, make_planner, PlanningContext
         from companion.app.costmap_cache import load_cached
@@ -162,10 +163,9 @@ class Simulation:
             self._planning = (params, PlanningContext(params, ap, PatternRules.load(), costmap))
         params, ctx = self._planning
         # the type's pattern (the downwind extended), also after a go-around
-        ctx.set_rules(spec.id, replace(ctx.rules, base_extension=sc.aircraft_params.approach.base_extension))
-        ctx.set_reference_path(spec.id, ap.pattern_path(self.runway_of(spec), state, ctx.rules_of(spec.id)))
-        return PlannerPilot(spec.id, make_planner("sorts", ctx), params.primitives, params.executor_lead,
-                            landing=Landing(ap, self.runway_of(spec), sc.aircraft_params.approach))
+        return planner_flight(ctx, spec.id, make_planner("sorts", ctx), self.runway_of(spec), state,
+                              rules=replace(ctx.rules, base_extension=sc.aircraft_params.approach.base_extension),
+                              landing=Landing(ap, self.runway_of(spec), sc.aircraft_params.approach))
 
     # -- running ------------------------------------------------------------------------
     def endpoints(self) -> list[tuple[str, str, int]]:

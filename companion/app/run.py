@@ -18,6 +18,7 @@ import numpy as np
 from ..aircraft import DEFAULT_RESPONSE, ApproachProfile, Performance
 from ..airport import Airport, PatternRules, Runway, load_airport
 from ..autonomy.approach import GoAroundRules
+from ..autonomy.flight import planner_flight
 from .loop import CompanionLoop, State
 from ..autonomy.pilot import Landing, PlannerPilot
 from ..latency import percentile_ms
@@ -64,13 +65,12 @@ class Planning:
 
     def start_flight(self, deadline_s: float, go_around: GoAroundRules = GoAroundRules()):
         # the pattern this type flies (its downwind extended as the aircraft file says), also after a go-around
-        self.ctx.set_rules(OWN_ID, replace(self.rules, base_extension=self.approach.base_extension))
+        rules = replace(self.rules, base_extension=self.approach.base_extension)
 
         def start(runway: Runway, state: AircraftState) -> PlannerPilot:
-            self.ctx.set_reference_path(OWN_ID, self.airport.pattern_path(runway, state, self.ctx.rules_of(OWN_ID)))
-            return PlannerPilot(OWN_ID, self.planner, self.params.primitives, self.params.executor_lead,
-                                1.0, Landing(self.airport, runway, self.approach, go_around), deadline_s=deadline_s,
-                                planner_errors_fatal=False)
+            return planner_flight(self.ctx, OWN_ID, self.planner, runway, state, rules=rules,
+                                  landing=Landing(self.airport, runway, self.approach, go_around),
+                                  deadline_s=deadline_s, planner_errors_fatal=False)
         return start
 
 

@@ -22,6 +22,7 @@ from companion import right_of_way, units
 from companion.aircraft import response_for
 from companion.airport import Airport, PatternRules
 from companion.arrivals import ring_arrival, ring_bearings
+from companion.autonomy.flight import planner_flight
 from companion.autonomy.monitor import SeparationMonitor
 from companion.autonomy.pilot import Landing, PlannerPilot
 from companion.latency import percentile_ms
@@ -153,11 +154,9 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                 controllers[ident] = AvoidingPilot(controllers[ident], setup.avoidance or AvoidanceParams())
         else:
             ctx = PlanningContext(params, ap, rules, setup.costmap)
-            ctx.set_rules(ident, own_rules)
-            ctx.set_reference_path(ident, paths[ident])
-            landing = Landing(ap, runway, setup.aircraft.approach) if jsbsim else None
-            controllers[ident] = PlannerPilot(ident, make_planner(kind, ctx), params.primitives,
-                                              params.executor_lead, 1.0 if jsbsim else cfg.dt, landing)
+            controllers[ident] = planner_flight(ctx, ident, make_planner(kind, ctx), runway, start, rules=own_rules,
+                                                path=paths[ident], period_s=1.0 if jsbsim else cfg.dt,
+                                                landing=Landing(ap, runway, setup.aircraft.approach) if jsbsim else None)
         if ident in companions and setup.autopilot == "arduplane":
             # the companion first: the firmware boots until its companion is heard
             companions[ident] = _companion(setup, ident, seed, episode).start()
