@@ -189,7 +189,7 @@ class Simulation:
             if v.crash is not None or r.left_at is not None:
                 continue
             # a companion's aircraft is done once its autopilot has disarmed it after the landing
-            if (v.parked if r.spec.controller == "mavlink" else v.landed and getattr(r.controller, "finished", False)):
+            if (v.parked if r.spec.controller == "mavlink" else v.landed and r.controller.finished):
                 continue
             return False
         return True

@@ -16,14 +16,29 @@ from companion.types import Agent, AircraftState, GuidedTargets, Scene
 
 
 class Controller(Protocol):
+    """Who flies an aircraft: a pattern pilot, a planner's pilot, a MAVLink
+    endpoint's companion (sitl.traffic)."""
+    finished: bool                # its flight is over (stopped, taxied clear): the world lets it go
+
     def update(self, t: float, own: AircraftState, view: "WorldView") -> GuidedTargets | None:
         """Targets for the aircraft now (None keeps the previous ones)."""
+
+
+class Vehicle(Protocol):
+    """An aircraft's flight model with its autopilot (sitl.vehicle: kinematic,
+    JSBSim with the guided autopilot, or ArduPlane's firmware on JSBSim)."""
+
+    @property
+    def state(self) -> AircraftState: ...
+
+    def set_targets(self, targets: GuidedTargets | None) -> None: ...
+    def step(self, dt: float, wind_en=(0.0, 0.0)): ...
 
 
 @dataclass
 class WorldAircraft:
     id: str
-    fdm: object                   # KinematicAircraft or a JSBSim aircraft: .state, .set_targets, .step
+    fdm: Vehicle
     controller: Controller
     goal: str                     # runway ident it lands on
     active: bool = True
@@ -66,7 +81,7 @@ class World:
         self.aircraft: dict[str, WorldAircraft] = {}
         self._next_history = HISTORY_PERIOD_S
 
-    def add(self, ident: str, fdm, controller: Controller, goal: str) -> WorldAircraft:
+    def add(self, ident: str, fdm: Vehicle, controller: Controller, goal: str) -> WorldAircraft:
         if ident in self.aircraft:
             raise ValueError(f"aircraft {ident!r} already in the world")
         ac = WorldAircraft(ident, fdm, controller, goal)
@@ -96,5 +111,5 @@ class World:
                 ac.history.add(self.time, ac.state.position)
             self._next_history += HISTORY_PERIOD_S
         for ac in self.active():       # a controller may declare its flight over
-            if getattr(ac.controller, "finished", False):
+            if ac.controller.finished:
                 ac.active = False

@@ -309,6 +309,7 @@ def test_a_planner_low_without_a_handover_goes_around(ctx, start_u, lateral, why
 
 class _Straight:
     """Flies one heading and altitude (an intruder that does not manoeuvre)."""
+    finished = False
 
     def __init__(self, targets):
         self.targets = targets

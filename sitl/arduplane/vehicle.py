@@ -29,7 +29,7 @@ from pathlib import Path
 
 from companion.airport import Airport
 from companion.types import AircraftState, GuidedTargets
-from companion.units import G, wrap_2pi
+from companion.units import G
 
 from sitl.arduplane.firmware import ArduPlaneError, FirmwareProcess, Launch, free_instance, scratch_folder
 from sitl.arduplane.gate import ClockGate
@@ -42,6 +42,7 @@ from sitl.vehicle.aircraft_params import AircraftParams, ArduPlaneSettings
 from sitl.vehicle.autopilot import rollout_brake
 from sitl.vehicle.ground_contact import Crash, GroundMonitor
 from sitl.vehicle.jsbsim_fdm import Controls, FdmSample, JSBSimFDM, Turbulence
+from sitl.vehicle.sampled import SampledState
 
 import numpy as np
 
@@ -75,7 +76,7 @@ class FirmwareView:
         return self
 
 
-class ArduPlaneVehicle:
+class ArduPlaneVehicle(SampledState):
     kind = "arduplane"
 
     def __init__(self, ident: str, params: AircraftParams, airport: Airport, seed: int,
@@ -272,18 +273,7 @@ class ArduPlaneVehicle:
         self.physics.send(message)
 
     # -- the world's interface ---------------------------------------------------------------
-    @property
-    def sample(self) -> FdmSample:
-        return self._sample
-
-    @property
-    def state(self) -> AircraftState:
-        if self._state is None:
-            s = self._sample
-            e, n, alt = self.airport.frame.to_local(s.lat, s.lon, s.alt)
-            self._state = AircraftState(s.t, float(e), float(n), float(alt), float(wrap_2pi(s.yaw)),
-                                        max(s.tas, 0.0), s.climb, s.yaw_rate)
-        return self._state
+    # sample, state: SampledState
 
     def set_targets(self, targets: GuidedTargets | None) -> None:
         """The firmware takes its targets from the companion over MAVLink only."""

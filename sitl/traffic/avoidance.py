@@ -175,6 +175,7 @@ def _perpendicular_away(own: AircraftState, other: AircraftState, wind_en) -> fl
 class AvoidingPilot:
     """A controller (sitl.world.Controller): the pattern pilot flies, and
     ArduPlane's avoidance takes over while it acts."""
+    finished = False              # it flies until the world lets it go
 
     def __init__(self, pilot, params: AvoidanceParams):
         self.pilot = pilot

@@ -16,6 +16,7 @@ from companion.types import AircraftState, GuidedTargets
 class PlannedFlight:
     """The kinematic world: the pilot's targets, every tick (no handover; the
     experiment ends the flight at the landing gate)."""
+    finished = False              # the experiment ends it
 
     def __init__(self, pilot: PlannerPilot):
         self.pilot = pilot

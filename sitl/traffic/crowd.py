@@ -37,6 +37,7 @@ class CrowdConfig:
 class OrbitController:
     """Holds a circle: the heading of the tangent, turned in by the radial
     error, at the bank the circle needs (plus margin to correct)."""
+    finished = False              # it holds until the run ends
 
     def __init__(self, centre: tuple[float, float], radius: float, airspeed: float, altitude: float,
                  clockwise: bool):

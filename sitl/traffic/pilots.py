@@ -137,6 +137,7 @@ class Traffic:
 
 class PatternPilot:
     """A controller (see sitl.world.Controller) that flies the pattern."""
+    finished = False              # it flies until the world lets it go (a wrapper may end it)
 
     def __init__(self, ident: str, airport: Airport, style: PilotStyle, cfg: PilotConfig,
                  start: AircraftState, runway: Runway, intent: str = "arrival",

@@ -8,18 +8,19 @@ from dataclasses import replace
 
 from companion.airport import Airport
 from companion.types import AircraftState, GuidedTargets
-from companion.units import FT_M, tas_to_eas, wrap_2pi
+from companion.units import FT_M, tas_to_eas
 
 from sitl.vehicle.aircraft_params import AircraftParams
 from sitl.vehicle.autopilot import GuidedAutopilot
 from sitl.vehicle.ground_contact import Crash, GroundMonitor
 from sitl.vehicle.jsbsim_fdm import FdmSample, JSBSimFDM, Turbulence
+from sitl.vehicle.sampled import SampledState
 
 log = logging.getLogger(__name__)
 NEAR_GROUND_M = 15.0          # below this the ground monitor checks every FDM step
 
 
-class JSBSimVehicle:
+class JSBSimVehicle(SampledState):
     kind = "jsbsim"
 
     def __init__(self, ident: str, params: AircraftParams, airport: Airport, seed: int,
@@ -60,19 +61,7 @@ class JSBSimVehicle:
         self._sample, self._state = s, None
 
     # -- world interface -----------------------------------------------------------
-    @property
-    def sample(self) -> FdmSample:
-        return self._sample
-
-    @property
-    def state(self) -> AircraftState:
-        """The exact local-frame state (the FDM's heading and true airspeed)."""
-        if self._state is None:
-            s = self._sample
-            e, n, alt = self.airport.frame.to_local(s.lat, s.lon, s.alt)
-            self._state = AircraftState(s.t, float(e), float(n), float(alt), float(wrap_2pi(s.yaw)),
-                                        max(s.tas, 0.0), s.climb, s.yaw_rate)
-        return self._state
+    # sample, state: SampledState
 
     def set_targets(self, targets: GuidedTargets | None) -> None:
         """Targets from an in-process controller; the airspeed is true, the
