@@ -39,6 +39,7 @@ from sitl.mavlink.endpoint import EndpointConfig, VehicleEndpoint
 from sitl.scenario import AircraftSpec, Scenario
 from sitl.vehicle.jsbsim_vehicle import JSBSimVehicle
 from sitl.world import World
+from sitl.world_runner import WorldRunner
 
 log = logging.getLogger(__name__)
 TICK_S = 0.05
@@ -194,11 +195,6 @@ class Simulation:
             return False
         return True
 
-    def poll_endpoints(self) -> None:
-        for r in self.records.values():
-            if r.endpoint is not None:
-                r.endpoint.poll(self.world.time)
-
     def run(self, stop_when_done: bool = True, progress=None) -> dict:
         pacer = Pacer(self.clock.speedup)
         wall0 = time.monotonic()
@@ -209,39 +205,37 @@ class Simulation:
         if self.clock.lockstep:
             lockstep.start(self.world.time)
             pacer.rebase(self.world.time)
+        runner = WorldRunner(self.world, {r.spec.id: r.endpoint for r in self.records.values() if r.endpoint},
+                             lockstep if self.clock.lockstep else None, pacer)
         self._record_second()
-        next_second = 1.0
         done_at = None
         self.ended_by = "error"          # until the loop ends as it should
         self.lockstep = lockstep
         try:
             while not self._stop and self.world.time < self.scenario.duration_s - 1e-9:
-                self.poll_endpoints()
-                self.world.step()
+                second = runner.step()
                 for r in self.records.values():
                     wa = self.world.aircraft[r.spec.id]
                     if not wa.active and r.left_at is None:
                         r.left_at = self.world.time
-                if self.world.time >= next_second - 1e-9:
-                    next_second += 1.0
+                if second:
                     self._record_second()
                     if progress:
                         progress(self)
-                    if self.clock.lockstep and lockstep.barrier(self.world.time):
-                        pacer.rebase(self.world.time)
+                    runner.barrier()
                     if stop_when_done and self.done():
                         # linger a few seconds: companions see the landing (stopped, disarmed)
                         done_at = self.world.time if done_at is None else done_at
                         if self.world.time >= done_at + LINGER_S - 1e-9:
                             self.ended_by = "all done"
                             break
-                pacer.wait(self.world.time)
+                runner.pace()
             if self._stop:
                 self.ended_by = "stopped"
             elif self.ended_by == "error":
                 self.ended_by = "duration"
         finally:
-            self.poll_endpoints()
+            runner.poll()
             summary = self.summary(time.monotonic() - wall0)
             self.write_outputs(summary)
             for r in self.records.values():

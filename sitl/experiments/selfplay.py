@@ -43,6 +43,7 @@ from sitl.vehicle.kinematic import KinematicAircraft
 from sitl.traffic.avoidance import AvoidanceParams, AvoidingPilot
 from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle
 from sitl.world import World
+from sitl.world_runner import WorldRunner
 
 OUTCOMES = ("success", "los", "timeout", "offtrack", "ground")
 FIRMWARE_LINGER_S = 20.0          # simulated s after the last stop when a firmware flies (below)
@@ -187,14 +188,14 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
                    for a in world.active())
 
     lockstep = Lockstep(endpoints, alive=lambda ident: companions[ident].running)
+    runner = WorldRunner(world, endpoints, lockstep if endpoints else None)
     pairs: list[PairRecord] = []
     try:
         for proc in companions.values():
             if not proc.started:
                 proc.start()
         lockstep.start(world.time)
-        _fly_episode(world, setup, records, separation, before, flying, max_time, runway, jsbsim,
-                     endpoints, companions, lockstep, pairs)
+        _fly_episode(runner, setup, records, separation, before, flying, max_time, jsbsim, pairs)
     finally:
         for proc in companions.values():
             proc.stop()
@@ -220,11 +221,11 @@ def _landed_first(world, ident: str) -> bool:
     return fdm.landed or fdm.crash is not None
 
 
-def _fly_episode(world, setup, records, separation, before, flying, max_time, runway, jsbsim,
-                 endpoints, companions, lockstep, pairs) -> None:
-    cfg, ap, rules = setup.config, setup.airport, setup.rules
+def _fly_episode(runner: WorldRunner, setup, records, separation, before, flying, max_time, jsbsim,
+                 pairs) -> None:
+    cfg, ap, rules, world = setup.config, setup.airport, setup.rules, runner.world
     while flying() and world.time < max_time - 1e-9:
-        if not _tick(world, endpoints, lockstep) and jsbsim:
+        if not runner.tick() and jsbsim:
             continue              # outcomes and separation once per second, as in the kinematic world
         now = [a for a in world.active() if a.airborne]
         for a in now:
@@ -272,26 +273,12 @@ def _fly_episode(world, setup, records, separation, before, flying, max_time, ru
         if a.airborne:
             records[a.id].end, records[a.id].end_time = "timeout", world.time
     firmware = setup.autopilot == "arduplane" and setup.companions > 0
-    if (endpoints or firmware) and not flying():
+    if (runner.endpoints or firmware) and not flying():
         # every aircraft down: linger, as `sitl run` does, so that a companion whose aircraft
         # stopped last sees the stop and the disarm (it ended LANDING in 5 of 20 episodes); the
         # firmware's aircraft longer: its brakes eased near the stop, it disarms LAND_DISARMDELAY
         # after its own "landed", and its companion saw neither within 5 s
-        until = world.time + (FIRMWARE_LINGER_S if firmware else LINGER_S)
-        while world.time < until - 1e-9:
-            _tick(world, endpoints, lockstep)
-
-
-def _tick(world, endpoints, lockstep) -> bool:
-    """One world step, the vehicle endpoints polled before it; at a whole
-    second (returned True) the companions are waited for (lockstep)."""
-    for ep in endpoints.values():
-        ep.poll(world.time)
-    world.step()
-    whole = abs(world.time - round(world.time)) < 1e-6
-    if whole and endpoints:
-        lockstep.barrier(world.time)
-    return whole
+        runner.linger(FIRMWARE_LINGER_S if firmware else LINGER_S)
 
 
 def _episode_record(setup, world, records, separation, controllers, companions, paths, runway,

@@ -26,6 +26,7 @@ from sitl.traffic.controllers import RolloutController
 from sitl.vehicle.kinematic import KinematicAircraft
 from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle
 from sitl.world import World
+from sitl.world_runner import WorldRunner
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,7 @@ def run_scene(airport: Airport, rules: PatternRules, pilots: PilotConfig, spec: 
     nmac_vol = SeparationVolume("nmac", units.ft_to_m(500), units.ft_to_m(100))
     result = SceneResult(spec, runway.ident, [], np.zeros((0, 2)))
     separation = SeparationMonitor((los_vol, nmac_vol))
+    runner = WorldRunner(world)              # no endpoints: nobody to wait for, as fast as it goes
     while world.time < spec.duration_s:
         # wind: the mean plus a gust that decorrelates over ~30 s
         if spec.gust_std > 0:
@@ -94,7 +96,7 @@ def run_scene(airport: Airport, rules: PatternRules, pilots: PilotConfig, spec: 
                 pilots_by_id[ident] = pilot
             next_spawn = world.time + rng.exponential(spec.mean_spawn_interval_s)
         before = {a.id: a.state.position for a in world.active()}
-        world.step()
+        runner.step()
         t = int(round(world.time))
         now = world.active()
         for a in now:
