@@ -205,6 +205,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="who flies a MAVLink aircraft (the first one, or ID's): sitl (the SITL's own guided "
                          "autopilot) or arduplane[:PATH] (ArduPilot's ArduPlane SITL firmware; PATH defaults "
                          "to $ARDUPLANE_SITL); repeatable")
+    rn.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES,
+                    help="the FAA pattern the traffic flies (default params/pattern.toml)")
+    rn.add_argument("--params", type=Path, default=DEFAULT_SORTS_PARAMS,
+                    help="the planner parameters of in-process SoRTS traffic (default params/sorts.toml)")
+    rn.add_argument("--pilots", type=Path, default=DEFAULT_PILOTS,
+                    help="the pattern pilots' styles (default params/pilots.toml)")
     rn.add_argument("--out", type=Path, help="output folder (default runs/sitl/NAME-TIME)")
     rn.add_argument("--keep-running", action="store_true",
                     help="run for the whole duration even when every aircraft is done")

@@ -10,7 +10,7 @@ from pathlib import Path
 from companion.errors import UsageError
 from sitl.clock import ClockConfig
 from sitl.scenario import load_scenario, parse_autopilot
-from sitl.simulation import Simulation
+from sitl.simulation import Simulation, SimulationFiles
 from sitl.traffic.crowd import MAX_CROWD
 
 log = logging.getLogger("sitl")
@@ -67,6 +67,17 @@ def with_autopilot(scenario, text: str):
     return replace(scenario, aircraft=aircraft)
 
 
+def check_files(files: SimulationFiles) -> None:
+    """Every file given read now, whether this scenario's traffic needs it or
+    not: a wrong path or key is refused before anything starts, not ignored."""
+    from companion.airport import PatternRules
+    from companion.sorts import load_planner_params
+    from sitl.traffic.pilots import PilotConfig
+    PatternRules.load(files.pattern_rules)
+    load_planner_params(files.planner_params)
+    PilotConfig.load(files.pilots)
+
+
 def run_scenario(args) -> int:
     scenario = load_scenario(args.scenario)
     for text in args.endpoint or []:
@@ -92,7 +103,9 @@ def run_scenario(args) -> int:
         raise UsageError(f"--out {out}: holds the outputs of another SITL run; give another folder "
                          f"(nothing was changed)")
     clock = clock_from_args(args)
-    sim = Simulation(scenario, out, clock)
+    files = SimulationFiles(pattern_rules=args.pattern_rules, planner_params=args.params, pilots=args.pilots)
+    check_files(files)
+    sim = Simulation(scenario, out, clock, files=files)
     print(f"sitl: scenario {scenario.name} ({scenario.source}), runway {sim.runway.ident}, "
           f"{clock.describe()}, up to {scenario.duration_s:g} s", flush=True)
     for ident, url, sysid in sim.endpoints():

@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from companion import units
-from companion.airport import PatternRules
+from companion.airport import DEFAULT_PATTERN_RULES, PatternRules
 from companion.aircraft import ApproachProfile, Performance
 from companion.autonomy.monitor import SeparationMonitor
+from companion.sorts import DEFAULT_SORTS_PARAMS
 from companion.trajair import wind_components, write_trajair_file
 from companion.types import AircraftState
 
@@ -32,7 +33,8 @@ from sitl.clock import ClockConfig, Pacer
 from sitl.traffic.controllers import ArduPlaneControlled, MavlinkControlled, TrafficController
 from sitl.traffic.crowd import CrowdWatch, spawn_crowd
 from sitl.mavlink.lockstep import LINGER_S, Lockstep
-from sitl.experiments.config import SelfPlayConfig
+from sitl.experiments.config import DEFAULT_SELFPLAY, SelfPlayConfig
+from sitl.traffic.pilots import DEFAULT_PILOTS
 from sitl.vehicle.ground_contact import touchdown_summary
 from sitl.vehicle.jsbsim_fdm import Turbulence
 from sitl.mavlink.endpoint import EndpointConfig, VehicleEndpoint
@@ -60,10 +62,21 @@ class Record:
         return self.vehicle if isinstance(self.vehicle, ArduPlaneVehicle) else None
 
 
+@dataclass(frozen=True, kw_only=True)
+class SimulationFiles:
+    """The files a simulation's traffic flies with and its separation is
+    judged by (default: the shipped ones; `sitl run --params ...`)."""
+    pattern_rules: Path = DEFAULT_PATTERN_RULES       # the FAA pattern the traffic flies
+    planner_params: Path = DEFAULT_SORTS_PARAMS       # the in-process SoRTS traffic's planner
+    pilots: Path = DEFAULT_PILOTS                     # the pattern pilots' styles
+    selfplay: Path = DEFAULT_SELFPLAY                 # the LoS and NMAC volumes (self-play's metrics)
+
+
 class Simulation:
     def __init__(self, scenario: Scenario, out_dir: str | Path | None, clock: ClockConfig = ClockConfig(),
-                 tick_s: float = TICK_S):
+                 tick_s: float = TICK_S, files: SimulationFiles = SimulationFiles()):
         self.scenario = scenario
+        self.files = files
         self.clock = clock
         self.out = Path(out_dir) if out_dir else None
         if self.out:
@@ -79,7 +92,7 @@ class Simulation:
         self._stop = False
         self.ended_by: str | None = None      # duration | all done | stopped | error, once run
         self.lockstep: Lockstep | None = None
-        metrics = SelfPlayConfig.load()          # the experiment's LoS and NMAC volumes, one home
+        metrics = SelfPlayConfig.load(files.selfplay)      # the experiment's LoS and NMAC volumes, one home
         self.separation = SeparationMonitor((metrics.los, metrics.nmac))
         self._los_name, self._nmac_name = metrics.los.name, metrics.nmac.name
         try:
@@ -144,24 +157,23 @@ class Simulation:
         state = vehicle.state
         if spec.controller == "pattern":
             from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle
-            rules = PatternRules.load()
-            cfg = PilotConfig.load()
+            rules = PatternRules.load(self.files.pattern_rules)
+            cfg = PilotConfig.load(self.files.pilots)
             style = PilotStyle.draw(np.random.default_rng([sc.seed, index, 7]), rules, cfg)
             style = style.with_base_extension(sc.aircraft_params.approach.base_extension)
             return PatternPilot(spec.id, ap, style, cfg, state, self.runway_of(spec),
                                 entry="straight_in" if spec.entry == "straight_in" else "45")
         from companion.autonomy.flight import planner_flight
         from companion.autonomy.pilot import Landing
-        from companion.airport import DEFAULT_PATTERN_RULES
         from companion.sorts import load_planner_params, make_planner, PlanningContext
         from companion.app.costmap_cache import load_cached
-        from companion.sorts import DEFAULT_SORTS_PARAMS
         if self._planning is None:
-            src = sc.aircraft_params.source
-            params = load_planner_params().for_aircraft(Performance.load(src), ApproachProfile.load(src))
+            src, files = sc.aircraft_params.source, self.files
+            params = load_planner_params(files.planner_params).for_aircraft(Performance.load(src),
+                                                                            ApproachProfile.load(src))
             # the map built once for these files and kept (seconds at every start otherwise)
-            costmap = load_cached(ap, DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS, params.costmap)
-            self._planning = (params, PlanningContext(params, ap, PatternRules.load(), costmap))
+            costmap = load_cached(ap, files.pattern_rules, files.planner_params, params.costmap)
+            self._planning = (params, PlanningContext(params, ap, PatternRules.load(files.pattern_rules), costmap))
         params, ctx = self._planning
         # the type's pattern (the downwind extended), also after a go-around
         return planner_flight(ctx, spec.id, make_planner("sorts", ctx), self.runway_of(spec), state,

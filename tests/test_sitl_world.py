@@ -126,3 +126,39 @@ def test_sorts_traffic_plans_with_the_cached_cost_map_built_once(tmp_path, monke
         ctx = sim._planning[1]
         assert np.array_equal(ctx.costmap.grid, costmap.grid)
     assert len(builds) == 1 and len(list((tmp_path / "runs" / "cache").glob("costmap-*.npz"))) == 1
+
+
+def test_the_simulation_flies_with_the_files_it_is_given(tmp_path, monkeypatch, costmap):
+    """`sitl run --params/--pattern-rules/--pilots`: the SoRTS traffic plans
+    with the planner file given and flies the pattern file given, and the
+    pattern pilots draw their styles from the pilots file given (they used
+    to reload the shipped ones whatever was asked for)."""
+    from companion.airport import DEFAULT_PATTERN_RULES, PatternRules
+    from companion.sorts import DEFAULT_SORTS_PARAMS, CostMap
+    from sitl.simulation import SimulationFiles
+    from sitl.traffic.pilots import DEFAULT_PILOTS
+    monkeypatch.setattr(CostMap, "build", staticmethod(lambda *a, **k: costmap))
+    monkeypatch.chdir(tmp_path)
+    params = tmp_path / "sorts.toml"
+    params.write_text(DEFAULT_SORTS_PARAMS.read_text().replace("c1 = 2.0", "c1 = 2.5"))
+    rules = tmp_path / "pattern.toml"
+    rules.write_text(DEFAULT_PATTERN_RULES.read_text().replace("downwind_offset_nm = 0.75", "downwind_offset_nm = 1.0"))
+    pilots = tmp_path / "pilots.toml"
+    pilots.write_text(DEFAULT_PILOTS.read_text())
+    sc = load_scenario()
+    sc = replace(sc, aircraft=tuple(replace(a, controller="sorts") for a in sc.aircraft if a.controller != "mavlink"))
+    sim = Simulation(sc, tmp_path / "run", ClockConfig(speedup=None),
+                     files=SimulationFiles(pattern_rules=rules, planner_params=params, pilots=pilots))
+    ctx = sim._planning[1]
+    assert ctx.params.mcts.c1 == 2.5 and ctx.params.source == str(params)
+    assert ctx.rules == PatternRules.load(rules) and ctx.rules != PatternRules.load()
+    shipped = Simulation(sc, tmp_path / "shipped", ClockConfig(speedup=None))
+    assert shipped._planning[1].params.mcts.c1 == 2.0
+
+
+def test_sitl_run_refuses_a_planner_file_that_is_not_there(tmp_path, capsys):
+    from cli_harness import run
+    from sitl.cli import main
+    code, err = run(main, capsys, "run", "--fast", "--duration", "5", "--params", tmp_path / "none.toml",
+                    "--out", tmp_path / "run")
+    assert code == 2 and "none.toml" in err, err
