@@ -224,9 +224,10 @@ def test_g_a_self_play_episode_with_the_companions_aircraft_flown_by_arduplane(t
     from sitl.experiments.selfplay import Setup, run_episode
     from sitl.vehicle.aircraft_params import AircraftParams
     params = load_planner_params()
-    setup = Setup(AIRPORT, PatternRules.load(), params.for_aircraft(Performance.load(), ApproachProfile.load()),
-                  SelfPlayConfig.load(), CostMap.load(costmap_file, AIRPORT, params.costmap), "sorts",
-                  world="mavlink", aircraft=AircraftParams.load(), companions=1, work_dir=tmp_path,
+    setup = Setup(airport=AIRPORT, rules=PatternRules.load(),
+                  params=params.for_aircraft(Performance.load(), ApproachProfile.load()),
+                  config=SelfPlayConfig.load(), costmap=CostMap.load(costmap_file, AIRPORT, params.costmap),
+                  planner="sorts", world="mavlink", aircraft=AircraftParams.load(), companions=1, work_dir=tmp_path,
                   costmap_file=costmap_file, params_file=DEFAULT_SORTS_PARAMS, autopilot="arduplane",
                   autopilot_path=find_binary(BINARY))
     ep = run_episode(setup, 2, 21, 1)

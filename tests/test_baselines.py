@@ -166,7 +166,8 @@ def test_the_avoiding_pilot_keeps_one_record_of_the_pilot_and_the_avoidance(airp
 
 @pytest.mark.parametrize("planner", ["daa", "pattern-avoid"])
 def test_a_self_play_episode_flies_each_baseline(planner, airport, rules, params, costmap):
-    setup = Setup(airport, rules, params, SelfPlayConfig.load(), costmap, planner, PilotConfig.load())
+    setup = Setup(airport=airport, rules=rules, params=params, config=SelfPlayConfig.load(), costmap=costmap,
+                  planner=planner, pilots=PilotConfig.load())
     ep = run_episode(setup, 3, 5, 1)
     assert [a["planner"] for a in ep["agents"]] == [planner] * 3
     assert all(a["outcome"] in ("success", "los", "timeout", "offtrack", "ground") for a in ep["agents"])

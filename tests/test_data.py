@@ -36,7 +36,7 @@ def test_wind_components_follow_the_frame(airport):
 
 
 def test_gen_data_writes_trajair_splits_and_a_manifest(airport, rules, tmp_path):
-    setup = GenSetup(airport, rules, PilotConfig.load(), tmp_path)
+    setup = GenSetup(airport=airport, rules=rules, pilots=PilotConfig.load(), out=tmp_path)
     m = generate(setup, 0.75, seed=3, jobs=1)
     assert m["hours"] >= 0.75 and sum(m["splits"].values()) == len(m["scenes"])
     again = plan_scenes(0.75, 3, airport)

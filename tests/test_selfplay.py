@@ -18,7 +18,8 @@ from cli_harness import run as run_in_process
 @pytest.fixture(scope="module")
 def setup_for(airport, rules, params, costmap):
     cfg = SelfPlayConfig.load()
-    return lambda planner: Setup(airport, rules, params, cfg, costmap, planner)
+    return lambda planner: Setup(airport=airport, rules=rules, params=params, config=cfg, costmap=costmap,
+                                 planner=planner)
 
 
 def test_same_seed_same_episode_other_seed_other_episode(setup_for):
@@ -132,8 +133,8 @@ def test_a_broken_config_file_is_named(tmp_path):
 # -- mixed traffic, pairs, intervals, turbulence --------------------------------------------
 def _mixed(airport, rules, params, costmap, roles, world="kinematic", **kw):
     from sitl.traffic.pilots import PilotConfig
-    return Setup(airport, rules, params, SelfPlayConfig.load(), costmap, "mix", PilotConfig.load(),
-                 world, mix=roles, **kw)
+    return Setup(airport=airport, rules=rules, params=params, config=SelfPlayConfig.load(), costmap=costmap,
+                 planner="mix", pilots=PilotConfig.load(), world=world, mix=roles, **kw)
 
 
 def test_mixed_traffic_flies_each_agent_by_its_own_planner(airport, rules, params, costmap):
@@ -146,7 +147,8 @@ def test_mixed_traffic_flies_each_agent_by_its_own_planner(airport, rules, param
     by_id = {a["id"]: a for a in ep["agents"]}
     assert by_id["A1"]["steps"] > 0 and by_id["A2"]["steps"] == 0 and by_id["A3"]["steps"] == 0
     # the pilots are the all-pilot run's pilots: same spawn, same style (same first seconds)
-    pilots = Setup(airport, rules, params, SelfPlayConfig.load(), costmap, "pattern", PilotConfig.load())
+    pilots = Setup(airport=airport, rules=rules, params=params, config=SelfPlayConfig.load(), costmap=costmap,
+                   planner="pattern", pilots=PilotConfig.load())
     alone = {a["id"]: a for a in run_episode(pilots, 3, 31, 0)["agents"]}
     for ident in ("A2", "A3"):
         assert alone[ident]["spawn_bearing_deg"] == by_id[ident]["spawn_bearing_deg"]
@@ -190,7 +192,8 @@ def test_turbulence_reaches_every_aircraft_of_a_jsbsim_episode(airport, rules, p
     from companion.arrivals import ring_arrival
     from sitl.experiments.selfplay import _jsbsim_aircraft
     from sitl.vehicle.aircraft_params import AircraftParams
-    setup = Setup(airport, rules, params, SelfPlayConfig.load(), costmap, "sorts", world="jsbsim",
+    setup = Setup(airport=airport, rules=rules, params=params, config=SelfPlayConfig.load(), costmap=costmap,
+                  planner="sorts", world="jsbsim",
                   aircraft=AircraftParams.load(), turbulence="light")
     start = ring_arrival(airport, 1.0, 10000.0, 450.0, 45.0)
     v = _jsbsim_aircraft(setup, "A1", start, (3.0, 4.0), 1, 0, 0)
@@ -216,8 +219,8 @@ def test_a_mavlink_world_episode_lands_the_companions_aircraft_and_it_sees_the_l
     from sitl.vehicle.aircraft_params import AircraftParams
     costmap_file = tmp_path / "costmap.npz"
     costmap.save(costmap_file)
-    setup = Setup(airport, rules, params.for_aircraft(Performance.load(), ApproachProfile.load()),
-                  SelfPlayConfig.load(), costmap, "sorts", world="mavlink", aircraft=AircraftParams.load(),
+    setup = Setup(airport=airport, rules=rules, params=params.for_aircraft(Performance.load(), ApproachProfile.load()),
+                  config=SelfPlayConfig.load(), costmap=costmap, planner="sorts", world="mavlink", aircraft=AircraftParams.load(),
                   companions=1, work_dir=tmp_path, costmap_file=costmap_file,
                   params_file=DEFAULT_SORTS_PARAMS)
     ep = run_episode(setup, 2, 21, 1)

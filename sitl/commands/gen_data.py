@@ -37,8 +37,8 @@ def cmd_gen_data(args) -> int:
         raise UsageError(f"--out {args.out}: not an empty folder; scenes are written only into a new or "
                          f"empty one (a dataset must hold what its manifest says; nothing was changed)")
     airport = load_airport(args.airport)
-    setup = GenSetup(airport, PatternRules.load(args.pattern_rules), PilotConfig.load(args.pilots),
-                     args.out)
+    setup = GenSetup(airport=airport, rules=PatternRules.load(args.pattern_rules), pilots=PilotConfig.load(args.pilots),
+                     out=args.out)
     n = len(plan_scenes(args.hours, args.seed, airport))
     args.out.mkdir(parents=True, exist_ok=True)
     with tqdm(total=n, desc="scenes", unit="scene", disable=None, file=sys.stderr) as bar:

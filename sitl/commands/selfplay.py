@@ -141,10 +141,11 @@ def cmd_selfplay(args) -> int:
         run_params = (params if args.world == "kinematic"
                       else params.for_aircraft(Performance.load(args.aircraft_params),
                                                ApproachProfile.load(args.aircraft_params)))
-        setup = Setup(airport, rules, run_params, config, costmap, "mix" if args.mix else planner, pilots,
-                      args.world, AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
-                      args.companions, out.resolve(), costmap_file, args.params.resolve(),
-                      mix=args.mix, turbulence=args.turbulence, avoidance=AvoidanceParams.load(args.avoidance),
+        setup = Setup(airport=airport, rules=rules, params=run_params, config=config, costmap=costmap,
+                      planner="mix" if args.mix else planner, pilots=pilots, world=args.world,
+                      aircraft=AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
+                      companions=args.companions, work_dir=out.resolve(), costmap_file=costmap_file,
+                      params_file=args.params.resolve(), mix=args.mix, turbulence=args.turbulence, avoidance=AvoidanceParams.load(args.avoidance),
                       autopilot=autopilot, autopilot_path=binary)
         folder = RunFolder(out, _manifest(args, setup, planner, agents, params))
         done = folder.start(args.resume, args.episodes)

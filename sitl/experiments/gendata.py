@@ -26,8 +26,9 @@ from sitl.traffic.scenes import SceneSpec, run_scene
 SPLITS = (("train", 0.8), ("val", 0.1), ("test", 0.1))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class GenSetup:
+    """What every scene of a dataset shares."""
     airport: Airport
     rules: PatternRules
     pilots: PilotConfig

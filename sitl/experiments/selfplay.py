@@ -78,7 +78,7 @@ class PairRecord:
     rule: str
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)      # eighteen fields: by name, never by position
 class Setup:
     """What every episode of a run shares (built once per process)."""
     airport: Airport
