@@ -7,9 +7,9 @@ import os
 import sys
 from pathlib import Path
 
-from .airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
+from .airspace.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from .app.config import DEFAULT_COMPANION
-from .cli_util import positive_float, run_main, setup_logging
+from .app.cli_util import positive_float, run_main, setup_logging
 from .errors import UsageError
 from .sorts import DEFAULT_SORTS_PARAMS, load_planner_params
 
@@ -120,7 +120,7 @@ def _load(args):
 
 def cmd_bench(args) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from .bench import bench_report, closed_loop_latency
+    from .app.bench import bench_report, closed_loop_latency
     from .app.costmap_cache import load_cached
     try:
         counts = [int(x) for x in args.agents.split(",")]

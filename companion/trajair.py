@@ -100,7 +100,7 @@ def reference_from_file(path: str | Path, frame: RunwayFrame, aircraft: int | No
                         runway: str = ""):
     """A recorded TrajAir track as a reference path (local frame, speeds from
     its 1-Hz timing). `aircraft` picks one ID when the file holds several."""
-    from .refpath import ReferencePath
+    from .airspace.refpath import ReferencePath
     tracks = read_trajair_file(path).tracks()
     if aircraft is None:
         if len(tracks) != 1:

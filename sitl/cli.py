@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from companion.cli_util import run_main, setup_logging
+from companion.app.cli_util import run_main, setup_logging
 from sitl.commands import MODULES
 
 

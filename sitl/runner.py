@@ -70,7 +70,7 @@ def with_autopilot(scenario, text: str):
 def check_files(files: SimulationFiles) -> None:
     """Every file given read now, whether this scenario's traffic needs it or
     not: a wrong path or key is refused before anything starts, not ignored."""
-    from companion.airport import PatternRules
+    from companion.airspace.airport import PatternRules
     from companion.sorts import load_planner_params
     from sitl.traffic.pilots import PilotConfig
     PatternRules.load(files.pattern_rules)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from companion import units
-from companion.airport import Airport, load_airport
+from companion.airspace.airport import Airport, load_airport
 from companion.config import Section, load_toml, params_path, resolve
 from companion.geo import wind_vector
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from companion import units
-from companion.airport import DEFAULT_PATTERN_RULES, PatternRules
+from companion.airspace.airport import DEFAULT_PATTERN_RULES, PatternRules
 from companion.aircraft import ApproachProfile, Performance
 from companion.autonomy.monitor import SeparationMonitor
 from companion.sorts import DEFAULT_SORTS_PARAMS

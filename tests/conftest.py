@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from companion.airport import PatternRules, load_airport
+from companion.airspace.airport import PatternRules, load_airport
 from companion.sorts import load_planner_params, CostMap
 from companion.sorts import PlanningContext
 

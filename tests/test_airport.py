@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from companion import units
-from companion.airport import load_airport
-from companion.arrivals import ring_arrival
+from companion.airspace.airport import load_airport
+from companion.airspace.arrivals import ring_arrival
 from companion.config import ConfigError
 from companion.geo import wind_vector
 
@@ -152,7 +152,7 @@ def test_airport_file_errors_name_the_key(tmp_path):
 
 
 def test_reference_path_from_a_recorded_track():
-    from companion.refpath import ReferencePath
+    from companion.airspace.refpath import ReferencePath
     pts = np.stack([np.arange(50) * 45.0, np.zeros(50), np.full(50, 700.0)], axis=-1)
     path = ReferencePath.from_track(pts, np.arange(50.0), runway="26")
     assert path.speed == pytest.approx(np.full(50, 45.0))

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from arduplane_harness import BINARY, firmware_processes, needs_firmware
-from companion.airport import load_airport
+from companion.airspace.airport import load_airport
 from companion.types import AircraftState
 from sitl.arduplane.firmware import ArduPlaneError, FirmwareProcess, Launch, find_binary, free_instance
 from sitl.arduplane.gate import message_ids

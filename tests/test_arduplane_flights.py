@@ -15,7 +15,7 @@ import time
 import pytest
 
 from arduplane_harness import BINARY, firmware_processes, needs_firmware
-from companion.airport import load_airport
+from companion.airspace.airport import load_airport
 from companion_harness import Aircraft, Flight, Scenario
 from sitl.mavlink.relay import UdpRelay
 from sitl_harness import ROOT, free_udp_port, start_mavproxy, stop_mavproxy
@@ -215,7 +215,7 @@ def test_g_a_self_play_episode_with_the_companions_aircraft_flown_by_arduplane(t
     import json
 
     from companion.aircraft import ApproachProfile, Performance
-    from companion.airport import PatternRules
+    from companion.airspace.airport import PatternRules
     from companion.sorts import load_planner_params
     from companion.sorts import CostMap
     from companion.sorts import DEFAULT_SORTS_PARAMS

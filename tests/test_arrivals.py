@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.arrivals import ring_bearings
+from companion.airspace.arrivals import ring_bearings
 
 
 def _min_gap(bearings):

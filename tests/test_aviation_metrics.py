@@ -6,7 +6,7 @@ import numpy as np
 
 from companion.autonomy.monitor import SeparationMonitor
 from companion.units import ft_to_m, nm_to_m
-from companion.well_clear import EN_ROUTE, TERMINAL, in_terminal_area, violation
+from companion.rules.well_clear import EN_ROUTE, TERMINAL, in_terminal_area, violation
 from sitl.experiments.metrics import count_orbits, track_length
 
 
@@ -67,7 +67,7 @@ def test_a_360_is_counted_once_and_a_pattern_is_none():
 
 
 def test_monitor_keeps_each_pairs_closest_approach_and_the_time_inside():
-    from companion.separation import SeparationVolume
+    from companion.rules.separation import SeparationVolume
     m = SeparationMonitor((SeparationVolume("los", 200.0),))
     m.start({"A": np.array([0.0, 0, 0]), "B": np.array([1000.0, 0, 0]), "C": np.array([0.0, 5000, 0])})
     for t, xb in enumerate([600.0, 150.0, 100.0, 400.0], 1):

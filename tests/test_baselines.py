@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from companion import units
-from companion.arrivals import ring_arrival
+from companion.airspace.arrivals import ring_arrival
 from companion.autonomy.pilot import PlannerPilot
 from companion.config import ConfigError
 from companion.sorts import load_planner_params, make_planner
 from companion.types import Agent, AircraftState, GuidedTargets, Scene
-from companion.well_clear import TERMINAL, violation
+from companion.rules.well_clear import TERMINAL, violation
 from sitl.experiments.config import SelfPlayConfig
 from sitl.experiments.selfplay import Setup, run_episode
 from sitl.traffic.avoidance import HIGH, LOW, NONE, AvoidanceParams, ArduPlaneAvoidance, AvoidingPilot

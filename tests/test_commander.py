@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from companion.airport import load_airport
+from companion.airspace.airport import load_airport
 from companion.link.commander import Commander, MissionUpload
 from companion.link.mavlink import ML, connect, read_messages
 from companion.link.vehicle import LinkConfig, MavlinkVehicle

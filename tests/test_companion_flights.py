@@ -320,7 +320,7 @@ def test_j_hostile_adsb_is_refused_and_counted(tmp_path, costmap_file):
     target that teleports, NaN and out-of-range telemetry: each refused or
     bounded, counted in the summary, and the flight lands. (The crowd is far
     west, out of the way: the test is about the picture, not about dodging.)"""
-    from companion.airport import load_airport
+    from companion.airspace.airport import load_airport
     from companion.config import params_path
     frame = load_airport().frame
     config = tmp_path / "companion.toml"
@@ -503,7 +503,7 @@ def test_o_a_person_flies_a_traffic_aircraft_from_mavproxy(tmp_path, costmap_fil
     `mode guided`, then `guided LAT LON ALT` to a point 2 nm south of the
     field. The aircraft leaves its hold, flies there and circles it; the
     companion flying the ownship knows it only as ADS-B and plans with it."""
-    from companion.airport import load_airport
+    from companion.airspace.airport import load_airport
     home = tmp_path / "home"
     home.mkdir()
     monkeypatch.setenv("HOME", str(home))

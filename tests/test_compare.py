@@ -139,7 +139,7 @@ def test_the_rates_plot_draws_each_planner_against_the_agents(tmp_path):
 
 
 def test_a_picture_asked_for_as_a_folder_or_without_a_format_goes_where_it_is_said(tmp_path):
-    from companion.plotting import picture_path
+    from companion.app.plotting import picture_path
     assert picture_path(tmp_path, "rates.png") == tmp_path / "rates.png"
     assert picture_path(tmp_path / "big", "rates.png") == tmp_path / "big.png"
     assert picture_path(tmp_path / "big.svg", "rates.png") == tmp_path / "big.svg"

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.arrivals import ring_arrival
+from companion.airspace.arrivals import ring_arrival
 from companion.sorts import CostMap, CostMapError
 from companion.trajair import TrajAirError, from_local_track, read_trajair_file
 
@@ -123,7 +123,7 @@ def test_recorded_trajair_track_as_a_reference(airport, rules, tmp_path):
 
 
 def test_the_cached_map_is_built_once_per_set_of_files(costmap, airport, params, tmp_path, monkeypatch):
-    from companion.airport import DEFAULT_PATTERN_RULES
+    from companion.airspace.airport import DEFAULT_PATTERN_RULES
     from companion.config import params_path
     from companion.app import costmap_cache as cm
     from companion.sorts import DEFAULT_SORTS_PARAMS

@@ -13,7 +13,7 @@ import pytest
 
 import companion
 import sitl
-from companion.cli_util import run_main
+from companion.app.cli_util import run_main
 from companion.errors import CompanionError, UsageError
 from sitl_harness import ROOT
 

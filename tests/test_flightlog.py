@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import struct
 
-from companion.airport import load_airport
+from companion.airspace.airport import load_airport
 from companion.app.flightlog import FlightLog
 from companion.config import params_path
 from companion.link.mavlink import ML

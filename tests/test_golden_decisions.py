@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from companion.aircraft import DEFAULT_RESPONSE, ApproachProfile, Performance
-from companion.airport import PatternRules, load_airport
+from companion.airspace.airport import PatternRules, load_airport
 from companion.autonomy.records import scene_from_record, state_from_record
 from companion.sorts import load_planner_params, PlanningContext
 from companion.sorts import CostMap

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from companion import units
-from companion.airport import load_airport
+from companion.airspace.airport import load_airport
 from companion.config import ConfigError
 from companion.types import AircraftState
 from sitl.vehicle.aircraft_params import AircraftParams

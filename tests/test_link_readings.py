@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from companion import units
-from companion.airport import load_airport
+from companion.airspace.airport import load_airport
 from companion.link.datum import AltitudeDatum
 from companion.link.mavlink import ML
 from companion.link.vehicle import LinkConfig, MavlinkVehicle

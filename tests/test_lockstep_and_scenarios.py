@@ -145,7 +145,7 @@ def test_a_crowd_holds_its_orbits_and_is_heard_like_any_aircraft():
     finds the ownship's closest approach to any of them."""
     from sitl.traffic.crowd import CrowdConfig, CrowdWatch, spawn_crowd
     from sitl.world import World
-    from companion.separation import SeparationVolume
+    from companion.rules.separation import SeparationVolume
     world = World((3.0, -2.0), 0.5)
     cfg = CrowdConfig(aircraft=20)
     ids = spawn_crowd(world, cfg, "26", seed=3)

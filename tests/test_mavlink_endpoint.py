@@ -12,7 +12,7 @@ import time
 import pytest
 
 from companion import units
-from companion.airport import load_airport
+from companion.airspace.airport import load_airport
 from companion.link.mavlink import PLANE_MODES
 from companion.link.mavlink import ML
 from sitl_harness import Client, free_udp_port, fuzz_frames, scenario_file, start_sitl, stop_sitl

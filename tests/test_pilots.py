@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from companion import units
-from companion.arrivals import ring_arrival
+from companion.airspace.arrivals import ring_arrival
 from companion.config import ConfigError, params_path
 from companion.types import AircraftState
 from sitl.traffic.controllers import RolloutController

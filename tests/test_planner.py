@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from companion import units
-from companion.arrivals import ring_arrival
+from companion.airspace.arrivals import ring_arrival
 from companion.sorts import make_planner
-from companion.separation import min_horizontal_distance, violates
+from companion.rules.separation import min_horizontal_distance, violates
 from companion.types import Agent, AircraftState, Scene
 from companion.autonomy.pilot import PlannerPilot
 from sitl.traffic.controllers import PlannedFlight

@@ -1,8 +1,8 @@
 """14 CFR 91.113 applied to made-up encounters, one per rule."""
 import math
 
-from companion.airport import load_airport
-from companion.right_of_way import judge, on_final
+from companion.airspace.airport import load_airport
+from companion.rules.right_of_way import judge, on_final
 from companion.types import AircraftState
 
 AP = load_airport()

@@ -10,7 +10,7 @@ from companion.sorts import load_planner_params, make_planner
 from companion.sorts.background import Background
 from companion.sorts.moves import likely_moves
 from companion.types import Agent, AircraftState, Scene
-from companion.arrivals import ring_arrival
+from companion.airspace.arrivals import ring_arrival
 
 
 def test_likely_moves_by_family_cover_distinct_turns():

@@ -189,7 +189,7 @@ def test_pairs_are_counted_per_pair_with_who_gave_way():
 
 
 def test_turbulence_reaches_every_aircraft_of_a_jsbsim_episode(airport, rules, params, costmap):
-    from companion.arrivals import ring_arrival
+    from companion.airspace.arrivals import ring_arrival
     from sitl.experiments.selfplay import _jsbsim_aircraft
     from sitl.vehicle.aircraft_params import AircraftParams
     setup = Setup(airport=airport, rules=rules, params=params, config=SelfPlayConfig.load(), costmap=costmap,

@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 
-from companion.separation import SeparationVolume, min_horizontal_distance, violates
+from companion.rules.separation import SeparationVolume, min_horizontal_distance, violates
 
 H300 = SeparationVolume("h", 300.0)
 

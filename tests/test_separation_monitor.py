@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from companion.autonomy.monitor import SeparationMonitor
-from companion.separation import SeparationVolume
+from companion.rules.separation import SeparationVolume
 
 LOS = SeparationVolume("los", 500.0)                       # horizontal only
 NMAC = SeparationVolume("nmac", 150.0, 30.0)               # 150 m horizontal, 30 m half-height

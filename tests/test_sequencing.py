@@ -9,7 +9,7 @@ import pytest
 
 from companion import units
 from companion.aircraft import ApproachProfile
-from companion.arrivals import ring_arrival
+from companion.airspace.arrivals import ring_arrival
 from companion.autonomy.pilot import Landing, PlannerPilot
 from companion.autonomy.sequencing import ORBIT_DONE, ORBIT_EVENT, ORBIT_LEG, Sequencer, with_orbit
 from companion.aircraft import Performance

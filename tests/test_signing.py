@@ -15,7 +15,7 @@ from companion.config import params_path
 from companion.link import signing
 from companion.link.mavlink import ML, PLANE_MODES, LinkError
 from companion.link.vehicle import LinkConfig, MavlinkVehicle
-from companion.airport import load_airport
+from companion.airspace.airport import load_airport
 from sitl_harness import ROOT, Client, free_udp_port, scenario_file, start_sitl, stop_sitl
 
 

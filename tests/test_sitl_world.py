@@ -133,7 +133,7 @@ def test_the_simulation_flies_with_the_files_it_is_given(tmp_path, monkeypatch, 
     with the planner file given and flies the pattern file given, and the
     pattern pilots draw their styles from the pilots file given (they used
     to reload the shipped ones whatever was asked for)."""
-    from companion.airport import DEFAULT_PATTERN_RULES, PatternRules
+    from companion.airspace.airport import DEFAULT_PATTERN_RULES, PatternRules
     from companion.sorts import DEFAULT_SORTS_PARAMS, CostMap
     from sitl.simulation import SimulationFiles
     from sitl.traffic.pilots import DEFAULT_PILOTS

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from companion.airport import load_airport
+from companion.airspace.airport import load_airport
 from companion.link.traffic import (FLAG_ALTITUDE, FLAG_COORDS, FLAG_HEADING, FLAG_VELOCITY,
                                     FLAG_VERTICAL_VELOCITY, AdsbReport, TrafficConfig, TrafficTable)
 

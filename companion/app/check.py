@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from ..aircraft import ApproachProfile
-from ..airport import load_airport
+from ..airspace.airport import load_airport
 from ..link.mavlink import ML, PLANE_MODE_NAMES
 from ..link.vehicle import COMPANION_COMPONENT, PLANE_TYPES, LinkConfig, MavlinkVehicle
 from .config import CompanionConfig

@@ -11,7 +11,7 @@ from ..autonomy.approach import GoAroundRules
 from .loop import LoopConfig
 from ..config import ConfigError, Section, load_toml, params_path, resolve
 from ..link.traffic import TrafficConfig
-from ..airport import load_airport
+from ..airspace.airport import load_airport
 from ..link.mavlink import PLANE_MODES
 from ..sorts import PLANNERS
 

@@ -8,7 +8,7 @@ import inspect
 import os
 from pathlib import Path
 
-from ..airport import Airport, PatternRules, load_airport
+from ..airspace.airport import Airport, PatternRules, load_airport
 from ..sorts import CostMap, CostMapParams, load_planner_params
 
 CACHE = Path("runs") / "cache"      # where built maps are kept
@@ -16,8 +16,8 @@ CACHE = Path("runs") / "cache"      # where built maps are kept
 # with): a cached map is rebuilt when any of them changes
 _MAP_CODE = Path(inspect.getfile(CostMap))
 _BUILT_BY = (_MAP_CODE,) + tuple(_MAP_CODE.parent.parent / f for f in (
-    "airport.py", "route.py", "kinematics.py", "refpath.py", "geo.py", "units.py", "types.py", "config.py",
-    "trajair.py", "errors.py"))
+    "airspace/airport.py", "airspace/route.py", "airspace/refpath.py", "kinematics.py", "geo.py", "units.py",
+    "types.py", "config.py", "trajair.py", "errors.py"))
 
 
 def cached_map(airport_file: str | Path, rules_file: str | Path, params_file: str | Path,

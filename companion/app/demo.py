@@ -20,7 +20,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..aircraft import response_for
-from ..airport import DEFAULT_PATTERN_RULES
+from ..airspace.airport import DEFAULT_PATTERN_RULES
 from ..config import ConfigError, params_path
 from ..link.mavlink import free_udp_port
 from ..sorts import DEFAULT_SORTS_PARAMS

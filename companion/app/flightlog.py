@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..airport import Airport, PatternRules, load_airport
+from ..airspace.airport import Airport, PatternRules, load_airport
 from ..link.mavlink import ML, mavutil
 from ..link.traffic import ICAO_MAX
 from ..link.vehicle import adsb_report

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..autonomy.pilot import GO_AROUND_EVENTS
 from ..autonomy.records import state_from_record
-from ..plotting import draw_runways, finish_map, picture_path, plt
+from .plotting import draw_runways, finish_map, picture_path, plt
 from .flightlog import FlightLog
 
 STATE_COLOURS = {"WAITING": "0.6", "FLYING": "tab:blue", "LANDING": "tab:green", "LANDED": "tab:green",

@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from ..aircraft import DEFAULT_RESPONSE, ApproachProfile, Performance
-from ..airport import Airport, PatternRules, Runway, load_airport
+from ..airspace.airport import Airport, PatternRules, Runway, load_airport
 from ..autonomy.approach import GoAroundRules
 from ..autonomy.flight import planner_flight
 from .loop import CompanionLoop, State
 from ..autonomy.pilot import Landing, PlannerPilot
-from ..latency import percentile_ms
+from .latency import percentile_ms
 from ..link.mavlink import validate_url
 from ..link.vehicle import LinkConfig, MavlinkVehicle
 from ..sorts import load_planner_params, make_planner, PlannerParams, PlanningContext

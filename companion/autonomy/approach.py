@@ -15,9 +15,9 @@ import numpy as np
 
 from .. import units
 from ..aircraft import ApproachProfile
-from ..airport import Airport, Runway
+from ..airspace.airport import Airport, Runway
 from ..link.mavlink import ML
-from ..separation import time_to_closest_approach
+from ..rules.separation import time_to_closest_approach
 from ..types import Agent, AircraftState, GuidedTargets, MissionItem
 
 # fixes on the extended centreline (m before the threshold, on the glide path) ahead of the landing:

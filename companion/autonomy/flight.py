@@ -4,8 +4,8 @@ aircraft's type flies, its reference path from where it starts, and the
 pilot that asks the planner every 20 s and flies its primitives."""
 from __future__ import annotations
 
-from ..airport import PatternRules, Runway
-from ..refpath import ReferencePath
+from ..airspace.airport import PatternRules, Runway
+from ..airspace.refpath import ReferencePath
 from ..sorts import Planner, PlanningContext
 from ..types import AircraftState
 from .pilot import Landing, PlannerPilot

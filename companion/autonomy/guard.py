@@ -28,7 +28,7 @@ import numpy as np
 
 from ..kinematics import arc_offsets, body_to_local
 from ..sorts import GuardParams, PrimitiveSet
-from ..separation import SeparationVolume
+from ..rules.separation import SeparationVolume
 from ..types import AircraftState
 
 

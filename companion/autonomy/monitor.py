@@ -1,6 +1,6 @@
 """Separation between aircraft, checked as aviation checks it: every pair,
 at equal times, each interval between two samples solved exactly for its
-closest approach (companion.separation holds the geometry).
+closest approach (companion.rules.separation holds the geometry).
 
 One monitor serves the self-play experiment, the SITL's records, the
 pattern-traffic scenes and the companion's own view of its traffic.
@@ -14,7 +14,7 @@ from typing import Mapping
 
 import numpy as np
 
-from ..separation import SeparationVolume, min_horizontal_distance, violates
+from ..rules.separation import SeparationVolume, min_horizontal_distance, violates
 
 
 @dataclass(frozen=True)

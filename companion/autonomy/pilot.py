@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 from typing import Callable
 
 from ..aircraft import ApproachProfile
-from ..airport import Airport, Runway
+from ..airspace.airport import Airport, Runway
 from ..sorts import Decision, Planner, PrimitiveExecutor, PrimitiveSet
 from ..types import Agent, AircraftState, GuidedTargets, Scene
 from .approach import (GoAroundRules, climb_out_done, climb_out_targets, landing_conflict,

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..refpath import ReferencePath
+from ..airspace.refpath import ReferencePath
 from ..sorts import PlanningContext
 from ..sorts import SequencingParams
 from ..types import Agent, Scene

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..airport import Airport
+from ..airspace.airport import Airport
 from ..trajair import Scene, TrajAirError, to_local_track
 from ..sorts import (EXIT_SECTORS, FeatureLayout, PrimitiveSet, encode_features, future_to_ego, goal_index,
                      primitive_errors)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..airport import Airport
+from ..airspace.airport import Airport
 from ..kinematics import arc_offsets, body_to_local
 from ..trajair import TrajAirError, load_scenes
 from ..types import Agent, AircraftState, Scene

@@ -9,9 +9,9 @@ import math
 import numpy as np
 
 from .. import units
-from ..airport import Airport, PatternRules, Runway
+from ..airspace.airport import Airport, PatternRules, Runway
 from ..config import ConfigError
-from ..refpath import ReferencePath
+from ..airspace.refpath import ReferencePath
 from ..types import Agent, AircraftState, Scene
 from .costmap import CostMap
 from .params import PlannerParams

@@ -23,7 +23,7 @@ from typing import Iterable
 import numpy as np
 
 from .. import units
-from ..airport import Airport, PatternRules
+from ..airspace.airport import Airport, PatternRules
 from ..config import Section
 from ..errors import CompanionError
 from ..trajair import read_trajair_file, to_local_track, trajair_files

@@ -9,7 +9,7 @@ aircraft's flyable primitives:
   * every airborne intruder flies on at its present velocity (DAIDALUS
     assumes traffic does not manoeuvre);
   * the primitive is in a conflict band if some sample second violates well
-    clear (companion.well_clear: the terminal-area volume inside the DAA
+    clear (companion.rules.well_clear: the terminal-area volume inside the DAA
     terminal area, the en-route one with tau_mod outside).
 The guidance law is the reference term alone (p_r, paper Eq. 2), on the
 planner's 20-s schedule: of the primitives with no conflict, the one that
@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..types import Scene
-from ..well_clear import EN_ROUTE, TERMINAL, in_terminal_area, violation
+from ..rules.well_clear import EN_ROUTE, TERMINAL, in_terminal_area, violation
 from .base import Decision, RootSummary, timer
 from .context import PlanningContext, check_scene
 

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..airport import Airport
+from ..airspace.airport import Airport
 from .primitives import PrimitiveSet, track_errors
 
 FEATURE_VERSION = 1

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..airport import Runway
+from ..airspace.airport import Runway
 from .context import PlanningContext
 from .moves import every_move, likely_moves
 from .state import Search

@@ -37,7 +37,7 @@ from .background import Background, same_strip
 from .base import Decision, RootSummary, timer
 from .context import PlanningContext, check_scene
 from .search import Search, run, select
-from ..separation import min_horizontal_distance, time_to_closest_approach
+from ..rules.separation import min_horizontal_distance, time_to_closest_approach
 from .tree import EGO, Node
 
 _NEG = -np.inf

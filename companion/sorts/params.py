@@ -12,7 +12,7 @@ from pathlib import Path
 from .costmap import CostMapParams
 from .primitives import PrimitiveSet
 from .reference import ReferenceParams
-from ..separation import SeparationVolume
+from ..rules.separation import SeparationVolume
 from .social import ConstantVelocityParams
 
 

@@ -12,7 +12,7 @@ from .costmap import CostMapParams
 from .params import DaaParams, GuardParams, MctsParams, PlannerParams, SequencingParams
 from .primitives import DEFAULT_SORTS_PARAMS, PrimitiveSet
 from .reference import ReferenceParams
-from ..separation import SeparationVolume
+from ..rules.separation import SeparationVolume
 from .social import ConstantVelocityParams
 
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Section
-from ..refpath import ReferencePath
+from ..airspace.refpath import ReferencePath
 from ..units import wrap_pi
 from ..types import AircraftState
 from .primitives import PrimitiveSet, error_distribution, track_errors

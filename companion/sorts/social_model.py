@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..airport import Airport
+from ..airspace.airport import Airport
 from ..types import Scene
 from .features import FeatureLayout, encode, goal_index, primitive_signature
 from .primitives import PrimitiveSet

@@ -7,9 +7,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..airport import Runway
-from ..refpath import ReferencePath
-from ..separation import excursion, violates
+from ..airspace.airport import Runway
+from ..airspace.refpath import ReferencePath
+from ..rules.separation import excursion, violates
 from ..types import Agent, AircraftState, Scene
 from .background import Background
 from .context import PlanningContext

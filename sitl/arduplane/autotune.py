@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from companion import units
-from companion.airport import Airport
+from companion.airspace.airport import Airport
 from companion.types import AircraftState
 
 from sitl.arduplane.firmware import ArduPlaneError

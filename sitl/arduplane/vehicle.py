@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from companion.airport import Airport
+from companion.airspace.airport import Airport
 from companion.types import AircraftState, GuidedTargets
 from companion.units import G
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from companion.aircraft import DEFAULT_RESPONSE, Performance
-from companion.airport import DEFAULT_AIRPORT, load_airport
+from companion.airspace.airport import DEFAULT_AIRPORT, load_airport
 from companion.errors import UsageError
 from companion.sorts import DEFAULT_SORTS_PARAMS, load_planner_params
 from sitl.commands.args import firmware_binary, index_list

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
-from companion.cli_util import positive_float
+from companion.airspace.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
+from companion.app.cli_util import positive_float
 from companion.errors import UsageError
 from sitl.commands.args import backend_args, check_backend
 from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig

@@ -6,8 +6,8 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from companion.airport import DEFAULT_AIRPORT, load_airport
-from companion.cli_util import positive_int
+from companion.airspace.airport import DEFAULT_AIRPORT, load_airport
+from companion.app.cli_util import positive_int
 from companion.errors import UsageError
 from sitl.vehicle.aircraft_params import DEFAULT_AIRCRAFT, AircraftParams
 

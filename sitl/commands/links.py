@@ -5,8 +5,8 @@ import json
 import time
 from pathlib import Path
 
-from companion.airport import DEFAULT_PATTERN_RULES
-from companion.cli_util import fraction, port_number, positive_float, seconds_upto
+from companion.airspace.airport import DEFAULT_PATTERN_RULES
+from companion.app.cli_util import fraction, port_number, positive_float, seconds_upto
 from companion.errors import UsageError
 from companion.sorts import DEFAULT_SORTS_PARAMS
 from sitl.mavlink.relay import MAX_DELAY_S

@@ -4,8 +4,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from companion.airport import DEFAULT_PATTERN_RULES
-from companion.cli_util import positive_float
+from companion.airspace.airport import DEFAULT_PATTERN_RULES
+from companion.app.cli_util import positive_float
 from companion.sorts import DEFAULT_SORTS_PARAMS
 from sitl.commands.args import int_list
 from sitl.scenario import DEFAULT_SCENARIO

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from companion.cli_util import aircraft_ids
+from companion.app.cli_util import aircraft_ids
 from companion.errors import UsageError
 from sitl.experiments.compare import attach_versus_sorts
 from sitl.experiments.report import table_markdown
@@ -74,7 +74,7 @@ def cmd_table(args) -> int:
         raise UsageError(f"a summary has no {exc.args[0]!r}: written by another version of `sitl selfplay`? "
                          f"(flown again, or --resume'd, it is written anew)") from None
     if args.plot:
-        from companion.plotting import picture_path
+        from companion.app.plotting import picture_path
         from sitl.experiments.report import plot_rates
         plot = picture_path(args.plot, "rates.png")
         plot.parent.mkdir(parents=True, exist_ok=True)

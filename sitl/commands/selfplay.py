@@ -11,10 +11,10 @@ from pathlib import Path
 from tqdm import tqdm
 
 from companion.aircraft import ApproachProfile, Performance
-from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
+from companion.airspace.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.app.costmap_cache import load_cached
-from companion.arrivals import ring_capacity
-from companion.cli_util import nonnegative_int
+from companion.airspace.arrivals import ring_capacity
+from companion.app.cli_util import nonnegative_int
 from companion.errors import UsageError
 from companion.sorts import DEFAULT_SORTS_PARAMS, CostMap, load_planner_params, make_social
 from sitl.commands.args import SOCIAL, agent_counts, backend_args, check_backend, firmware_binary, mix, planner_list

@@ -6,8 +6,8 @@ import math
 from collections import Counter
 from pathlib import Path
 
-from companion.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
-from companion.cli_util import compass_degrees, fraction, nonnegative_float, positive_float
+from companion.airspace.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
+from companion.app.cli_util import compass_degrees, fraction, nonnegative_float, positive_float
 from companion.errors import UsageError
 from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from companion import units
 from companion.config import load_toml, params_path
-from companion.separation import SeparationVolume
-from companion.well_clear import TERMINAL
+from companion.rules.separation import SeparationVolume
+from companion.rules.well_clear import TERMINAL
 
 DEFAULT_SELFPLAY = params_path("selfplay.toml")
 

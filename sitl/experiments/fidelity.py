@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from companion import units
-from companion.airport import Airport
+from companion.airspace.airport import Airport
 from companion.geo import wind_vector
 from companion.sorts import PrimitiveExecutor, PrimitiveSet
 from companion.types import AircraftState

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from companion import units
-from companion.airport import Airport
+from companion.airspace.airport import Airport
 from companion.geo import bearing, wind_vector
 from companion.link.commander import Commander
 from companion.sorts import PrimitiveExecutor, PrimitiveSet

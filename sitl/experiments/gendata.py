@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from companion import units
-from companion.airport import Airport, PatternRules
+from companion.airspace.airport import Airport, PatternRules
 from companion.trajair import from_local_track, wind_components, write_trajair_file
 
 from sitl.experiments.backends import map_jobs

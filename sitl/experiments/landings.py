@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 from companion import units
-from companion.airport import Airport
+from companion.airspace.airport import Airport
 from companion.autonomy.approach import handover_item, landing_mission
 from companion.geo import wind_vector
 from companion.types import AircraftState

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from companion.refpath import ReferencePath
+from companion.airspace.refpath import ReferencePath
 
 ORBIT_TURN_DEG = 340.0      # a 360 is this much heading change in one direction ...
 ORBIT_WINDOW_S = 240.0      # ... within this long (a standard-rate 360 takes 120 s; a pattern turns

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.airport import Airport
-from companion.plotting import draw_runways, finish_map, plt
+from companion.airspace.airport import Airport
+from companion.app.plotting import draw_runways, finish_map, plt
 
 PLANNER_LABELS = {"sorts": "SoRTS", "ablation": "Ablation", "pattern": "Human (pattern pilots)",
                   "pattern-avoid": "Pattern pilots + ArduPlane avoidance",

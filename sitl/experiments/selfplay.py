@@ -18,14 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from companion import right_of_way, units
+from companion import units
+from companion.rules import right_of_way
 from companion.aircraft import response_for
-from companion.airport import Airport, PatternRules
-from companion.arrivals import ring_arrival, ring_bearings
+from companion.airspace.airport import Airport, PatternRules
+from companion.airspace.arrivals import ring_arrival, ring_bearings
 from companion.autonomy.flight import planner_flight
 from companion.autonomy.monitor import SeparationMonitor
 from companion.autonomy.pilot import Landing, PlannerPilot
-from companion.latency import percentile_ms
+from companion.app.latency import percentile_ms
 from companion.geo import wind_vector
 from companion.sorts import PlannerParams, PlanningContext, make_planner
 from companion.sorts import CostMap

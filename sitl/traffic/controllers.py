@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from companion.airport import Runway
+from companion.airspace.airport import Runway
 from companion.autonomy.approach import handover_item, landing_mission, short_final
 from companion.autonomy.pilot import PlannerPilot
 from companion.types import AircraftState, GuidedTargets

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion import units
-from companion.separation import SeparationVolume
+from companion.rules.separation import SeparationVolume
 from companion.types import AircraftState, GuidedTargets
 from sitl.vehicle.kinematic import KinematicAircraft
 

@@ -28,10 +28,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from companion import units
-from companion.airport import Airport, PatternRules, Runway
+from companion.airspace.airport import Airport, PatternRules, Runway
 from companion.config import load_toml, params_path
-from companion.route import RouteFollower
-from companion.separation import time_to_closest_approach
+from companion.airspace.route import RouteFollower
+from companion.rules.separation import time_to_closest_approach
 from companion.types import AircraftState, GuidedTargets
 
 DEFAULT_PILOTS = params_path("pilots.toml")

@@ -15,11 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion import units
-from companion.airport import Airport, PatternRules
-from companion.arrivals import ring_arrival
+from companion.airspace.airport import Airport, PatternRules
+from companion.airspace.arrivals import ring_arrival
 from companion.autonomy.monitor import SeparationMonitor
 from companion.geo import wind_vector
-from companion.separation import SeparationVolume
+from companion.rules.separation import SeparationVolume
 from companion.types import AircraftState
 
 from sitl.traffic.controllers import RolloutController

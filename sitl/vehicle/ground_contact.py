@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 
 from companion import units
-from companion.airport import Runway
+from companion.airspace.airport import Runway
 
 from sitl.vehicle.aircraft_params import CrashLimits
 from sitl.vehicle.jsbsim_fdm import FdmSample

@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 from dataclasses import replace
 
-from companion.airport import Airport
+from companion.airspace.airport import Airport
 from companion.types import AircraftState, GuidedTargets
 from companion.units import FT_M, tas_to_eas
 

@@ -3,7 +3,7 @@ or under ArduPlane's firmware), put into the airport's local frame once per
 sample, when first asked for."""
 from __future__ import annotations
 
-from companion.airport import Airport
+from companion.airspace.airport import Airport
 from companion.types import AircraftState
 from companion.units import wrap_2pi
 

@@ -9,7 +9,7 @@ import math
 from typing import Callable
 
 from ...aircraft import ApproachProfile
-from ...airport import Airport, Runway
+from ...airspace.airport import Airport, Runway
 from ...autonomy.approach import landing_mission
 from ...autonomy.pilot import ANNOUNCED_EVENTS, PlannerPilot
 from ...autonomy.records import decision_record, state_record, targets_record

@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .airport import Runway
-from .types import AircraftState
+from ..airspace.airport import Runway
+from ..types import AircraftState
 
 FINAL_LENGTH_M = 3000.0       # how far out a straight final counts as "on final approach"
 FINAL_HALF_WIDTH_M = 300.0

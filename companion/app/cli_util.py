@@ -10,7 +10,7 @@ import math
 import sys
 from typing import Callable
 
-from .errors import CompanionError
+from ..errors import CompanionError
 
 # a path given that is not there, or not what it should be: the user's to fix (the message names it)
 PATH_ERRORS = (FileNotFoundError, FileExistsError, NotADirectoryError, PermissionError, IsADirectoryError)

@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import units
-from .config import ConfigError, Section, load_toml, params_path
-from .errors import CompanionError
-from .geo import LocalFrame, RunwayFrame, bearing, unit_vector
+from .. import units
+from ..config import ConfigError, Section, load_toml, params_path
+from ..errors import CompanionError
+from ..geo import LocalFrame, RunwayFrame, bearing, unit_vector
 from .refpath import ReferencePath
 from .route import Waypoint, fly_route
-from .types import AircraftState
+from ..types import AircraftState
 
 DEFAULT_AIRPORT = params_path("airports", "kbtp.toml")
 DEFAULT_PATTERN_RULES = params_path("pattern.toml")

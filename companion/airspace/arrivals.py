@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from .airport import Airport
-from .types import AircraftState
+from ..types import AircraftState
 
 
 def ring_capacity(min_separation: float) -> int | None:

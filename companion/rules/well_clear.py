@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .units import ft_to_m, nm_to_m
+from ..units import ft_to_m, nm_to_m
 from .separation import SeparationVolume
 
 

@@ -9,7 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402,F401  (re-exported for the plotting modules)
 
-from .airport import Airport  # noqa: E402
+from ..airspace.airport import Airport  # noqa: E402
 
 
 def picture_path(out: Path, default_name: str) -> Path:

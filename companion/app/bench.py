@@ -11,13 +11,13 @@ import platform
 
 import numpy as np
 
-from .airport import Airport, PatternRules
-from .arrivals import ring_arrival, ring_bearings
+from ..airspace.airport import Airport, PatternRules
+from ..airspace.arrivals import ring_arrival, ring_bearings
 from .latency import percentile_ms
-from .sorts import CostMap
-from .sorts import PlannerParams, PlanningContext, make_planner
-from .types import Agent, Scene
-from . import units
+from ..sorts import CostMap
+from ..sorts import PlannerParams, PlanningContext, make_planner
+from ..types import Agent, Scene
+from .. import units
 
 
 def closed_loop_latency(airport: Airport, rules: PatternRules, params: PlannerParams,

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import units
-from .kinematics import advance_scalar
+from .. import units
+from ..kinematics import advance_scalar
 from .refpath import ReferencePath
-from .types import AircraftState
+from ..types import AircraftState
 
 LEG_NAMES = ("arrival", "crossover", "entry45", "downwind", "base", "final", "rollout",
              "upwind", "crosswind", "departure")
