@@ -328,3 +328,20 @@ def test_a_ground_stations_fly_to_is_flown_and_bad_ones_refused(tmp_path):
     finally:
         c.close()
         stop_sitl(proc)
+
+
+def test_the_parameter_table_takes_only_finite_values_within_bounds_and_keeps_their_type():
+    """PARAM_SET's rules, as ArduPilot's: a value outside its range, NaN or for
+    a read-only parameter is refused (the old value stays); an integer one is
+    stored as an int and sent as INT32."""
+    from companion.link.mavlink import ML as M
+    from sitl.mavlink.endpoint.parameters import Parameter, ParameterTable
+    t = ParameterTable({"AIRSPEED_MIN": Parameter(20.0, 5.0, 100.0), "ADSB_TYPE": Parameter(1, 0, 10, integer=True),
+                        "SYSID_THISMAV": Parameter(1, 1, 255, integer=True, read_only=True)})
+    assert t.names == ["AIRSPEED_MIN", "ADSB_TYPE", "SYSID_THISMAV"] and len(t) == 3 and "ADSB_TYPE" in t
+    assert not t.set("AIRSPEED_MIN", 150.0) and not t.set("AIRSPEED_MIN", float("nan"))
+    assert t["AIRSPEED_MIN"].value == 20.0
+    assert t.set("AIRSPEED_MIN", 25.5) and t["AIRSPEED_MIN"].value == 25.5
+    assert t.set("ADSB_TYPE", 3.0) and t["ADSB_TYPE"].value == 3 and isinstance(t["ADSB_TYPE"].value, int)
+    assert t["ADSB_TYPE"].mav_type == M.MAV_PARAM_TYPE_INT32 and t["AIRSPEED_MIN"].mav_type == M.MAV_PARAM_TYPE_REAL32
+    assert not t.set("SYSID_THISMAV", 7) and t["SYSID_THISMAV"].value == 1
