@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from companion.link.mavlink import ML, connect, free_udp_port  # noqa: F401  (the tests take it from here)
+from companion.link.mavlink import ML, PLANE_MODES, connect, free_udp_port  # noqa: F401  (the tests take it from here)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -198,8 +198,10 @@ class Client:
         self.conn.mav.command_long_send(1, 1, command, 0, *p)
         return self._ack(command)
 
-    def set_mode(self, mode: int) -> int:
-        return self.command_long(ML.MAV_CMD_DO_SET_MODE, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
+    def set_mode(self, mode: str | int) -> int:
+        """DO_SET_MODE by name ("GUIDED"); a number only to send one that does not exist."""
+        number = PLANE_MODES[mode] if isinstance(mode, str) else mode
+        return self.command_long(ML.MAV_CMD_DO_SET_MODE, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
 
     def set_param(self, name: str, value: float) -> float:
         """PARAM_SET; the value the vehicle answers with."""

@@ -91,8 +91,8 @@ def test_mavproxy_headless_sees_mode_and_position_and_relays_a_command(tmp_path,
         pos = client.wait("GLOBAL_POSITION_INT", timeout=30)
         assert 40.7 < pos.lat / 1e7 < 40.9
         # ... and its commands are relayed to the vehicle and the ACKs back
-        assert client.set_mode(PLANE_MODES["GUIDED"]) == ML.MAV_RESULT_ACCEPTED
-        assert client.command_int(43000, 0, 0, 40.0, 0) == ML.MAV_RESULT_ACCEPTED
+        assert client.set_mode("GUIDED") == ML.MAV_RESULT_ACCEPTED
+        assert client.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 40.0, 0) == ML.MAV_RESULT_ACCEPTED
         client.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1
                     and m.custom_mode == PLANE_MODES["GUIDED"], timeout=30)
         time.sleep(3.0)                                  # let MAVProxy print what it saw

@@ -9,7 +9,7 @@ import pytest
 
 from companion.airspace.airport import load_airport
 from companion.link.commander import Commander, MissionUpload
-from companion.link.mavlink import ML, connect, read_messages
+from companion.link.mavlink import ML, PLANE_MODES, connect, read_messages
 from companion.link.vehicle import LinkConfig, MavlinkVehicle
 from companion.types import GuidedTargets, MissionItem
 from companion.units import G
@@ -214,14 +214,14 @@ def test_on_ack_matches_by_command_and_counts_the_result_by_name(cmd, link):
 
 
 def test_an_in_progress_ack_keeps_the_command_pending(cmd, link):
-    cmd.set_mode(15)
+    cmd.set_mode(PLANE_MODES["GUIDED"])
     cmd.on_ack(ML.MAV_CMD_DO_SET_MODE, ML.MAV_RESULT_IN_PROGRESS)
     assert ML.MAV_CMD_DO_SET_MODE in cmd.pending
     assert cmd.stats.results == {}
 
 
 def test_an_acknowledged_command_is_not_resent(cmd, link):
-    cmd.set_mode(15)
+    cmd.set_mode(PLANE_MODES["GUIDED"])
     link.sent()
     cmd.on_ack(ML.MAV_CMD_DO_SET_MODE, ACCEPTED)
     link.now += 5.0
@@ -230,24 +230,24 @@ def test_an_acknowledged_command_is_not_resent(cmd, link):
 
 
 def test_an_unanswered_command_long_is_resent_with_its_confirmation_counted(cmd, link):
-    cmd.set_mode(15)
+    cmd.set_mode(PLANE_MODES["GUIDED"])
     (first,) = link.sent()
     assert (first.get_type(), first.command, first.confirmation) == ("COMMAND_LONG", ML.MAV_CMD_DO_SET_MODE, 0)
-    assert first.param1 == ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and first.param2 == 15
+    assert first.param1 == ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and first.param2 == PLANE_MODES["GUIDED"]
     link.now += 0.9
     cmd.poll()
     assert link.sent() == []                       # not yet
     link.now += 0.1
     cmd.poll()
     (second,) = link.sent()
-    assert second.confirmation == 1 and second.param2 == 15
+    assert second.confirmation == 1 and second.param2 == PLANE_MODES["GUIDED"]
     link.now += 1.0
     cmd.poll()
     assert [m.confirmation for m in link.sent()] == [2]
 
 
 def test_after_its_retries_an_unanswered_command_is_counted_as_a_timeout(cmd, link):
-    cmd.set_mode(15)
+    cmd.set_mode(PLANE_MODES["GUIDED"])
     for _ in range(5):
         link.now += 1.0
         cmd.poll()
@@ -304,7 +304,7 @@ def test_refusals_in_a_row_count_each_guided_target_and_reset_on_its_accepted(cm
 
 
 def test_a_refused_set_up_command_is_not_a_guided_refusal(cmd, link):
-    cmd.set_mode(15)
+    cmd.set_mode(PLANE_MODES["GUIDED"])
     cmd.on_ack(ML.MAV_CMD_DO_SET_MODE, DENIED)
     assert cmd.refusals_in_a_row == 0
     assert cmd.stats.results[("DO_SET_MODE", "DENIED")] == 1

@@ -290,7 +290,7 @@ def test_i_a_hundred_thousand_fuzzed_frames_each_way_mid_flight(tmp_path, costma
     c.mav.heartbeat_send(ML.MAV_TYPE_ONBOARD_CONTROLLER, ML.MAV_AUTOPILOT_INVALID, 0, 0, ML.MAV_STATE_ACTIVE)
     c.mav.command_int_send(1, 1, ML.MAV_FRAME_GLOBAL, ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 0, 40.0,
                            0, 0, 0, 0, 0)
-    c.mav.command_long_send(1, 1, ML.MAV_CMD_DO_SET_MODE, 0, 1, PLANE_MODES["GUIDED"], 0, 0, 0, 0, 0)
+    c.mav.command_long_send(1, 1, ML.MAV_CMD_DO_SET_MODE, 0, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PLANE_MODES["GUIDED"], 0, 0, 0, 0, 0)
     rng = random.Random(11)
     to_companion, to_vehicle = fuzz_frames(rng, v.out, FUZZED), fuzz_frames(rng, c.out, FUZZED)
     try:

@@ -39,7 +39,7 @@ def lockstep_flight(tmp_path, name: str, seconds: int = 80, stall_at: int = 5) -
                                              ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                              PLANE_MODES["GUIDED"], 0, 0, 0, 0, 0)
             if seen == 10:
-                c.conn.mav.command_int_send(1, 1, 0, 43002, 0, 0, 1, 120.0, 3.0, 0, 0, 0, 0)
+                c.conn.mav.command_int_send(1, 1, 0, ML.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 0, 1, 120.0, 3.0, 0, 0, 0, 0)
             if seen == stall_at:
                 t0 = c.sim_s
                 time.sleep(1.0)              # thinking: the sim must wait

@@ -69,7 +69,7 @@ def test_auto_landing_over_mavlink_from_a_3nm_final(tmp_path):
         items = [(0, ML.MAV_FRAME_GLOBAL, 16, fr.lat0_deg, fr.lon0_deg, AIRPORT.field_elevation),
                  (1, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT, 21, lat, lon, 0.0)]
         assert upload(c, items) == ML.MAV_MISSION_ACCEPTED
-        assert c.set_mode(PLANE_MODES["AUTO"]) == ML.MAV_RESULT_ACCEPTED
+        assert c.set_mode("AUTO") == ML.MAV_RESULT_ACCEPTED
         c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == ML.MAV_LANDED_STATE_LANDING)
         c.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1
                and not m.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED, timeout=120)   # stopped, disarmed
@@ -111,16 +111,16 @@ def test_streams_adsb_params_ftp_and_requests(tmp_path):
         st = c.latest["SYSTEM_TIME"]
         assert abs(st.time_boot_ms / 1000.0 - c.sim_s) < 2.0
         # SET_MESSAGE_INTERVAL: ATTITUDE off
-        assert c.command_long(511, ML.MAVLINK_MSG_ID_ATTITUDE, -1) == ML.MAV_RESULT_ACCEPTED
+        assert c.command_long(ML.MAV_CMD_SET_MESSAGE_INTERVAL, ML.MAVLINK_MSG_ID_ATTITUDE, -1) == ML.MAV_RESULT_ACCEPTED
         c.pump(0.3)
         n = c.counts["ATTITUDE"]
         c.wait_sim(3)
         assert c.counts["ATTITUDE"] == n
         # REQUEST_MESSAGE: AUTOPILOT_VERSION and HOME_POSITION
-        assert c.command_long(512, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == ML.MAV_RESULT_ACCEPTED
+        assert c.command_long(ML.MAV_CMD_REQUEST_MESSAGE, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == ML.MAV_RESULT_ACCEPTED
         v = c.wait("AUTOPILOT_VERSION")
         assert v.capabilities & ML.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-        assert c.command_long(512, ML.MAVLINK_MSG_ID_HOME_POSITION) == ML.MAV_RESULT_ACCEPTED
+        assert c.command_long(ML.MAV_CMD_REQUEST_MESSAGE, ML.MAVLINK_MSG_ID_HOME_POSITION) == ML.MAV_RESULT_ACCEPTED
         home = c.wait("HOME_POSITION")
         assert abs(home.altitude / 1000 - AIRPORT.field_elevation) < 0.01
         # parameters
@@ -130,7 +130,7 @@ def test_streams_adsb_params_ftp_and_requests(tmp_path):
         assert {"AIRSPEED_MIN", "AIRSPEED_MAX", "ARMING_CHECK", "CWD_ENABLE", "CWD_TIMEOUT", "CWD_ACTION"} <= names
         c.conn.mav.param_set_send(1, 1, b"AIRSPEED_MAX", 35.0, ML.MAV_PARAM_TYPE_REAL32)
         c.wait("PARAM_VALUE", lambda m: m.param_id == "AIRSPEED_MAX" and m.param_value == 35.0)
-        assert c.command_int(43000, 0, 0, 40.0, 0) == ML.MAV_RESULT_DENIED     # now above max
+        assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 40.0, 0) == ML.MAV_RESULT_DENIED     # now above max
         c.conn.mav.param_set_send(1, 1, b"AIRSPEED_MAX", math.nan, ML.MAV_PARAM_TYPE_REAL32)
         c.wait("PARAM_VALUE", lambda m: m.param_id == "AIRSPEED_MAX")
         c.pump(0.3)
@@ -150,7 +150,7 @@ def test_watchdog_takes_a_silent_companion_to_loiter(tmp_path):
     on ArduPlane: CWD_TIMEOUT s in GUIDED without the companion's heartbeat."""
     c, proc = run(tmp_path, speed="4", extra="[mavlink]\nwatchdog_s = 2")
     try:
-        assert c.command_int(43002, 0, 1, 90.0, 3.0) == ML.MAV_RESULT_ACCEPTED   # we command it
+        assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1, 90.0, 3.0) == ML.MAV_RESULT_ACCEPTED   # we command it
         c.pump(3.0)                                                             # heartbeats: fine
         assert c.latest["HEARTBEAT"].custom_mode == PLANE_MODES["GUIDED"]
         c.pump(6.0, heartbeat=False)                                            # silence
@@ -159,7 +159,7 @@ def test_watchdog_takes_a_silent_companion_to_loiter(tmp_path):
         assert "companion lost" in st.text and "mode 12" in st.text
         # with the action set to RTL, GUIDED entered again and no companion heard from then on: RTL
         assert c.set_param("CWD_ACTION", PLANE_MODES["RTL"]) == PLANE_MODES["RTL"]
-        assert c.set_mode(PLANE_MODES["GUIDED"]) == ML.MAV_RESULT_ACCEPTED
+        assert c.set_mode("GUIDED") == ML.MAV_RESULT_ACCEPTED
         c.pump(6.0, heartbeat=False)
         assert c.latest["HEARTBEAT"].custom_mode == PLANE_MODES["RTL"]
     finally:
@@ -191,7 +191,7 @@ def test_guided_of_a_ground_station_before_any_companion_is_left_alone(tmp_path)
     try:
         c.keep = True
         assert c.set_param("CWD_COMPID", 150) == 150    # nobody of that component on the link
-        assert c.command_int(43002, 0, 1, 90.0, 3.0) == ML.MAV_RESULT_ACCEPTED
+        assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1, 90.0, 3.0) == ML.MAV_RESULT_ACCEPTED
         c.pump(8.0)
         assert c.latest["HEARTBEAT"].custom_mode == PLANE_MODES["GUIDED"]
         assert not any(m.get_type() == "STATUSTEXT" and "CWD" in m.text for m in c.all)
@@ -210,7 +210,7 @@ def test_ten_thousand_random_and_mutated_frames_do_not_break_it(tmp_path):
         mav.send_callback = lambda m: good.append(bytes(m.get_msgbuf()))
         mav.send_callback_args, mav.send_callback_kwargs = (), {}
         c.heartbeat()
-        mav.command_int_send(1, 1, 0, 43000, 0, 0, 0, 40.0, 0, 0, 0, 0, 0)
+        mav.command_int_send(1, 1, 0, ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 0, 40.0, 0, 0, 0, 0, 0)
         mav.param_request_read_send(1, 1, b"AIRSPEED_MIN", -1)
         frames = fuzz_frames(rng, good, 10000)
         sock, vehicle = c.conn.port, next(iter(c.conn.clients))
@@ -221,7 +221,7 @@ def test_ten_thousand_random_and_mutated_frames_do_not_break_it(tmp_path):
         c.pump(2.0)
         assert proc.poll() is None, stop_sitl(proc)[-3000:]
         # still alive and answering
-        assert c.command_int(43000, 0, 0, 41.0, 0) == ML.MAV_RESULT_ACCEPTED
+        assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 41.0, 0) == ML.MAV_RESULT_ACCEPTED
         c.wait_sim(2)
     finally:
         c.close()
@@ -238,7 +238,7 @@ def test_mavlogdump_reads_the_tlog(tmp_path):
     c, proc = run(tmp_path, speed="10")
     try:
         c.wait_sim(5)
-        assert c.command_int(43000, 0, 0, 40.0, 0) == ML.MAV_RESULT_ACCEPTED
+        assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 40.0, 0) == ML.MAV_RESULT_ACCEPTED
     finally:
         c.close()
         stop_sitl(proc)

@@ -37,10 +37,10 @@ def test_guided_heading_climb_and_speed_settle_on_sim_time(sitl):
     c, proc, out = sitl
     assert mode_of(c) == PLANE_MODES["LOITER"]
     # outside GUIDED, ArduPlane refuses the slew commands with FAILED
-    assert c.command_int(43000, 0, 0, 40.0, 0) == FAILED
-    assert c.command_int(43001, REL, 0, 0, 2.5, z=1000.0) == FAILED
-    assert c.command_int(43002, 0, 1, 90.0, 3.0) == FAILED
-    assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 40.0, 0) == FAILED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, REL, 0, 0, 2.5, z=1000.0) == FAILED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1, 90.0, 3.0) == FAILED
+    assert c.set_mode("GUIDED") == ACCEPTED
     c.wait("HEARTBEAT", lambda m: m.custom_mode == PLANE_MODES["GUIDED"])
 
     c.pump(0.5)
@@ -49,9 +49,9 @@ def test_guided_heading_climb_and_speed_settle_on_sim_time(sitl):
     target_hdg = (h0 - 90.0) % 360.0
     target_rel = rel0 + 500 * 0.3048
     target_speed = 40.0                                          # m/s, from ~46
-    assert c.command_int(43002, 0, 1, target_hdg, 3.0) == ACCEPTED   # heading, 3 m/s/s
-    assert c.command_int(43001, REL, 0, 0, 2.5, z=target_rel) == ACCEPTED
-    assert c.command_int(43000, 0, 0, target_speed, 0) == ACCEPTED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1, target_hdg, 3.0) == ACCEPTED   # heading, 3 m/s/s
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, REL, 0, 0, 2.5, z=target_rel) == ACCEPTED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, target_speed, 0) == ACCEPTED
     t0 = c.sim_s
     c.wait_sim(30)
     climb = c.wait("VFR_HUD").climb
@@ -65,10 +65,10 @@ def test_guided_heading_climb_and_speed_settle_on_sim_time(sitl):
 
     # a mode change clears the targets, and the commands are refused again (ArduPlane 4.5, which
     # honours the climb rate: the endpoint copies it when the scenario says so)
-    assert c.set_mode(PLANE_MODES["LOITER"]) == ACCEPTED
-    assert c.command_int(43002, 0, 1, 10.0, 3.0) == FAILED
-    assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED
-    assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED            # same mode: no reset
+    assert c.set_mode("LOITER") == ACCEPTED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1, 10.0, 3.0) == FAILED
+    assert c.set_mode("GUIDED") == ACCEPTED
+    assert c.set_mode("GUIDED") == ACCEPTED            # same mode: no reset
 
 
 @pytest.mark.slow
@@ -76,33 +76,33 @@ def test_bad_parameters_are_denied(sitl):
     c, proc, out = sitl
     assert c.command_long(ML.MAV_CMD_DO_CHANGE_SPEED, 0, 38.0, -1) == FAILED    # LOITER
     assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
-    assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED
+    assert c.set_mode("GUIDED") == ACCEPTED
     assert c.command_long(ML.MAV_CMD_DO_CHANGE_SPEED, 0, 38.0, -1) == ACCEPTED
     assert c.command_long(ML.MAV_CMD_DO_CHANGE_SPEED, 1, 20.0, -1) == ACCEPTED  # groundspeed: ignored
     assert c.command_long(ML.MAV_CMD_DO_CHANGE_SPEED, 0, 99.0, -1) == DENIED
     nan = math.nan
-    assert c.command_int(43000, 0, 0, nan, 0) == DENIED
-    assert c.command_int(43000, 0, 1, 30.0, 0) == DENIED            # groundspeed type
-    assert c.command_int(43000, 0, 0, 99.0, 0) == DENIED            # above AIRSPEED_MAX
-    assert c.command_int(43000, 0, 0, 30.0, -1) == DENIED
-    assert c.command_int(43001, REL, 0, 0, 2.5, z=nan) == DENIED
-    assert c.command_int(43001, ML.MAV_FRAME_LOCAL_NED, 0, 0, 2.5, z=300.0) == DENIED
-    assert c.command_int(43001, REL, 0, 0, 2.5, z=0.0) == DENIED
-    assert c.command_int(43001, REL, 0, 0, 2.5, z=50000.0) == DENIED
-    assert c.command_int(43002, 0, 1, 360.0, 3.0) == DENIED
-    assert c.command_int(43002, 0, 7, 90.0, 3.0) == DENIED
-    assert c.command_int(43002, 0, 1, nan, 3.0) == DENIED
-    assert c.command_int(43002, 0, 1, 90.0, -2.0) == DENIED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, nan, 0) == DENIED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 1, 30.0, 0) == DENIED            # groundspeed type
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 99.0, 0) == DENIED            # above AIRSPEED_MAX
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 30.0, -1) == DENIED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, REL, 0, 0, 2.5, z=nan) == DENIED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, ML.MAV_FRAME_LOCAL_NED, 0, 0, 2.5, z=300.0) == DENIED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, REL, 0, 0, 2.5, z=0.0) == DENIED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, REL, 0, 0, 2.5, z=50000.0) == DENIED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1, 360.0, 3.0) == DENIED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 7, 90.0, 3.0) == DENIED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1, nan, 3.0) == DENIED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1, 90.0, -2.0) == DENIED
     assert c.command_long(ML.MAV_CMD_DO_SET_MODE, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, nan) == DENIED
-    assert c.command_long(ML.MAV_CMD_DO_SET_MODE, 0, 15) == DENIED   # no custom-mode flag
+    assert c.command_long(ML.MAV_CMD_DO_SET_MODE, 0, PLANE_MODES["GUIDED"]) == DENIED   # no custom-mode flag
     assert c.set_mode(99) == FAILED                                   # no such mode
     assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0) == FAILED   # disarm in flight
-    assert c.command_long(31010) == ML.MAV_RESULT_UNSUPPORTED
+    assert c.command_long(ML.MAV_CMD_USER_1) == ML.MAV_RESULT_UNSUPPORTED
     # the COMMAND_LONG form (ArduPilot >= 4.5 reads it as COMMAND_INT, frame GLOBAL)
-    assert c.command_long(43000, 0, 38.0, 0) == ACCEPTED
-    assert c.command_long(43001, 0, 0, 2.0, 0, 0, 0, nan) == DENIED
+    assert c.command_long(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 38.0, 0) == ACCEPTED
+    assert c.command_long(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, 0, 0, 2.0, 0, 0, 0, nan) == DENIED
     # still flying, still answering
-    assert c.command_int(43000, 0, 0, 42.0, 0) == ACCEPTED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 42.0, 0) == ACCEPTED
 
 
 @pytest.mark.slow
@@ -111,15 +111,15 @@ def test_as_arduplane_4_6_a_climb_rate_hardly_moves_the_aircraft_and_rate_0_is_a
     every loop (issue #33846): measured on the real firmware, a 2 m/s rate moved
     it 3-8 m in 60 s, the same command with rate 0 took it 91 m in 20 s."""
     c, proc, out = sitl
-    assert c.set_mode(PLANE_MODES["GUIDED"]) == ACCEPTED
+    assert c.set_mode("GUIDED") == ACCEPTED
     c.wait("HEARTBEAT", lambda m: m.custom_mode == PLANE_MODES["GUIDED"])
     c.pump(0.5)
     rel0 = c.position().relative_alt / 1000.0
-    assert c.command_int(43001, REL, 0, 0, 2.0, z=rel0 + 150.0) == ACCEPTED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, REL, 0, 0, 2.0, z=rel0 + 150.0) == ACCEPTED
     c.wait_sim(60)
     moved = c.position().relative_alt / 1000.0 - rel0
     assert abs(moved) < 15, f"a 2 m/s rate moved it {moved:.0f} m in 60 s (ArduPlane 4.6+: a few metres)"
     rel1 = c.position().relative_alt / 1000.0
-    assert c.command_int(43001, REL, 0, 0, 0.0, z=rel1 + 60.0) == ACCEPTED
+    assert c.command_int(ML.MAV_CMD_GUIDED_CHANGE_ALTITUDE, REL, 0, 0, 0.0, z=rel1 + 60.0) == ACCEPTED
     c.wait_sim(30)
     assert c.position().relative_alt / 1000.0 - rel1 > 40, "rate 0 is a step the autopilot climbs at its limit"

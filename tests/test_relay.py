@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from companion.link.mavlink import ML, connect, free_udp_port
+from companion.link.mavlink import ML, PLANE_MODES, connect, free_udp_port
 from sitl.mavlink.relay import Impairment, RelayStats, UdpRelay
 
 HOST = "127.0.0.1"
@@ -191,7 +191,7 @@ def test_relays_a_pymavlink_heartbeat_each_way():
             assert hb is not None, "the vehicle's HEARTBEAT did not reach the companion"
             assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
             assert hb.type == ML.MAV_TYPE_FIXED_WING and hb.autopilot == ML.MAV_AUTOPILOT_ARDUPILOTMEGA
-            assert hb.custom_mode == 15 and hb.system_status == ML.MAV_STATE_ACTIVE
+            assert hb.custom_mode == PLANE_MODES["GUIDED"] and hb.system_status == ML.MAV_STATE_ACTIVE
 
             companion.mav.heartbeat_send(ML.MAV_TYPE_ONBOARD_CONTROLLER, ML.MAV_AUTOPILOT_INVALID,
                                          0, 0, ML.MAV_STATE_ACTIVE)
