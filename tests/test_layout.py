@@ -107,3 +107,17 @@ def _cycle(g: dict[str, set[str]]) -> list[str]:
             if found:
                 return found
     return []
+
+
+def test_the_commands_help_imports_no_plotting_learning_or_flight_dynamics():
+    """`sitl --help` and `companion --help` answer without matplotlib, torch or
+    jsbsim (seconds of imports before a word of help): those load with the
+    command that needs them."""
+    import subprocess
+    import sys
+    for prog in ("sitl", "companion"):
+        code = (f"import sys\nfrom {prog}.cli import build_parser\n"
+                f"try:\n    build_parser().parse_args(['--help'])\nexcept SystemExit:\n    pass\n"
+                "print(sorted(m for m in ('matplotlib', 'torch', 'jsbsim') if m in sys.modules))")
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+        assert out.stdout.strip().splitlines()[-1] == "[]", (prog, out.stdout[-300:])

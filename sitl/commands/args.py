@@ -7,7 +7,7 @@ from pathlib import Path
 
 from companion.errors import UsageError
 from sitl.experiments.backends import BACKENDS
-from sitl.experiments.selfplay import PILOTS
+from sitl.experiments.config import PILOTS
 from sitl.vehicle.aircraft_params import AircraftParams
 
 PLANNERS = ("sorts", "ablation", "daa", *PILOTS)

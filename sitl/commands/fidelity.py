@@ -8,7 +8,6 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from tqdm import tqdm
 
 from companion.aircraft import DEFAULT_RESPONSE, Performance
 from companion.airspace.airport import DEFAULT_AIRPORT, load_airport
@@ -146,6 +145,7 @@ def _read_runs(path: Path) -> list[dict]:
 
 def _fly_primitives(args, airport, aircraft, params, prims, work, binary: Path | None) -> list[dict]:
     """The cases flown by the SITL's guided autopilot, or by the firmware `binary`."""
+    from tqdm import tqdm
     from sitl.experiments.fidelity import sweep
     with tqdm(total=len(work), desc="primitives", unit="run", disable=None, file=sys.stderr) as bar:
         if binary is not None:

@@ -5,7 +5,6 @@ import os
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
 
 from companion.airspace.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
 from companion.app.cli_util import positive_float
@@ -29,6 +28,7 @@ def add_parsers(sub) -> None:
 
 
 def cmd_gen_data(args) -> int:
+    from tqdm import tqdm
     from sitl.experiments.gendata import GenSetup, generate, plan_scenes
     if args.hours <= 0 or args.jobs < 1:
         raise UsageError("--hours must be > 0 and --jobs >= 1")

@@ -6,9 +6,6 @@ from pathlib import Path
 
 from companion.app.cli_util import aircraft_ids
 from companion.errors import UsageError
-from sitl.experiments.compare import attach_versus_sorts
-from sitl.experiments.report import table_markdown
-from sitl.experiments.run_folder import ARCHIVE, archive_run
 
 
 
@@ -51,6 +48,9 @@ def cmd_compare(args) -> int:
 
 
 def cmd_table(args) -> int:
+    from sitl.experiments.compare import attach_versus_sorts
+    from sitl.experiments.report import table_markdown
+    from sitl.experiments.run_folder import ARCHIVE
     from sitl.experiments.compare import load_run
     summaries, paired = [], []
     for p in args.summaries:
@@ -87,6 +87,7 @@ def cmd_table(args) -> int:
 
 
 def cmd_archive(args) -> int:
+    from sitl.experiments.run_folder import archive_run
     for run in args.runs:
         dest = archive_run(run, args.into)
         size = sum(f.stat().st_size for f in dest.iterdir())

@@ -8,21 +8,14 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from tqdm import tqdm
 
-from companion.aircraft import ApproachProfile, Performance
 from companion.airspace.airport import DEFAULT_AIRPORT, DEFAULT_PATTERN_RULES, PatternRules, load_airport
-from companion.app.costmap_cache import load_cached
-from companion.airspace.arrivals import ring_capacity
 from companion.app.cli_util import nonnegative_int
 from companion.errors import UsageError
 from companion.sorts import DEFAULT_SORTS_PARAMS, CostMap, load_planner_params, make_social
 from sitl.commands.args import SOCIAL, agent_counts, backend_args, check_backend, firmware_binary, mix, planner_list
-from sitl.experiments.compare import attach_versus_sorts
 from sitl.experiments.config import DEFAULT_SELFPLAY, SelfPlayConfig
-from sitl.experiments.report import PLANNER_LABELS, pick_episodes_to_plot, plot_episode, table_markdown
-from sitl.experiments.run_folder import RunFolder, code_digest, file_digest, runtime_versions
-from sitl.experiments.selfplay import PILOTS, Setup, iter_episodes, now, pair_summary, summarise
+from sitl.experiments.config import PILOTS
 from sitl.traffic.avoidance import DEFAULT_AVOIDANCE, AvoidanceParams
 from sitl.traffic.pilots import DEFAULT_PILOTS, PilotConfig
 from sitl.vehicle.aircraft_params import DEFAULT_AIRCRAFT, AircraftParams
@@ -80,6 +73,14 @@ def add_parsers(sub) -> None:
 
 
 def cmd_selfplay(args) -> int:
+    from companion.aircraft import ApproachProfile, Performance
+    from companion.airspace.arrivals import ring_capacity
+    from companion.app.costmap_cache import load_cached
+    from sitl.experiments.compare import attach_versus_sorts
+    from sitl.experiments.report import PLANNER_LABELS, pick_episodes_to_plot, plot_episode, table_markdown
+    from sitl.experiments.run_folder import RunFolder
+    from sitl.experiments.selfplay import Setup, iter_episodes, now
+    from tqdm import tqdm
     if args.mix and (args.planner or args.agents):
         raise UsageError("--mix names the planners and the agent count: give it without --planner and --agents")
     if args.mix and args.world == "mavlink":
@@ -193,6 +194,7 @@ def cmd_selfplay(args) -> int:
 
 def _manifest(args, setup, planner: str, agents: int, params) -> dict:
     """What a run's episodes depend on: a resumed run must match it."""
+    from sitl.experiments.run_folder import code_digest, file_digest, runtime_versions
     files = {"airport": args.airport, "pattern_rules": args.pattern_rules, "params": args.params,
              "config": args.config, "pilots": args.pilots, "avoidance": args.avoidance,
              "costmap": args.costmap}
@@ -209,6 +211,7 @@ def _manifest(args, setup, planner: str, agents: int, params) -> dict:
 
 def _run_summary(results, setup, agents: int, args, params, wall_s: float) -> dict:
     """summary.json of one run; a mixed run also gets one row per planner."""
+    from sitl.experiments.selfplay import pair_summary, summarise
     def one(only=None):
         s = summarise(results, setup.label, agents, args.seed, wall_s,
                       setup.config.runway_occupancy_s, args.world, only=only)

@@ -11,6 +11,7 @@ from companion.rules.separation import SeparationVolume
 from companion.rules.well_clear import TERMINAL
 
 DEFAULT_SELFPLAY = params_path("selfplay.toml")
+PILOTS = ("pattern", "pattern-avoid")      # rule-based pilots (the others are planners, companion.sorts)
 
 
 @dataclass(frozen=True)

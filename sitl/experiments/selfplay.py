@@ -37,7 +37,7 @@ from sitl.experiments.metrics import count_orbits, reference_length, track_lengt
 from sitl.experiments.stats import wilson
 from sitl.experiments.companions import CompanionProcess, free_udp_port
 from sitl.traffic.controllers import ArduPlaneControlled, MavlinkControlled, PlannedFlight, RolloutController, TrafficController
-from sitl.experiments.config import SelfPlayConfig
+from sitl.experiments.config import PILOTS, SelfPlayConfig
 from sitl.vehicle.ground_contact import touchdown_summary
 from sitl.mavlink.lockstep import LINGER_S, Lockstep
 from sitl.vehicle.kinematic import KinematicAircraft
@@ -48,7 +48,6 @@ from sitl.world_runner import WorldRunner
 
 OUTCOMES = ("success", "los", "timeout", "offtrack", "ground")
 FIRMWARE_LINGER_S = 20.0          # simulated s after the last stop when a firmware flies (below)
-PILOTS = ("pattern", "pattern-avoid")      # rule-based pilots (the others are planners, companion.sorts)
 
 
 @dataclass
