@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train-social", help="train the social model on TrajAir-format data")
     common(t)
     t.add_argument("--data", type=Path, required=True, help="folder with train/ (val/, test/) TrajAir files")
-    t.add_argument("--out", type=Path, required=True, help="weights file to write (.pt)")
+    t.add_argument("--out", type=Path, required=True, help="weights file to write (.npz)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--epochs", type=int, default=40)
 
@@ -158,7 +158,7 @@ def cmd_train_social(args) -> int:
     if args.epochs < 1:
         raise UsageError(f"--epochs must be >= 1, got {args.epochs}")
     if args.out.is_dir():
-        raise UsageError(f"--out {args.out}: is a folder, expected a weights file (.pt)")
+        raise UsageError(f"--out {args.out}: is a folder, expected a weights file (.npz)")
     if args.out.exists():
         raise UsageError(f"--out {args.out}: exists; not overwritten (give another file, or remove it)")
     folders = split_folders(args.data)

@@ -1,9 +1,11 @@
 """Cost map and TrajAir files."""
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
+from companion.airspace.airport import PatternRules
 from companion.airspace.arrivals import ring_arrival
 from companion.sorts import CostMap, CostMapError
 from companion.trajair import TrajAirError, from_local_track, read_trajair_file
@@ -122,7 +124,10 @@ def test_recorded_trajair_track_as_a_reference(airport, rules, tmp_path):
         reference_from_file(two, airport.trajair_frame)
 
 
-def test_the_cached_map_is_built_once_per_set_of_files(costmap, airport, params, tmp_path, monkeypatch):
+def test_the_cached_map_is_built_once_for_what_it_is_built_from(costmap, airport, params, tmp_path, monkeypatch):
+    """Keyed on content: the same airport in another file, or a planner file
+    that changes only what the map does not use (c1), finds the map built;
+    a map parameter (the cell) or a moved threshold builds another."""
     from companion.airspace.airport import DEFAULT_PATTERN_RULES
     from companion.config import params_path
     from companion.app import costmap_cache as cm
@@ -136,9 +141,29 @@ def test_the_cached_map_is_built_once_per_set_of_files(costmap, airport, params,
     assert not list(tmp_path.glob("*.tmp"))
     loaded = CostMap.load(first, airport, params.costmap)
     assert np.array_equal(loaded.grid, costmap.grid)
-    other = tmp_path / "sorts.toml"
-    other.write_text(DEFAULT_SORTS_PARAMS.read_text().replace("c1 = 2.0", "c1 = 2.5"))
-    assert cm.cached_map(airport_file, DEFAULT_PATTERN_RULES, other, tmp_path) != first and len(builds) == 2
+    search = tmp_path / "sorts.toml"
+    search.write_text(DEFAULT_SORTS_PARAMS.read_text().replace("c1 = 2.0", "c1 = 2.5"))
+    copy = tmp_path / "same-field.toml"
+    copy.write_text(airport_file.read_text())
+    assert cm.cached_map(copy, DEFAULT_PATTERN_RULES, search, tmp_path) == first and len(builds) == 1
+    cell = tmp_path / "cell.toml"
+    text = DEFAULT_SORTS_PARAMS.read_text()
+    assert "cell_m = 200" in text
+    cell.write_text(text.replace("cell_m = 200", "cell_m = 250"))
+    assert cm.cached_map(airport_file, DEFAULT_PATTERN_RULES, cell, tmp_path) != first and len(builds) == 2
+    moved = dataclasses.replace(airport, runways=(dataclasses.replace(airport.runways[0],
+                                threshold=airport.runways[0].threshold + 1.0),) + airport.runways[1:])
+    rules = PatternRules.load()
+    assert cm.content_key(moved, rules, params.costmap) != cm.content_key(airport, rules, params.costmap)
+
+
+def test_a_cache_that_cannot_be_written_still_gives_the_map(costmap, airport, params, tmp_path, monkeypatch, caplog):
+    from companion.app import costmap_cache as cm
+    monkeypatch.setattr(CostMap, "build", staticmethod(lambda *a, **k: costmap))
+    blocked = tmp_path / "file-not-folder"
+    blocked.write_text("")
+    got = cm.cached_costmap(airport, PatternRules.load(), params.costmap, blocked / "cache")
+    assert got is costmap and "cannot be kept" in caplog.text
 
 
 def test_the_cache_key_covers_every_module_the_build_imports():

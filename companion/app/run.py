@@ -19,6 +19,7 @@ from ..aircraft import DEFAULT_RESPONSE, ApproachProfile, Performance
 from ..airspace.airport import Airport, PatternRules, Runway, load_airport
 from ..autonomy.approach import GoAroundRules
 from ..autonomy.flight import planner_flight
+from .costmap_cache import cached_costmap
 from .loop import CompanionLoop, State
 from ..autonomy.pilot import Landing, PlannerPilot
 from .latency import percentile_ms
@@ -54,8 +55,10 @@ class Planning:
         # what this type can fly, how it responds, its runway time and approach gate
         pr = load_planner_params(params).for_aircraft(Performance.load(aircraft, response),
                                                      ApproachProfile.load(aircraft))
-        cm = CostMap.load(costmap, ap, pr.costmap) if costmap else None
-        ctx = PlanningContext(pr, ap, PatternRules.load(rules), cm)
+        pattern = PatternRules.load(rules)
+        # a map file given, or the one built once for this airport and kept (4 s at every start otherwise)
+        cm = CostMap.load(costmap, ap, pr.costmap) if costmap else cached_costmap(ap, pattern, pr.costmap)
+        ctx = PlanningContext(pr, ap, pattern, cm)
         return Planning(ap, ctx.rules, pr, ApproachProfile.load(aircraft), ctx, make_planner(planner, ctx))
 
     @staticmethod

@@ -23,15 +23,18 @@ from .planner import PLANNERS, make_planner
 from .primitives import DEFAULT_SORTS_PARAMS, PrimitiveExecutor, PrimitiveSet
 from .social import ConstantVelocityParams, ConstantVelocitySocial, SocialModelError, SocialModule
 
-# the learned social module needs torch: imported when first asked for, so that
-# a planner flying the constant-velocity module (or a --help) never loads it
-_WITH_TORCH = {"LearnedSocial", "SocialNet", "agent_track", "load_weights", "save_weights"}
+from .social_model import LearnedSocial, SocialForward, agent_track
+from .social_weights import read_weights, write_weights
+
+# the network in torch, for training and evaluating it: imported when first asked for,
+# so that flying (numpy alone) and a --help never load torch
+_WITH_TORCH = {"SocialNet", "load_weights", "save_weights"}
 
 
 def __getattr__(name: str):
     if name in _WITH_TORCH:
-        from . import social_model
-        return getattr(social_model, name)
+        from . import social_net
+        return getattr(social_net, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -45,6 +48,7 @@ __all__ = [
     "CostMap", "CostMapError", "CostMapParams", "PrimitiveExecutor", "PrimitiveSet",
     # the social module, its features (for training it: companion.social_training)
     "ConstantVelocityParams", "ConstantVelocitySocial", "EXIT_SECTORS", "FeatureLayout", "LearnedSocial",
-    "SocialModelError", "SocialModule", "SocialNet", "agent_track", "air_heading", "ego_to_local",
-    "encode_features", "future_to_ego", "goal_index", "load_weights", "primitive_errors", "save_weights",
+    "SocialForward", "SocialModelError", "SocialModule", "SocialNet", "agent_track", "air_heading", "ego_to_local",
+    "encode_features", "future_to_ego", "goal_index", "load_weights", "primitive_errors", "read_weights",
+    "save_weights", "write_weights",
 ]
