@@ -159,6 +159,9 @@ def cmd_train_social(args) -> int:
         raise UsageError(f"--epochs must be >= 1, got {args.epochs}")
     if args.out.is_dir():
         raise UsageError(f"--out {args.out}: is a folder, expected a weights file (.npz)")
+    if args.out.suffix != ".npz":
+        raise UsageError(f"--out {args.out}: weights are written as .npz (numpy's format, read without torch); "
+                         f"name the file NAME.npz")
     if args.out.exists():
         raise UsageError(f"--out {args.out}: exists; not overwritten (give another file, or remove it)")
     folders = split_folders(args.data)

@@ -78,13 +78,15 @@ def test_a_dataset_is_generated_only_into_a_new_or_empty_folder(tmp_path, capsys
 
 
 def test_trained_weights_are_not_overwritten_nor_written_into_a_folder(tmp_path, capsys):
-    weights = tmp_path / "w.pt"
+    weights = tmp_path / "w.npz"
     weights.write_bytes(b"weights trained for hours")
     code, err = run(companion_main, capsys, "train-social", "--data", tmp_path, "--out", weights)
     assert code == 2 and "exists; not overwritten" in err
     assert weights.read_bytes() == b"weights trained for hours"
     code, err = run(companion_main, capsys, "train-social", "--data", tmp_path, "--out", tmp_path)
     assert code == 2 and "is a folder, expected a weights file" in err
+    code, err = run(companion_main, capsys, "train-social", "--data", tmp_path, "--out", tmp_path / "w.pt")
+    assert code == 2 and "written as .npz" in err and not (tmp_path / "w.pt").exists()
 
 
 @pytest.mark.parametrize("flag, value, says", [
