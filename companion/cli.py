@@ -121,7 +121,7 @@ def _load(args):
 def cmd_bench(args) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from .app.bench import bench_report, closed_loop_latency
-    from .app.costmap_cache import load_cached
+    from .app.costmap_cache import cached_costmap
     try:
         counts = [int(x) for x in args.agents.split(",")]
     except ValueError:
@@ -129,7 +129,7 @@ def cmd_bench(args) -> int:
     if args.decisions < 1 or any(n < 1 for n in counts):
         raise UsageError("--decisions and --agents must be >= 1")
     airport, rules, params, costmap = _load(args)
-    costmap = costmap or load_cached(airport, args.pattern_rules, args.params, params.costmap)
+    costmap = costmap or cached_costmap(airport, rules, params.costmap)
     cases = {f"{n}_agents": closed_loop_latency(airport, rules, params, costmap, args.planner, n,
                                                 args.decisions, args.seed) for n in counts}
     report = bench_report(cases, params)

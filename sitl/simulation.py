@@ -77,6 +77,7 @@ class Simulation:
                  tick_s: float = TICK_S, files: SimulationFiles = SimulationFiles()):
         self.scenario = scenario
         self.files = files
+        self.rules = PatternRules.load(files.pattern_rules)    # the pattern every aircraft of it flies
         self.clock = clock
         self.out = Path(out_dir) if out_dir else None
         if self.out:
@@ -89,6 +90,7 @@ class Simulation:
         self._vehicles: list = []
         self.epoch = time.time()
         self._planning = None
+        self._pilots = None                   # the pattern pilots' styles, read for the first one
         self._stop = False
         self.ended_by: str | None = None      # duration | all done | stopped | error, once run
         self.lockstep: Lockstep | None = None
@@ -157,8 +159,10 @@ class Simulation:
         state = vehicle.state
         if spec.controller == "pattern":
             from sitl.traffic.pilots import PatternPilot, PilotConfig, PilotStyle
-            rules = PatternRules.load(self.files.pattern_rules)
-            cfg = PilotConfig.load(self.files.pilots)
+            rules = self.rules
+            if self._pilots is None:
+                self._pilots = PilotConfig.load(self.files.pilots)
+            cfg = self._pilots
             style = PilotStyle.draw(np.random.default_rng([sc.seed, index, 7]), rules, cfg)
             style = style.with_base_extension(sc.aircraft_params.approach.base_extension)
             return PatternPilot(spec.id, ap, style, cfg, state, self.runway_of(spec),
@@ -166,14 +170,14 @@ class Simulation:
         from companion.autonomy.flight import planner_flight
         from companion.autonomy.pilot import Landing
         from companion.sorts import load_planner_params, make_planner, PlanningContext
-        from companion.app.costmap_cache import load_cached
+        from companion.app.costmap_cache import cached_costmap
         if self._planning is None:
             src, files = sc.aircraft_params.source, self.files
             params = load_planner_params(files.planner_params).for_aircraft(Performance.load(src),
                                                                             ApproachProfile.load(src))
-            # the map built once for these files and kept (seconds at every start otherwise)
-            costmap = load_cached(ap, files.pattern_rules, files.planner_params, params.costmap)
-            self._planning = (params, PlanningContext(params, ap, PatternRules.load(files.pattern_rules), costmap))
+            rules = self.rules
+            # the map built once for this airport, pattern and map and kept (seconds at every start otherwise)
+            self._planning = (params, PlanningContext(params, ap, rules, cached_costmap(ap, rules, params.costmap)))
         params, ctx = self._planning
         # the type's pattern (the downwind extended), also after a go-around
         return planner_flight(ctx, spec.id, make_planner("sorts", ctx), self.runway_of(spec), state,

@@ -172,3 +172,19 @@ def test_train_social_refuses_one_scene_it_cannot_hold_a_validation_scene_out_of
 def test_train_social_refuses_a_folder_without_train(tmp_path):
     r = run("companion.cli", "train-social", "--data", str(tmp_path), "--out", str(tmp_path / "w.npz"))
     assert r.returncode == 2 and "no train/ folder" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_weights_whose_arrays_do_not_fit_the_network_are_refused(airport, params, tmp_path):
+    """A file that names the right layout and primitives but whose arrays are
+    cut or missing is refused when loaded, not at the first decision."""
+    from companion.sorts import read_weights, write_weights
+    layout = FeatureLayout.for_airport(airport)
+    arrays, width, meta = read_weights(WEIGHTS, layout, params.primitives, airport)
+    cut = dict(arrays, **{"head.2.weight": arrays["head.2.weight"][:10]})
+    write_weights(tmp_path / "cut.npz", cut, width, layout, params.primitives, airport, meta)
+    with pytest.raises(SocialModelError, match="do not fit the network"):
+        LearnedSocial(tmp_path / "cut.npz", airport, params.primitives)
+    missing = {k: v for k, v in arrays.items() if k != "query.bias"}
+    write_weights(tmp_path / "missing.npz", missing, width, layout, params.primitives, airport, meta)
+    with pytest.raises(SocialModelError, match=r"\(no query.bias\)"):
+        LearnedSocial(tmp_path / "missing.npz", airport, params.primitives)

@@ -42,7 +42,7 @@ def cached_costmap(airport: Airport, rules: PatternRules, params: CostMapParams,
                    cache: str | Path = CACHE) -> CostMap:
     """The map for these, built once and loaded after. Where the cache cannot
     be written (a read-only folder), the map is built and used all the same."""
-    path = Path(cache) / f"costmap-{content_key(airport, rules, params)}.npz"
+    path = _path_for(airport, rules, params, cache)
     if path.is_file():
         return CostMap.load(path, airport, params)
     built = CostMap.build(airport, rules, params)
@@ -61,17 +61,15 @@ def cached_map(airport_file: str | Path, rules_file: str | Path, params_file: st
     return _path(airport, PatternRules.load(rules_file), load_planner_params(params_file).costmap, cache)
 
 
-def load_cached(airport: Airport, rules_file: str | Path, params_file: str | Path,
-                params: CostMapParams) -> CostMap:
-    """The map for the airport and the rules and map parameters these files hold."""
-    return cached_costmap(airport, PatternRules.load(rules_file), params)
-
-
 def _path(airport: Airport, rules: PatternRules, params: CostMapParams, cache: str | Path) -> Path:
-    path = Path(cache) / f"costmap-{content_key(airport, rules, params)}.npz"
+    path = _path_for(airport, rules, params, cache)
     if not path.is_file():
         _save(CostMap.build(airport, rules, params), path)
     return path
+
+
+def _path_for(airport: Airport, rules: PatternRules, params: CostMapParams, cache: str | Path) -> Path:
+    return Path(cache) / f"costmap-{content_key(airport, rules, params)}.npz"
 
 
 def _save(built: CostMap, path: Path) -> None:

@@ -27,6 +27,8 @@ def planner_flight(ctx: PlanningContext, ident: str, planner: Planner, runway: R
     pilot falls back to the reference (the app's choice)."""
     if rules is not None:
         ctx.set_rules(ident, rules)
-    ctx.set_reference_path(ident, path or ctx.airport.pattern_path(runway, start, ctx.rules_of(ident)))
+    if path is None:
+        path = ctx.airport.pattern_path(runway, start, ctx.rules_of(ident))
+    ctx.set_reference_path(ident, path)
     return PlannerPilot(ident, planner, ctx.params.primitives, ctx.params.executor_lead, period_s, landing,
                         deadline_s=deadline_s, planner_errors_fatal=planner_errors_fatal)

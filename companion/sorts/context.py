@@ -18,6 +18,7 @@ from .params import PlannerParams
 from .primitives import PrimitiveSet
 from .reference import ReferenceModule
 from .social import ConstantVelocitySocial, SocialModule
+from .social_model import LearnedSocial
 
 # off the final the tree keeps this far above the stabilised-approach gate, so that the autopilot's
 # capture of a level planned at the floor (and gusts) do not take the aircraft through the gate
@@ -183,6 +184,5 @@ def make_social(params: PlannerParams, airport: Airport, model: str | None = Non
     if model == "cv":
         return ConstantVelocitySocial(params.social_cv, params.primitives)
     if model == "learned":
-        from .social_model import LearnedSocial
         return LearnedSocial(params.social_weights, airport, params.primitives)
     raise ConfigError(f"unknown social model {model!r}; choose 'learned' or 'cv'")

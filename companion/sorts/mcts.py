@@ -36,11 +36,10 @@ from . import masks
 from .background import Background, same_strip
 from .base import Decision, RootSummary, timer
 from .context import PlanningContext, check_scene
-from .search import Search, run, select
+from .search import NEG, Search, run, select
 from ..rules.separation import min_horizontal_distance, time_to_closest_approach
 from .tree import EGO, Node
 
-_NEG = -np.inf
 LEAST_BAD_HEIGHT_TOLERANCE_M = 5.0   # nothing above the floor: primitives this near the highest are as good
 
 
@@ -62,7 +61,7 @@ class SortsPlanner:
         states = (scene.ego.state, partner.state if partner else None)
         tracks = (scene.ego.history, partner.history if partner else None)
         root = Node(0, EGO, states, tracks, (None, None), partner is not None, progress=progress)
-        sims = run(search, root, budget, t0, timer)
+        sims = run(search, root, budget, t0)
         action, value = self._choose(search, root)
         info = {"partner": partner.id if partner else None,
                 "background": [scene.agents[i].id for i in search.background.indices],
@@ -133,7 +132,7 @@ class SortsPlanner:
             # pruned): an unsearched one is no better a guess than any other,
             # so take the one that keeps the most
             return self._least_bad(search, root), -1.0
-        key = np.where(root.valid, root.edge_visits + 1e-6 * (root.q - root.q.min()), _NEG)
+        key = np.where(root.valid, root.edge_visits + 1e-6 * (root.q - root.q.min()), NEG)
         a = int(np.argmax(key))
         return a, float(root.q[a])
 

@@ -17,15 +17,16 @@ import numpy as np
 
 from ..types import Agent, AircraftState, Scene
 from . import masks
+from .base import timer
 from .context import end_state
 from .params import MctsParams
 from .state import Search
 from .tree import EGO, PARTNER, Node, PartnerMoves, PendingMove
 
-_NEG = -np.inf
+NEG = -np.inf                # a move pruned: never selected
 
 
-def run(search: Search, root: Node, budget: float, t0: float, timer) -> int:
+def run(search: Search, root: Node, budget: float, t0: float) -> int:
     """Expand the root and simulate until the simulation count or the time
     budget (0: none) runs out; returns the simulations made."""
     sims, slowest = 0, 0.0
@@ -83,7 +84,7 @@ def backward(path: list[tuple[Node, int]], value: float) -> None:
 
 def select(node: Node, p: MctsParams) -> int:
     u = node.q + p.c1 * math.sqrt(node.visits) / (node.edge_visits + 1.0) * node.p_s + p.c2 * node.p_r_mean
-    return int(np.argmax(np.where(node.valid, u, _NEG)))
+    return int(np.argmax(np.where(node.valid, u, NEG)))
 
 
 def expand(search: Search, node: Node) -> float:

@@ -23,8 +23,7 @@ from .primitives import PrimitiveSet, error_distribution, track_errors
 
 
 class SocialModelError(CompanionError, ValueError):
-    """Weights missing, unreadable, or made for another setup (here, not in
-    social_model.py, so that naming the error does not import torch)."""
+    """Weights missing, unreadable, or made for another setup."""
 
 
 class SocialModule(Protocol):

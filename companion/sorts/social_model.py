@@ -28,7 +28,8 @@ class SocialForward:
     the ego and neighbour encoders, the attention over the neighbours, the
     head's logits."""
 
-    def __init__(self, arrays: dict[str, np.ndarray], path: str | Path = "weights"):
+    def __init__(self, arrays: dict[str, np.ndarray], ego_dim: int, nbr_dim: int, actions: int,
+                 path: str | Path = "weights"):
         try:
             self.ego = [(arrays[f"ego.{i}.weight"].T.copy(), arrays[f"ego.{i}.bias"]) for i in (0, 2)]
             self.nbr = [(arrays[f"nbr.{i}.weight"].T.copy(), arrays[f"nbr.{i}.bias"]) for i in (0, 2)]
@@ -37,6 +38,12 @@ class SocialForward:
             self.head = [(arrays[f"head.{i}.weight"].T.copy(), arrays[f"head.{i}.bias"]) for i in (0, 2)]
         except KeyError as exc:
             raise SocialModelError(f"{path}: weights do not fit the network (no {exc.args[0]})") from None
+        # the layers chain, from the features in to one logit per primitive out
+        ins = [self.ego[0][0].shape[0], self.nbr[0][0].shape[0], self.head[1][0].shape[1]]
+        if ins != [ego_dim, nbr_dim, actions] or self.head[0][0].shape[0] != self.ego[1][0].shape[1] + \
+                self.value[0].shape[1]:
+            raise SocialModelError(f"{path}: weights do not fit the network (inputs, outputs {ins}, "
+                                   f"expected {[ego_dim, nbr_dim, actions]})")
 
     def logits(self, ego: np.ndarray, nbr: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(B, A) from ego (B, E), neighbours (B, K, F), mask (B, K)."""
@@ -87,7 +94,7 @@ class LearnedSocial:
     def __init__(self, path: str | Path, airport: Airport, primitives: PrimitiveSet):
         self.layout = FeatureLayout.for_airport(airport)
         arrays, _, self.meta = read_weights(path, self.layout, primitives, airport)
-        self.net = SocialForward(arrays, path)
+        self.net = SocialForward(arrays, self.layout.ego_dim, self.layout.nbr_dim, primitives.size, path)
         self.airport = airport
         self.path = str(path)
 

@@ -75,7 +75,7 @@ def add_parsers(sub) -> None:
 def cmd_selfplay(args) -> int:
     from companion.aircraft import ApproachProfile, Performance
     from companion.airspace.arrivals import ring_capacity
-    from companion.app.costmap_cache import load_cached
+    from companion.app.costmap_cache import cached_costmap
     from sitl.experiments.compare import attach_versus_sorts
     from sitl.experiments.report import PLANNER_LABELS, pick_episodes_to_plot, plot_episode, table_markdown
     from sitl.experiments.run_folder import RunFolder
@@ -124,7 +124,7 @@ def cmd_selfplay(args) -> int:
     pilots = PilotConfig.load(args.pilots)
     # built from the airport once and kept in runs/cache (it is the same map every time)
     costmap = CostMap.load(args.costmap, airport, params.costmap) if args.costmap else \
-        load_cached(airport, args.pattern_rules, args.params, params.costmap)
+        cached_costmap(airport, rules, params.costmap)
     runs = [(p, n) for n in args.agents for p in args.planner]
     single = len(runs) == 1
     if any(p in SOCIAL for p in (args.mix or args.planner)):
