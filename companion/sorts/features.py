@@ -73,9 +73,10 @@ def _frame(track: np.ndarray):
 
 
 def _rot(v, fwd, left):
-    """(..., 2) east/north -> (..., 2) forward/left."""
-    return np.stack([v[..., 0] * fwd[0] + v[..., 1] * fwd[1],
-                     v[..., 0] * left[0] + v[..., 1] * left[1]], axis=-1)
+    """(..., 2) east/north -> (..., 2) forward/left; fwd and left (..., 2)
+    broadcast against v (one frame, or one per row)."""
+    return np.stack([v[..., 0] * fwd[..., 0] + v[..., 1] * fwd[..., 1],
+                     v[..., 0] * left[..., 0] + v[..., 1] * left[..., 1]], axis=-1)
 
 
 def encode(layout: FeatureLayout, airport: Airport, tracks: np.ndarray, goals: np.ndarray,
@@ -83,48 +84,69 @@ def encode(layout: FeatureLayout, airport: Airport, tracks: np.ndarray, goals: n
     """Features for agents `which` (default all) of one scene.
 
     tracks: (N, H+1, 3) 1-Hz positions (local m) ending now, H = history_s.
-    goals: (N,) goal indices. Returns ego (n, E), neighbours (n, K, 9), mask (n, K)."""
-    n_all = len(tracks)
-    which = np.arange(n_all) if which is None else np.asarray(which)
+    goals: (N,) goal indices. Returns ego (n, E), neighbours (n, K, 9), mask (n, K).
+
+    The rows are computed together, as arrays over the agents asked for: the
+    planner calls this at every node it expands, so per-agent numpy calls
+    would cost more than the arithmetic. Each value comes from the same
+    float64 operations, in the same order, as one agent at a time would."""
+    which = np.arange(len(tracks)) if which is None else np.asarray(which, dtype=int)
+    n = len(which)
     H, step, K = layout.history_s, layout.history_step_s, layout.neighbours
-    ego = np.zeros((len(which), layout.ego_dim), np.float32)
-    nbr = np.zeros((len(which), K, layout.nbr_dim), np.float32)
-    mask = np.zeros((len(which), K), bool)
+    ego = np.zeros((n, layout.ego_dim), np.float32)
+    nbr = np.zeros((n, K, layout.nbr_dim), np.float32)
+    mask = np.zeros((n, K), bool)
+    if n == 0:
+        return ego, nbr, mask
     wind = np.asarray(wind_en, dtype=float)
     now = tracks[:, -1]
     vel = (tracks[:, -1] - tracks[:, -3]) / 2.0                     # (N, 3) m/s over the last 2 s
+    tr = tracks[which]                                              # (n, H+1, 3)
+    heading = np.empty(n)
+    turn = np.empty(n)
+    fwd = np.empty((n, 2))
+    goal_pt = np.empty((n, 3))
+    goal_dir = np.empty((n, 2))
+    side = np.empty(n)
+    for row in range(n):        # the scalar geometry, with math's functions as before
+        heading[row], fwd[row], _ = _frame(tr[row])
+        earlier = tr[row, -5, :2] - tr[row, -7, :2]
+        t = (heading[row] - math.atan2(earlier[0], earlier[1])) if np.hypot(*earlier) > 1e-3 else 0.0
+        turn[row] = (t + math.pi) % (2 * math.pi) - math.pi
+        goal_pt[row], goal_dir[row], side[row] = _goal_geometry(airport, layout, int(goals[which[row]]))
+    left = np.stack([-fwd[:, 1], fwd[:, 0]], axis=-1)
+    f, l_ = fwd[:, None, :], left[:, None, :]                       # (n, 1, 2): broadcast over points
+    past = tr[:, -1 - H:-1:step] - tr[:, -1:]                       # t-20, t-18, ..., t-2
+    hist = np.concatenate([_rot(past[..., :2], f, l_), past[..., 2:3]], axis=-1) / 1000.0
+    v = vel[which]
+    rel_goal = goal_pt - tr[:, -1]
+    g = np.asarray(goals)[which].astype(int)
+    cols = [hist.reshape(n, -1),
+            (np.hypot(v[:, 0], v[:, 1]) / 100.0)[:, None], (v[:, 2] / 10.0)[:, None],
+            (turn / 4.0 * 10.0)[:, None],
+            ((tr[:, -1, 2] - airport.field_elevation) / 1000.0)[:, None],
+            _rot(rel_goal[:, :2], fwd, left) / 10000.0, (rel_goal[:, 2] / 10000.0)[:, None],
+            _rot(goal_dir, fwd, left), side[:, None],
+            _rot(np.broadcast_to(wind[:2], (n, 2)), fwd, left) / 10.0,
+            np.eye(layout.goals)[g]]
+    ego[:] = np.concatenate(cols, axis=1)
+    # neighbours: nearest first
     for row, i in enumerate(which):
-        tr = tracks[i]
-        heading, fwd, left = _frame(tr)
-        past = tr[-1 - H:-1:step] - tr[-1]                          # t-20, t-18, ..., t-2
-        hist = np.concatenate([_rot(past[:, :2], fwd, left), past[:, 2:3]], axis=1) / 1000.0
-        speed = float(np.hypot(*vel[i, :2]))
-        earlier = tr[-5, :2] - tr[-7, :2]
-        turn = (heading - math.atan2(earlier[0], earlier[1])) if np.hypot(*earlier) > 1e-3 else 0.0
-        turn = (turn + math.pi) % (2 * math.pi) - math.pi
-        g = int(goals[i])
-        goal_pt, goal_dir, side = _goal_geometry(airport, layout, g)
-        rel_goal = goal_pt - tr[-1]
-        feats = [hist.ravel(),
-                 [speed / 100.0, vel[i, 2] / 10.0, turn / 4.0 * 10.0],
-                 [(tr[-1, 2] - airport.field_elevation) / 1000.0],
-                 np.concatenate([_rot(rel_goal[:2], fwd, left), [rel_goal[2]]]) / 10000.0,
-                 _rot(goal_dir, fwd, left), [side],
-                 _rot(wind, fwd, left) / 10.0,
-                 np.eye(layout.goals)[g]]
-        ego[row] = np.concatenate([np.asarray(f, dtype=float).ravel() for f in feats])
-        # neighbours: nearest first
         d = np.hypot(now[:, 0] - now[i, 0], now[:, 1] - now[i, 1])
         d[i] = np.inf
         order = [j for j in np.argsort(d) if d[j] < layout.radius_m][:K]
-        for k, j in enumerate(order):
-            rp = tracks[j, -1] - tr[-1]
-            rp10 = tracks[j, -11] - tr[-1]
-            rv = vel[j] - vel[i]
-            nbr[row, k] = np.concatenate([_rot(rp[:2], fwd, left) / 1000.0, [rp[2] / 1000.0],
-                                          _rot(rp10[:2], fwd, left) / 1000.0, [rp10[2] / 1000.0],
-                                          _rot(rv[:2], fwd, left) / 100.0, [rv[2] / 10.0]])[:layout.nbr_dim]
-            mask[row, k] = True
+        if not order:
+            continue
+        k = len(order)
+        rp = tracks[order, -1] - tr[row, -1]
+        rp10 = tracks[order, -11] - tr[row, -1]
+        rv = vel[order] - vel[i]
+        fr, lr = fwd[row], left[row]
+        nbr[row, :k] = np.concatenate([_rot(rp[:, :2], fr, lr) / 1000.0, rp[:, 2:3] / 1000.0,
+                                       _rot(rp10[:, :2], fr, lr) / 1000.0, rp10[:, 2:3] / 1000.0,
+                                       _rot(rv[:, :2], fr, lr) / 100.0, rv[:, 2:3] / 10.0],
+                                      axis=1)[:, :layout.nbr_dim]
+        mask[row, :k] = True
     return ego, nbr, mask
 
 

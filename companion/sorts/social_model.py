@@ -78,7 +78,9 @@ def agent_track(agent, history_s: int) -> np.ndarray:
     """The agent's last `history_s` s at 1 Hz (history_s + 1 samples), ending
     at its state; a short history is extended back along its velocity."""
     h = np.asarray(agent.history, dtype=float)
-    if len(h) == 0 or not np.allclose(h[-1], agent.state.position):
+    p = agent.state.position
+    # np.allclose's test, written out: allclose costs more than the rest of this function
+    if len(h) == 0 or not np.all(np.abs(h[-1] - p) <= 1e-8 + 1e-5 * np.abs(p)):
         h = np.concatenate([h.reshape(-1, 3), agent.state.position[None]])
     n = history_s + 1
     if len(h) >= n:
