@@ -48,8 +48,14 @@ def violates(a: np.ndarray, b: np.ndarray, volume: SeparationVolume,
     out = np.zeros(cand.shape, dtype=bool)
     if not cand.any():
         return out
-    shape = cand.shape + a.shape[-2:]
-    r = np.broadcast_to(a, shape)[cand] - np.broadcast_to(b, shape)[cand]    # (n, T+1, 3)
+    if a.ndim == b.ndim == cand.ndim + 2 and cand.ndim:
+        # the candidate pairs' relative tracks (n, T+1, 3), gathered by index
+        # (a broadcast axis indexed at 0): cheaper than masking broadcast copies
+        idx = np.nonzero(cand)
+        r = a[_gather(a, idx)] - b[_gather(b, idx)]
+    else:
+        shape = cand.shape + a.shape[-2:]
+        r = np.broadcast_to(a, shape)[cand] - np.broadcast_to(b, shape)[cand]
     d = np.sqrt(r[..., 0] ** 2 + r[..., 1] ** 2)
     step = np.sqrt(np.sum((r[:, 1:, :2] - r[:, :-1, :2]) ** 2, axis=-1))
     near = np.min(0.5 * (d[:, :-1] + d[:, 1:] - step), axis=-1) < volume.horizontal
@@ -58,6 +64,10 @@ def violates(a: np.ndarray, b: np.ndarray, volume: SeparationVolume,
         hit[near] = _violates_exact(r[near], volume)
     out[cand] = hit
     return out
+
+
+def _gather(x: np.ndarray, idx: tuple) -> tuple:
+    return tuple(i if n > 1 else np.zeros_like(i) for n, i in zip(x.shape[:-2], idx, strict=True))
 
 
 def excursion(tracks: np.ndarray) -> np.ndarray:

@@ -1,7 +1,9 @@
-"""The search's pruning, one named mask each: every function returns (A,)
-True for the moves that are *clear* (flyable, clear of an aircraft, free to
-land), so that a node's allowed moves read as their conjunction
-(companion.sorts.search.allowed)."""
+"""The search's pruning, one named rule each. `flyable` and `runway_free`
+return (A,) True for the moves that are *clear*; the separation rules say
+which of the others' tracks a move must keep clear of (`ego_move`,
+`likely_tracks`, `every_track`), and the search checks a node's moves
+against all of them in one pass (Search.clear_of_each). A node's allowed
+moves read as the conjunction (companion.sorts.search.allowed)."""
 from __future__ import annotations
 
 import numpy as np
@@ -24,18 +26,18 @@ def flyable(ctx: PlanningContext, pos: np.ndarray, gate: np.ndarray, runway: Run
     return ctx.above_floor(pos, gate, runway, ctx.primitives.airspeed) & ok
 
 
-def clear_of_ego_move(search: Search, node: Node, pos: np.ndarray) -> np.ndarray:
-    """At a partner node: the partner's replies that keep clear of the ego's
-    pending move (the partner's ply assumes it yields to the ego)."""
-    return search.clear_of(pos, node.pending.track[None])
+def ego_move(node: Node) -> np.ndarray:
+    """At a partner node: the ego's pending move, which the partner's replies
+    keep clear of (the partner's ply assumes it yields to the ego)."""
+    return node.pending.track[None]
 
 
-def clear_of_likely_moves(search: Search, node: Node, pos: np.ndarray, background: bool) -> np.ndarray | None:
-    """At an ego node: the moves clear of the partner's likely moves and, on
-    the first step (or every step with `likely_every_depth`) and with
-    `background`, of every background aircraft's; None with nobody to be
-    clear of. When every aircraft runs this planner each would otherwise
-    expect the other to give way."""
+def likely_tracks(search: Search, node: Node, background: bool) -> np.ndarray | None:
+    """At an ego node: the partner's likely moves and, on the first step (or
+    every step with `likely_every_depth`) and with `background`, every
+    background aircraft's; None with nobody to be clear of. When every
+    aircraft runs this planner each would otherwise expect the other to give
+    way."""
     p = search.params
     likely = []
     if node.partner_active:
@@ -46,26 +48,22 @@ def clear_of_likely_moves(search: Search, node: Node, pos: np.ndarray, backgroun
         more = search.background.likely_at(node.depth)
         if more is not None:
             likely.append(more)
-    if not likely:
-        return None
-    return search.clear_of(pos, np.concatenate(likely))
+    return np.concatenate(likely) if likely else None
 
 
-def robust_first_move(search: Search, node: Node, pos: np.ndarray) -> np.ndarray:
-    """The ego's first moves that keep separation over the next step against
-    every move of every other airborne aircraft. The move is committed for
-    20 s and the others choose theirs at the same time, so where such moves
-    exist they are the only ones taken: then no pair of choices can lose
-    separation within the step, whoever misjudges whom."""
+def every_track(search: Search, node: Node) -> np.ndarray | None:
+    """Every move of every other airborne aircraft over the next step, for a
+    robust first move; None with nobody airborne. The move is committed for
+    20 s and the others choose theirs at the same time, so where moves clear
+    of all these exist they are the only ones taken: then no pair of choices
+    can lose separation within the step, whoever misjudges whom."""
     every = []
     if node.partner_active:
         every.append(node.partner_moves.pos[every_move(search.ctx.primitives, search.horizontal_only)])
     bg = search.background.every_now()
     if bg is not None:
         every.append(bg)
-    if not every:
-        return np.ones(len(pos), dtype=bool)
-    return search.clear_of(pos, np.concatenate(every))
+    return np.concatenate(every) if every else None
 
 
 def runway_free(search: Search, node: Node, gate: np.ndarray, valid: np.ndarray) -> np.ndarray:

@@ -152,22 +152,23 @@ def allowed(search: Search, node: Node, pos: np.ndarray) -> np.ndarray:
         # would otherwise leave the ego behind it no move at all
         if not valid.any():
             valid = masks.flyable(ctx, pos, gate, floor=False)
-        valid &= masks.clear_of_ego_move(search, node, pos)
-        if bg is not None:
-            clear = search.clear_of(pos, bg)
-            if (valid & clear).any():
-                valid &= clear
+        clear_of_ego, clear_of_bg = search.clear_of_each(pos, masks.ego_move(node), bg)
+        valid &= clear_of_ego
+        if clear_of_bg is not None and (valid & clear_of_bg).any():
+            valid &= clear_of_bg
         return valid
-    if bg is not None:
-        valid &= search.clear_of(pos, bg)
-    likely = masks.clear_of_likely_moves(search, node, pos, background=bg is not None)
+    likely = masks.likely_tracks(search, node, background=bg is not None)
+    robust = node.depth == 0 and search.params.robust_first_move and likely is not None
+    clear_of_bg, clear_of_likely, clear_of_every = search.clear_of_each(
+        pos, bg, likely, masks.every_track(search, node) if robust else None)
+    if clear_of_bg is not None:
+        valid &= clear_of_bg
     valid = masks.runway_free(search, node, gate, valid)
-    if likely is not None:
-        clear = valid & likely
-        robust = (clear & masks.robust_first_move(search, node, pos)
-                  if node.depth == 0 and search.params.robust_first_move else None)
-        if robust is not None and robust.any():
-            valid = robust
+    if clear_of_likely is not None:
+        clear = valid & clear_of_likely
+        firm = clear if clear_of_every is None else clear & clear_of_every   # nobody airborne: all are
+        if robust and firm.any():
+            valid = firm
         elif clear.any():
             valid = clear
     return valid

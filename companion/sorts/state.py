@@ -42,8 +42,23 @@ class Search:
     def rollout(self, s: AircraftState):
         return self.ctx.primitives.rollout_state(s, self.scene.wind_en)
 
-    def clear_of(self, pos: np.ndarray, others: np.ndarray) -> np.ndarray:
-        """(A,) the primitive tracks that keep separation from all of `others`."""
+    def clear_of_each(self, pos: np.ndarray, *others: np.ndarray | None) -> list[np.ndarray | None]:
+        """For each group of tracks in `others`, (A,) the primitive tracks that
+        keep separation from all of that group (None for a group that is None).
+        One separation check covers every group: at a node, the per-call cost
+        of a check is more than its arithmetic."""
+        groups = [o for o in others if o is not None]
+        if not groups:
+            return [None] * len(others)
         if pos is not self._reach_of[0]:
             self._reach_of = (pos, excursion(pos)[:, None])
-        return ~violates(pos[:, None], others[None], self.ctx.params.separation, self._reach_of[1]).any(axis=1)
+        hit = violates(pos[:, None], np.concatenate(groups)[None], self.ctx.params.separation,
+                       self._reach_of[1])
+        out, at = [], 0
+        for o in others:
+            if o is None:
+                out.append(None)
+                continue
+            out.append(~hit[:, at:at + len(o)].any(axis=1))
+            at += len(o)
+        return out
