@@ -126,12 +126,17 @@ class JSBSimFDM:
         self.seed = int(seed)
         self.turbulence = turbulence
         self.wind_en = (0.0, 0.0)
-        self._last_controls: dict[str, float] = {}
+        self._last_controls: list[float | None] = [None] * len(_CONTROL_PROPERTIES)
         pm = f.get_property_manager()
         for name in _WRITTEN:                  # a misspelt property would be silently created
             if not pm.hasNode(name):
                 raise FdmError(f"model {params.model!r} lacks property {name}")
         self.agl_ft_node = pm.get_node("position/h-agl-ft")   # read every step: cached
+        self.nz_node = pm.get_node("accelerations/Nz")
+        # property nodes, looked up once: a node reads in half the time of fdm[name]
+        # and writes in a quarter, and a vehicle samples 40 times a simulated second
+        self._control_nodes = [pm.get_node(n) for n in _CONTROL_PROPERTIES]
+        self._sample_nodes = [pm.get_node(n) for n in _SAMPLED]
 
     def close(self) -> None:
         """Remove the model's scratch output folder."""
@@ -155,7 +160,7 @@ class JSBSimFDM:
         f = self._initial(east, north, alt, heading, cas)
         for name in _CONTROL_PROPERTIES:     # a new start inherits no controls or wind of a flight before
             f[name] = 0.0
-        self._last_controls = {}
+        self._last_controls = [None] * len(_CONTROL_PROPERTIES)
         self.set_wind((0.0, 0.0))            # the trim is in still air; the wind is added after it
         f["ic/h-sl-ft"] = units.m_to_ft(alt)
         f.run_ic()
@@ -167,7 +172,7 @@ class JSBSimFDM:
         except Exception as exc:                          # jsbsim.TrimFailureError
             raise FdmError(f"cannot trim the {self.params.model} at "
                            f"{units.mps_to_kt(cas):.0f} KCAS, {units.m_to_ft(alt):.0f} ft: {exc}") from None
-        self._last_controls = {}         # the trim wrote the commands behind our back
+        self._last_controls = [None] * len(_CONTROL_PROPERTIES)   # the trim wrote the commands behind our back
         self._add_wind_consistently(wind_en)
         self._apply_turbulence()
 
@@ -184,7 +189,7 @@ class JSBSimFDM:
             f["simulation/do_simple_trim"] = 2              # ground trim: gear not sunk in
         except Exception as exc:
             raise FdmError(f"cannot settle the {self.params.model} on the runway: {exc}") from None
-        self._last_controls = {}
+        self._last_controls = [None] * len(_CONTROL_PROPERTIES)
         self.set_controls(Controls(throttle=0.0, brake=1.0))
         self.set_wind(wind_en)
         self._apply_turbulence()
@@ -240,14 +245,14 @@ class JSBSimFDM:
         self.fdm["atmosphere/wind-north-fps"] = self.wind_en[1] / FPS
 
     def set_controls(self, c: Controls) -> None:
-        """Write the commands that changed (a property write costs ~0.5 us)."""
+        """Write the commands that changed."""
         last = self._last_controls
-        f = self.fdm
-        for name, value in zip(_CONTROL_PROPERTIES, (c.aileron, c.elevator, c.rudder, c.throttle,
-                                                      c.flaps, c.brake, c.brake, c.steer), strict=True):
-            if last.get(name) != value:
-                f[name] = value
-                last[name] = value
+        for k, (node, value) in enumerate(zip(self._control_nodes, (c.aileron, c.elevator, c.rudder, c.throttle,
+                                                                   c.flaps, c.brake, c.brake, c.steer),
+                                              strict=True)):
+            if last[k] != value:
+                node.set_double_value(value)
+                last[k] = value
 
     def trim_controls(self) -> Controls:
         """The commands the trim left (the autopilot's feed-forward). The trim's
@@ -264,22 +269,21 @@ class JSBSimFDM:
         return self.fdm.get_sim_time()
 
     def sample(self) -> FdmSample:
-        f = self.fdm
+        (lat, lon, alt, agl_ft, vn, ve, vd, phi, theta, psi, p, q, r, psidot, vc, vt, hdot, vg, psi_gt,
+         beta, throttle, rpm, nz, wow, wow1, wow2) = (n.get_double_value() for n in self._sample_nodes)
         return FdmSample(
-            f.get_sim_time(), f["position/lat-geod-deg"], f["position/long-gc-deg"],
-            f["position/h-sl-meters"], f["position/h-agl-ft"] * FPS,
-            f["velocities/v-north-fps"] * FPS, f["velocities/v-east-fps"] * FPS,
-            f["velocities/v-down-fps"] * FPS,
-            f["attitude/phi-rad"], f["attitude/theta-rad"], f["attitude/psi-rad"],
-            f["velocities/p-rad_sec"], f["velocities/q-rad_sec"], f["velocities/r-rad_sec"],
-            f["velocities/psidot-rad_sec"],
-            f["velocities/vc-fps"] * FPS, f["velocities/vt-fps"] * FPS,
-            f["velocities/h-dot-fps"] * FPS, f["velocities/vg-fps"] * FPS,
-            f["flight-path/psi-gt-rad"] % (2 * math.pi), f["aero/beta-rad"],
-            f["fcs/throttle-pos-norm"], f["propulsion/engine/engine-rpm"], f["accelerations/Nz"],
-            f["gear/wow"] > 0.5, f["gear/unit[1]/WOW"] > 0.5 and f["gear/unit[2]/WOW"] > 0.5)
+            self.fdm.get_sim_time(), lat, lon, alt, agl_ft * FPS, vn * FPS, ve * FPS, vd * FPS,
+            phi, theta, psi, p, q, r, psidot, vc * FPS, vt * FPS, hdot * FPS, vg * FPS,
+            psi_gt % (2 * math.pi), beta, throttle, rpm, nz, wow > 0.5, wow1 > 0.5 and wow2 > 0.5)
 
 
+_SAMPLED = ("position/lat-geod-deg", "position/long-gc-deg", "position/h-sl-meters", "position/h-agl-ft",
+            "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
+            "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
+            "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec", "velocities/psidot-rad_sec",
+            "velocities/vc-fps", "velocities/vt-fps", "velocities/h-dot-fps", "velocities/vg-fps",
+            "flight-path/psi-gt-rad", "aero/beta-rad", "fcs/throttle-pos-norm", "propulsion/engine/engine-rpm",
+            "accelerations/Nz", "gear/wow", "gear/unit[1]/WOW", "gear/unit[2]/WOW")
 _CONTROL_PROPERTIES = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm",
                        "fcs/throttle-cmd-norm", "fcs/flap-cmd-norm", "fcs/left-brake-cmd-norm",
                        "fcs/right-brake-cmd-norm", "fcs/steer-cmd-norm")

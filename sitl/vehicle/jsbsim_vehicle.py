@@ -101,7 +101,7 @@ class JSBSimVehicle(SampledState):
                 east, north = ap.local(s) if near else (0.0, 0.0)
                 crash = mon.update(s, east, north)
             else:
-                crash = mon.update_load(f.fdm["accelerations/Nz"], f.time + self._held_s)
+                crash = mon.update_load(f.nz_node.get_double_value(), f.time + self._held_s)
             if crash is not None:
                 self._sample = self._read()
                 self.crash = crash
