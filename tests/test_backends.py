@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from sitl.experiments.backends import BackendError, map_jobs
+from sitl.experiments.backends import BackendError, map_jobs, map_jobs_as_done
 
 
 # a job function Ray's workers can import (this test module is not on their path): pow(3, x, m)
@@ -21,6 +21,15 @@ def test_serial_and_pool_give_the_results_in_job_order_with_progress():
     assert list(map_jobs(_job, 3, WORK, 1, lambda: ticks.append(1))) == EXPECTED
     assert list(map_jobs(_job, 3, WORK, 2, lambda: ticks.append(1))) == EXPECTED
     assert len(ticks) == 14
+
+
+def test_jobs_of_several_setups_share_the_workers_and_each_gets_its_own_setup():
+    """(setup index, x, m) -> pow(setups[i], x, m), each job's index handed back with it."""
+    setups = [3, 5]
+    work = [(i % 2, i, 1000 + i) for i in range(9)]
+    for jobs in (1, 2):
+        got = dict(map_jobs_as_done(_job, setups, work, jobs))
+        assert got == {k: pow(setups[s], x, m) for k, (s, x, m) in enumerate(work)}
 
 
 @pytest.mark.slow

@@ -3,6 +3,8 @@ import json
 import subprocess
 import sys
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from companion import units
 
 from sitl.experiments.config import SelfPlayConfig
 from sitl.cli import main as sitl_main
+from sitl.traffic.pilots import PilotConfig
 from sitl.experiments.selfplay import OUTCOMES, Setup, run_episode, run_episodes, summarise
 
 from cli_harness import run as run_in_process
@@ -88,6 +91,28 @@ def test_selfplay_command_writes_its_outputs(tmp_path):
     assert pngs and pngs[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     merged = sitl("table", str(out))
     assert merged.returncode == 0 and "| 2 | SoRTS (learned) |" in merged.stdout
+
+
+@pytest.mark.slow
+def test_a_table_of_runs_shares_the_workers_and_each_run_is_as_flown_alone(tmp_path, setup_for):
+    """Four runs on two workers, the longest first: each run's episodes are
+    those it gives flown by itself, in episode order, and the table keeps
+    the order asked for."""
+    out = tmp_path / "table"
+    r = sitl("selfplay", "--planner", "ablation,pattern", "--agents", "2,3", "--episodes", "2", "--seed", "4",
+             "--jobs", "2", "--plots", "0", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+
+    def flown(ep):
+        return [(a["outcome"], a["track"]) for a in ep["agents"]]
+    for planner, agents in (("ablation", 3), ("pattern", 2)):
+        folder = out / (f"{planner}-learned_{agents}" if planner == "ablation" else f"{planner}_{agents}")
+        eps = [json.loads(line) for line in (folder / "episodes.jsonl").read_text().splitlines()]
+        assert [e["episode"] for e in eps] == [0, 1]
+        alone = run_episodes(replace(setup_for(planner), pilots=PilotConfig.load()), agents, 2, 4)
+        assert [flown(e) for e in eps] == [flown(e) for e in alone]
+    first = (out / "table.md").read_text().split("\n\n")[0].splitlines()[2:]
+    assert [row.split("|")[1].strip() for row in first] == ["2", "2", "3", "3"]
 
 
 @pytest.mark.parametrize("args, message", [

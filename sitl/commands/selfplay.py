@@ -5,7 +5,7 @@ import json
 import math
 import os
 import sys
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 
@@ -79,7 +79,7 @@ def cmd_selfplay(args) -> int:
     from sitl.experiments.compare import attach_versus_sorts
     from sitl.experiments.report import PLANNER_LABELS, pick_episodes_to_plot, plot_episode, table_markdown
     from sitl.experiments.run_folder import RunFolder
-    from sitl.experiments.selfplay import Setup, iter_episodes, now
+    from sitl.experiments.selfplay import Setup, iter_table, now
     from tqdm import tqdm
     if args.mix and (args.planner or args.agents):
         raise UsageError("--mix names the planners and the agent count: give it without --planner and --agents")
@@ -129,7 +129,7 @@ def cmd_selfplay(args) -> int:
     single = len(runs) == 1
     if any(p in SOCIAL for p in (args.mix or args.planner)):
         make_social(params, airport)          # fail now, with a clear message, if weights are missing
-    summaries, episodes, outs = [], [], []
+    cases = []
     for planner, agents in runs:
         tag = f"{planner}-{params.social_model}" if planner in SOCIAL else planner
         out = args.out if single else args.out / f"{tag}_{agents}"
@@ -150,37 +150,52 @@ def cmd_selfplay(args) -> int:
                       autopilot=autopilot, autopilot_path=binary)
         folder = RunFolder(out, _manifest(args, setup, planner, agents, params))
         done = folder.start(args.resume, args.episodes)
-        todo = [e for e in range(args.episodes) if e not in done]
-        t0 = now()
-        with tqdm(total=args.episodes, initial=len(done), desc=f"{setup.label} x{agents}", unit="ep",
-                  disable=None, file=sys.stderr) as bar:
-            for ep in iter_episodes(setup, agents, todo, args.seed, args.jobs, bar.update,
-                                    args.backend, args.address):
-                done[ep["episode"]] = ep
-                folder.add(ep, now() - t0)
-        results = [done[e] for e in sorted(done)]
-        folder.close(results)
-        summary = _run_summary(results, setup, agents, args, params, folder.elapsed_before_s + now() - t0)
+        cases.append(_Run(planner, agents, setup, folder, out, done,
+                          [e for e in range(args.episodes) if e not in done]))
+    summaries, episodes, outs = [], [], []
+
+    def finish(run: _Run, elapsed_s: float) -> None:
+        results = [run.done[e] for e in sorted(run.done)]
+        run.folder.close(results)
+        summary = _run_summary(results, run.setup, run.agents, args, params, run.folder.elapsed_before_s + elapsed_s)
         summaries.append(summary)
         episodes.append({ep["episode"]: ep for ep in results})
-        outs.append(out)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        (out / "table.md").write_text(table_markdown([summary]))
-        title = f"mixed traffic {setup.label}" if args.mix else PLANNER_LABELS.get(planner, planner)
+        outs.append(run.out)
+        (run.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (run.out / "table.md").write_text(table_markdown([summary]))
+        title = f"mixed traffic {run.setup.label}" if args.mix else PLANNER_LABELS.get(run.planner, run.planner)
         for ep in pick_episodes_to_plot(results, args.plots):
-            plot_episode(ep, airport, out / f"episode_{ep['episode']:03d}.png",
-                         f"{title}, {agents} agents, episode {ep['episode']} (seed {args.seed})")
+            plot_episode(ep, airport, run.out / f"episode_{ep['episode']:03d}.png",
+                         f"{title}, {run.agents} agents, episode {ep['episode']} (seed {args.seed})")
         for row in summary.get("by_planner", {}).values() or [summary]:
-            who = f"{row['planner']} in {setup.label}" if args.mix else planner
-            print(f"{who} x{agents}: success {100 * row['success']:.1f}%  "
+            who = f"{row['planner']} in {run.setup.label}" if args.mix else run.planner
+            print(f"{who} x{run.agents}: success {100 * row['success']:.1f}%  "
                   f"LoS {100 * row['los']:.1f}%  timeout {100 * row['timeout']:.1f}%  "
                   f"offtrack {100 * row['offtrack']:.1f}%  NMAC {100 * row['nmac']:.1f}%  "
                   f"decision p50 {row['decision_ms_p50']} ms p99 {row['decision_ms_p99']} ms"
-                  f"  -> {out}")
+                  f"  -> {run.out}")
         los_pairs = summary["pairs"].get(config.los.name)
         if args.mix and los_pairs:
             print(f"  pairs that lost separation: {los_pairs['by_pair']}; had to give way: "
                   f"{los_pairs['gives_way']}")
+
+    t0 = now()
+    total = len(cases) * args.episodes
+    with tqdm(total=total, initial=total - sum(len(c.todo) for c in cases), desc="episodes", unit="ep",
+              disable=None, file=sys.stderr) as bar:
+        for run in cases:                    # resumed with nothing left to fly
+            if not run.todo:
+                finish(run, 0.0)
+        for k, ep in iter_table([(c.setup, c.agents, c.todo) for c in cases], args.seed, args.jobs,
+                                bar.update, args.backend, args.address):
+            run = cases[k]
+            run.done[ep["episode"]] = ep
+            run.folder.add(ep, now() - t0)
+            if len(run.done) == args.episodes:
+                finish(run, now() - t0)
+    # the table in the order the runs were asked for, whichever finished first
+    order = sorted(range(len(outs)), key=lambda i: [c.out for c in cases].index(outs[i]))
+    summaries, episodes, outs = ([x[i] for i in order] for x in (summaries, episodes, outs))
     if not single:
         # each planner's difference from SoRTS on the same episodes, in its summary and the table
         attach_versus_sorts(list(zip(summaries, episodes, strict=True)))
@@ -190,6 +205,18 @@ def cmd_selfplay(args) -> int:
         (args.out / "table.md").write_text(table_markdown(summaries))
         print(f"table: {args.out / 'table.md'}")
     return 0
+
+
+@dataclass
+class _Run:
+    """One planner at one agent count: its setup, its folder, its episodes."""
+    planner: str
+    agents: int
+    setup: object
+    folder: object
+    out: Path
+    done: dict
+    todo: list
 
 
 def _manifest(args, setup, planner: str, agents: int, params) -> dict:

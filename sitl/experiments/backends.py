@@ -2,10 +2,11 @@
 in this process, in a local process pool (the default), or as tasks on a
 Ray cluster (`--backend ray [--address ADDR]`, the optional `ray` extra).
 
-Every job is `fn(setup, *job)` with one setup shared by all; results come
-back in job order whatever the backend and however many workers, so the
-same seed gives the same output anywhere. Progress is reported as each
-job is handed back (in order).
+Every job is `fn(setup, *job)`, the setups shipped to each worker once.
+`map_jobs` gives results back in job order, whatever the backend and
+however many workers, so the same seed gives the same output anywhere;
+`map_jobs_as_done` gives each as it finishes, for a table of experiments
+that share the workers.
 """
 from __future__ import annotations
 
@@ -27,57 +28,72 @@ def map_jobs(fn: Callable, setup, work: Sequence[tuple], jobs: int = 1, progress
              backend: str = "local", address: str | None = None) -> Iterator:
     """Yield fn(setup, *job) for every job, in job order (a result is held
     back only until those before it are in)."""
+    ready: dict[int, object] = {}
+    next_k = 0
+    for k, res in map_jobs_as_done(fn, [setup], [(0, *job) for job in work], jobs, None, backend, address):
+        ready[k] = res
+        while next_k in ready:
+            if progress:
+                progress()
+            yield ready.pop(next_k)
+            next_k += 1
+
+
+def map_jobs_as_done(fn: Callable, setups: Sequence, work: Sequence[tuple], jobs: int = 1, progress=None,
+                     backend: str = "local", address: str | None = None) -> Iterator[tuple[int, object]]:
+    """Yield (k, fn(setups[s], *rest)) for every job k = (s, *rest) of
+    `work` as it finishes: jobs of several experiments share the workers,
+    so none waits for another experiment's last job. Jobs are handed out
+    in the order given (put the longest first)."""
     if backend not in BACKENDS:
         raise BackendError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if backend != "ray" and address is not None:
         raise BackendError("--address is for --backend ray")
+    setups = tuple(setups)
     if backend == "ray":
-        runner = _ray_map(fn, setup, work, jobs, address)
+        runner = _ray_map(fn, setups, work, jobs, address)
     elif jobs <= 1:
-        runner = (fn(setup, *job) for job in work)
+        runner = ((k, fn(setups[job[0]], *job[1:])) for k, job in enumerate(work))
     else:
-        runner = _pool_map(fn, setup, work, jobs)
+        runner = _pool_map(fn, setups, work, jobs)
     for res in runner:
         if progress:
             progress()
         yield res
 
 
-def _pool_map(fn, setup, work, jobs):
-    with mp.get_context("fork").Pool(jobs, initializer=_init_worker, initargs=(fn, setup)) as pool:
-        yield from pool.imap(_worker, work)
+def _pool_map(fn, setups, work, jobs):
+    with mp.get_context("fork").Pool(jobs, initializer=_init_worker, initargs=(fn, setups)) as pool:
+        # one job at a time per worker: the order given is the order run
+        yield from pool.imap_unordered(_worker, enumerate(work), chunksize=1)
 
 
 _WORKER: tuple | None = None
 
 
-def _init_worker(fn, setup) -> None:
+def _init_worker(fn, setups) -> None:
     global _WORKER
-    _WORKER = (fn, setup)
+    _WORKER = (fn, setups)
 
 
-def _worker(job):
-    fn, setup = _WORKER
-    return fn(setup, *job)
+def _worker(item):
+    k, job = item
+    fn, setups = _WORKER
+    return k, fn(setups[job[0]], *job[1:])
 
 
 # -- Ray ---------------------------------------------------------------------------------
-def _ray_map(fn, setup, work, jobs, address):
+def _ray_map(fn, setups, work, jobs, address):
     ray = _import_ray()
     started = _connect(ray, address, jobs)
     try:
         task = ray.remote(_ray_task)
-        shared = ray.put(setup)
-        pending = {task.remote(fn, shared, job): k for k, job in enumerate(work)}
-        ready: dict[int, object] = {}
-        next_k = 0
+        shared = [ray.put(s) for s in setups]
+        pending = {task.remote(fn, shared[job[0]], job[1:]): k for k, job in enumerate(work)}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:
-                ready[pending.pop(ref)] = ray.get(ref)
-            while next_k in ready:
-                yield ready.pop(next_k)
-                next_k += 1
+                yield pending.pop(ref), ray.get(ref)
     finally:
         if started:
             ray.shutdown()

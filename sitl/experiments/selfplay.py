@@ -32,7 +32,7 @@ from companion.sorts import PlannerParams, PlanningContext, make_planner
 from companion.sorts import CostMap
 
 from sitl.vehicle.aircraft_params import AircraftParams
-from sitl.experiments.backends import map_jobs
+from sitl.experiments.backends import map_jobs, map_jobs_as_done
 from sitl.experiments.metrics import count_orbits, reference_length, track_length
 from sitl.experiments.stats import wilson
 from sitl.experiments.companions import CompanionProcess, free_udp_port
@@ -449,6 +449,20 @@ def iter_episodes(setup: Setup, agents: int, numbers, seed: int, jobs: int = 1,
     it are done (so a run can keep them on disk as it goes)."""
     work = [(agents, seed, e) for e in numbers]
     return map_jobs(run_episode, setup, work, jobs, progress, backend, address)
+
+
+def iter_table(runs: list[tuple[Setup, int, list[int]]], seed: int, jobs: int = 1, progress=None,
+               backend: str = "local", address: str | None = None):
+    """The episodes of several runs (setup, agents, episode numbers) on one
+    set of workers, the longest first, so that no worker idles at the end of
+    one run while another's remain: yields (run index, episode) as each
+    finishes. An episode's length is taken as its agent count (each flies
+    until it lands), the searching planners before the rule-based pilots."""
+    work = [(r, agents, seed, e) for r, (_, agents, numbers) in enumerate(runs) for e in numbers]
+    work.sort(key=lambda job: (-job[1], runs[job[0]][0].planner in PILOTS))      # stable: then as asked
+    setups = [setup for setup, _, _ in runs]
+    for k, ep in map_jobs_as_done(run_episode, setups, work, jobs, progress, backend, address):
+        yield work[k][0], ep
 
 
 def summarise(results: list[dict], planner: str, agents: int, seed: int, wall_s: float,
