@@ -99,6 +99,28 @@ def build_parser() -> argparse.ArgumentParser:
                     help="who flies the ownship: sitl (the SITL's guided autopilot, the default) or "
                          "arduplane[:PATH] (ArduPilot's ArduPlane SITL firmware; PATH defaults to $ARDUPLANE_SITL)")
 
+    apt = sub.add_parser("airport", help="airport files: import one from OurAirports' public data")
+    apt_sub = apt.add_subparsers(dest="airport_command", required=True)
+    imp = apt_sub.add_parser("import", help="write params/airports/IDENT.toml from OurAirports' runways.csv "
+                                            "(and airports.csv)")
+    imp.add_argument("ident", help="the airport's ident in the data, e.g. KPAO")
+    imp.add_argument("--runways", type=Path, required=True, help="OurAirports' runways.csv")
+    imp.add_argument("--airports", type=Path, help="OurAirports' airports.csv: the name, elevation and "
+                                                   "reference point (default: the runways' highest end)")
+    imp.add_argument("--right", nargs="+", default=[], metavar="RWY",
+                     help="runway ends with right traffic (default: left everywhere)")
+    imp.add_argument("--pattern-altitude-ft-agl", type=positive_float, default=1000.0, metavar="FT",
+                     help="traffic pattern altitude above the field (default 1000)")
+    imp.add_argument("--name", help="the airport's name (default: airports.csv's, else the ident)")
+    imp.add_argument("--elevation-ft", type=float, metavar="FT",
+                     help="the field elevation, where the data has none (or to override it)")
+    imp.add_argument("--calm-wind", metavar="RWY",
+                     help="the runway used in calm wind (default: the longest strip's low-numbered end)")
+    imp.add_argument("--skip", nargs="+", default=[], metavar="STRIP",
+                     help="strips to leave out, e.g. 18/36 (a row the data cannot make a runway of)")
+    imp.add_argument("--out", type=Path, help="the file to write (default params/airports/IDENT.toml)")
+    imp.add_argument("--force", action="store_true", help="replace the file if it exists")
+
     c = sub.add_parser("costmap", help="build the cost map and save it to a file")
     common(c)
     c.add_argument("--trajair", type=Path, action="append", default=[],
@@ -262,6 +284,12 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def cmd_airport(args) -> int:
+    from .app.airport_import import import_command
+    print(import_command(args))
+    return 0
+
+
 def cmd_demo(args) -> int:
     from .app.demo import demo
     return demo(args.out, args.scenario, args.timeout, crowd=args.crowd, speedup=args.speedup,
@@ -273,7 +301,7 @@ def main(argv=None) -> int:
     setup_logging(args.verbose)
     commands = {"bench": cmd_bench, "costmap": cmd_costmap, "train-social": cmd_train_social,
                 "eval-social": cmd_eval_social, "run": cmd_run, "check": cmd_check, "install-service": cmd_install_service, "keygen": cmd_keygen, "plot": cmd_plot, "replay": cmd_replay,
-                "demo": cmd_demo}
+                "demo": cmd_demo, "airport": cmd_airport}
     return run_main("companion", lambda: commands[args.command](args), args.verbose)
 
 

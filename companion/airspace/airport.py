@@ -436,6 +436,9 @@ def _flown(route: list[Waypoint], start: AircraftState, rules: PatternRules, run
 # --------------------------------------------------------------------------
 # loading
 # --------------------------------------------------------------------------
+HEADING_TOLERANCE_DEG = 3.0     # a runway's stated true heading against its thresholds' bearing
+
+
 def load_airport(path: str | Path = DEFAULT_AIRPORT) -> Airport:
     cfg = load_toml(path)
     icao = cfg.string("icao", required=True)
@@ -445,7 +448,7 @@ def load_airport(path: str | Path = DEFAULT_AIRPORT) -> Airport:
     calm = cfg.string("calm_wind_runway", required=True)
     calm_speed = units.kt_to_mps(cfg.number("calm_wind_kt", 3.0, min=0.0))
 
-    raw: list[tuple[Section, str, float, float, str, str, float]] = []
+    raw: list[tuple[Section, str, float, float, str, str, float, float | None]] = []
     for rs in cfg.sections("runways"):
         ident = rs.string("ident", required=True)
         lat = rs.number("threshold_lat_deg", required=True, min=-90, max=90)
@@ -453,7 +456,14 @@ def load_airport(path: str | Path = DEFAULT_AIRPORT) -> Airport:
         opposite = rs.string("opposite", required=True)
         side = rs.string("pattern", "left", choices=("left", "right"))
         width = units.ft_to_m(rs.number("width_ft", 100, min=20, max=500))
-        raw.append((rs, ident, lat, lon, opposite, side, width))
+        # as the data gave them (an imported file): checked, or kept for the reader
+        heading = rs.number("heading_deg_true", min=0, max=360) if rs.has("heading_deg_true") else None
+        if rs.has("threshold_elevation_ft"):
+            rs.number("threshold_elevation_ft", min=-1500, max=15000)
+        if rs.has("displaced_threshold_ft"):
+            rs.number("displaced_threshold_ft", min=0)
+        rs.string("surface", "")
+        raw.append((rs, ident, lat, lon, opposite, side, width, heading))
         rs.done()
     idents = [r[1] for r in raw]
     if len(set(idents)) != len(idents):
@@ -469,7 +479,7 @@ def load_airport(path: str | Path = DEFAULT_AIRPORT) -> Airport:
     frame = LocalFrame(ref_lat, ref_lon, elev)
 
     runways = []
-    for rs, ident, lat, lon, opposite, side, width in raw:
+    for rs, ident, lat, lon, opposite, side, width, heading in raw:
         if opposite not in by_ident or opposite == ident:
             raise rs.error("opposite", f"must name another runway of this file, got {opposite!r}")
         e0, n0, _ = frame.to_local(lat, lon, elev)
@@ -477,6 +487,10 @@ def load_airport(path: str | Path = DEFAULT_AIRPORT) -> Airport:
         length = math.hypot(e1 - e0, n1 - n0)
         if length < 100.0:
             raise rs.error("threshold_lat_deg", f"runway {ident} is only {length:.0f} m long")
+        drawn = math.degrees(bearing(e0, n0, e1, n1)) % 360.0
+        if heading is not None and abs((heading - drawn + 180.0) % 360.0 - 180.0) > HEADING_TOLERANCE_DEG:
+            raise rs.error("heading_deg_true", f"is {heading:g} but the thresholds lie {drawn:.1f} deg apart: "
+                                               "one of them is wrong")
         runways.append(Runway(ident, np.array([float(e0), float(n0)]),
                               float(bearing(e0, n0, e1, n1)), length,
                               +1 if side == "left" else -1, width))
