@@ -34,7 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train-social", help="train the social model on TrajAir-format data")
     common(t)
-    t.add_argument("--data", type=Path, required=True, help="folder with train/ (val/, test/) TrajAir files")
+    t.add_argument("--data", type=Path, required=True, action="append",
+                   help="folder with train/ (val/, test/) TrajAir files; repeat it for several airports "
+                        "(each folder's own, from its manifest; --airport for one without)")
     t.add_argument("--out", type=Path, required=True, help="weights file to write (.npz)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--epochs", type=int, default=40)
@@ -43,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     common(e)
     e.add_argument("--data", type=Path, required=True)
     e.add_argument("--weights", type=Path, required=True)
-    e.add_argument("--split", default="test", choices=("train", "val", "test"))
+    e.add_argument("--split", default="test", choices=("train", "val", "test", "all"),
+                   help="the scenes scored (all: every split, for an airport held out of training)")
     e.add_argument("--out", type=Path, help="also write the report here (JSON)")
 
     r = sub.add_parser("run", help="fly with an autopilot over MAVLink")
@@ -174,7 +177,7 @@ def cmd_costmap(args) -> int:
 def cmd_train_social(args) -> int:
     from tqdm import tqdm
 
-    from .social_training.train import TrainConfig, split_folders, train_and_save
+    from .social_training.train import TrainConfig, data_airport, split_folders, train_and_save
     from .trajair import trajair_files
     airport, rules, params, _ = _load(args)
     if args.epochs < 1:
@@ -186,11 +189,14 @@ def cmd_train_social(args) -> int:
                          f"name the file NAME.npz")
     if args.out.exists():
         raise UsageError(f"--out {args.out}: exists; not overwritten (give another file, or remove it)")
-    folders = split_folders(args.data)
-    n_files = sum(len(trajair_files(folders[s])) for s in ("train", "val") if s in folders)
+    datasets = [(d, data_airport(d, airport)) for d in args.data]
+    n_files = 0
+    for d in args.data:
+        folders = split_folders(d)
+        n_files += sum(len(trajair_files(folders[s])) for s in ("train", "val") if s in folders)
     with tqdm(total=n_files, desc="samples", unit="file", disable=None, file=sys.stderr) as bar:
         ep = tqdm(total=args.epochs, desc="epochs", unit="epoch", disable=None, file=sys.stderr)
-        report = train_and_save(args.data, args.out, airport, params.primitives, params.social_cv,
+        report = train_and_save(datasets, args.out, params.primitives, params.social_cv,
                                 TrainConfig(seed=args.seed, epochs=args.epochs),
                                 lambda: bar.update(), lambda h: (ep.update(), ep.set_postfix(h)))
         ep.close()
@@ -202,15 +208,20 @@ def cmd_train_social(args) -> int:
 
 
 def cmd_eval_social(args) -> int:
-    from .sorts import FeatureLayout
     from .sorts import load_weights
-    from .social_training.train import evaluate, load_split_samples
+    from .social_training.train import data_airport, evaluate, load_split_samples
     airport, rules, params, _ = _load(args)
-    layout = FeatureLayout.for_airport(airport)
-    net, _ = load_weights(args.weights, layout, params.primitives, airport)
-    samples = load_split_samples(args.data, airport, layout, params.primitives, (args.split,))[args.split]
+    airport = data_airport(args.data, airport)
+    net, _, layout = load_weights(args.weights, params.primitives, airport)
+    splits = [s for s in ("train", "val", "test") if args.split in (s, "all") and (args.data / s).is_dir()]
+    if not splits:
+        raise UsageError(f"--data {args.data}: no {args.split}/ folder of TrajAir files")
+    from .social_training.data import Samples
+    got = load_split_samples(args.data, airport, layout, params.primitives, tuple(splits))
+    samples = Samples.concat([got[s] for s in splits])
     report = evaluate(net, layout, airport, params.primitives, params.social_cv, samples)
-    report.update({"weights": str(args.weights), "data": str(args.data), "split": args.split})
+    report.update({"weights": str(args.weights), "data": str(args.data), "airport": airport.icao,
+                   "split": args.split})
     text = json.dumps(report, indent=2)
     if args.out:
         args.out.write_text(text + "\n")

@@ -10,7 +10,6 @@ import pytest
 
 from companion import units
 from companion.config import params_path
-from companion.sorts import FeatureLayout
 from companion.sorts import PrimitiveSet
 from companion.sorts import LearnedSocial, SocialModelError, agent_track, load_weights
 from companion.types import Agent, AircraftState, Scene
@@ -54,16 +53,16 @@ def test_weights_for_another_primitive_set_are_refused(airport, params):
     other = PrimitiveSet(params.primitives.airspeed[:126], params.primitives.bank[:126],
                          params.primitives.climb_rate[:126], 20.0, params.primitives.times)
     with pytest.raises(SocialModelError, match="another primitive set .*train-social"):
-        load_weights(WEIGHTS, FeatureLayout.for_airport(airport), other, airport)
+        load_weights(WEIGHTS, other, airport)
 
 
-def test_weights_for_another_feature_layout_are_refused(airport, params):
-    layout = replace(FeatureLayout.for_airport(airport), neighbours=6)
+def test_weights_for_another_feature_layout_are_refused(airport, params, tmp_path):
+    from companion.sorts import read_weights, write_weights
+    arrays, width, meta, layout = read_weights(WEIGHTS, params.primitives, airport)
+    write_weights(tmp_path / "six.npz", arrays, width, replace(layout, neighbours=6), params.primitives,
+                  [airport.icao], meta)
     with pytest.raises(SocialModelError, match="another feature layout.*neighbours"):
-        load_weights(WEIGHTS, layout, params.primitives, airport)
-    with pytest.raises(SocialModelError, match="trained for KBTP"):
-        load_weights(WEIGHTS, FeatureLayout.for_airport(airport), params.primitives,
-                     replace(airport, icao="KTST"))
+        load_weights(tmp_path / "six.npz", params.primitives, airport)
 
 
 def test_missing_or_broken_weights_say_how_to_train(airport, params, tmp_path):
@@ -84,8 +83,7 @@ def test_the_numpy_forward_pass_gives_the_torch_network_s_distribution(airport, 
     import torch
 
     from companion.sorts import encode_features
-    layout = FeatureLayout.for_airport(airport)
-    net, _ = load_weights(WEIGHTS, layout, params.primitives, airport)
+    net, _, layout = load_weights(WEIGHTS, params.primitives, airport)
     flown = LearnedSocial(WEIGHTS, airport, params.primitives).net
     rng = np.random.default_rng(3)
     runway = airport.runways[0]
@@ -124,15 +122,14 @@ def test_weights_of_an_earlier_version_in_torch_s_format_are_still_read(airport,
     import torch
 
     from companion.sorts import read_weights
-    layout = FeatureLayout.for_airport(airport)
-    arrays, width, meta = read_weights(WEIGHTS, layout, params.primitives, airport)
+    arrays, width, meta, _ = read_weights(WEIGHTS, params.primitives, airport)
     with np.load(WEIGHTS) as z:
         head = json.loads(str(z["__head__"]))
     old = tmp_path / "old.pt"
     torch.save({"format": 1, "layout": json.dumps(head["layout"]), "primitives": json.dumps(head["primitives"]),
                 "airport": airport.icao, "width": width, "meta": json.dumps(meta),
                 "state_dict": {k: torch.from_numpy(v) for k, v in arrays.items()}}, old)
-    back, w2, m2 = read_weights(old, layout, params.primitives, airport)
+    back, w2, m2, _ = read_weights(old, params.primitives, airport)
     assert w2 == width and m2 == meta and all(np.array_equal(back[k], arrays[k]) for k in arrays)
 
 
@@ -178,13 +175,12 @@ def test_weights_whose_arrays_do_not_fit_the_network_are_refused(airport, params
     """A file that names the right layout and primitives but whose arrays are
     cut or missing is refused when loaded, not at the first decision."""
     from companion.sorts import read_weights, write_weights
-    layout = FeatureLayout.for_airport(airport)
-    arrays, width, meta = read_weights(WEIGHTS, layout, params.primitives, airport)
+    arrays, width, meta, layout = read_weights(WEIGHTS, params.primitives, airport)
     cut = dict(arrays, **{"head.2.weight": arrays["head.2.weight"][:10]})
-    write_weights(tmp_path / "cut.npz", cut, width, layout, params.primitives, airport, meta)
+    write_weights(tmp_path / "cut.npz", cut, width, layout, params.primitives, [airport.icao], meta)
     with pytest.raises(SocialModelError, match="do not fit the network"):
         LearnedSocial(tmp_path / "cut.npz", airport, params.primitives)
     missing = {k: v for k, v in arrays.items() if k != "query.bias"}
-    write_weights(tmp_path / "missing.npz", missing, width, layout, params.primitives, airport, meta)
+    write_weights(tmp_path / "missing.npz", missing, width, layout, params.primitives, [airport.icao], meta)
     with pytest.raises(SocialModelError, match=r"\(no query.bias\)"):
         LearnedSocial(tmp_path / "missing.npz", airport, params.primitives)

@@ -18,7 +18,7 @@ import numpy as np
 from ..airspace.airport import Airport
 from ..trajair import Scene, TrajAirError, to_local_track
 from ..sorts import (EXIT_SECTORS, FeatureLayout, PrimitiveSet, encode_features, future_to_ego, goal_index,
-                     primitive_errors)
+                     pattern_sides, primitive_errors)
 
 HISTORY = 20
 FUTURE = 20
@@ -39,12 +39,26 @@ class Samples:
     future_ego: np.ndarray   # (M, 30, 3) float32 km, the same every 2 s in the agent's frame
     wind: np.ndarray         # (M, 2)
     scene: np.ndarray        # (M,) scene number
+    side: np.ndarray         # (M,) -1 where the runway-frame features mirror the agent (a right-hand pattern)
 
     def __len__(self) -> int:
         return len(self.label)
 
     def subset(self, sel) -> "Samples":
         return Samples(*(getattr(self, f)[sel] for f in self.__dataclass_fields__))
+
+    @staticmethod
+    def concat(parts: list["Samples"]) -> "Samples":
+        """One set from several (airports, say); scene numbers stay unique."""
+        if len(parts) == 1:
+            return parts[0]
+        offset, scenes = 0, []
+        for p in parts:
+            scenes.append(p.scene + offset)
+            offset += int(p.scene.max()) + 1 if len(p) else 0
+        fields = {f: np.concatenate([getattr(p, f) for p in parts]) for f in Samples.__dataclass_fields__}
+        fields["scene"] = np.concatenate(scenes)
+        return Samples(**fields)
 
 
 def wind_from_components(frame, headwind: float, crosswind: float) -> np.ndarray:
@@ -89,6 +103,7 @@ def scene_samples(scene: Scene, scene_no: int, airport: Airport, layout: Feature
         valid = ~np.isnan(pos[k, :, 0])
         goals.append(goal_index(layout, infer_goal(pos[k, valid], airport, favoured)))
     goals = np.array(goals)
+    sides = pattern_sides(layout, airport, goals)
     out = []
     for t in range(HISTORY, T - FUTURE, stride_s):
         present = [k for k in range(len(ids)) if not np.isnan(pos[k, t, 0])]
@@ -111,7 +126,7 @@ def scene_samples(scene: Scene, scene_no: int, airport: Airport, layout: Feature
                         "label_error": errors[label], "target": soft / soft.sum(),
                         "now": pos[k, t], "history": tracks[row],
                         "future": fut, "future_ego": future_to_ego(tracks[row], fut),
-                        "wind": wind, "scene": scene_no})
+                        "wind": wind, "scene": scene_no, "side": sides[k]})
     return out
 
 
@@ -145,4 +160,4 @@ def build_samples(scenes: list[Scene], airport: Airport, layout: FeatureLayout,
                    stack("label", np.int64), stack("label_error", float), stack("target", np.float32),
                    stack("now"),
                    stack("history"), stack("future"), stack("future_ego", np.float32), stack("wind"),
-                   stack("scene", np.int64))
+                   stack("scene", np.int64), stack("side", float))

@@ -6,6 +6,7 @@ are laid out; without `val/`, a tenth of the training scenes is held out).
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass
@@ -14,12 +15,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..airspace.airport import Airport
+from ..airspace.airport import Airport, load_airport
+from ..config import params_path
 from ..kinematics import arc_offsets, body_to_local
 from ..trajair import TrajAirError, load_scenes
 from ..types import Agent, AircraftState, Scene
 from ..sorts import (ConstantVelocityParams, ConstantVelocitySocial, FeatureLayout, PrimitiveSet, SocialNet,
-                     air_heading, ego_to_local, save_weights)
+                     air_heading, ego_to_local, mirror_rows, save_weights)
 from .data import Samples, build_samples
 
 
@@ -35,6 +37,28 @@ class TrainConfig:
     stride_s: int = 2
     threads: int = 2
     track_weight: float = 5.0       # loss = primitive NLL + this x mean future error (km)
+
+
+def data_airport(data: str | Path, default: Airport) -> Airport:
+    """The airport a data folder was flown at: its manifest's (what gen-data
+    writes), else `default` (real TrajAir: KBTP, or the --airport given)."""
+    manifest = Path(data) / "manifest.json"
+    if not manifest.is_file():
+        return default
+    try:
+        m = json.loads(manifest.read_text())
+    except (OSError, ValueError) as exc:
+        raise TrajAirError(f"{manifest}: not a readable manifest ({exc})") from None
+    icao, file = m.get("airport"), m.get("airport_file")
+    if not file:
+        return default
+    for candidate in (Path(file), params_path("airports", f"{str(icao).lower()}.toml")):
+        if candidate.is_file():
+            airport = load_airport(candidate)
+            if airport.icao == icao:
+                return airport
+    raise TrajAirError(f"{manifest}: flown at {icao} ({file}), and no airport file of {icao} is found: "
+                       f"put it back, or give the folder without its manifest and --airport")
 
 
 def split_folders(data: str | Path) -> dict[str, Path]:
@@ -70,8 +94,9 @@ def train(samples: dict[str, Samples], layout: FeatureLayout, prims: PrimitiveSe
     net = SocialNet(layout.ego_dim, layout.nbr_dim, prims.size, cfg.width)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     tr, va = samples["train"], samples["val"]
-    t_ego, t_nbr, t_mask, t_tgt, t_fut = (torch.from_numpy(x) for x in
-                                          (tr.ego, tr.nbr, tr.mask, tr.target, tr.future_ego))
+    mirror = _mirror(layout, prims)
+    t_ego, t_nbr, t_mask = (torch.from_numpy(x) for x in (tr.ego, tr.nbr, tr.mask))
+    t_tgt, t_fut = (torch.from_numpy(x) for x in canonical(tr, mirror))
     best, best_state, bad, history = math.inf, None, 0, []
     t0 = time.perf_counter()
     for epoch in range(cfg.epochs):
@@ -89,7 +114,7 @@ def train(samples: dict[str, Samples], layout: FeatureLayout, prims: PrimitiveSe
             torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
             opt.step()
             total += float(loss.detach()) * len(idx)
-        val = evaluate_nll(net, va, cfg.track_weight)
+        val = evaluate_nll(net, va, cfg.track_weight, mirror)
         history.append({"epoch": epoch + 1, "train_nll": round(total / len(tr), 4), "val_nll": round(val, 4)})
         if progress:
             progress(history[-1])
@@ -114,20 +139,38 @@ def _track_loss(pred: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
     return (d * known).sum() / known.sum().clamp(min=1)
 
 
-def evaluate_nll(net: SocialNet, s: Samples, track_weight: float = 0.0) -> float:
+def _mirror(layout: FeatureLayout, prims: PrimitiveSet) -> np.ndarray | None:
+    return prims.mirror if layout.airport_independent else None
+
+
+def canonical(s: Samples, mirror: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The samples' soft targets and future tracks as the network sees them:
+    mirrored where the runway frame mirrors the agent (its lateral axis and
+    its primitives' banks change sign)."""
+    if mirror is None:
+        return s.target, s.future_ego
+    future = s.future_ego.copy()
+    future[..., 1] *= s.side.astype(np.float32)[:, None]
+    return mirror_rows(s.target, s.side, mirror), future
+
+
+def evaluate_nll(net: SocialNet, s: Samples, track_weight: float = 0.0, mirror: np.ndarray | None = None) -> float:
     """Validation loss: the same as training's."""
     net.eval()
+    target, future = canonical(s, mirror)
     with torch.inference_mode():
         z = net.encode(torch.from_numpy(s.ego), torch.from_numpy(s.nbr), torch.from_numpy(s.mask))
-        nll = -(torch.from_numpy(s.target) * torch.log_softmax(net.head(z), -1)).sum(-1).mean()
-        track = _track_loss(net.track(z).view(-1, net.future_points, 3), torch.from_numpy(s.future_ego))
+        nll = -(torch.from_numpy(target) * torch.log_softmax(net.head(z), -1)).sum(-1).mean()
+        track = _track_loss(net.track(z).view(-1, net.future_points, 3), torch.from_numpy(future))
         return float(nll + track_weight * track)
 
 
-def learned_probabilities(net: SocialNet, s: Samples) -> np.ndarray:
+def learned_probabilities(net: SocialNet, s: Samples, mirror: np.ndarray | None = None) -> np.ndarray:
+    """(M, A) p_s of each sample's agent, in the real world (mirrored back)."""
     with torch.inference_mode():
         logits = net(torch.from_numpy(s.ego), torch.from_numpy(s.nbr), torch.from_numpy(s.mask))
-        return torch.softmax(logits, -1).numpy()
+        p = torch.softmax(logits, -1).numpy()
+    return p if mirror is None else mirror_rows(p, s.side, mirror)
 
 
 # -- evaluation -------------------------------------------------------------------
@@ -149,10 +192,13 @@ def evaluate(net: SocialNet, layout: FeatureLayout, airport: Airport, prims: Pri
     primitive flown, for the learned model and the constant-velocity
     baseline. Positions are compared every 2 s (t = 2 ... 20 or 60 s); 60-s
     figures use the samples whose track lasts 60 s more."""
-    probs = learned_probabilities(net, s)
+    mirror = _mirror(layout, prims)
+    probs = learned_probabilities(net, s, mirror)
     with torch.inference_mode():
         ego_future = net.future(torch.from_numpy(s.ego), torch.from_numpy(s.nbr),
                                 torch.from_numpy(s.mask)).numpy()
+    if mirror is not None:              # the lateral axis back to the agent's own
+        ego_future[..., 1] *= s.side[:, None]
     cv = ConstantVelocitySocial(cv_params, prims)
     cv_probs = np.empty_like(probs)
     truth = s.future[:, 1:60:2]                                   # t = 2, 4, ..., 60 s
@@ -194,16 +240,23 @@ def evaluate(net: SocialNet, layout: FeatureLayout, airport: Airport, prims: Pri
     return out
 
 
-def train_and_save(data, out: Path, airport: Airport, prims: PrimitiveSet, cv_params,
+def train_and_save(datasets: list[tuple[Path, Airport]], out: Path, prims: PrimitiveSet, cv_params,
                    cfg: TrainConfig, progress_samples=None, progress_epoch=None) -> dict:
-    layout = FeatureLayout.for_airport(airport)
+    """Train on one or more data folders, each of its own airport (the
+    runway-frame features make their samples one set), and save."""
     t0 = time.perf_counter()
-    samples = load_split_samples(data, airport, layout, prims, ("train", "val"), cfg.stride_s,
-                                 progress_samples)
+    parts: dict[str, list[Samples]] = {"train": [], "val": []}
+    for data, airport in datasets:
+        got = load_split_samples(data, airport, FeatureLayout.for_airport(airport), prims, ("train", "val"),
+                                 cfg.stride_s, progress_samples)
+        for split in parts:
+            parts[split].append(got[split])
+    samples = {split: Samples.concat(p) for split, p in parts.items()}
     prep_s = time.perf_counter() - t0
+    layout = FeatureLayout.for_airport(datasets[0][1])
     net, report = train(samples, layout, prims, cfg, progress_epoch)
-    report.update({"data": str(data), "samples_s": round(prep_s, 1), "seed": cfg.seed,
-                   "config": cfg.__dict__, "parameters": sum(p.numel() for p in net.parameters())})
-    save_weights(out, net, layout, prims, airport, report)
+    airports = list(dict.fromkeys(a.icao for _, a in datasets))
+    report.update({"data": [str(d) for d, _ in datasets], "airports": airports, "samples_s": round(prep_s, 1),
+                   "seed": cfg.seed, "config": cfg.__dict__, "parameters": sum(p.numel() for p in net.parameters())})
+    save_weights(out, net, layout, prims, airports, report)
     return report
-

@@ -14,8 +14,8 @@ outside this package imports past it (a lint rule keeps it so).
 from .base import Decision, Planner, RootSummary
 from .context import PlanningContext, check_scene, make_social
 from .costmap import CostMap, CostMapError, CostMapParams
-from .features import (EXIT_SECTORS, FeatureLayout, air_heading, ego_to_local, future_to_ego, goal_index,
-                       primitive_errors)
+from .features import (EXIT_SECTORS, FIXED_AIRPORT, RUNWAY_FRAME, FeatureLayout, air_heading, ego_to_local,
+                       future_to_ego, goal_index, mirror_rows, pattern_sides, primitive_errors)
 from .features import encode as encode_features
 from .params import DaaParams, GuardParams, MctsParams, PlannerParams, SequencingParams
 from .params_file import load_planner_params
@@ -47,7 +47,8 @@ __all__ = [
     # the parts
     "CostMap", "CostMapError", "CostMapParams", "PrimitiveExecutor", "PrimitiveSet",
     # the social module, its features (for training it: companion.social_training)
-    "ConstantVelocityParams", "ConstantVelocitySocial", "EXIT_SECTORS", "FeatureLayout", "LearnedSocial",
+    "ConstantVelocityParams", "ConstantVelocitySocial", "EXIT_SECTORS", "FIXED_AIRPORT", "FeatureLayout",
+    "LearnedSocial", "RUNWAY_FRAME", "mirror_rows", "pattern_sides",
     "SocialForward", "SocialModelError", "SocialModule", "SocialNet", "agent_track", "air_heading", "ego_to_local",
     "encode_features", "future_to_ego", "goal_index", "load_weights", "primitive_errors", "read_weights",
     "save_weights", "write_weights",

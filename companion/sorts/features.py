@@ -3,13 +3,26 @@ training (TrajAir tracks) and for inference (the planner's scenes).
 
 For each agent, everything is expressed in its own frame (forward along its
 ground track, left, up; km), so the model learns how pilots move relative
-to where they are going, not where on a map they are:
-  ego (E = 42 + G):  10 past positions (every 2 s over 20 s), ground speed,
-                     climb rate, turn rate, height above the field, the goal
-                     point and its direction (runway threshold and heading,
-                     or the exit), the traffic side, the wind, a goal one-hot
-  neighbours (K x 9): the K nearest others within the radius: relative
-                     position now and 10 s ago, relative velocity, present
+to where they are going, not where on a map they are. Two layouts:
+
+  version 2, the runway frame (the default; one model serves every airport
+  file): the scene is mirrored so that the agent's pattern is always a
+  left-hand one (a right-hand pattern is the mirror image of a left-hand
+  one: lateral axes, turn rates and banks change sign, and the model's
+  output is mirrored back), and the goal runway is described by its own
+  geometry, not by its name:
+    ego (E = 47):  10 past positions (every 2 s over 20 s), ground speed,
+                   climb rate, turn rate, height above the field, the goal
+                   point and direction (the runway's threshold and heading,
+                   or the exit), landing or leaving, the wind, where it is
+                   in the goal runway's frame (along the landing direction,
+                   toward the pattern side, height above pattern altitude)
+                   and its track relative to the runway's heading
+  version 1, KBTP's (read for old weights files): no mirroring; the goal as
+  a one-hot over the airport's runways and 8 exit sectors, and the traffic
+  side (E = 42 + G).
+  neighbours (K x 9), both: the K nearest others within the radius:
+                   relative position now and 10 s ago, relative velocity
 The label is the primitive whose track (flown from the agent's state, with
 the wind) best matches what the agent actually flew over the next 20 s.
 """
@@ -23,8 +36,10 @@ import numpy as np
 from ..airspace.airport import Airport
 from .primitives import PrimitiveSet, track_errors
 
-FEATURE_VERSION = 1
+FIXED_AIRPORT, RUNWAY_FRAME = 1, 2     # the layouts (above)
+FEATURE_VERSION = RUNWAY_FRAME          # what training writes
 EXIT_SECTORS = 8
+RUNWAY_FRAME_EGO_DIM = 30 + 3 + 1 + 3 + 2 + 1 + 2 + 3 + 2
 
 
 @dataclass(frozen=True)
@@ -34,26 +49,35 @@ class FeatureLayout:
     history_step_s: int = 2
     neighbours: int = 4
     radius_m: float = 6000.0
-    runways: tuple[str, ...] = ()
+    runways: tuple[str, ...] = ()     # the airport flown at: goal indices (fixed in a version-1 file)
 
     @property
     def goals(self) -> int:
         return len(self.runways) + EXIT_SECTORS
 
     @property
+    def airport_independent(self) -> bool:
+        return self.version >= RUNWAY_FRAME
+
+    @property
     def ego_dim(self) -> int:
+        if self.airport_independent:
+            return RUNWAY_FRAME_EGO_DIM
         return 3 * (self.history_s // self.history_step_s) + 3 + 1 + 3 + 2 + 1 + 2 + self.goals
 
     nbr_dim = 9
 
     def to_dict(self) -> dict:
+        """What a weights file records: the runways only where they are part of the layout."""
         d = asdict(self)
         d["runways"] = list(self.runways)
+        if self.airport_independent:
+            del d["runways"]
         return d
 
     @staticmethod
-    def for_airport(airport: Airport) -> "FeatureLayout":
-        return FeatureLayout(runways=tuple(r.ident for r in airport.runways))
+    def for_airport(airport: Airport, version: int = FEATURE_VERSION) -> "FeatureLayout":
+        return FeatureLayout(version=version, runways=tuple(r.ident for r in airport.runways))
 
 
 def goal_index(layout: FeatureLayout, goal: str) -> int:
@@ -91,6 +115,8 @@ def encode(layout: FeatureLayout, airport: Airport, tracks: np.ndarray, goals: n
     would cost more than the arithmetic. Each value comes from the same
     float64 operations, in the same order, as one agent at a time would."""
     which = np.arange(len(tracks)) if which is None else np.asarray(which, dtype=int)
+    if layout.airport_independent:
+        return _encode_runway_frame(layout, airport, tracks, goals, wind_en, which)
     n = len(which)
     H, step, K = layout.history_s, layout.history_step_s, layout.neighbours
     ego = np.zeros((n, layout.ego_dim), np.float32)
@@ -146,6 +172,97 @@ def encode(layout: FeatureLayout, airport: Airport, tracks: np.ndarray, goals: n
                                        _rot(rp10[:, :2], fr, lr) / 1000.0, rp10[:, 2:3] / 1000.0,
                                        _rot(rv[:, :2], fr, lr) / 100.0, rv[:, 2:3] / 10.0],
                                       axis=1)[:, :layout.nbr_dim]
+        mask[row, :k] = True
+    return ego, nbr, mask
+
+
+def pattern_sides(layout: FeatureLayout, airport: Airport, goals: np.ndarray) -> np.ndarray:
+    """(N,) +1 or -1 for each agent: -1 where the runway-frame layout mirrors
+    it (it lands on a runway with right traffic), +1 elsewhere."""
+    sides = np.ones(len(goals))
+    if layout.airport_independent:
+        for i, g in enumerate(np.asarray(goals, dtype=int)):
+            if g < len(layout.runways):
+                sides[i] = float(airport.runway(layout.runways[g]).pattern_side)
+    return sides
+
+
+def mirror_rows(p: np.ndarray, sides: np.ndarray, mirror: np.ndarray) -> np.ndarray:
+    """Per-primitive rows (n, A) between the agents' mirrored frames and the
+    real one (the same either way): the rows of side -1 take each
+    primitive's value from its mirror image (PrimitiveSet.mirror)."""
+    flip = np.asarray(sides) < 0
+    if not flip.any():
+        return p
+    out = p.copy()
+    out[flip] = p[flip][:, mirror]
+    return out
+
+
+def _encode_runway_frame(layout: FeatureLayout, airport: Airport, tracks: np.ndarray, goals: np.ndarray,
+                         wind_en, which: np.ndarray):
+    """The version-2 features (the module's docstring) of agents `which`."""
+    n = len(which)
+    H, step, K = layout.history_s, layout.history_step_s, layout.neighbours
+    ego = np.zeros((n, layout.ego_dim), np.float32)
+    nbr = np.zeros((n, K, layout.nbr_dim), np.float32)
+    mask = np.zeros((n, K), bool)
+    if n == 0:
+        return ego, nbr, mask
+    wind = np.asarray(wind_en, dtype=float)
+    now = tracks[:, -1]
+    vel = (tracks[:, -1] - tracks[:, -3]) / 2.0
+    tr = tracks[which]
+    g = np.asarray(goals, dtype=int)[which]
+    side = pattern_sides(layout, airport, g)                  # the mirror: -1 for a right-hand pattern
+    turn = np.empty(n)
+    fwd = np.empty((n, 2))
+    goal_pt = np.empty((n, 3))
+    goal_dir = np.empty((n, 2))
+    landing = (g < len(layout.runways)).astype(float)
+    in_runway = np.zeros((n, 3))                              # (along, toward the pattern, above pattern alt)
+    rel_heading = np.zeros((n, 2))
+    for row in range(n):
+        heading, fwd[row], _ = _frame(tr[row])
+        earlier = tr[row, -5, :2] - tr[row, -7, :2]
+        t = (heading - math.atan2(earlier[0], earlier[1])) if np.hypot(*earlier) > 1e-3 else 0.0
+        turn[row] = (t + math.pi) % (2 * math.pi) - math.pi
+        goal_pt[row], goal_dir[row], _ = _goal_geometry(airport, layout, int(g[row]))
+        if landing[row]:
+            rw = airport.runway(layout.runways[g[row]])
+            u, v = rw.to_runway(tr[row, -1, 0], tr[row, -1, 1])
+            in_runway[row] = (float(u), float(v), tr[row, -1, 2] - airport.pattern_altitude)
+            d = (heading - rw.heading + math.pi) % (2 * math.pi) - math.pi
+            rel_heading[row] = (math.sin(d) * side[row], math.cos(d))
+    left = np.stack([-fwd[:, 1], fwd[:, 0]], axis=-1) * side[:, None]     # mirrored: the pattern on the left
+    f, l_ = fwd[:, None, :], left[:, None, :]
+    past = tr[:, -1 - H:-1:step] - tr[:, -1:]
+    hist = np.concatenate([_rot(past[..., :2], f, l_), past[..., 2:3]], axis=-1) / 1000.0
+    v = vel[which]
+    rel_goal = goal_pt - tr[:, -1]
+    ego[:] = np.concatenate([
+        hist.reshape(n, -1),
+        (np.hypot(v[:, 0], v[:, 1]) / 100.0)[:, None], (v[:, 2] / 10.0)[:, None],
+        (turn * side / 4.0 * 10.0)[:, None],
+        ((tr[:, -1, 2] - airport.field_elevation) / 1000.0)[:, None],
+        _rot(rel_goal[:, :2], fwd, left) / 10000.0, (rel_goal[:, 2] / 10000.0)[:, None],
+        _rot(goal_dir, fwd, left), landing[:, None],
+        _rot(np.broadcast_to(wind[:2], (n, 2)), fwd, left) / 10.0,
+        in_runway / 1000.0, rel_heading], axis=1)
+    for row, i in enumerate(which):
+        d = np.hypot(now[:, 0] - now[i, 0], now[:, 1] - now[i, 1])
+        d[i] = np.inf
+        order = [j for j in np.argsort(d) if d[j] < layout.radius_m][:K]
+        if not order:
+            continue
+        k = len(order)
+        rp = tracks[order, -1] - tr[row, -1]
+        rp10 = tracks[order, -11] - tr[row, -1]
+        rv = vel[order] - vel[i]
+        fr, lr = fwd[row], left[row]
+        nbr[row, :k] = np.concatenate([_rot(rp[:, :2], fr, lr) / 1000.0, rp[:, 2:3] / 1000.0,
+                                       _rot(rp10[:, :2], fr, lr) / 1000.0, rp10[:, 2:3] / 1000.0,
+                                       _rot(rv[:, :2], fr, lr) / 100.0, rv[:, 2:3] / 10.0], axis=1)
         mask[row, :k] = True
     return ego, nbr, mask
 

@@ -36,7 +36,7 @@ def load_planner_params(path: str | Path = DEFAULT_SORTS_PARAMS) -> PlannerParam
     ref = ReferenceParams.from_section(cfg.section("reference"))
     so = cfg.section("social")
     model = so.string("model", "learned", choices=("learned", "cv"))
-    weights = params_path(so.string("weights", "social/pattern-v1.npz"))
+    weights = params_path(so.string("weights", "social/runway-v2.npz"))
     cv = ConstantVelocityParams.from_section(so)
     so.done()
     ab = cfg.section("ablation")

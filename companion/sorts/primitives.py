@@ -69,6 +69,25 @@ class PrimitiveSet:
     def size(self) -> int:
         return len(self.airspeed)
 
+    @property
+    def mirror(self) -> np.ndarray:
+        """(A,) each primitive's mirror image: the same airspeed and climb rate
+        at the opposite bank (a left turn for a right one). Raises where the
+        set's banks are not symmetric: the runway-frame social model mirrors
+        right-hand patterns into left-hand ones and needs every image."""
+        if "mirror" not in self._cache:
+            key = {(round(float(v), 4), round(float(b), 5), round(float(w), 4)): i
+                   for i, (v, b, w) in enumerate(zip(self.airspeed, self.bank, self.climb_rate, strict=True))}
+            try:
+                out = np.array([key[(round(float(v), 4), round(float(-b), 5) + 0.0, round(float(w), 4))]
+                                for v, b, w in zip(self.airspeed, self.bank, self.climb_rate, strict=True)])
+            except KeyError:
+                raise ValueError(f"the primitive set's banks {sorted(set(np.round(np.degrees(self.bank), 1)))} "
+                                 "deg are not symmetric: every bank needs its opposite") from None
+            out.setflags(write=False)
+            self._cache["mirror"] = out
+        return self._cache["mirror"]
+
     def horizontal_family(self, actions: np.ndarray) -> np.ndarray:
         """Primitives that share airspeed and bank (they differ only in climb
         and nearly coincide horizontally) get the same family number."""

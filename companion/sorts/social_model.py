@@ -4,9 +4,9 @@ distribution over the primitives it will fly next (paper Eq. 1). Trained
 in torch (social_net.py); flown here as a numpy forward pass over the same
 weights, so a companion needs no torch to fly and starts a second sooner.
 
-Weights files carry the feature layout, the primitive set and the airport
-they were trained for; a file made for anything else is refused
-(social_weights.py).
+Weights files carry the feature layout and the primitive set they were
+trained for (and, for the layout fixed to one airport, that airport); a
+file made for anything else is refused (social_weights.py).
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ import numpy as np
 
 from ..airspace.airport import Airport
 from ..types import Scene
-from .features import FeatureLayout, encode, goal_index
+from .features import encode, goal_index, mirror_rows, pattern_sides
 from .primitives import PrimitiveSet
 from .social import SocialModelError
 from .social_weights import read_weights
@@ -94,9 +94,9 @@ class LearnedSocial:
     name = "learned"
 
     def __init__(self, path: str | Path, airport: Airport, primitives: PrimitiveSet):
-        self.layout = FeatureLayout.for_airport(airport)
-        arrays, _, self.meta = read_weights(path, self.layout, primitives, airport)
+        arrays, _, self.meta, self.layout = read_weights(path, primitives, airport)
         self.net = SocialForward(arrays, self.layout.ego_dim, self.layout.nbr_dim, primitives.size, path)
+        self.mirror = primitives.mirror if self.layout.airport_independent else None
         self.airport = airport
         self.path = str(path)
 
@@ -106,5 +106,9 @@ class LearnedSocial:
         hist = np.stack([agent_track(a, self.layout.history_s) for a in everyone])
         goals = np.array([goal_index(self.layout, a.goal) for a in everyone])
         ego, nbr, mask = encode(self.layout, self.airport, hist, goals, scene.wind_en, list(agents))
-        return self.net.probabilities(ego, nbr, mask).astype(float)
+        p = self.net.probabilities(ego, nbr, mask).astype(float)
+        if self.mirror is None:
+            return p
+        # the runway frame saw right-hand patterns mirrored: its primitives are their mirror images
+        return mirror_rows(p, pattern_sides(self.layout, self.airport, goals[list(agents)]), self.mirror)
 

@@ -52,18 +52,19 @@ class SocialNet(nn.Module):
 
 
 def save_weights(path: str | Path, net: SocialNet, layout: FeatureLayout,
-                 primitives: PrimitiveSet, airport: Airport, meta: dict) -> None:
+                 primitives: PrimitiveSet, airports: list[str], meta: dict) -> None:
     arrays = {k: v.detach().cpu().numpy() for k, v in net.state_dict().items()}
-    write_weights(path, arrays, net.head[0].in_features - 64, layout, primitives, airport, meta)
+    write_weights(path, arrays, net.head[0].in_features - 64, layout, primitives, airports, meta)
 
 
-def load_weights(path: str | Path, layout: FeatureLayout, primitives: PrimitiveSet,
-                 airport: Airport) -> tuple[SocialNet, dict]:
-    arrays, width, meta = read_weights(path, layout, primitives, airport)
+def load_weights(path: str | Path, primitives: PrimitiveSet,
+                 airport: Airport) -> tuple[SocialNet, dict, FeatureLayout]:
+    """The network of a weights file that flies at `airport`, its meta and its layout there."""
+    arrays, width, meta, layout = read_weights(path, primitives, airport)
     net = SocialNet(layout.ego_dim, layout.nbr_dim, primitives.size, width)
     try:
         net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in arrays.items()})
     except RuntimeError as exc:
         raise SocialModelError(f"{path}: weights do not fit the network ({exc})") from None
     net.eval()
-    return net, meta
+    return net, meta, layout

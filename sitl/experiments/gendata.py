@@ -100,7 +100,8 @@ def generate(setup: GenSetup, hours: float, seed: int, jobs: int = 1, progress=N
                           f"{setup.airport.icao} runway frame (origin: runway-"
                           f"{_origin(setup.airport)} threshold)",
                 "generator": "sitl gen-data (pattern pilots, kinematic world)",
-                "airport": setup.airport.icao, "seed": seed, "hours_requested": hours,
+                "airport": setup.airport.icao, "airport_file": str(Path(setup.airport.source).resolve()),
+                "seed": seed, "hours_requested": hours,
                 "hours": round(sum(s["duration_s"] for s in scenes) / 3600.0, 3),
                 "splits": {name: sum(1 for s in scenes if s["split"] == name) for name, _ in SPLITS},
                 "scenes": scenes}
