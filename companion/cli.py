@@ -59,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--params", type=Path, help="planner parameters (default: the config's)")
     r.add_argument("--costmap", type=Path, help="a saved cost map (default: the config's, or built)")
     r.add_argument("--planner", choices=("sorts", "ablation"), help="the planner (default: the config's)")
+    r.add_argument("--airport", type=Path, metavar="FILE", help="the airport file (default: the config's)")
     r.add_argument("--response", metavar="NAME",
                    help="how the aircraft takes up targets, as the aircraft file measured it for its autopilot: "
                         "default ([performance]) or the name of a [performance.NAME] table, e.g. arduplane "
@@ -91,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     dm = sub.add_parser("demo", help="the SITL and a companion over loopback MAVLink, flown to a landing")
     dm.add_argument("--out", type=Path, default=Path("runs/demo"))
     dm.add_argument("--scenario", type=Path, help="a SITL scenario (default: the SITL's default)")
+    dm.add_argument("--airport", type=Path, metavar="FILE",
+                    help="fly the scenario at this airport (params/airports/*.toml; default: the scenario's own)")
     dm.add_argument("--timeout", type=positive_float, help="wall seconds before giving up (default 600, or the "
                                                    "scenario's length at --speedup)")
     dm.add_argument("--crowd", type=int, metavar="N", help="N more aircraft holding around the field, "
@@ -235,6 +238,8 @@ def cmd_run(args) -> int:
     if args.max_wall is not None and not args.max_wall > 0:
         raise UsageError(f"--max-wall must be > 0, got {args.max_wall}")
     cfg = CompanionConfig.load(args.config)
+    if args.airport:
+        cfg = cfg.at_airport(args.airport)
     if args.planner:
         from dataclasses import replace
         cfg = replace(cfg, planner=args.planner)
@@ -304,7 +309,7 @@ def cmd_airport(args) -> int:
 def cmd_demo(args) -> int:
     from .app.demo import demo
     return demo(args.out, args.scenario, args.timeout, crowd=args.crowd, speedup=args.speedup,
-                autopilot=args.autopilot)
+                autopilot=args.autopilot, airport=args.airport)
 
 
 def main(argv=None) -> int:

@@ -79,7 +79,7 @@ def check_files(files: SimulationFiles) -> None:
 
 
 def run_scenario(args) -> int:
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, args.airport)
     for text in args.endpoint or []:
         scenario = with_endpoint(scenario, text)
     for text in getattr(args, "autopilot", None) or []:

@@ -87,11 +87,20 @@ class Scenario:
         return self.airport.active_runway(self.wind_en)
 
 
-def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
+def load_scenario(path: str | Path = DEFAULT_SCENARIO, airport_file: str | Path | None = None) -> Scenario:
+    """A scenario file; with `airport_file`, flown at that airport instead of
+    its own: every air start keeps its bearing, distance and height above
+    the field, the crowd its heights, and the runway in use follows from
+    the new airport's runways and the wind."""
     path = Path(path)
     cfg = load_toml(path)
     name = cfg.string("name", path.stem)
     airport = load_airport(resolve(path, cfg.string("airport", "airports/kbtp.toml")))
+    shift = 0.0                      # m: the new field's elevation above the scenario's own
+    if airport_file is not None:
+        home, airport = airport, load_airport(airport_file)
+        shift = airport.field_elevation - home.field_elevation
+        name = f"{name}@{airport.icao}"
     params = AircraftParams.load(resolve(path, cfg.string("aircraft_params", "aircraft/c172p.toml")))
     duration = cfg.number("duration_s", 900, min=1, max=24 * 3600)
     seed = cfg.integer("seed", 0, min=0)
@@ -119,7 +128,8 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     crowd = CrowdConfig(aircraft=c.integer("aircraft", 0, min=0, max=MAX_CROWD),
                         inner_nm=c.number("inner_nm", 3.0, min=0, max=50),
                         outer_nm=c.number("outer_nm", 10.0, min=0.5, max=60),
-                        altitude_ft=c.range("altitude_ft", [4000, 8000], min=-1000),
+                        altitude_ft=tuple(a + units.m_to_ft(shift)
+                                          for a in c.range("altitude_ft", [4000, 8000], min=-1000)),
                         orbit_radius_m=c.number("orbit_radius_m", 1500, min=200, max=20000),
                         airspeed_kt=c.number("airspeed_kt", 100, min=40, max=500))
     if crowd.outer_nm <= crowd.inner_nm:
@@ -139,7 +149,7 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
 
     specs = []
     for i, s in enumerate(cfg.sections("aircraft")):
-        specs.append(_aircraft(s, i, airport, params))
+        specs.append(_aircraft(s, i, airport, params, shift))
         s.done()
     if not specs:
         raise cfg.error("aircraft", "a scenario needs at least one [[aircraft]]")
@@ -155,12 +165,12 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
                     crowd, firmware, mis_restart, qnh, geoid, gps_loss)
 
 
-def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams) -> AircraftSpec:
+def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams, shift: float = 0.0) -> AircraftSpec:
     ident = s.string("id", f"AC{index + 1}")
     if not ident or len(ident) > 8 or not ident.isalnum():
         raise s.error("id", f"must be 1-8 letters or digits (it is the ADS-B callsign), got {ident!r}")
     controller = s.string("controller", required=True, choices=CONTROLLERS)
-    spawn = _spawn(s.section("spawn"), airport, params)
+    spawn = _spawn(s.section("spawn"), airport, params, shift)
     url, sysid, mode = None, s.integer("sysid", 1, min=1, max=255), s.string("mode", "GUIDED",
                                                                              choices=("GUIDED", "LOITER", "AUTO", "RTL"))
     if controller == "mavlink":
@@ -207,7 +217,7 @@ def parse_autopilot(text: str, error=ValueError) -> tuple[str, str | None]:
     return name, path or None
 
 
-def _spawn(s: Section, airport: Airport, params: AircraftParams) -> Spawn:
+def _spawn(s: Section, airport: Airport, params: AircraftParams, shift: float = 0.0) -> Spawn:
     if s.has("runway"):
         ident = s.string("runway")
         try:
@@ -219,7 +229,7 @@ def _spawn(s: Section, airport: Airport, params: AircraftParams) -> Spawn:
     bearing = math.radians(s.number("bearing_deg", required=True, min=0, max=360))
     distance = units.nm_to_m(s.number("distance_nm", required=True, min=0, max=30))
     alt_ft = s.number("altitude_ft", required=True, min=-1000, max=18000)
-    altitude = units.ft_to_m(alt_ft)
+    altitude = units.ft_to_m(alt_ft) + shift
     if altitude < airport.field_elevation + units.ft_to_m(300):
         raise s.error("altitude_ft", f"an air start must be >= 300 ft above the field "
                       f"({units.m_to_ft(airport.field_elevation):.0f} ft MSL), got {alt_ft:g}")

@@ -193,3 +193,29 @@ def test_bad_mavlink_urls_are_refused_clearly():
                      ("udpin:127.0.0.1:99999", "HOST:PORT"), ("", "URL is needed")]:
         with pytest.raises(LinkError, match=why):
             connect(url, 1, 1)
+
+
+@pytest.mark.parametrize("name", ["kpao", "kded", "k38d", "k12n", "k00v"])
+def test_a_scenario_flown_at_another_airport_keeps_its_geometry_above_that_field(name):
+    from companion.config import params_path
+    home = load_scenario()
+    there = load_scenario(DEFAULT_SCENARIO, params_path("airports", f"{name}.toml"))
+    assert there.airport.icao == name.upper() and there.name == f"{home.name}@{name.upper()}"
+    for a, b in zip(home.aircraft, there.aircraft, strict=True):
+        assert (b.spawn.bearing, b.spawn.distance) == (a.spawn.bearing, a.spawn.distance)
+        assert b.spawn.altitude - there.airport.field_elevation == pytest.approx(
+            a.spawn.altitude - home.airport.field_elevation)
+    # the runway in use: the new field's own, the one the scenario's wind favours there
+    assert there.runway in there.airport.runways
+    assert there.runway.headwind(there.wind_en) == max(r.headwind(there.wind_en) for r in there.airport.runways)
+
+
+def test_a_scenario_whose_traffic_names_a_runway_the_other_airport_lacks_is_refused(tmp_path):
+    from companion.config import params_path
+    path = tmp_path / "s.toml"
+    path.write_text(DEFAULT_SCENARIO.read_text().replace(
+        '''id = "T1"\ncontroller = "pattern"''', '''id = "T1"\ncontroller = "pattern"\nrunway = "26"''')
+        .replace('airport = "airports/kbtp.toml"', f'airport = "{params_path("airports", "kbtp.toml")}"'))
+    load_scenario(path)
+    with pytest.raises(ConfigError, match=r"aircraft\[1\].runway.*KPAO has no runway '26'"):
+        load_scenario(path, params_path("airports", "kpao.toml"))

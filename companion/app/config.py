@@ -2,7 +2,7 @@
 names the file and the key."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .. import units
@@ -40,6 +40,15 @@ class CompanionConfig:
     go_around: GoAroundRules
     log_dir: Path
     status_interval_s: float
+
+    def at_airport(self, airport: str | Path) -> "CompanionConfig":
+        """The same settings at another airport file (refused if the
+        settings name a runway it has not)."""
+        ap = load_airport(airport)
+        if self.loop.runway is not None and self.loop.runway not in [r.ident for r in ap.runways]:
+            raise ConfigError(f"--airport {airport}: the settings' [airport] runway {self.loop.runway!r} is not "
+                              f"one of {ap.icao}'s {[r.ident for r in ap.runways]}; set runway = \"auto\"")
+        return replace(self, airport=Path(airport))
 
     @staticmethod
     def load(path: str | Path = DEFAULT_COMPANION) -> "CompanionConfig":

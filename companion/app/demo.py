@@ -20,8 +20,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..aircraft import response_for
-from ..airspace.airport import DEFAULT_PATTERN_RULES
-from ..config import ConfigError, params_path
+from ..airspace.airport import DEFAULT_PATTERN_RULES, load_airport
+from ..config import ConfigError, load_toml, params_path, resolve
 from ..link.mavlink import free_udp_port
 from ..sorts import DEFAULT_SORTS_PARAMS
 from .costmap_cache import cached_map
@@ -53,7 +53,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 30.0) -> None:
 
 
 def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None, crowd: int | None = None,
-         speedup: float | None = None, autopilot: str = "sitl") -> int:
+         speedup: float | None = None, autopilot: str = "sitl", airport: Path | None = None) -> int:
     if speedup is not None and not 0 < speedup <= 1000:
         raise ConfigError(f"--speedup must be within (0, 1000], got {speedup:g}")
     if crowd is not None and not 0 <= crowd <= 500:
@@ -72,7 +72,14 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None
     (out / MARKER).write_text("written by companion demo; the next demo into this folder replaces it\n")
     scenario = Path(scenario or params_path("scenarios", "kbtp_arrival.toml")).resolve()
     wall0 = time.monotonic()
-    costmap = cached_map(params_path("airports", "kbtp.toml"), DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS).resolve()
+    if airport is not None:
+        airport = Path(airport).resolve()
+        load_airport(airport)                  # a bad file refused before anything starts
+    elif scenario_airport(scenario) is not None:
+        airport = scenario_airport(scenario)
+    field = airport or params_path("airports", "kbtp.toml")
+    costmap = cached_map(field, DEFAULT_PATTERN_RULES, DEFAULT_SORTS_PARAMS).resolve()
+    at = [] if airport is None else ["--airport", str(airport)]
     port = free_udp_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     py = sys.executable
@@ -80,7 +87,7 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None
     response = ["--response", response_for(autopilot)]
     companion = subprocess.Popen(
         [py, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{port}", "--log-dir",
-         str(out / "companion"), "--exit-when-landed", "--costmap", str(costmap), *response],
+         str(out / "companion"), "--exit-when-landed", "--costmap", str(costmap), *response, *at],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     pace = ["--fast"] if speedup is None else ["--speedup", f"{speedup:g}"]
     extra = [] if crowd is None else ["--crowd", str(crowd)]
@@ -88,7 +95,7 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None
         extra += ["--autopilot", autopilot]
     sitl = subprocess.Popen(
         [py, "-m", "sitl.cli", "run", "--scenario", str(scenario), *pace, "--lockstep",
-         "--out", str(out / "sitl"), "--endpoint", f"udpout:127.0.0.1:{port}", *extra],
+         "--out", str(out / "sitl"), "--endpoint", f"udpout:127.0.0.1:{port}", *extra, *at],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     print(f"companion demo: SITL (pid {sitl.pid}) and companion (pid {companion.pid}) over "
           f"udp 127.0.0.1:{port}; scenario {scenario.name}", flush=True)
@@ -132,6 +139,15 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None
     if refused:
         raise ConfigError(refused)
     return report(out, wall, timed_out, comp_lines, sitl_lines, companion.returncode, sitl.returncode)
+
+
+def scenario_airport(scenario: Path) -> Path | None:
+    """The airport file a scenario names (the companion must fly at it too)."""
+    try:
+        cfg = load_toml(scenario)
+    except ConfigError:
+        return None                            # the SITL refuses it, and says why
+    return resolve(scenario, cfg.string("airport", "airports/kbtp.toml")).resolve() if cfg.has("airport") else None
 
 
 def _sitl_refused(rc: int | None, lines: list[str]) -> str | None:

@@ -25,6 +25,9 @@ def add_parsers(sub) -> None:
     rn.add_argument("--lockstep-timeout", type=float, metavar="S",
                     help="lockstep: wall s a silent companion is waited for before its aircraft "
                          "flies on without it (default 10; it is waited for again once heard)")
+    rn.add_argument("--airport", type=Path, metavar="FILE",
+                    help="fly the scenario at this airport instead of its own: air starts keep their bearing, "
+                         "distance and height above the field; the runway follows from its runways and the wind")
     rn.add_argument("--duration", type=float, help="override the scenario's duration_s")
     rn.add_argument("--seed", type=int, help="override the scenario's seed (turbulence, pilots' styles, ADS-B noise)")
     rn.add_argument("--crowd", type=int, metavar="N",
