@@ -7,8 +7,10 @@ to the search's shape that changes a decision shows here first.
 The files (tests/data/decisions/*.json) are written from a flight's log folder:
     python tests/test_golden_decisions.py LOG_DIR T [T ...]
 (T: the decision's vehicle time; a decision after a new pattern starts its
-reference path where the ego is.) Write them again only for a change that
-is meant to change decisions, and say so in its commit.
+reference path where the ego is), or their scenes re-planned as they stand:
+    python tests/test_golden_decisions.py --replan
+Write them again only for a change that is meant to change decisions (a new
+social model, say), and say so in its commit.
 """
 from __future__ import annotations
 
@@ -105,7 +107,21 @@ def _write(log_dir: Path, times: list[float]) -> None:
             print(f"{out}: action {golden['expected']['action']} (flown {rec['action']})")
 
 
+def _replan() -> None:
+    """Each golden file's expected decision, planned again on its own scene."""
+    costmap = CostMap.build(load_airport(), PatternRules.load(), load_planner_params().costmap)
+    for path in golden_files():
+        golden = json.loads(path.read_text())
+        before = golden["expected"]["action"]
+        golden["expected"] = summary_record(plan(golden, costmap))
+        path.write_text(json.dumps(golden, indent=1) + "\n")
+        print(f"{path}: action {golden['expected']['action']} (was {before})")
+
+
 if __name__ == "__main__":
-    if len(sys.argv) < 3:
+    if sys.argv[1:] == ["--replan"]:
+        _replan()
+    elif len(sys.argv) < 3:
         raise SystemExit(__doc__)
-    _write(Path(sys.argv[1]), [float(t) for t in sys.argv[2:]])
+    else:
+        _write(Path(sys.argv[1]), [float(t) for t in sys.argv[2:]])

@@ -152,9 +152,11 @@ def test_a_conflict_between_two_others_does_not_blind_a_bystander(ctx):
     b = AircraftState(0, 1750, 2000, 700, math.radians(90), 50)         # head-on with a, 250 m
     scene = Scene(0, Agent("e", ego, "26"), (Agent("a", a, "26"), Agent("b", b, "26")))
     d = make_planner("sorts", ctx).decide(scene)
-    # blind, it flew the first unsearched move (1 visit at most, value 0)
-    assert d.info["visits"] >= 5, f"bystander planned blind: {d.info}"
-    assert d.value is not None and d.value > -1.0
+    # blind, every move it searched was a loss and it flew one it had not searched (value 0)
+    searched = d.root.visits > 0
+    safe = int((d.root.value[searched] > -1.0).sum())
+    assert safe >= 5, f"bystander planned blind: {safe} of {int(searched.sum())} searched moves safe; {d.info}"
+    assert d.info["visits"] >= 1 and d.value is not None and d.value > -1.0
 
 
 def test_when_every_searched_move_loses_separation_the_least_bad_is_flown(ctx, params):
