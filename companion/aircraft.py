@@ -94,6 +94,13 @@ class Performance:
     stall_speed: float = 0.0          # m/s true, wings level, 1 g (0: not declared)
     stall_margin: float = 1.2         # the slowest airspeed asked for, as a multiple of the stall speed
     landing_spacing_s: float = 0.0    # s behind the aircraft ahead's threshold crossing (0: not declared)
+    landing_distance: float = 0.0     # m threshold to stop, calm, ISA sea level (0: not declared)
+
+    def runway_needed(self, field_elevation: float) -> float:
+        """The runway (m, threshold to far end) its landing needs at a field
+        this high: the distance grows as the air thins (the touchdown's true
+        airspeed, and so its energy, grows as 1/density)."""
+        return self.landing_distance / units.isa_density_ratio(field_elevation)
 
     def max_climb(self, airspeed):
         return np.interp(airspeed, self.climb_speeds, self.max_climbs)
@@ -139,7 +146,8 @@ class Performance:
                            responses[response],
                            units.kt_to_mps(sec.number("stall_speed_kt", 0.0, min=0, max=300)),
                            sec.number("stall_margin", 1.2, min=1.0, max=2.0),
-                           sec.number("landing_spacing_s", 0.0, min=0, max=600))
+                           sec.number("landing_spacing_s", 0.0, min=0, max=600),
+                           units.ft_to_m(sec.number("landing_distance_ft", 0.0, min=0, max=20000)))
         sec.done()
         return perf
 

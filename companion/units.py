@@ -116,3 +116,8 @@ def tas_to_eas(tas, alt_m):
 def eas_to_tas(eas, alt_m):
     out = eas / np.sqrt(density_ratio(alt_m))
     return float(out) if np.ndim(out) == 0 else out
+
+
+def isa_density_ratio(altitude_m):
+    """sigma = rho / rho0 of the ISA troposphere at a (pressure) altitude."""
+    return (1.0 - 2.25577e-5 * altitude_m) ** 4.2559

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from companion import units
+from companion.aircraft import Performance
 from companion.airspace.airport import Airport, load_airport
 from companion.config import Section, load_toml, params_path, resolve
 from companion.geo import wind_vector
@@ -81,10 +82,11 @@ class Scenario:
     qnh_hpa: float = units.STANDARD_HPA  # the day's sea-level pressure ([atmosphere])
     geoid_m: float = 0.0                # the geoid height: GNSS ellipsoid heights are MSL + this
     gps_loss: tuple[float, float] | None = None   # the endpoints' GPS lost (from s, for s): positions frozen
+    runway_needed: float = 0.0          # m: the aircraft's landing at this field (shorter runways unused)
 
     @property
     def runway(self):
-        return self.airport.active_runway(self.wind_en)
+        return self.airport.active_runway(self.wind_en, self.runway_needed)
 
 
 def load_scenario(path: str | Path = DEFAULT_SCENARIO, airport_file: str | Path | None = None) -> Scenario:
@@ -160,9 +162,11 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO, airport_file: str | Path 
     if len({u for u, _ in endpoints}) != len(endpoints):
         raise cfg.error("aircraft", "every mavlink aircraft needs its own url/port")
     cfg.done()
+    needed = Performance.load(params.source).runway_needed(airport.field_elevation)
+    airport.usable_runways(needed)        # refused now if the aircraft can land on none
     return Scenario(name, airport, params, duration, seed, wind_vector(wind_from, wind_speed),
                     wind_from, wind_speed, turbulence, adsb, watchdog, tuple(specs), str(path), signing_key,
-                    crowd, firmware, mis_restart, qnh, geoid, gps_loss)
+                    crowd, firmware, mis_restart, qnh, geoid, gps_loss, needed)
 
 
 def _aircraft(s: Section, index: int, airport: Airport, params: AircraftParams, shift: float = 0.0) -> AircraftSpec:

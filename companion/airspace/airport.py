@@ -29,6 +29,10 @@ class UnknownRunway(CompanionError, KeyError):
     """A runway the airport does not have (the message lists those it has)."""
 
 
+class RunwayTooShort(CompanionError, ValueError):
+    """No runway of the airport is long enough for the aircraft (the message says by how much)."""
+
+
 # --------------------------------------------------------------------------
 # rules
 # --------------------------------------------------------------------------
@@ -227,15 +231,29 @@ class Airport:
     def runway_index(self, ident: str) -> int:
         return [r.ident for r in self.runways].index(self.runway(ident).ident)
 
-    def active_runway(self, wind_en) -> Runway:
+    def active_runway(self, wind_en, min_length: float = 0.0) -> Runway:
         """The runway with the greatest headwind; in calm wind the airport's
-        calm-wind runway."""
+        calm-wind runway. Only runways of at least `min_length` m (what the
+        aircraft's landing needs here) are chosen from."""
         wind_en = np.asarray(wind_en, dtype=float)
         if not np.all(np.isfinite(wind_en)):
             raise ValueError(f"wind must be finite, got {wind_en!r}")
-        if float(np.hypot(*wind_en)) < self.calm_wind_speed:
-            return self.runway(self.calm_wind_runway)
-        return max(self.runways, key=lambda r: r.headwind(wind_en))
+        usable = self.usable_runways(min_length)
+        calm = self.runway(self.calm_wind_runway)
+        if float(np.hypot(*wind_en)) < self.calm_wind_speed and calm in usable:
+            return calm
+        return max(usable, key=lambda r: r.headwind(wind_en))
+
+    def usable_runways(self, min_length: float = 0.0) -> list[Runway]:
+        """The runways of at least `min_length` m; refused, saying so, if there are none."""
+        usable = [r for r in self.runways if r.length >= min_length]
+        if not usable:
+            longest = max(self.runways, key=lambda r: r.length)
+            raise RunwayTooShort(f"{self.icao}: no runway is long enough to land on: the aircraft needs "
+                                 f"{min_length:.0f} m here ({units.m_to_ft(min_length):,.0f} ft at "
+                                 f"{units.m_to_ft(self.field_elevation):,.0f} ft), the longest, {longest.ident}, "
+                                 f"has {longest.length:.0f} m between its thresholds")
+        return usable
 
     # -- reference paths ------------------------------------------------------
     def pattern_route(self, runway: Runway, start: np.ndarray, rules: PatternRules,

@@ -47,19 +47,22 @@ class Planning:
     approach: ApproachProfile
     ctx: PlanningContext
     planner: object
+    runway_needed: float = 0.0        # m: the shortest runway this type lands on at this field
 
     @staticmethod
     def from_files(airport: Path, rules: Path, params: Path, aircraft: Path, costmap: Path | None,
                    planner: str, response: str = DEFAULT_RESPONSE) -> "Planning":
         ap = load_airport(airport)
         # what this type can fly, how it responds, its runway time and approach gate
-        pr = load_planner_params(params).for_aircraft(Performance.load(aircraft, response),
-                                                     ApproachProfile.load(aircraft))
+        perf = Performance.load(aircraft, response)
+        pr = load_planner_params(params).for_aircraft(perf, ApproachProfile.load(aircraft))
+        needed = perf.runway_needed(ap.field_elevation)
+        ap.usable_runways(needed)        # refused now, before a flight, if no runway is long enough
         pattern = PatternRules.load(rules)
         # a map file given, or the one built once for this airport and kept (4 s at every start otherwise)
         cm = CostMap.load(costmap, ap, pr.costmap) if costmap else cached_costmap(ap, pattern, pr.costmap)
         ctx = PlanningContext(pr, ap, pattern, cm)
-        return Planning(ap, ctx.rules, pr, ApproachProfile.load(aircraft), ctx, make_planner(planner, ctx))
+        return Planning(ap, ctx.rules, pr, ApproachProfile.load(aircraft), ctx, make_planner(planner, ctx), needed)
 
     @staticmethod
     def build(cfg: CompanionConfig, planner_params: Path | None = None, costmap: Path | None = None) -> "Planning":
@@ -187,7 +190,7 @@ def _fly(url: str, cfg: CompanionConfig, folder: Path, stop: dict, exit_when_lan
                    "started_unix_s": round(time.time(), 3),
                    "after_crash_of": previous.folder if previous else None})
     loop = CompanionLoop(link, time.monotonic, airport, planning.start_flight(cfg.deadline_s, cfg.go_around),
-                         planning.approach, cfg.loop, records.write, OWN_ID, previous)
+                         planning.approach, cfg.loop, records.write, OWN_ID, previous, planning.runway_needed)
     if previous is not None:
         print(f"companion: {previous.folder} was left unfinished in {previous.state} "
               f"(runway {previous.runway}, t={previous.t:.0f} s): picked up if it is this flight", flush=True)

@@ -343,6 +343,7 @@ class ArduPlaneVehicle(SampledState):
                 self._answer(self._message(at_rest=True))
                 continue
             f.set_controls(self._controls(frame.pwm))
+            f.lean(self._sample.alt)          # the pilot's job: the firmware has no mixture
             for _ in range(steps):
                 f.run()
             self._fw_t += frame_dt

@@ -20,7 +20,7 @@ import numpy as np
 
 from companion import units
 from companion.rules import right_of_way
-from companion.aircraft import response_for
+from companion.aircraft import Performance, response_for
 from companion.airspace.airport import Airport, PatternRules
 from companion.airspace.arrivals import ring_arrival, ring_bearings
 from companion.autonomy.flight import planner_flight
@@ -105,6 +105,13 @@ class Setup:
         """The companions' response model: the one measured on their autopilot."""
         return response_for(self.autopilot)
 
+    @property
+    def runway_needed(self) -> float:
+        """m: the aircraft's landing at this field (0 without an aircraft file: the kinematic world)."""
+        if self.aircraft is None:
+            return 0.0
+        return Performance.load(self.aircraft.source).runway_needed(self.airport.field_elevation)
+
     def planner_of(self, index: int) -> str:
         return self.mix[index] if self.mix else self.planner
 
@@ -123,8 +130,9 @@ def run_episode(setup: Setup, agents: int, seed: int, episode: int) -> dict:
     wind_speed = float(rng.uniform(*cfg.wind_speed))
     wind_from = cfg.wind_from if cfg.wind_from is not None else float(rng.uniform(0, 2 * math.pi))
     wind = wind_vector(wind_from, wind_speed)
-    runway = ap.active_runway(wind)
     jsbsim = setup.world in ("jsbsim", "mavlink")
+    # on flight dynamics the landing rolls out: only runways the type can stop on (the kinematic world ends at the gate)
+    runway = ap.active_runway(wind, setup.runway_needed if jsbsim else 0.0)
     mavlink = setup.world == "mavlink"
     endpoints, companions = {}, {}
     world = World(wind, JSBSIM_TICK_S if jsbsim else cfg.dt)

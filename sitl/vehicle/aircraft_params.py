@@ -91,6 +91,19 @@ class AircraftParams:
     gains: Gains
     source: str
     arduplane: ArduPlaneSettings | None = None
+    # the engine leaned for best power as pilots lean it: (altitude m MSL, mixture) points, full rich
+    # below the first; () = always full rich
+    mixture: tuple[tuple[float, float], ...] = ()
+
+    def mixture_at(self, alt_m: float) -> float:
+        """The mixture the schedule gives at an altitude (linear between its points)."""
+        m = self.mixture
+        if not m or alt_m <= m[0][0]:
+            return 1.0
+        for (a0, x0), (a1, x1) in zip(m, m[1:], strict=False):
+            if alt_m <= a1:
+                return round(x0 + (x1 - x0) * (alt_m - a0) / (a1 - a0), 3)
+        return m[-1][1]
 
     @property
     def autopilot_divider(self) -> int:
@@ -104,6 +117,7 @@ class AircraftParams:
         rate = f.integer("rate_hz", 120, min=30, max=1200)
         ap_rate = f.integer("autopilot_rate_hz", 40, min=20, max=rate)
         cg = units.ft_to_m(f.number("cg_height_ft", 4.36, min=0.0, max=20.0))
+        mixture = _mixture_schedule(f)
         f.done()
         li = cfg.section("limits")
         kt, fpm = units.kt_to_mps, units.fpm_to_mps
@@ -151,7 +165,21 @@ class AircraftParams:
         arduplane = _arduplane(cfg.section("arduplane", required=False), Path(path))
         cfg.done()
         return AircraftParams(model, rate, ap_rate, cg, limits, approach, landing, crash, gains, str(path),
-                              arduplane)
+                              arduplane, mixture)
+
+
+def _mixture_schedule(f) -> tuple[tuple[float, float], ...]:
+    """[fdm] best_power_mixture = [[ft MSL, mixture], ...], rising altitudes."""
+    if not f.has("best_power_mixture"):
+        return ()
+    points = f.get_list("best_power_mixture")
+    try:
+        pts = [(float(a), float(x)) for a, x in points]
+    except (TypeError, ValueError):
+        raise f.error("best_power_mixture", f"expected [[altitude_ft, mixture], ...], got {points!r}") from None
+    if any(not 0.3 <= x <= 1.0 for _, x in pts) or any(b[0] <= a[0] for a, b in zip(pts, pts[1:], strict=False)):
+        raise f.error("best_power_mixture", f"expected rising altitudes and mixtures within 0.3..1, got {points!r}")
+    return tuple((units.ft_to_m(a), x) for a, x in pts)
 
 
 def _arduplane(a, path: Path) -> ArduPlaneSettings | None:

@@ -137,6 +137,8 @@ class JSBSimFDM:
         # and writes in a quarter, and a vehicle samples 40 times a simulated second
         self._control_nodes = [pm.get_node(n) for n in _CONTROL_PROPERTIES]
         self._sample_nodes = [pm.get_node(n) for n in _SAMPLED]
+        self._mixture_node = pm.get_node("fcs/mixture-cmd-norm")
+        self._mixture: float | None = None
 
     def close(self) -> None:
         """Remove the model's scratch output folder."""
@@ -166,7 +168,8 @@ class JSBSimFDM:
         f.run_ic()
         self._note_fuel()
         f["propulsion/set-running"] = -1
-        f["fcs/mixture-cmd-norm"] = 1.0
+        self._mixture = None
+        self.lean(alt)
         try:
             f["simulation/do_simple_trim"] = 1
         except Exception as exc:                          # jsbsim.TrimFailureError
@@ -184,7 +187,8 @@ class JSBSimFDM:
         f.run_ic()
         self._note_fuel()
         f["propulsion/set-running"] = -1
-        f["fcs/mixture-cmd-norm"] = 1.0
+        self._mixture = None
+        self.lean(self.field_elevation)
         try:
             f["simulation/do_simple_trim"] = 2              # ground trim: gear not sunk in
         except Exception as exc:
@@ -243,6 +247,13 @@ class JSBSimFDM:
         self.wind_en = (float(wind_en[0]), float(wind_en[1]))
         self.fdm["atmosphere/wind-east-fps"] = self.wind_en[0] / FPS
         self.fdm["atmosphere/wind-north-fps"] = self.wind_en[1] / FPS
+
+    def lean(self, alt_m: float) -> None:
+        """The mixture for this altitude (the aircraft file's best-power schedule)."""
+        m = self.params.mixture_at(alt_m)
+        if m != self._mixture:
+            self._mixture_node.set_double_value(m)
+            self._mixture = m
 
     def set_controls(self, c: Controls) -> None:
         """Write the commands that changed."""

@@ -92,6 +92,7 @@ class JSBSimVehicle(SampledState):
         for i in range(n):
             if self._steps % div == 0:
                 f.set_controls(ap.update(self._sample, div * f.dt))
+                f.lean(self._sample.alt)
             f.run()
             self._steps += 1
             near = f.agl_ft_node.get_double_value() * FT_M < NEAR_GROUND_M

@@ -32,7 +32,7 @@ class CompanionLoop(Failsafes, Handover, PickUp, Status):
                  start_flight: Callable[[Runway, AircraftState], PlannerPilot],
                  approach: ApproachProfile, config: LoopConfig = LoopConfig(),
                  emit: Callable[[dict], None] = lambda record: None, own_id: str = "OWN",
-                 previous: PreviousFlight | None = None):
+                 previous: PreviousFlight | None = None, runway_needed: float = 0.0):
         self.link = link
         self.clock = clock
         self.airport = airport
@@ -42,6 +42,7 @@ class CompanionLoop(Failsafes, Handover, PickUp, Status):
         self.emit = emit
         self.own_id = own_id
         self.previous = previous                  # a killed companion's flight, decided at engagement
+        self.runway_needed = runway_needed        # m: runways shorter are not chosen (the type's landing)
         self._back_in_guided_at: float | None = None  # came back (link, restart) to GUIDED, at this second
         # GUIDED asked for after a link loss and not seen yet: a failsafe meanwhile is the same loss
         self._resuming_after_link_loss = False
@@ -291,7 +292,7 @@ class CompanionLoop(Failsafes, Handover, PickUp, Status):
         wind = self.link.wind()
         if self.runway is None:          # (a restarted flight keeps the runway it flew to)
             self.runway = (self.airport.runway(self.config.runway) if self.config.runway
-                           else self.airport.active_runway(wind))
+                           else self.airport.active_runway(wind, self.runway_needed))
         self.pilot = self.start_flight(self.runway, own)
         if upload:
             self.link.upload_mission(landing_mission(self.airport, self.runway, self.approach))
@@ -306,7 +307,7 @@ class CompanionLoop(Failsafes, Handover, PickUp, Status):
         if self.config.runway or math.hypot(own.east, own.north) < RUNWAY_RECHOICE_M:
             return False
         wind = self.link.wind()
-        best = self.airport.active_runway(wind)
+        best = self.airport.active_runway(wind, self.runway_needed)
         if best.ident == self.runway.ident or best.headwind(wind) - self.runway.headwind(wind) < RUNWAY_RECHOICE_HEADWIND:
             return False
         old = self.runway.ident
