@@ -8,6 +8,7 @@ keys read here are this module's, the rest are the SITL's.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -95,6 +96,20 @@ class Performance:
     stall_margin: float = 1.2         # the slowest airspeed asked for, as a multiple of the stall speed
     landing_spacing_s: float = 0.0    # s behind the aircraft ahead's threshold crossing (0: not declared)
     landing_distance: float = 0.0     # m threshold to stop, calm, ISA sea level (0: not declared)
+    measured_at: float = 0.0          # m MSL the stall speed (true) and the climbs were measured at
+    service_ceiling: float = 0.0      # m MSL where the climb is gone (0: not declared: no derating)
+
+    def at_altitude(self, alt_m: float) -> "Performance":
+        """The same type flown at another height (a field's pattern altitude):
+        its stall speed, constant in equivalent airspeed, is a faster true
+        airspeed as the air thins; its best climb falls off linearly to the
+        service ceiling (the excess power of a normally aspirated engine)."""
+        if self.service_ceiling <= 0 or abs(alt_m - self.measured_at) < 1.0:
+            return self
+        tas = math.sqrt(units.isa_density_ratio(self.measured_at) / units.isa_density_ratio(alt_m))
+        left = max(0.0, (self.service_ceiling - alt_m) / (self.service_ceiling - self.measured_at))
+        return replace(self, max_climbs=tuple(c * left for c in self.max_climbs), stall_speed=self.stall_speed * tas,
+                       measured_at=alt_m)
 
     def runway_needed(self, field_elevation: float) -> float:
         """The runway (m, threshold to far end) its landing needs at a field
@@ -147,7 +162,9 @@ class Performance:
                            units.kt_to_mps(sec.number("stall_speed_kt", 0.0, min=0, max=300)),
                            sec.number("stall_margin", 1.2, min=1.0, max=2.0),
                            sec.number("landing_spacing_s", 0.0, min=0, max=600),
-                           units.ft_to_m(sec.number("landing_distance_ft", 0.0, min=0, max=20000)))
+                           units.ft_to_m(sec.number("landing_distance_ft", 0.0, min=0, max=20000)),
+                           units.ft_to_m(sec.number("measured_at_ft", 0.0, min=-1500, max=30000)),
+                           units.ft_to_m(sec.number("service_ceiling_ft", 0.0, min=0, max=60000)))
         sec.done()
         return perf
 

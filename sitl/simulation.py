@@ -173,8 +173,9 @@ class Simulation:
         from companion.app.costmap_cache import cached_costmap
         if self._planning is None:
             src, files = sc.aircraft_params.source, self.files
-            params = load_planner_params(files.planner_params).for_aircraft(Performance.load(src),
-                                                                            ApproachProfile.load(src))
+            # the type at this field's pattern altitude (its stall speed there, its climb)
+            perf = Performance.load(src).at_altitude(ap.pattern_altitude)
+            params = load_planner_params(files.planner_params).for_aircraft(perf, ApproachProfile.load(src))
             rules = self.rules
             # the map built once for this airport, pattern and map and kept (seconds at every start otherwise)
             self._planning = (params, PlanningContext(params, ap, rules, cached_costmap(ap, rules, params.costmap)))

@@ -81,3 +81,19 @@ def test_the_demo_lands_at_a_field_with_a_right_hand_pattern(tmp_path):
     refs = [rec for rec in records if rec["type"] == "reference"]
     assert refs[-1]["runway"] == "31"            # (a first choice in the unsettled wind estimate may differ)
     assert records[0]["airport"].endswith("kpao.toml")
+
+
+def test_at_a_high_field_the_planner_asks_less_of_the_type():
+    """The c172p's numbers were measured at KBTP's pattern altitude; at Meadow Lake's (7,874 ft) its stall
+    is a faster true airspeed and its climb about half, so the slow and the steep primitives go."""
+    from companion.sorts import load_planner_params
+    perf = Performance.load()
+    assert perf.at_altitude(airport("kbtp").pattern_altitude) is perf        # where it was measured: unchanged
+    high = perf.at_altitude(airport("k00v").pattern_altitude)
+    assert units.mps_to_kt(high.stall_speed) == pytest.approx(52.3, abs=0.2)
+    assert units.mps_to_fpm(high.max_climb(units.kt_to_mps(80))) == pytest.approx(365, abs=5)
+    params = load_planner_params()
+    low_set, high_set = (params.for_aircraft(p).primitives for p in (perf, high))
+    assert high_set.flyable.sum() < low_set.flyable.sum()
+    assert not (high_set.flyable & (high_set.climb_rate > units.fpm_to_mps(400))).any()
+    assert (high_set.flyable <= low_set.flyable).all()

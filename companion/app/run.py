@@ -55,7 +55,8 @@ class Planning:
         ap = load_airport(airport)
         # what this type can fly, how it responds, its runway time and approach gate
         perf = Performance.load(aircraft, response)
-        pr = load_planner_params(params).for_aircraft(perf, ApproachProfile.load(aircraft))
+        # flown at this field's pattern altitude: its stall speed (true) and climb there
+        pr = load_planner_params(params).for_aircraft(perf.at_altitude(ap.pattern_altitude), ApproachProfile.load(aircraft))
         needed = perf.runway_needed(ap.field_elevation)
         ap.usable_runways(needed)        # refused now, before a flight, if no runway is long enough
         pattern = PatternRules.load(rules)

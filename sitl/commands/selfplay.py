@@ -140,8 +140,8 @@ def cmd_selfplay(args) -> int:
             costmap.save(costmap_file)
         # on c172p dynamics the planners know the type: what it can fly, how it responds
         run_params = (params if args.world == "kinematic"
-                      else params.for_aircraft(Performance.load(args.aircraft_params),
-                                               ApproachProfile.load(args.aircraft_params)))
+                      else params.for_aircraft(Performance.load(args.aircraft_params).at_altitude(
+                                               airport.pattern_altitude), ApproachProfile.load(args.aircraft_params)))
         setup = Setup(airport=airport, rules=rules, params=run_params, config=config, costmap=costmap,
                       planner="mix" if args.mix else planner, pilots=pilots, world=args.world,
                       aircraft=AircraftParams.load(args.aircraft_params) if args.world != "kinematic" else None,
