@@ -127,6 +127,17 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("--out", type=Path, help="the file to write (default params/airports/IDENT.toml)")
     imp.add_argument("--force", action="store_true", help="replace the file if it exists")
 
+    ln = sub.add_parser("learn", help="a field's traffic from the companion's own flight logs: the social model "
+                                      "fine-tuned and the cost map rebuilt, written only if better on held-out flights")
+    ln.add_argument("log_dirs", type=Path, nargs="+", metavar="LOGDIR", help="flight log folders (companion run's)")
+    ln.add_argument("--airport", type=Path, required=True, help="the airport file of the field")
+    ln.add_argument("--out", type=Path, required=True, help="a new folder: data/, report.json, and if better "
+                                                            "social.npz, social.md, costmap.npz")
+    ln.add_argument("--params", type=Path, default=DEFAULT_SORTS_PARAMS, help="planner parameters (the model in use)")
+    ln.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
+    ln.add_argument("--epochs", type=int, default=12)
+    ln.add_argument("--seed", type=int, default=0)
+
     c = sub.add_parser("costmap", help="build the cost map and save it to a file")
     common(c)
     c.add_argument("--trajair", type=Path, action="append", default=[],
@@ -306,6 +317,20 @@ def cmd_airport(args) -> int:
     return 0
 
 
+def cmd_learn(args) -> int:
+    from .app.learn import learn
+    if args.epochs < 1:
+        raise UsageError(f"--epochs must be >= 1, got {args.epochs}")
+    r = learn(args.log_dirs, args.airport, args.out, args.params, args.pattern_rules, args.epochs, args.seed)
+    h = r["held_out"]
+    print(f"{r['flights']} flights at {r['airport']}: {r['train_samples']} training samples, {r['test_samples']} "
+          f"held out. ADE at 20 s on the held-out flights: fine-tuned {h['learned']['ade_20s_km']} km, in use "
+          f"{h['in_use']['ade_20s_km']} km, constant velocity {h['constant_velocity']['ade_20s_km']} km; "
+          + (f"written: {', '.join(r['written'])}" if r["better"] else "not better: nothing written but the report")
+          + f" ({args.out / 'report.json'})")
+    return 0
+
+
 def cmd_demo(args) -> int:
     from .app.demo import demo
     return demo(args.out, args.scenario, args.timeout, crowd=args.crowd, speedup=args.speedup,
@@ -317,7 +342,7 @@ def main(argv=None) -> int:
     setup_logging(args.verbose)
     commands = {"bench": cmd_bench, "costmap": cmd_costmap, "train-social": cmd_train_social,
                 "eval-social": cmd_eval_social, "run": cmd_run, "check": cmd_check, "install-service": cmd_install_service, "keygen": cmd_keygen, "plot": cmd_plot, "replay": cmd_replay,
-                "demo": cmd_demo, "airport": cmd_airport}
+                "demo": cmd_demo, "airport": cmd_airport, "learn": cmd_learn}
     return run_main("companion", lambda: commands[args.command](args), args.verbose)
 
 

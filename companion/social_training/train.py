@@ -87,11 +87,15 @@ def load_split_samples(data, airport: Airport, layout: FeatureLayout, prims: Pri
 
 
 def train(samples: dict[str, Samples], layout: FeatureLayout, prims: PrimitiveSet,
-          cfg: TrainConfig, progress=None) -> tuple[SocialNet, dict]:
+          cfg: TrainConfig, progress=None, init: SocialNet | None = None) -> tuple[SocialNet, dict]:
+    """A network trained on the samples; with `init`, fine-tuned from a copy of that one."""
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     rng = np.random.default_rng(cfg.seed)
-    net = SocialNet(layout.ego_dim, layout.nbr_dim, prims.size, cfg.width)
+    width = cfg.width if init is None else init.head[0].in_features - 64
+    net = SocialNet(layout.ego_dim, layout.nbr_dim, prims.size, width)
+    if init is not None:
+        net.load_state_dict(init.state_dict())
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     tr, va = samples["train"], samples["val"]
     mirror = _mirror(layout, prims)
