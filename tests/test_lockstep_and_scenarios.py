@@ -195,7 +195,7 @@ def test_bad_mavlink_urls_are_refused_clearly():
             connect(url, 1, 1)
 
 
-@pytest.mark.parametrize("name", ["kpao", "kded", "k38d", "k12n", "k00v"])
+@pytest.mark.parametrize("name", ["kpao", "kded", "k38d", "k00v"])      # (K12N is too short: test_any_airport)
 def test_a_scenario_flown_at_another_airport_keeps_its_geometry_above_that_field(name):
     from companion.config import params_path
     home = load_scenario()
@@ -205,9 +205,10 @@ def test_a_scenario_flown_at_another_airport_keeps_its_geometry_above_that_field
         assert (b.spawn.bearing, b.spawn.distance) == (a.spawn.bearing, a.spawn.distance)
         assert b.spawn.altitude - there.airport.field_elevation == pytest.approx(
             a.spawn.altitude - home.airport.field_elevation)
-    # the runway in use: the new field's own, the one the scenario's wind favours there
-    assert there.runway in there.airport.runways
-    assert there.runway.headwind(there.wind_en) == max(r.headwind(there.wind_en) for r in there.airport.runways)
+    # the runway in use: the new field's own, the one the scenario's wind favours there of those long enough
+    usable = there.airport.usable_runways(there.runway_needed)
+    assert there.runway in usable and there.runway_needed > 0
+    assert there.runway.headwind(there.wind_en) == max(r.headwind(there.wind_en) for r in usable)
 
 
 def test_a_scenario_whose_traffic_names_a_runway_the_other_airport_lacks_is_refused(tmp_path):
