@@ -19,6 +19,7 @@ from .config import Section, load_toml, params_path
 
 DEFAULT_AIRCRAFT = params_path("aircraft", "c172p.toml")
 FINAL_SPEED_MARGIN = units.kt_to_mps(10)   # established on the final: no faster than the approach speed + this
+SHORT_RUNWAY_AIM = 0.25    # on a runway shorter than 4 x the aim distance, the touchdown is aimed this far along it
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,13 @@ class ApproachProfile:
     go_around_climb: float     # m/s, the climb-out's climb rate
     base_extension: float = 0.0  # m this type extends the downwind before base (a wider, longer final)
     stabilised_height: float = 152.4  # m AGL: below it, established on the final or go around
+
+    def aim_for(self, runway) -> float:
+        """m past the threshold to aim the touchdown at on this runway: the
+        file's aim point, or on a short runway a quarter of its length (a
+        pilot aims closer in where the runway is short: at Palo Alto's 792 m
+        the 300-m aim point left the c172p's roll no margin)."""
+        return min(self.aim_distance, SHORT_RUNWAY_AIM * runway.length)
 
     @property
     def final_speed_cap(self) -> float:

@@ -97,3 +97,15 @@ def test_at_a_high_field_the_planner_asks_less_of_the_type():
     assert high_set.flyable.sum() < low_set.flyable.sum()
     assert not (high_set.flyable & (high_set.climb_rate > units.fpm_to_mps(400))).any()
     assert (high_set.flyable <= low_set.flyable).all()
+
+
+def test_on_a_short_runway_the_touchdown_is_aimed_nearer_the_threshold():
+    from companion.aircraft import ApproachProfile
+    from companion.autonomy.approach import landing_mission
+    approach = ApproachProfile.load()
+    kbtp, kpao = airport("kbtp"), airport("kpao")
+    assert approach.aim_for(kbtp.runway("26")) == approach.aim_distance == 300       # 1,460 m: the usual point
+    assert approach.aim_for(kpao.runway("31")) == pytest.approx(kpao.runway("31").length / 4)   # 792 m: 198 m
+    land = landing_mission(kpao, kpao.runway("31"), approach)[-1]
+    e, n, _ = kpao.frame.to_local(land.lat, land.lon, kpao.field_elevation)
+    assert kpao.runway("31").to_runway(e, n)[0] == pytest.approx(198, abs=1)

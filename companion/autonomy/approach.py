@@ -53,7 +53,7 @@ def short_final(runway: Runway, state: AircraftState, field_elevation: float,
     aircraft hands over to the AUTO landing."""
     if not established(runway, state, field_elevation, approach):
         return False
-    to_aim = approach.aim_distance - runway.to_runway(state.east, state.north)[0]
+    to_aim = approach.aim_for(runway) - runway.to_runway(state.east, state.north)[0]
     height = energy_height(state, state.alt - field_elevation, approach)
     return bool(height < to_aim * math.tan(approach.glide_slope + SHORT_FINAL_STEEPER))
 
@@ -65,7 +65,7 @@ def established(runway: Runway, state: AircraftState, field_elevation: float, ap
     path to the aim point by height no steeper than the glide slope + it
     (speed aside)."""
     u, _ = runway.to_runway(state.east, state.north)
-    to_aim = approach.aim_distance - u
+    to_aim = approach.aim_for(runway) - u
     height = state.alt - field_elevation
     return bool(runway.in_final_funnel(state.east, state.north, state.heading)
                 and height < to_aim * math.tan(approach.glide_slope) + SHORT_FINAL_ABOVE_PATH_M
@@ -128,7 +128,7 @@ def unstabilised(runway: Runway, state: AircraftState, field_elevation: float,
     if not on_speed(state, approach):
         fast = state.airspeed > approach.approach_speed
         return f"{'fast' if fast else 'slow'} at {ft:.0f} ft AGL ({units.mps_to_kt(state.airspeed):.0f} kt)"
-    glide_height = (approach.aim_distance - u) * math.tan(approach.glide_slope)
+    glide_height = (approach.aim_for(runway) - u) * math.tan(approach.glide_slope)
     if height < glide_height - STABLE_BELOW_PATH_M:
         return f"low at {ft:.0f} ft AGL ({units.m_to_ft(glide_height - height):.0f} ft below the glide path)"
     if height > glide_height + SHORT_FINAL_ABOVE_PATH_M:      # (before the handover: short_final's)
@@ -161,10 +161,11 @@ def climb_out_done(state: AircraftState, field_elevation: float, approach: Appro
 
 def landing_mission(airport: Airport, runway: Runway, approach: ApproachProfile) -> list[MissionItem]:
     """Home, the final fixes on the extended centreline (on the glide slope),
-    and NAV_LAND on the centreline `aim_distance` past the threshold.
+    and NAV_LAND on the centreline at the aim point past the threshold
+    (ApproachProfile.aim_for: nearer the threshold on a short runway).
     Altitudes are MSL here; the upload sends them above home."""
     fr = airport.frame
-    aim = approach.aim_distance
+    aim = approach.aim_for(runway)
     items = [MissionItem(0, ML.MAV_CMD_NAV_WAYPOINT, fr.lat0_deg, fr.lon0_deg, airport.field_elevation)]
     legs = [(-d, ML.MAV_CMD_NAV_WAYPOINT) for d in FINAL_FIXES_M] + [(aim, ML.MAV_CMD_NAV_LAND)]
     for seq, (u, cmd) in enumerate(legs, 1):

@@ -33,7 +33,7 @@ def fly_landing(airport: Airport, params: AircraftParams, runway: str, final_nm:
     wind_from = (rw.heading + math.radians(relative_from_deg)) % (2 * math.pi)
     wind = wind_vector(wind_from, units.kt_to_mps(speed_kt))
     e, n = rw.from_runway(-units.nm_to_m(final_nm), 0.0)
-    aim = params.approach.aim_distance
+    aim = params.approach.aim_for(rw)
     alt = airport.field_elevation + (units.nm_to_m(final_nm) + aim) * math.tan(params.approach.glide_slope)
     v = JSBSimVehicle("LAND", params, airport, seed=seed,
                       turbulence=Turbulence.named(turbulence, units.kt_to_mps(speed_kt)))
