@@ -30,12 +30,12 @@ def final_spawn(runway="26", nm=3.0) -> str:
             f"heading_deg = {math.degrees(rw.heading):.2f}\nairspeed_kt = 75")
 
 
-def run(tmp_path, mode="GUIDED", traffic=0, speed="20", extra="", spawn=None, flags=()):
+def run(tmp_path, mode="GUIDED", traffic=0, speed="20", extra="", spawn=None, flags=(), compid=191):
     port = free_udp_port()
     scen = scenario_file(tmp_path / "s.toml", f"udpout:127.0.0.1:{port}", mode=mode,
                          traffic=traffic, extra=extra, spawn=spawn)
     proc = start_sitl(scen, tmp_path / "out", "--speedup", speed, *flags)
-    client = Client(f"udpin:127.0.0.1:{port}")
+    client = Client(f"udpin:127.0.0.1:{port}", compid=compid)
     client.wait("HEARTBEAT", timeout=60)
     return client, proc
 
@@ -186,8 +186,11 @@ def test_heartbeats_of_another_component_do_not_keep_the_watchdog_quiet(tmp_path
 @pytest.mark.slow
 def test_guided_of_a_ground_station_before_any_companion_is_left_alone(tmp_path):
     """No companion heard since boot: GUIDED is a ground station's (a person
-    flying it from MAVProxy), and the watchdog stays out of the way."""
-    c, proc = run(tmp_path, speed="4", extra="[mavlink]\nwatchdog_s = 2")
+    flying it from MAVProxy), and the watchdog stays out of the way. The
+    client is a ground station's component: with the companion's (191), a
+    heartbeat it sent before CWD_COMPID changed was a companion heard, and
+    under load the watchdog then took the aircraft to LOITER."""
+    c, proc = run(tmp_path, speed="4", extra="[mavlink]\nwatchdog_s = 2", compid=ML.MAV_COMP_ID_MISSIONPLANNER)
     try:
         c.keep = True
         assert c.set_param("CWD_COMPID", 150) == 150    # nobody of that component on the link
