@@ -125,20 +125,13 @@ def encode(layout: FeatureLayout, airport: Airport, tracks: np.ndarray, goals: n
     if n == 0:
         return ego, nbr, mask
     wind = np.asarray(wind_en, dtype=float)
-    now = tracks[:, -1]
     vel = (tracks[:, -1] - tracks[:, -3]) / 2.0                     # (N, 3) m/s over the last 2 s
     tr = tracks[which]                                              # (n, H+1, 3)
-    heading = np.empty(n)
-    turn = np.empty(n)
-    fwd = np.empty((n, 2))
+    heading, fwd, turn = _motion(tr)
     goal_pt = np.empty((n, 3))
     goal_dir = np.empty((n, 2))
     side = np.empty(n)
-    for row in range(n):        # the scalar geometry, with math's functions as before
-        heading[row], fwd[row], _ = _frame(tr[row])
-        earlier = tr[row, -5, :2] - tr[row, -7, :2]
-        t = (heading[row] - math.atan2(earlier[0], earlier[1])) if np.hypot(*earlier) > 1e-3 else 0.0
-        turn[row] = (t + math.pi) % (2 * math.pi) - math.pi
+    for row in range(n):
         goal_pt[row], goal_dir[row], side[row] = _goal_geometry(airport, layout, int(goals[which[row]]))
     left = np.stack([-fwd[:, 1], fwd[:, 0]], axis=-1)
     f, l_ = fwd[:, None, :], left[:, None, :]                       # (n, 1, 2): broadcast over points
@@ -156,23 +149,7 @@ def encode(layout: FeatureLayout, airport: Airport, tracks: np.ndarray, goals: n
             _rot(np.broadcast_to(wind[:2], (n, 2)), fwd, left) / 10.0,
             np.eye(layout.goals)[g]]
     ego[:] = np.concatenate(cols, axis=1)
-    # neighbours: nearest first
-    for row, i in enumerate(which):
-        d = np.hypot(now[:, 0] - now[i, 0], now[:, 1] - now[i, 1])
-        d[i] = np.inf
-        order = [j for j in np.argsort(d) if d[j] < layout.radius_m][:K]
-        if not order:
-            continue
-        k = len(order)
-        rp = tracks[order, -1] - tr[row, -1]
-        rp10 = tracks[order, -11] - tr[row, -1]
-        rv = vel[order] - vel[i]
-        fr, lr = fwd[row], left[row]
-        nbr[row, :k] = np.concatenate([_rot(rp[:, :2], fr, lr) / 1000.0, rp[:, 2:3] / 1000.0,
-                                       _rot(rp10[:, :2], fr, lr) / 1000.0, rp10[:, 2:3] / 1000.0,
-                                       _rot(rv[:, :2], fr, lr) / 100.0, rv[:, 2:3] / 10.0],
-                                      axis=1)[:, :layout.nbr_dim]
-        mask[row, :k] = True
+    _neighbours(layout, tracks, vel, which, fwd, left, nbr, mask)
     return ego, nbr, mask
 
 
@@ -210,29 +187,23 @@ def _encode_runway_frame(layout: FeatureLayout, airport: Airport, tracks: np.nda
     if n == 0:
         return ego, nbr, mask
     wind = np.asarray(wind_en, dtype=float)
-    now = tracks[:, -1]
     vel = (tracks[:, -1] - tracks[:, -3]) / 2.0
     tr = tracks[which]
     g = np.asarray(goals, dtype=int)[which]
     side = pattern_sides(layout, airport, g)                  # the mirror: -1 for a right-hand pattern
-    turn = np.empty(n)
-    fwd = np.empty((n, 2))
+    heading, fwd, turn = _motion(tr)
     goal_pt = np.empty((n, 3))
     goal_dir = np.empty((n, 2))
     landing = (g < len(layout.runways)).astype(float)
     in_runway = np.zeros((n, 3))                              # (along, toward the pattern, above pattern alt)
     rel_heading = np.zeros((n, 2))
     for row in range(n):
-        heading, fwd[row], _ = _frame(tr[row])
-        earlier = tr[row, -5, :2] - tr[row, -7, :2]
-        t = (heading - math.atan2(earlier[0], earlier[1])) if np.hypot(*earlier) > 1e-3 else 0.0
-        turn[row] = (t + math.pi) % (2 * math.pi) - math.pi
         goal_pt[row], goal_dir[row], _ = _goal_geometry(airport, layout, int(g[row]))
         if landing[row]:
             rw = airport.runway(layout.runways[g[row]])
             u, v = rw.to_runway(tr[row, -1, 0], tr[row, -1, 1])
             in_runway[row] = (float(u), float(v), tr[row, -1, 2] - airport.pattern_altitude)
-            d = (heading - rw.heading + math.pi) % (2 * math.pi) - math.pi
+            d = (float(heading[row]) - rw.heading + math.pi) % (2 * math.pi) - math.pi
             rel_heading[row] = (math.sin(d) * side[row], math.cos(d))
     left = np.stack([-fwd[:, 1], fwd[:, 0]], axis=-1) * side[:, None]     # mirrored: the pattern on the left
     f, l_ = fwd[:, None, :], left[:, None, :]
@@ -249,22 +220,44 @@ def _encode_runway_frame(layout: FeatureLayout, airport: Airport, tracks: np.nda
         _rot(goal_dir, fwd, left), landing[:, None],
         _rot(np.broadcast_to(wind[:2], (n, 2)), fwd, left) / 10.0,
         in_runway / 1000.0, rel_heading], axis=1)
+    _neighbours(layout, tracks, vel, which, fwd, left, nbr, mask)
+    return ego, nbr, mask
+
+
+def _motion(tr: np.ndarray):
+    """Per agent (n rows of 1-Hz tracks): heading (n,), forward unit (n, 2)
+    and turn over the last 4 s (n,), with math's scalar functions."""
+    n = len(tr)
+    heading, turn, fwd = np.empty(n), np.empty(n), np.empty((n, 2))
+    for row in range(n):
+        heading[row], fwd[row], _ = _frame(tr[row])
+        earlier = tr[row, -5, :2] - tr[row, -7, :2]
+        t = (heading[row] - math.atan2(earlier[0], earlier[1])) if np.hypot(*earlier) > 1e-3 else 0.0
+        turn[row] = (t + math.pi) % (2 * math.pi) - math.pi
+    return heading, fwd, turn
+
+
+def _neighbours(layout: FeatureLayout, tracks: np.ndarray, vel: np.ndarray, which: np.ndarray,
+                fwd: np.ndarray, left: np.ndarray, nbr: np.ndarray, mask: np.ndarray) -> None:
+    """Fill each row's K nearest others within the radius (nearest first), in
+    that row's frame (`left` mirrored where the layout mirrors)."""
+    now = tracks[:, -1]
     for row, i in enumerate(which):
         d = np.hypot(now[:, 0] - now[i, 0], now[:, 1] - now[i, 1])
         d[i] = np.inf
-        order = [j for j in np.argsort(d) if d[j] < layout.radius_m][:K]
+        order = [j for j in np.argsort(d) if d[j] < layout.radius_m][:layout.neighbours]
         if not order:
             continue
         k = len(order)
-        rp = tracks[order, -1] - tr[row, -1]
-        rp10 = tracks[order, -11] - tr[row, -1]
+        rp = tracks[order, -1] - now[i]
+        rp10 = tracks[order, -11] - now[i]
         rv = vel[order] - vel[i]
         fr, lr = fwd[row], left[row]
         nbr[row, :k] = np.concatenate([_rot(rp[:, :2], fr, lr) / 1000.0, rp[:, 2:3] / 1000.0,
                                        _rot(rp10[:, :2], fr, lr) / 1000.0, rp10[:, 2:3] / 1000.0,
-                                       _rot(rv[:, :2], fr, lr) / 100.0, rv[:, 2:3] / 10.0], axis=1)
+                                       _rot(rv[:, :2], fr, lr) / 100.0, rv[:, 2:3] / 10.0],
+                                      axis=1)[:, :layout.nbr_dim]
         mask[row, :k] = True
-    return ego, nbr, mask
 
 
 def _goal_geometry(airport: Airport, layout: FeatureLayout, g: int):
