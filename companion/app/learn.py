@@ -62,13 +62,14 @@ def write_dataset(logs: list[FlightLog], airport, out: Path) -> dict:
     for k, (log, split) in enumerate(zip(logs, splits, strict=True)):
         hw, cw = wind_components(frame, flight_wind(log))
         rows = []
-        t0 = min((tr[0, 0] for tr in recorded_tracks(log)), default=0.0)
-        for ident, tr in enumerate(recorded_tracks(log), start=1):
+        tracks = recorded_tracks(log)
+        t0 = min((tr[0, 0] for tr in tracks), default=0.0)
+        for ident, tr in enumerate(tracks, start=1):
             km = from_local_track(frame, tr[:, 1:])
             for t, (x, y, z) in zip(tr[:, 0], km, strict=True):
                 rows.append((int(t - t0) + 1, ident, x, y, z, hw, cw))
         write_trajair_file(out / split / f"flight_{k:03d}.txt", rows)
-        entries.append({"log": str(log.folder), "split": split, "tracks": len(recorded_tracks(log)),
+        entries.append({"log": str(log.folder), "split": split, "tracks": len(tracks),
                         "rows": len(rows)})
     manifest = {"format": f"TrajAir, 1 Hz, km in the {airport.icao} runway frame", "generator": "companion learn",
                 "airport": airport.icao, "airport_file": str(Path(airport.source).resolve()), "flights": entries}

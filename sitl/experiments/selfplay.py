@@ -12,6 +12,7 @@ or `timeout`. NMAC and the 0.3-km loss are reported beside it.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -105,9 +106,10 @@ class Setup:
         """The companions' response model: the one measured on their autopilot."""
         return response_for(self.autopilot)
 
-    @property
+    @cached_property
     def runway_needed(self) -> float:
-        """m: the aircraft's landing at this field (0 without an aircraft file: the kinematic world)."""
+        """m: the aircraft's landing at this field (0 without an aircraft file: the kinematic world);
+        the aircraft file read once per setup, not once per episode."""
         if self.aircraft is None:
             return 0.0
         return Performance.load(self.aircraft.source).runway_needed(self.airport.field_elevation)
