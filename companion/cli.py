@@ -98,6 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "scenario's length at --speedup)")
     dm.add_argument("--crowd", type=int, metavar="N", help="N more aircraft holding around the field, "
                                                           "heard as ADS-B (a crowded sky)")
+    dm.add_argument("--pilots", type=Path, metavar="FILE",
+                    help="the traffic's pattern-pilot styles (default the SITL's params/pilots.toml), "
+                         "e.g. a field's local habit")
+    dm.add_argument("--seed", type=int, help="the scenario's seed instead of its own (the pilots' styles, "
+                                             "turbulence, ADS-B noise)")
     dm.add_argument("--speedup", type=float, metavar="X",
                     help="pace the SITL at X times real time (1: real time), in lockstep; default as fast "
                          "as the companion answers")
@@ -334,7 +339,7 @@ def cmd_learn(args) -> int:
 def cmd_demo(args) -> int:
     from .app.demo import demo
     return demo(args.out, args.scenario, args.timeout, crowd=args.crowd, speedup=args.speedup,
-                autopilot=args.autopilot, airport=args.airport)
+                autopilot=args.autopilot, airport=args.airport, pilots=args.pilots, seed=args.seed)
 
 
 def main(argv=None) -> int:

@@ -53,11 +53,14 @@ def _stop(proc: subprocess.Popen, timeout: float = 30.0) -> None:
 
 
 def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None, crowd: int | None = None,
-         speedup: float | None = None, autopilot: str = "sitl", airport: Path | None = None) -> int:
+         speedup: float | None = None, autopilot: str = "sitl", airport: Path | None = None,
+         pilots: Path | None = None, seed: int | None = None) -> int:
     if speedup is not None and not 0 < speedup <= 1000:
         raise ConfigError(f"--speedup must be within (0, 1000], got {speedup:g}")
     if crowd is not None and not 0 <= crowd <= 500:
         raise ConfigError(f"--crowd must be within 0..500 aircraft, got {crowd}")
+    if pilots is not None and not Path(pilots).is_file():
+        raise ConfigError(f"--pilots {pilots}: no such file")
     if timeout_s is None:          # the scenario allows 1800 s of flight
         timeout_s = 600.0 if speedup is None else 1800.0 / speedup + 300.0
     out = Path(out).resolve()
@@ -93,6 +96,10 @@ def demo(out: Path, scenario: Path | None = None, timeout_s: float | None = None
     extra = [] if crowd is None else ["--crowd", str(crowd)]
     if autopilot != "sitl":
         extra += ["--autopilot", autopilot]
+    if pilots is not None:
+        extra += ["--pilots", str(Path(pilots).resolve())]
+    if seed is not None:
+        extra += ["--seed", str(seed)]
     sitl = subprocess.Popen(
         [py, "-m", "sitl.cli", "run", "--scenario", str(scenario), *pace, "--lockstep",
          "--out", str(out / "sitl"), "--endpoint", f"udpout:127.0.0.1:{port}", *extra, *at],

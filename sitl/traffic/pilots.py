@@ -66,6 +66,10 @@ class PilotConfig:
     avoid_vertical_ft: float
     avoid_turn_deg: float
     avoid_s: float
+    # a field's own habit, optional (the pattern rules' values when absent): how far out the
+    # entry leg starts and the angle it joins the downwind at
+    entry_leg_nm: tuple[float, float] | None = None
+    entry_angle_deg: tuple[float, float] | None = None
 
     @staticmethod
     def load(path=DEFAULT_PILOTS) -> "PilotConfig":
@@ -93,8 +97,11 @@ class PilotConfig:
             avoid_vertical_ft=sq.number("avoid_vertical_ft", required=True, min=0),
             avoid_turn_deg=sq.number("avoid_turn_deg", required=True, min=0, max=180),
             avoid_s=sq.number("avoid_s", required=True, min=1),
-
+            entry_leg_nm=st.range("entry_leg_nm", min=0.2) if st.has("entry_leg_nm") else None,
+            entry_angle_deg=st.range("entry_angle_deg", min=10) if st.has("entry_angle_deg") else None,
         )
+        if c.entry_angle_deg is not None and c.entry_angle_deg[1] > 90:
+            raise st.error("entry_angle_deg", f"values must be <= 90, got {list(c.entry_angle_deg)}")
         for s in (st, sq, cfg):
             s.done()
         return c
@@ -124,7 +131,13 @@ class PilotStyle:
             altitude_offset=units.ft_to_m(u(cfg.altitude_offset_ft)),
             base_angle=math.radians(u(cfg.base_turn_angle_deg)),
         )
-        return PilotStyle(rules, u(cfg.spacing_s), u(cfg.reaction_s))
+        style = PilotStyle(rules, u(cfg.spacing_s), u(cfg.reaction_s))
+        # drawn after the rest, so that a file without a habit draws the same pilots as before
+        if cfg.entry_leg_nm is not None:
+            style = replace(style, rules=replace(style.rules, entry_leg=units.nm_to_m(u(cfg.entry_leg_nm))))
+        if cfg.entry_angle_deg is not None:
+            style = replace(style, rules=replace(style.rules, entry_angle=math.radians(u(cfg.entry_angle_deg))))
+        return style
 
 
 @dataclass
