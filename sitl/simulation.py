@@ -322,7 +322,8 @@ class Simulation:
                     "lockstep_rejoined": self.lockstep.rejoined.get(r.spec.id, 0) if self.lockstep else 0},
             })
         sim_s = self.world.time
-        return {"scenario": sc.name, "source": sc.source, "seed": sc.seed, "runway": self.runway.ident,
+        return {"scenario": sc.name, "source": sc.source, "seed": sc.seed, "pilots": str(self.files.pilots),
+                "runway": self.runway.ident,
                 "wind_from_deg": round(math.degrees(sc.wind_from) % 360, 1),
                 "wind_kt": round(units.mps_to_kt(sc.wind_speed), 1), "turbulence": sc.turbulence,
                 "clock": self.clock.describe(), "sim_s": round(sim_s, 2), "duration_s": sc.duration_s,

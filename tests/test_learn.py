@@ -16,8 +16,12 @@ from companion.sorts import CostMap, LearnedSocial, load_planner_params
 from sitl.scenario import DEFAULT_SCENARIO
 
 
+HABIT = params_path("examples", "wide-pattern-pilots.toml")
+
+
 def flights(root: Path, n: int = 3) -> list[Path]:
-    """n demo flights at once (each in lockstep), the traffic arriving from other bearings each time."""
+    """n demo flights at once (each in lockstep), the traffic arriving from other bearings each time,
+    its pilots flying the example habit (a wide pattern joined square), their styles drawn anew."""
     procs = []
     for k in range(n):
         scenario = root / f"s{k}.toml"
@@ -28,12 +32,15 @@ def flights(root: Path, n: int = 3) -> list[Path]:
         scenario.write_text(text.replace("bearing_deg = 230", f"bearing_deg = {200 + 30 * k}").replace(
             "duration_s = 1800", "duration_s = 900"))
         procs.append(subprocess.Popen([sys.executable, "-m", "companion.cli", "demo", "--scenario", str(scenario),
-                                       "--out", str(root / f"f{k}")], stdout=subprocess.PIPE,
+                                       "--out", str(root / f"f{k}"), "--pilots", str(HABIT), "--seed", str(50 + k)],
+                                      stdout=subprocess.PIPE,
                                       stderr=subprocess.STDOUT, text=True))
     out = []
     for k, p in enumerate(procs):
         text, _ = p.communicate(timeout=900)
         assert (root / f"f{k}" / "companion" / "flight.tlog").is_file(), text[-3000:]
+        sitl = json.loads((root / f"f{k}" / "sitl" / "summary.json").read_text())
+        assert (sitl["seed"], sitl["pilots"]) == (50 + k, str(HABIT))
         out.append(root / f"f{k}" / "companion")
     return out
 
@@ -64,6 +71,11 @@ def test_learn_turns_recorded_traffic_into_a_model_judged_on_a_flight_held_out(t
         assert any("TrajAir tracks" in s for s in cm.meta["sources"])
     else:
         assert not written & {"social.npz", "costmap.npz"}
+
+
+def test_demo_refuses_a_pilots_file_that_is_not_there(tmp_path, capsys):
+    assert companion_main(["demo", "--pilots", str(tmp_path / "none.toml"), "--out", str(tmp_path / "d")]) == 2
+    assert "--pilots" in capsys.readouterr().err and not (tmp_path / "d").exists()
 
 
 def test_learn_refuses_too_few_flights_and_a_folder_in_use(tmp_path, capsys):

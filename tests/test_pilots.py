@@ -1,5 +1,6 @@
 """Rule-based pattern pilots in the kinematic world."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -176,3 +177,43 @@ def test_traffic_command(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["nmac_events"] == 0 and s["flights"] >= 3
     assert (tmp_path / "tracks.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_fields_habit_is_flown_wide_and_joined_square(airport, rules, pilots):
+    """The example habit file: each pilot's downwind 1.5-2 nm abeam and its entry leg
+    meeting it at 75-90 degrees, and such a pilot still lands."""
+    habit = PilotConfig.load(params_path("examples", "wide-pattern-pilots.toml"))
+    rw = airport.runway("26")
+    for seed in range(6):
+        style = PilotStyle.draw(np.random.default_rng(seed), rules, habit)
+        start = ring_arrival(airport, math.radians(200), 10000, units.ft_to_m(1500), rules.enroute_speed)
+        route = airport.pattern_route(rw, np.array([start.east, start.north]), style.rules, start.heading)
+        legs = [w.leg for w in route]
+        k = legs.index("entry45")
+        (u0, v0), (u1, v1) = (rw.to_runway(w.east, w.north) for w in route[k - 1:k + 1])
+        assert units.nm_to_m(1.5) <= abs(v1) <= units.nm_to_m(2.0)           # the downwind joined, wide
+        angle = math.degrees(math.atan2(abs(v0 - v1), abs(u0 - u1)))
+        assert 75 <= angle <= 90.001
+        assert units.nm_to_m(1.5) - 1 <= math.hypot(u0 - u1, v0 - v1) <= units.nm_to_m(2.0) + 1
+    pilot = PatternPilot("P1", airport, style, habit, start, rw)
+    world = World()
+    world.add("P1", KinematicAircraft(start), pilot, "26")
+    assert "P1" in fly(world, airport, rules, 1800, lambda w: None), pilot.events
+
+
+def test_a_pilots_file_without_a_habit_draws_the_pilots_it_always_did(rules, pilots):
+    """The habit's ranges are drawn after the rest: the same seed, the same pilot."""
+    habit = PilotConfig.load(params_path("examples", "wide-pattern-pilots.toml"))
+    plain = PilotStyle.draw(np.random.default_rng(3), rules, pilots)
+    same = PilotStyle.draw(np.random.default_rng(3), rules, replace(habit, downwind_offset_nm=pilots.downwind_offset_nm))
+    assert same.spacing_s == plain.spacing_s and same.rules.pattern_speed == plain.rules.pattern_speed
+    assert plain.rules.entry_angle == rules.entry_angle and plain.rules.entry_leg == rules.entry_leg
+    assert same.rules.entry_angle != rules.entry_angle
+
+
+def test_a_habits_entry_angle_beyond_square_is_refused(tmp_path):
+    f = tmp_path / "pilots.toml"
+    f.write_text(params_path("examples", "wide-pattern-pilots.toml").read_text().replace(
+        "entry_angle_deg = [75, 90]", "entry_angle_deg = [75, 120]"))
+    with pytest.raises(ConfigError, match=r"key 'style.entry_angle_deg': values must be <= 90"):
+        PilotConfig.load(f)
