@@ -137,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     ln.add_argument("log_dirs", type=Path, nargs="+", metavar="LOGDIR", help="flight log folders (companion run's)")
     ln.add_argument("--airport", type=Path, required=True, help="the airport file of the field")
     ln.add_argument("--out", type=Path, required=True, help="a new folder: data/, report.json, and if better "
-                                                            "social.npz, social.md, costmap.npz")
+                                                            "social.npz, social.md, costmap.npz, sorts.toml")
     ln.add_argument("--params", type=Path, default=DEFAULT_SORTS_PARAMS, help="planner parameters (the model in use)")
     ln.add_argument("--pattern-rules", type=Path, default=DEFAULT_PATTERN_RULES)
     ln.add_argument("--epochs", type=int, default=12)

@@ -3,6 +3,7 @@ flights at KBTP, their ADS-B traffic made into TrajAir data, the model
 fine-tuned and judged on the flight held out, the files written only if
 it is better there; bad input refused before anything is written."""
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -63,14 +64,15 @@ def test_learn_turns_recorded_traffic_into_a_model_judged_on_a_flight_held_out(t
     assert report["better"] == better
     written = {p.name for p in out.iterdir()}
     if better:          # the new files fly: the model at the airport, the map with its recorded tracks
-        assert {"social.npz", "social.md", "costmap.npz"} <= written
+        assert {"social.npz", "social.md", "costmap.npz", "sorts.toml"} <= written
+        assert load_planner_params(out / "sorts.toml").social_weights.resolve() == (out / "social.npz").resolve()
         airport = load_airport()
         params = load_planner_params()
         LearnedSocial(out / "social.npz", airport, params.primitives)
         cm = CostMap.load(out / "costmap.npz", airport, params.costmap)
         assert any("TrajAir tracks" in s for s in cm.meta["sources"])
     else:
-        assert not written & {"social.npz", "costmap.npz"}
+        assert not written & {"social.npz", "costmap.npz", "sorts.toml"}
 
 
 def test_demo_refuses_a_pilots_file_that_is_not_there(tmp_path, capsys):
@@ -87,3 +89,17 @@ def test_learn_refuses_too_few_flights_and_a_folder_in_use(tmp_path, capsys):
     args = ["learn", str(tmp_path), str(tmp_path), str(tmp_path), "--airport", kbtp, "--out", str(tmp_path / "o")]
     assert companion_main(args) == 2
     assert "not empty" in capsys.readouterr().err and (tmp_path / "o" / "keep.txt").read_text() == "mine"
+
+
+def test_the_planner_file_learn_writes_names_the_new_model_beside_it_wherever_the_folder_goes(tmp_path):
+    from companion.app.learn import _planner_file
+    out = tmp_path / "learned"
+    out.mkdir()
+    shutil.copy(params_path("social", "runway-v2.npz"), out / "social.npz")
+    _planner_file(params_path("sorts.toml"), out / "social.npz", out / "sorts.toml")
+    moved = shutil.move(out, tmp_path / "elsewhere")
+    params = load_planner_params(Path(moved) / "sorts.toml")
+    assert params.social_weights.resolve() == (Path(moved) / "social.npz").resolve()
+    shipped = load_planner_params()
+    assert (params.mcts, params.primitives.airspeed.tolist(), params.separation) == (
+        shipped.mcts, shipped.primitives.airspeed.tolist(), shipped.separation)

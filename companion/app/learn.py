@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from pathlib import Path
 
 import numpy as np
 
 from ..airspace.airport import PatternRules, load_airport
+from ..config import resolve
 from ..errors import UsageError
 from ..sorts import CostMap, load_planner_params
 from ..trajair import from_local_track, wind_components, write_trajair_file
@@ -123,10 +125,32 @@ def learn(log_dirs: list[Path], airport_file: Path, out: Path, params_file: Path
         rules = PatternRules.load(rules_file)
         cm = CostMap.build(airport, rules, params.costmap, trajair=[data / "train"])
         cm.save(out / "costmap.npz")
+        planner = _planner_file(Path(params_file), weights.resolve(), out / "sorts.toml")
         (out / "social.md").write_text(_card(result, weights))
-        result["written"] = [str(weights), str(out / "costmap.npz"), str(out / "social.md")]
+        result["written"] = [str(weights), str(out / "costmap.npz"), str(out / "social.md"), str(planner)]
     (out / "report.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
+
+
+def _planner_file(params_file: Path, weights: Path, out: Path) -> Path:
+    """The planner file in use with its [social] weights pointed at the new model beside it:
+    a file to fly with (`--params`), the folder movable. Its other relative paths are made
+    absolute, so that they still name the same files from here."""
+    lines, table = [], None
+    for line in params_file.read_text().splitlines():
+        head = re.match(r"\s*\[([^\]]+)\]", line)
+        table = head.group(1).strip() if head else table
+        key = re.match(r"\s*(\w+)\s*=\s*\"([^\"]*)\"", line)
+        if table == "social" and key and key.group(1) == "weights":
+            line = f'weights = "{weights.name}"    # fine-tuned by companion learn from {key.group(2)}'
+        elif key and key.group(2).endswith((".npz", ".toml", ".csv")) and not Path(key.group(2)).is_absolute():
+            line = line.replace(f'"{key.group(2)}"', f'"{resolve(params_file, key.group(2)).resolve()}"', 1)
+        lines.append(line)
+    out.write_text(f"# {params_file.name}, written by companion learn: the fine-tuned social model\n"
+                   + "\n".join(lines) + "\n")
+    if load_planner_params(out).social_weights.resolve() != weights.resolve():
+        raise RuntimeError(f"{out}: the written planner file does not name {weights}")
+    return out
 
 
 def _card(r: dict, weights: Path) -> str:
@@ -138,6 +162,6 @@ def _card(r: dict, weights: Path) -> str:
             f"of the companion's own flights ({r['train_samples']} training and {r['val_samples']} validation "
             f"samples, {r['epochs']} epochs); judged on {r['test_samples']} samples of flights held out.\n\n"
             f"| held out | fine-tuned | in use | constant velocity |\n|---|---|---|---|\n{rows}\n\n"
-            "Use it with `[social] weights` in the planner file, and `costmap.npz` (the airport's pattern "
-            "geometry plus the recorded tracks) with `--costmap`.\n")
+            "Fly it with `--params sorts.toml` (the planner file in use, its `[social] weights` pointed here) "
+            "and `--costmap costmap.npz` (the airport's pattern geometry plus the recorded tracks).\n")
 

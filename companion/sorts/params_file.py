@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from .. import units
-from ..config import Section, load_toml, params_path
+from ..config import Section, load_toml, resolve
 from .costmap import CostMapParams
 from .params import DaaParams, GuardParams, MctsParams, PlannerParams, SequencingParams
 from .primitives import DEFAULT_SORTS_PARAMS, PrimitiveSet
@@ -36,7 +36,7 @@ def load_planner_params(path: str | Path = DEFAULT_SORTS_PARAMS) -> PlannerParam
     ref = ReferenceParams.from_section(cfg.section("reference"))
     so = cfg.section("social")
     model = so.string("model", "learned", choices=("learned", "cv"))
-    weights = params_path(so.string("weights", "social/runway-v2.npz"))
+    weights = resolve(path, so.string("weights", "social/runway-v2.npz"))   # beside the file, or in params/
     cv = ConstantVelocityParams.from_section(so)
     so.done()
     ab = cfg.section("ablation")
