@@ -174,13 +174,15 @@ class Section:
             raise self.error(key, f"expected at least {min_length} numbers, got {len(value)}")
         return tuple(float(v) for v in value)
 
-    def range(self, key: str, default: Any = None, *, min: float | None = None,
+    def range(self, key: str, default: Any = None, *, min: float | None = None, max: float | None = None,
               required: bool = False) -> tuple[float, float]:
         lo, hi = self.numbers(key, default, length=2, required=required)
         if lo > hi:
             raise self.error(key, f"expected [low, high] with low <= high, got {[lo, hi]}")
         if min is not None and lo < min:
             raise self.error(key, f"values must be >= {min}, got {[lo, hi]}")
+        if max is not None and hi > max:
+            raise self.error(key, f"values must be <= {max}, got {[lo, hi]}")
         return lo, hi
 
     def section(self, key: str, *, required: bool = True) -> "Section":

@@ -103,3 +103,11 @@ def test_the_planner_file_learn_writes_names_the_new_model_beside_it_wherever_th
     shipped = load_planner_params()
     assert (params.mcts, params.primitives.airspeed.tolist(), params.separation) == (
         shipped.mcts, shipped.primitives.airspeed.tolist(), shipped.separation)
+    # a planner file that leaves weights to its default gets the line too
+    bare = tmp_path / "bare.toml"
+    bare.write_text("\n".join(ln for ln in params_path("sorts.toml").read_text().splitlines()
+                              if not ln.startswith("weights")) + "\n")
+    assert load_planner_params(bare).social_weights == shipped.social_weights
+    _planner_file(bare, Path(moved) / "social.npz", Path(moved) / "bare.toml")
+    assert load_planner_params(Path(moved) / "bare.toml").social_weights.resolve() == (
+        Path(moved) / "social.npz").resolve()

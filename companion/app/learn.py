@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 
 from ..airspace.airport import PatternRules, load_airport
-from ..config import resolve
 from ..errors import UsageError
 from ..sorts import CostMap, load_planner_params
 from ..trajair import from_local_track, wind_components, write_trajair_file
@@ -133,23 +132,23 @@ def learn(log_dirs: list[Path], airport_file: Path, out: Path, params_file: Path
 
 
 def _planner_file(params_file: Path, weights: Path, out: Path) -> Path:
-    """The planner file in use with its [social] weights pointed at the new model beside it:
-    a file to fly with (`--params`), the folder movable. Its other relative paths are made
-    absolute, so that they still name the same files from here."""
-    lines, table = [], None
-    for line in params_file.read_text().splitlines():
-        head = re.match(r"\s*\[([^\]]+)\]", line)
+    """The planner file in use, its [social] weights naming the new model beside it: a file
+    to fly with (`--params`), in a folder that can be moved (weights is its only path)."""
+    line = f'weights = "{weights.name}"    # fine-tuned by companion learn from {params_file}'
+    lines, table, done = [], None, False
+    for text in params_file.read_text().splitlines():
+        head = re.match(r"\s*\[([^\]]+)\]", text)
+        if head and table == "social" and not done:        # [social] without weights: add it
+            lines.append(line)
+            done = True
         table = head.group(1).strip() if head else table
-        key = re.match(r"\s*(\w+)\s*=\s*\"([^\"]*)\"", line)
-        if table == "social" and key and key.group(1) == "weights":
-            line = f'weights = "{weights.name}"    # fine-tuned by companion learn from {key.group(2)}'
-        elif key and key.group(2).endswith((".npz", ".toml", ".csv")) and not Path(key.group(2)).is_absolute():
-            line = line.replace(f'"{key.group(2)}"', f'"{resolve(params_file, key.group(2)).resolve()}"', 1)
-        lines.append(line)
-    out.write_text(f"# {params_file.name}, written by companion learn: the fine-tuned social model\n"
-                   + "\n".join(lines) + "\n")
-    if load_planner_params(out).social_weights.resolve() != weights.resolve():
-        raise RuntimeError(f"{out}: the written planner file does not name {weights}")
+        if table == "social" and re.match(r"\s*weights\s*=", text):
+            text, done = line, True
+        lines.append(text)
+    if not done:
+        lines += [line] if table == "social" else ["", "[social]", line]
+    out.write_text(f"# {params_file.name}, written by companion learn\n" + "\n".join(lines) + "\n")
+    assert load_planner_params(out).social_weights.resolve() == weights.resolve(), out
     return out
 
 

@@ -98,10 +98,8 @@ class PilotConfig:
             avoid_turn_deg=sq.number("avoid_turn_deg", required=True, min=0, max=180),
             avoid_s=sq.number("avoid_s", required=True, min=1),
             entry_leg_nm=st.range("entry_leg_nm", min=0.2) if st.has("entry_leg_nm") else None,
-            entry_angle_deg=st.range("entry_angle_deg", min=10) if st.has("entry_angle_deg") else None,
+            entry_angle_deg=st.range("entry_angle_deg", min=10, max=90) if st.has("entry_angle_deg") else None,
         )
-        if c.entry_angle_deg is not None and c.entry_angle_deg[1] > 90:
-            raise st.error("entry_angle_deg", f"values must be <= 90, got {list(c.entry_angle_deg)}")
         for s in (st, sq, cfg):
             s.done()
         return c
