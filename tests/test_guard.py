@@ -386,3 +386,21 @@ def test_no_handover_while_the_escape_from_a_climb_out_is_flown(ctx, airport):
         later = replace(own, t=float(t))
         step = p.step(float(t), later, lambda later=later, t=t: Scene(float(t), Agent("OWN", later, "26"), (ahead,)))
         assert not step.hand_over and not p.handed_over, t
+
+
+def test_one_primitives_track_is_its_row_of_the_whole_sets(params, airport):
+    """The check every second rolls out only the primitive flown: with the
+    aircraft's lags, from states off the tree's cache, each row is the
+    whole set's, value for value (the decisions and escapes read the set)."""
+    from companion.aircraft import Performance
+    prims = params.primitives.for_aircraft(Performance.load())
+    assert prims.response is not None
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        own = AircraftState(0.0, *rng.uniform(-8000, 8000, 2), rng.uniform(300, 1200), rng.uniform(0, 2 * math.pi),
+                            rng.uniform(30, 60), rng.uniform(-4, 4), rng.uniform(-0.2, 0.2))
+        wind = tuple(rng.uniform(-8, 8, 2))
+        whole = SeparationGuard(params.guard, params.separation, prims, airport.field_elevation).tracks(own, wind)
+        alone = SeparationGuard(params.guard, params.separation, prims, airport.field_elevation)
+        for k in rng.choice(prims.size, 6, replace=False):
+            assert np.array_equal(alone.track(own, int(k), wind), whole[k])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -134,16 +135,20 @@ class Runway:
     pattern_side: int         # +1 left traffic, -1 right traffic
     width: float = 30.0       # m
 
-    @property
+    # computed once (a frozen runway's are fixed): every gate check converts frames with them
+    @cached_property
     def along(self) -> np.ndarray:
-        return unit_vector(self.heading)
+        out = unit_vector(self.heading)
+        out.setflags(write=False)
+        return out
 
-    @property
+    @cached_property
     def toward_pattern(self) -> np.ndarray:
         """Unit vector from the centreline toward the downwind side."""
         a = self.along
-        left = np.array([-a[1], a[0]])
-        return left * self.pattern_side
+        out = np.array([-a[1], a[0]]) * self.pattern_side
+        out.setflags(write=False)
+        return out
 
     def to_runway(self, east, north):
         """Local (east, north) -> (u along the landing direction from the

@@ -101,7 +101,7 @@ class SeparationGuard:
 
     def first_conflict(self, own: AircraftState, action: int, others, wind_en) -> Conflict | None:
         """The soonest predicted loss flying `action` from `own` (None: clear)."""
-        found = self._conflicts(self.tracks(own, wind_en)[int(action)], others, wind_en)
+        found = self._conflicts(self.track(own, int(action), wind_en), others, wind_en)
         return min(found, key=lambda c: c.in_s) if found else None
 
     def escape(self, own: AircraftState, others, wind_en, floor_alt: float,
@@ -144,8 +144,15 @@ class SeparationGuard:
         self._last_tracks = (key, out)
         return out
 
-    def _tracks(self, own: AircraftState, wind_en) -> np.ndarray:
-        pos, hdg = self.prims.rollout_state(own, wind_en)
+    def track(self, own: AircraftState, action: int, wind_en) -> np.ndarray:
+        """One primitive's row of `tracks` (H+1, 3), rolled out alone unless the
+        whole set is at hand: the check every second needs only the one flown."""
+        if self._last_tracks is not None and self._last_tracks[0] == (own, tuple(wind_en)):
+            return self._last_tracks[1][action]
+        return self._tracks(own, wind_en, np.array([action]))[0]
+
+    def _tracks(self, own: AircraftState, wind_en, actions: np.ndarray | None = None) -> np.ndarray:
+        pos, hdg = self.prims.rollout_state(own, wind_en, actions)
         rollout_t = np.concatenate([[0.0], self.prims.times])
         n = len(self.times)
         out = np.empty((pos.shape[0], n, 3))
@@ -154,11 +161,12 @@ class SeparationGuard:
         out[:, inside] = pos[:, idx]
         if (~inside).any():
             dt = self.times[~inside] - rollout_t[-1]
-            vh = self.prims.horizontal_speed[:, None]
+            rows = slice(None) if actions is None else actions
+            vh = self.prims.horizontal_speed[rows][:, None]
             end_h = hdg[:, -1][:, None]
             out[:, ~inside, 0] = pos[:, -1:, 0] + (vh * np.sin(end_h) + wind_en[0]) * dt
             out[:, ~inside, 1] = pos[:, -1:, 1] + (vh * np.cos(end_h) + wind_en[1]) * dt
-            out[:, ~inside, 2] = pos[:, -1:, 2] + self.prims.climb_rate[:, None] * dt
+            out[:, ~inside, 2] = pos[:, -1:, 2] + self.prims.climb_rate[rows][:, None] * dt
         return out
 
     def _neighbours(self, others, wind_en) -> list[tuple[str, np.ndarray]]:

@@ -153,19 +153,21 @@ class PrimitiveSet:
         hdg[:, :, 1:] = heading[:, None, None] + self.dheading[None]
         return pos, hdg
 
-    def rollout_state(self, s: AircraftState, wind_en=(0.0, 0.0)):
-        """All primitives from one aircraft state: positions (A, T+1, 3) and
-        headings (A, T+1). With a response, each primitive's bank, airspeed
-        and climb rate go from the state's toward the primitive's with the
-        aircraft's lags (a state at the end of a primitive, as in the tree,
-        is looked up in a cache; any other is integrated afresh)."""
+    def rollout_state(self, s: AircraftState, wind_en=(0.0, 0.0), actions: np.ndarray | None = None):
+        """All primitives (or only `actions`, an index array) from one aircraft
+        state: positions (A, T+1, 3) and headings (A, T+1). With a response,
+        each primitive's bank, airspeed and climb rate go from the state's
+        toward the primitive's with the aircraft's lags (a state at the end of
+        a primitive, as in the tree, is looked up in a cache; any other is
+        integrated afresh, for the primitives asked for only: every value is
+        the one the whole set's rollout gives, element for element)."""
         if self.response is None:
             pos, hdg = self.rollout(s.east, s.north, s.alt, s.heading, wind_en)
-            return pos[0], hdg[0]
-        fwd, right, up, dh = self._response_offsets(s)
+            return (pos[0], hdg[0]) if actions is None else (pos[0, actions], hdg[0, actions])
+        fwd, right, up, dh = self._response_offsets(s, actions)
         de, dn = body_to_local(s.heading, fwd, right)
         t = self.times[None, :]
-        a, n = self.size, len(self.times)
+        a, n = fwd.shape[0], len(self.times)
         pos = np.empty((a, n + 1, 3))
         pos[:, 0] = s.position
         pos[:, 1:, 0] = s.east + de + wind_en[0] * t
@@ -176,15 +178,18 @@ class PrimitiveSet:
         hdg[:, 1:] = s.heading + dh
         return pos, hdg
 
-    def _response_offsets(self, s: AircraftState):
+    def _response_offsets(self, s: AircraftState, actions: np.ndarray | None = None):
         """Body-frame (forward, right, up, dheading) (A, T) from a start with
         the state's airspeed, turn rate and climb rate."""
         key = (round(s.airspeed, 6), round(s.turn_rate, 8), round(s.climb_rate, 6))
         hit = self._cache.get(key)
-        if hit is None:
-            hit = self._integrate(s.airspeed, s.turn_rate, s.climb_rate)
-            if self._is_steady(key) and len(self._cache) < 2048:
-                self._cache[key] = hit
+        if hit is not None:
+            return hit if actions is None else tuple(x[actions] for x in hit)
+        if actions is not None:
+            return self._integrate(s.airspeed, s.turn_rate, s.climb_rate, actions)
+        hit = self._integrate(s.airspeed, s.turn_rate, s.climb_rate)
+        if self._is_steady(key) and len(self._cache) < 2048:
+            self._cache[key] = hit
         return hit
 
     def _is_steady(self, key) -> bool:
@@ -195,7 +200,8 @@ class PrimitiveSet:
             object.__setattr__(self, "_steady_keys", keys)
         return key in self._steady_keys
 
-    def _integrate(self, v0: float, omega0: float, w0: float):
+    def _integrate(self, v0: float, omega0: float, w0: float, actions: np.ndarray | None = None):
+        rows = slice(None) if actions is None else actions
         r = self.response
         dt = r.substep_s
         steps = int(round(self.duration / dt))
@@ -203,9 +209,10 @@ class PrimitiveSet:
         lag = lambda tau: np.exp(-tm / tau)[None, :] if tau > 0 else np.zeros((1, steps))  # noqa: E731
         vh0 = math.sqrt(max(v0 * v0 - w0 * w0, 1.0))
         bank0 = math.atan(omega0 * vh0 / G)
-        v = self.airspeed[:, None] + (v0 - self.airspeed[:, None]) * lag(r.speed_tau_s)
-        w = self.climb_rate[:, None] + (w0 - self.climb_rate[:, None]) * lag(r.climb_tau_s)
-        bank = self.bank[:, None] + (bank0 - self.bank[:, None]) * lag(r.bank_tau_s)
+        airspeed, climb_rate, bank = (x[rows][:, None] for x in (self.airspeed, self.climb_rate, self.bank))
+        v = airspeed + (v0 - airspeed) * lag(r.speed_tau_s)
+        w = climb_rate + (w0 - climb_rate) * lag(r.climb_tau_s)
+        bank = bank + (bank0 - bank) * lag(r.bank_tau_s)
         vh = np.sqrt(np.maximum(v * v - w * w, 1.0))
         omega = G * np.tan(bank) / vh
         psi_end = np.cumsum(omega * dt, axis=1)
