@@ -147,21 +147,22 @@ def test_f_through_headless_mavproxy(tmp_path, costmap_file, monkeypatch):
     assert r.own["mavlink"]["results"].get("ACCEPTED", 0) > 100, "the commands crossed MAVProxy"
 
 
-def test_g_link_cut_for_10_s_mid_flight(tmp_path, costmap_file):
-    """Ten seconds of silence both ways while flying: lockstep lets the
-    silent companion go after 2 s and the vehicle flies on (at 8x real time)
-    through the rest; the companion fails safe, the vehicle's guided watchdog
+def test_g_link_cut_for_6_s_mid_flight(tmp_path, costmap_file):
+    """Six seconds (wall) of silence both ways while flying: lockstep lets
+    the silent companion go after 2 s and the vehicle flies on (at 16x real
+    time, 64 vehicle seconds) through the rest, as 10 s at 8x did; the
+    companion fails safe, the vehicle's guided watchdog
     holds it in LOITER, and when the link is back the sim waits for the
     companion again, which resumes and lands. (Lockstep keeps a slow
     machine's decisions on time in vehicle seconds.)"""
     f = Flight(tmp_path, Scenario(own_spawn=(70, 3.0, 2500), traffic=[Aircraft("T1", "pattern", 230, 4, 2800, 95)]),
-               costmap_file, pace=("--speedup", "8", "--lockstep", "--lockstep-timeout", "2"))
+               costmap_file, pace=("--speedup", "16", "--lockstep", "--lockstep-timeout", "2"))
     relay = UdpRelay(free_udp_port(), f.companion_port).start()
     f.via(relay.listen_port)
     try:
         f.start()
         f.wait_for("three decisions", lambda r: r["type"] == "decision" and r["t"] >= 40)
-        relay.cut(10.0)
+        relay.cut(6.0)
         f.wait_for("failsafe", lambda r: r["type"] == "failsafe" and r["active"], timeout=30)
         f.wait_for("back to FLYING", lambda r: r["type"] == "state" and r["from"] == "FAILSAFE"
                    and r["to"] == "FLYING", timeout=60)
@@ -389,13 +390,21 @@ def test_k_the_same_flight_whichever_process_starts_first(tmp_path, costmap_file
     assert flown[0] == flown[1], "the first seconds depended on which process started first"
 
 
-SPEEDUP = 8         # the bad-link flights run free at 8x real time: link delays are scaled to vehicle time
+# the bad-link flight runs free at 16x real time: the link's delays are scaled to vehicle time, and so is
+# the companion's ACK timeout (wall clock): an unanswered command goes again 8 vehicle seconds later, as
+# at 8x with the shipped 1 s
+SPEEDUP = 16
+RETRY_AFTER_VEHICLE_S = 8.0
 
 
 def _flight_through(tmp_path, costmap_file, impairment):
     from sitl.mavlink.relay import Impairment  # noqa: F401  (the type of `impairment`)
+    from companion.config import params_path
+    config = tmp_path / "companion.toml"
+    config.write_text(params_path("companion.toml").read_text()
+                      .replace("ack_timeout_s = 1.0", f"ack_timeout_s = {RETRY_AFTER_VEHICLE_S / SPEEDUP:g}"))
     f = Flight(tmp_path, Scenario(own_spawn=(70, 3.0, 2500), traffic=[Aircraft("T1", "pattern", 230, 4, 2800, 95)]),
-               costmap_file, pace=("--speedup", str(SPEEDUP)))
+               costmap_file, pace=("--speedup", str(SPEEDUP)), config=config)
     relay = UdpRelay(free_udp_port(), f.companion_port).start()
     relay.impair(impairment)
     f.via(relay.listen_port)
