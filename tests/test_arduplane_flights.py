@@ -85,7 +85,7 @@ def test_c_an_aircraft_on_final_makes_the_companion_go_around(tmp_path, costmap_
     r.assert_touchdown_on_the_runway(AIRPORT, within_m=10.0)
 
 
-def test_d_a_10_s_link_cut_the_firmwares_watchdog_holds_loiter_the_companion_resumes(tmp_path, costmap_file):
+def test_d_a_6_s_link_cut_the_firmwares_watchdog_holds_loiter_the_companion_resumes(tmp_path, costmap_file):
     """The link cut both ways for 6 s of wall time mid-flight: the gate lets
     the silent companion go after 2 s and the firmware flies on (at up to
     16x: about a minute of vehicle time); the Lua
