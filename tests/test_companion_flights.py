@@ -390,21 +390,16 @@ def test_k_the_same_flight_whichever_process_starts_first(tmp_path, costmap_file
     assert flown[0] == flown[1], "the first seconds depended on which process started first"
 
 
-# the bad-link flight runs free at 16x real time: the link's delays are scaled to vehicle time, and so is
-# the companion's ACK timeout (wall clock): an unanswered command goes again 8 vehicle seconds later, as
-# at 8x with the shipped 1 s
-SPEEDUP = 16
-RETRY_AFTER_VEHICLE_S = 8.0
+# the bad-link flight runs free at 8x real time: link delays are scaled to vehicle time. Not faster: the
+# companion's decisions take wall time; at 16x under the suite's load they came ~5 vehicle seconds late
+# (one every 24.6 s, not 20.8) and that flight ran out of time after five unstabilised approaches
+SPEEDUP = 8
 
 
 def _flight_through(tmp_path, costmap_file, impairment):
     from sitl.mavlink.relay import Impairment  # noqa: F401  (the type of `impairment`)
-    from companion.config import params_path
-    config = tmp_path / "companion.toml"
-    config.write_text(params_path("companion.toml").read_text()
-                      .replace("ack_timeout_s = 1.0", f"ack_timeout_s = {RETRY_AFTER_VEHICLE_S / SPEEDUP:g}"))
     f = Flight(tmp_path, Scenario(own_spawn=(70, 3.0, 2500), traffic=[Aircraft("T1", "pattern", 230, 4, 2800, 95)]),
-               costmap_file, pace=("--speedup", str(SPEEDUP)), config=config)
+               costmap_file, pace=("--speedup", str(SPEEDUP)))
     relay = UdpRelay(free_udp_port(), f.companion_port).start()
     relay.impair(impairment)
     f.via(relay.listen_port)
