@@ -88,9 +88,9 @@ def test_c_an_aircraft_on_final_makes_the_companion_go_around(tmp_path, costmap_
 def test_d_a_6_s_link_cut_the_firmwares_watchdog_holds_loiter_the_companion_resumes(tmp_path, costmap_file):
     """The link cut both ways for 6 s of wall time mid-flight: the gate lets
     the silent companion go after 2 s and the firmware flies on (at up to
-    16x: about a minute of vehicle time); the Lua
-    watchdog (params/ardupilot/companion_watchdog.lua) takes GUIDED to LOITER
-    after 5 s without the companion's heartbeat; back, the companion asks for
+    16x: about a minute of vehicle time); the Lua watchdog
+    (params/ardupilot/companion_watchdog.lua) takes GUIDED to LOITER after
+    5 s without the companion's heartbeat; back, the companion asks for
     GUIDED again and lands."""
     f = flight(tmp_path, costmap_file, Scenario(own_spawn=(70, 3.0, 2500), traffic=[
         Aircraft("T1", "pattern", 230, 4, 2800, 95)]),

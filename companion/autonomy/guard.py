@@ -137,19 +137,23 @@ class SeparationGuard:
         """Every primitive from `own` at 1 Hz over the horizon (A, H+1, 3): the
         aircraft's rollout for the primitive's duration, straight on after.
         The last one is kept: a second that alarms asks for it up to three times."""
-        key = (own, tuple(wind_en))
-        if self._last_tracks is not None and self._last_tracks[0] == key:
-            return self._last_tracks[1]
-        out = self._tracks(own, wind_en)
-        self._last_tracks = (key, out)
+        out = self._held(own, wind_en)
+        if out is None:
+            out = self._tracks(own, wind_en)
+            self._last_tracks = ((own, tuple(wind_en)), out)
         return out
+
+    def _held(self, own: AircraftState, wind_en) -> np.ndarray | None:
+        """The whole set's tracks kept from the last call, if from this state and wind."""
+        if self._last_tracks is not None and self._last_tracks[0] == (own, tuple(wind_en)):
+            return self._last_tracks[1]
+        return None
 
     def track(self, own: AircraftState, action: int, wind_en) -> np.ndarray:
         """One primitive's row of `tracks` (H+1, 3), rolled out alone unless the
         whole set is at hand: the check every second needs only the one flown."""
-        if self._last_tracks is not None and self._last_tracks[0] == (own, tuple(wind_en)):
-            return self._last_tracks[1][action]
-        return self._tracks(own, wind_en, np.array([action]))[0]
+        held = self._held(own, wind_en)
+        return held[action] if held is not None else self._tracks(own, wind_en, np.array([action]))[0]
 
     def _tracks(self, own: AircraftState, wind_en, actions: np.ndarray | None = None) -> np.ndarray:
         pos, hdg = self.prims.rollout_state(own, wind_en, actions)
