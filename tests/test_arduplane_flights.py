@@ -85,22 +85,23 @@ def test_c_an_aircraft_on_final_makes_the_companion_go_around(tmp_path, costmap_
     r.assert_touchdown_on_the_runway(AIRPORT, within_m=10.0)
 
 
-def test_d_a_6_s_link_cut_the_firmwares_watchdog_holds_loiter_the_companion_resumes(tmp_path, costmap_file):
-    """The link cut both ways for 6 s of wall time mid-flight: the gate lets
+def test_d_a_10_s_link_cut_the_firmwares_watchdog_holds_loiter_the_companion_resumes(tmp_path, costmap_file):
+    """The link cut both ways for 10 s of wall time mid-flight: the gate lets
     the silent companion go after 2 s and the firmware flies on (at up to
-    16x: about a minute of vehicle time); the Lua watchdog
-    (params/ardupilot/companion_watchdog.lua) takes GUIDED to LOITER after
-    5 s without the companion's heartbeat; back, the companion asks for
-    GUIDED again and lands."""
+    8x; not faster: the firmware's flights are sensitive to load, and with
+    this one at 16x two suite runs in a row each failed another of them);
+    the Lua watchdog (params/ardupilot/companion_watchdog.lua) takes GUIDED
+    to LOITER after 5 s without the companion's heartbeat; back, the
+    companion asks for GUIDED again and lands."""
     f = flight(tmp_path, costmap_file, Scenario(own_spawn=(70, 3.0, 2500), traffic=[
         Aircraft("T1", "pattern", 230, 4, 2800, 95)]),
-        pace=("--speedup", "16", "--lockstep", "--lockstep-timeout", "2"))
+        pace=("--speedup", "8", "--lockstep", "--lockstep-timeout", "2"))
     relay = UdpRelay(free_udp_port(), f.companion_port).start()
     f.via(relay.listen_port)
     try:
         f.start()
         f.wait_for("three decisions", lambda r: r["type"] == "decision" and r["t"] >= 100, timeout=300)
-        relay.cut(6.0)
+        relay.cut(10.0)
         f.wait_for("failsafe", lambda r: r["type"] == "failsafe" and r["active"], timeout=60)
         f.wait_for("back to FLYING", lambda r: r["type"] == "state" and r["from"] == "FAILSAFE"
                    and r["to"] == "FLYING", timeout=120)
